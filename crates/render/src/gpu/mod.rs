@@ -1,0 +1,9 @@
+//! The GPU side (feature `gpu`): the wgpu device on lavapipe (or any Vulkan adapter) and
+//! texture readback. Everything here is behind the `gpu` feature so that the geometry
+//! modules build without a Vulkan driver.
+
+mod context;
+mod readback;
+
+pub use context::{AdapterReport, GpuContext, GpuError};
+pub use readback::{Readback, padded_bytes_per_row};

@@ -1,0 +1,19 @@
+//! photopose-render: the geometry every label depends on, and the renderer.
+//!
+//! - [`camera`]: intrinsics, distortion models, projection, calibration file formats.
+//! - [`pose`]: rigid transforms (`b_from_a`) and rotation representations.
+//! - [`mesh`]: CAD mesh import and derived properties.
+//! - `gpu` (feature `gpu`, default on): the headless wgpu device and readback.
+//!
+//! Units are millimetres; the camera frame is OpenCV's (x right, y down, z forward).
+
+pub mod camera;
+pub mod mesh;
+pub mod pose;
+
+#[cfg(feature = "gpu")]
+pub mod gpu;
+
+pub use camera::{Camera, CameraError, Distortion, DistortionModel};
+pub use mesh::{Mesh, MeshError, MeshProperties};
+pub use pose::{EulerAngles, Isometry3};

@@ -1,0 +1,514 @@
+//! Triangle meshes in millimetres: the in-memory type, derived properties (bounding box,
+//! BOP diameter, area, volume, centre of mass, closedness) and crease-angle normals.
+//! File import lives in [`load`].
+
+mod load;
+
+pub use load::{LoadOptions, LoadReport, MeshFormat, Units, load_mesh};
+
+use std::collections::HashMap;
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use glam::{DVec3, Vec2, Vec3};
+use serde::Serialize;
+
+/// What went wrong with a mesh file.
+#[derive(Debug, thiserror::Error)]
+pub enum MeshErrorKind {
+    /// The file could not be read.
+    #[error("cannot read: {0}")]
+    Io(String),
+    /// The file's syntax or structure is wrong.
+    #[error("{0}")]
+    Parse(String),
+    /// No triangles.
+    #[error("the mesh has no triangles")]
+    Empty,
+    /// A coordinate is NaN or infinite.
+    #[error("vertex {vertex} has a non-finite coordinate")]
+    NonFinite { vertex: usize },
+    /// A face refers to a vertex that does not exist.
+    #[error("face {face} refers to vertex {index}, but there are only {count} vertices")]
+    IndexOutOfRange { face: usize, index: u64, count: usize },
+    /// A binary STL shorter or longer than its triangle count says.
+    #[error(
+        "truncated binary STL: the header announces {triangles} triangles ({expected} bytes) but the file has {actual} bytes"
+    )]
+    TruncatedStl { triangles: u64, expected: u64, actual: u64 },
+    /// The mesh exceeds the configured size limit.
+    #[error("too large: {0}")]
+    TooLarge(String),
+    /// A glTF URI that points outside the model's folder or to the network.
+    #[error("refusing URI `{0}`: glTF resources must be relative paths inside the model's folder")]
+    UnsafeUri(String),
+    /// A feature of the format photopose does not read.
+    #[error("unsupported: {0}")]
+    Unsupported(String),
+}
+
+/// A mesh error, naming the file.
+#[derive(Debug, thiserror::Error)]
+#[error("{}: {kind}", path.display())]
+pub struct MeshError {
+    /// The file.
+    pub path: PathBuf,
+    /// What is wrong with it.
+    pub kind: MeshErrorKind,
+}
+
+/// A surface material (metallic-roughness PBR, as glTF defines it).
+#[derive(Debug, Clone)]
+pub struct Material {
+    /// Name from the file, if any.
+    pub name: String,
+    /// Linear RGBA base colour factor.
+    pub base_color: [f32; 4],
+    /// Base-colour texture (sRGB-encoded RGBA8, as stored in the file), sampled with the
+    /// mesh's UVs (glTF convention: v = 0 at the top row of the image).
+    pub base_color_texture: Option<Arc<image::RgbaImage>>,
+    /// Metalness factor, 0..1.
+    pub metallic: f32,
+    /// Perceptual roughness factor, 0..1.
+    pub roughness: f32,
+}
+
+impl Default for Material {
+    fn default() -> Self {
+        Self { name: String::new(), base_color: [0.8, 0.8, 0.8, 1.0], base_color_texture: None, metallic: 0.0, roughness: 0.5 }
+    }
+}
+
+/// A contiguous run of triangles sharing one material.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Group {
+    /// First triangle.
+    pub start: u32,
+    /// Number of triangles.
+    pub count: u32,
+    /// Index into [`Mesh::materials`].
+    pub material: usize,
+}
+
+/// An indexed triangle mesh in millimetres (model frame).
+#[derive(Debug, Clone, Default)]
+pub struct Mesh {
+    /// Vertex positions, mm.
+    pub positions: Vec<Vec3>,
+    /// Per-vertex unit normals, when known.
+    pub normals: Option<Vec<Vec3>>,
+    /// Per-vertex texture coordinates (glTF convention), when every part has them.
+    pub uvs: Option<Vec<Vec2>>,
+    /// Per-vertex linear RGBA colours, when present.
+    pub colors: Option<Vec<[f32; 4]>>,
+    /// Triangles (counter-clockwise seen from outside).
+    pub triangles: Vec<[u32; 3]>,
+    /// Material runs covering every triangle in order.
+    pub groups: Vec<Group>,
+    /// Materials referenced by `groups`.
+    pub materials: Vec<Material>,
+}
+
+/// Where to put the model origin when recentring.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Origin {
+    /// Centre of the axis-aligned bounding box.
+    BboxCentre,
+    /// Centre of mass of the enclosed volume (uniform density); needs a closed mesh.
+    CentreOfMass,
+}
+
+/// Derived geometric properties of a mesh.
+#[derive(Debug, Clone, Serialize)]
+pub struct MeshProperties {
+    /// Number of triangles.
+    pub triangles: usize,
+    /// Number of vertices (as stored).
+    pub vertices: usize,
+    /// Distinct vertex positions.
+    pub unique_positions: usize,
+    /// Bounding box minimum, mm.
+    pub bbox_min: [f64; 3],
+    /// Bounding box maximum, mm.
+    pub bbox_max: [f64; 3],
+    /// Bounding box extent, mm.
+    pub size: [f64; 3],
+    /// Largest distance between two vertices (BOP's diameter), mm.
+    pub diameter: f64,
+    /// Surface area, mm^2.
+    pub area: f64,
+    /// Whether every edge is shared by exactly two consistently oriented triangles.
+    pub closed: bool,
+    /// Edges used by only one triangle.
+    pub boundary_edges: usize,
+    /// Edges used by more than two triangles, or twice in the same direction.
+    pub bad_edges: usize,
+    /// Enclosed volume, mm^3 (closed meshes only).
+    pub volume: Option<f64>,
+    /// Centre of mass, mm (closed meshes only).
+    pub center_of_mass: Option<[f64; 3]>,
+    /// Whether the triangles wind inwards (negative signed volume).
+    pub inward: bool,
+}
+
+impl Mesh {
+    /// Number of triangles.
+    pub fn num_triangles(&self) -> usize {
+        self.triangles.len()
+    }
+
+    /// Axis-aligned bounding box (min, max) in mm.
+    pub fn bbox(&self) -> (DVec3, DVec3) {
+        let mut lo = DVec3::splat(f64::INFINITY);
+        let mut hi = DVec3::splat(f64::NEG_INFINITY);
+        for p in &self.positions {
+            lo = lo.min(p.as_dvec3());
+            hi = hi.max(p.as_dvec3());
+        }
+        (lo, hi)
+    }
+
+    /// The distinct vertex positions and, for each vertex, the index of its position
+    /// (exact bitwise welding: vertices split only for UVs or normals share a position).
+    pub fn weld(&self) -> (Vec<DVec3>, Vec<u32>) {
+        let mut map: HashMap<[u32; 3], u32> = HashMap::with_capacity(self.positions.len());
+        let mut unique = Vec::new();
+        let ids = self
+            .positions
+            .iter()
+            .map(|p| {
+                // +0.0 and -0.0 are the same point.
+                let key = [(p.x + 0.0).to_bits(), (p.y + 0.0).to_bits(), (p.z + 0.0).to_bits()];
+                *map.entry(key).or_insert_with(|| {
+                    unique.push(p.as_dvec3());
+                    (unique.len() - 1) as u32
+                })
+            })
+            .collect();
+        (unique, ids)
+    }
+
+    /// Largest distance between two vertices, mm (the BOP toolkit's model diameter).
+    ///
+    /// Exact: a branch-and-bound over all pairs, sorted by distance from the centroid, so
+    /// typical meshes need a small fraction of the n^2 pairs.
+    pub fn diameter(&self) -> f64 {
+        let (pts, _) = self.weld();
+        diameter_of(&pts)
+    }
+
+    /// Every geometric property at once.
+    pub fn properties(&self) -> MeshProperties {
+        let (lo, hi) = self.bbox();
+        let (pts, ids) = self.weld();
+        let tri: Vec<[u32; 3]> =
+            self.triangles.iter().map(|t| [ids[t[0] as usize], ids[t[1] as usize], ids[t[2] as usize]]).collect();
+        // Directed edge counts on the welded topology.
+        let mut edges: HashMap<(u32, u32), u32> = HashMap::with_capacity(tri.len() * 3);
+        for t in &tri {
+            for k in 0..3 {
+                *edges.entry((t[k], t[(k + 1) % 3])).or_default() += 1;
+            }
+        }
+        let (mut boundary, mut bad) = (0usize, 0usize);
+        for (&(a, b), &n) in &edges {
+            let back = edges.get(&(b, a)).copied().unwrap_or(0);
+            if back > 0 && a > b {
+                continue; // counted from the other direction
+            }
+            match (n, back) {
+                (1, 1) => {}
+                (1, 0) => boundary += 1,
+                _ => bad += 1,
+            }
+        }
+        let closed = boundary == 0 && bad == 0 && !tri.is_empty();
+        // Area, signed volume and first moments, about the bbox centre for precision.
+        let c = (lo + hi) * 0.5;
+        let (mut area, mut vol6, mut moment) = (0.0f64, 0.0f64, DVec3::ZERO);
+        for t in &tri {
+            let (a, b, d) = (pts[t[0] as usize] - c, pts[t[1] as usize] - c, pts[t[2] as usize] - c);
+            area += 0.5 * (b - a).cross(d - a).length();
+            let v = a.dot(b.cross(d));
+            vol6 += v;
+            moment += (a + b + d) * v; // tetra (0, a, b, d): centroid (a+b+d)/4, volume v/6
+        }
+        let volume = vol6 / 6.0;
+        let (volume_out, com) = if closed && volume.abs() > 0.0 {
+            (Some(volume.abs()), Some((moment / (4.0 * vol6) + c).to_array()))
+        } else {
+            (None, None)
+        };
+        MeshProperties {
+            triangles: self.triangles.len(),
+            vertices: self.positions.len(),
+            unique_positions: pts.len(),
+            bbox_min: lo.to_array(),
+            bbox_max: hi.to_array(),
+            size: (hi - lo).to_array(),
+            diameter: diameter_of(&pts),
+            area,
+            closed,
+            boundary_edges: boundary,
+            bad_edges: bad,
+            volume: volume_out,
+            center_of_mass: com,
+            inward: closed && volume < 0.0,
+        }
+    }
+
+    /// Translate the mesh so that `origin` is at (0, 0, 0). Returns the translation applied
+    /// (`recentred_from_original`); errors when the centre of mass is asked of an open mesh.
+    pub fn recentre(&mut self, origin: Origin) -> Result<DVec3, String> {
+        let centre = match origin {
+            Origin::BboxCentre => {
+                let (lo, hi) = self.bbox();
+                (lo + hi) * 0.5
+            }
+            Origin::CentreOfMass => {
+                let p = self.properties();
+                DVec3::from_array(p.center_of_mass.ok_or("the mesh is not closed, so it has no centre of mass")?)
+            }
+        };
+        let shift = -centre;
+        for p in &mut self.positions {
+            *p = (p.as_dvec3() + shift).as_vec3();
+        }
+        Ok(shift)
+    }
+
+    /// Scale positions by `s` (unit conversion).
+    pub fn scale(&mut self, s: f64) {
+        for p in &mut self.positions {
+            *p = (p.as_dvec3() * s).as_vec3();
+        }
+    }
+
+    /// Replace the normals with area-weighted vertex normals that average only faces within
+    /// `crease_deg` of each other, splitting vertices along sharper edges (so CAD edges stay
+    /// sharp). Vertices that share a position are smoothed across (UV seams do not crease).
+    pub fn compute_normals(&mut self, crease_deg: f64) {
+        let (_, ids) = self.weld();
+        let face_n: Vec<DVec3> = self
+            .triangles
+            .iter()
+            .map(|t| {
+                let [a, b, c] = t.map(|i| self.positions[i as usize].as_dvec3());
+                (b - a).cross(c - a)
+            })
+            .collect();
+        // Faces incident to each welded position.
+        let n_welded = ids.iter().copied().max().map_or(0, |m| m as usize + 1);
+        let mut start = vec![0u32; n_welded + 1];
+        for t in &self.triangles {
+            for &v in t {
+                start[ids[v as usize] as usize + 1] += 1;
+            }
+        }
+        for i in 0..n_welded {
+            start[i + 1] += start[i];
+        }
+        let mut fill = start.clone();
+        let mut incident = vec![0u32; self.triangles.len() * 3];
+        for (f, t) in self.triangles.iter().enumerate() {
+            for &v in t {
+                let w = ids[v as usize] as usize;
+                incident[fill[w] as usize] = f as u32;
+                fill[w] += 1;
+            }
+        }
+        let cos_crease = crease_deg.to_radians().cos();
+        let unit = |v: DVec3| if v.length_squared() > 0.0 { v.normalize() } else { DVec3::Z };
+        let mut new_index: HashMap<(u32, [i32; 3]), u32> = HashMap::new();
+        let mut positions = Vec::new();
+        let mut normals = Vec::new();
+        let mut uvs = self.uvs.as_ref().map(|_| Vec::new());
+        let mut colors = self.colors.as_ref().map(|_| Vec::new());
+        let mut triangles = Vec::with_capacity(self.triangles.len());
+        for (f, t) in self.triangles.iter().enumerate() {
+            let nf = unit(face_n[f]);
+            let mut out = [0u32; 3];
+            for (k, &v) in t.iter().enumerate() {
+                let w = ids[v as usize] as usize;
+                let mut acc = DVec3::ZERO;
+                for &g in &incident[start[w] as usize..start[w + 1] as usize] {
+                    let ng = face_n[g as usize];
+                    if unit(ng).dot(nf) >= cos_crease {
+                        acc += ng;
+                    }
+                }
+                let n = if acc.length_squared() > 0.0 { acc.normalize() } else { nf };
+                let q = (n * 1e6).round().as_ivec3().to_array();
+                out[k] = *new_index.entry((v, q)).or_insert_with(|| {
+                    positions.push(self.positions[v as usize]);
+                    normals.push(n.as_vec3());
+                    if let (Some(dst), Some(src)) = (uvs.as_mut(), self.uvs.as_ref()) {
+                        dst.push(src[v as usize]);
+                    }
+                    if let (Some(dst), Some(src)) = (colors.as_mut(), self.colors.as_ref()) {
+                        dst.push(src[v as usize]);
+                    }
+                    (positions.len() - 1) as u32
+                });
+            }
+            triangles.push(out);
+        }
+        self.positions = positions;
+        self.normals = Some(normals);
+        self.uvs = uvs;
+        self.colors = colors;
+        self.triangles = triangles;
+    }
+}
+
+/// Exact diameter of a point set by branch and bound.
+fn diameter_of(pts: &[DVec3]) -> f64 {
+    if pts.len() < 2 {
+        return 0.0;
+    }
+    let centroid = pts.iter().copied().sum::<DVec3>() / pts.len() as f64;
+    let mut order: Vec<(f64, DVec3)> = pts.iter().map(|p| ((*p - centroid).length(), *p)).collect();
+    order.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let mut best2 = 0.0f64;
+    for i in 0..order.len() {
+        let (ri, pi) = order[i];
+        // No later pair can beat the best: |pi - pj| <= ri + rj <= ri + r0.
+        if ri + order[0].0 <= best2.sqrt() {
+            break;
+        }
+        for &(rj, pj) in &order[i + 1..] {
+            if ri + rj <= best2.sqrt() {
+                break;
+            }
+            let d2 = (pi - pj).length_squared();
+            if d2 > best2 {
+                best2 = d2;
+            }
+        }
+    }
+    best2.sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A closed axis-aligned box from (0,0,0) to (a,b,c), outward winding.
+    pub(crate) fn cuboid(a: f32, b: f32, c: f32) -> Mesh {
+        let p = vec![
+            Vec3::new(0.0, 0.0, 0.0),
+            Vec3::new(a, 0.0, 0.0),
+            Vec3::new(a, b, 0.0),
+            Vec3::new(0.0, b, 0.0),
+            Vec3::new(0.0, 0.0, c),
+            Vec3::new(a, 0.0, c),
+            Vec3::new(a, b, c),
+            Vec3::new(0.0, b, c),
+        ];
+        let t = vec![
+            [0, 2, 1],
+            [0, 3, 2],
+            [4, 5, 6],
+            [4, 6, 7],
+            [0, 1, 5],
+            [0, 5, 4],
+            [1, 2, 6],
+            [1, 6, 5],
+            [2, 3, 7],
+            [2, 7, 6],
+            [3, 0, 4],
+            [3, 4, 7],
+        ];
+        Mesh {
+            positions: p,
+            triangles: t,
+            groups: vec![Group { start: 0, count: 12, material: 0 }],
+            materials: vec![Material::default()],
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn cuboid_properties_by_hand() {
+        let m = cuboid(10.0, 20.0, 30.0);
+        let p = m.properties();
+        assert!(p.closed && !p.inward);
+        assert!((p.volume.unwrap() - 6000.0).abs() < 1e-9);
+        assert!((p.area - 2.0 * (200.0 + 300.0 + 600.0)).abs() < 1e-9);
+        assert!((p.diameter - (100.0f64 + 400.0 + 900.0).sqrt()).abs() < 1e-9);
+        let com = p.center_of_mass.unwrap();
+        assert!((DVec3::from_array(com) - DVec3::new(5.0, 10.0, 15.0)).length() < 1e-9);
+    }
+
+    #[test]
+    fn open_mesh_has_no_volume() {
+        let mut m = cuboid(1.0, 1.0, 1.0);
+        m.triangles.pop();
+        let p = m.properties();
+        assert!(!p.closed);
+        assert_eq!(p.boundary_edges, 3);
+        assert!(p.volume.is_none() && p.center_of_mass.is_none());
+        assert!(m.clone().recentre(Origin::CentreOfMass).is_err());
+    }
+
+    #[test]
+    fn inverted_winding_is_reported() {
+        let mut m = cuboid(1.0, 2.0, 3.0);
+        for t in &mut m.triangles {
+            t.swap(1, 2);
+        }
+        let p = m.properties();
+        assert!(p.closed && p.inward);
+        assert!((p.volume.unwrap() - 6.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn crease_normals_keep_box_edges_sharp() {
+        let mut m = cuboid(1.0, 1.0, 1.0);
+        m.compute_normals(30.0);
+        // 6 faces x 4 corners, each with its face normal.
+        assert_eq!(m.positions.len(), 24);
+        let n = m.normals.as_ref().unwrap();
+        for t in &m.triangles {
+            let [a, b, c] = t.map(|i| m.positions[i as usize]);
+            let face = (b - a).cross(c - a).normalize();
+            for &i in t {
+                assert!((n[i as usize] - face).length() < 1e-6);
+            }
+        }
+        // With a crease above 90 degrees every corner is smoothed.
+        let mut s = cuboid(1.0, 1.0, 1.0);
+        s.compute_normals(100.0);
+        assert_eq!(s.positions.len(), 8);
+    }
+
+    #[test]
+    fn recentre_bbox() {
+        let mut m = cuboid(10.0, 20.0, 30.0);
+        let shift = m.recentre(Origin::BboxCentre).unwrap();
+        assert_eq!(shift, DVec3::new(-5.0, -10.0, -15.0));
+        let (lo, hi) = m.bbox();
+        assert_eq!(lo + hi, DVec3::ZERO);
+    }
+
+    #[test]
+    fn diameter_matches_brute_force() {
+        let mut pts = Vec::new();
+        let mut s = 12345u64;
+        for _ in 0..500 {
+            let mut r = || {
+                s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                (s >> 11) as f64 / (1u64 << 53) as f64
+            };
+            pts.push(DVec3::new(r() * 10.0, r() * 3.0, r()));
+        }
+        let mut brute = 0.0f64;
+        for a in &pts {
+            for b in &pts {
+                brute = brute.max((*a - *b).length());
+            }
+        }
+        assert_eq!(diameter_of(&pts), brute);
+    }
+}

@@ -1,0 +1,1 @@
+//! photopose-texture

@@ -1,0 +1,1 @@
+//! Workspace integration tests (one target, shared helpers in `common`).

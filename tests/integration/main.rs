@@ -1,1 +1,10 @@
-//! Workspace integration tests (one target, shared helpers in `common`).
+//! Workspace integration tests: one target, shared helpers in `common`.
+//!
+//! Real input files come from `PHOTOPOSE_TEST_DATA` (default: `../shared/data` next to the
+//! repository).
+
+mod cameras;
+mod cli;
+mod common;
+mod gpu;
+mod meshes;

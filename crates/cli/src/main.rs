@@ -1,1 +1,91 @@
-fn main() {}
+//! `photopose`: the command-line tool, a thin layer over the photopose libraries.
+//!
+//! Exit codes: 0 success, 1 failure (bad input, failed check), 2 usage error (clap).
+
+mod camera_cmd;
+mod doctor;
+mod mesh_cmd;
+
+use std::process::ExitCode;
+
+use clap::{CommandFactory, Parser, Subcommand};
+
+/// Pose estimation of CAD parts from a single photograph: calibrated synthetic rendering,
+/// PBF surface textures, dataset generation and CNN pose regression.
+#[derive(Parser)]
+#[command(name = "photopose", version, about, propagate_version = true)]
+struct Cli {
+    /// More log output (-v debug, -vv trace). `RUST_LOG` overrides.
+    #[arg(short, long, global = true, action = clap::ArgAction::Count)]
+    verbose: u8,
+    /// Only errors.
+    #[arg(short, long, global = true, conflicts_with = "verbose")]
+    quiet: bool,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Check the GPU adapter and libtorch this machine will use.
+    ///
+    /// Example: photopose doctor --json
+    Doctor(doctor::Args),
+    /// Inspect CAD meshes.
+    #[command(subcommand)]
+    Mesh(mesh_cmd::Command),
+    /// Inspect, convert and check camera calibrations.
+    #[command(subcommand)]
+    Camera(camera_cmd::Command),
+    /// Print shell completions.
+    ///
+    /// Example: photopose completions bash > /etc/bash_completion.d/photopose
+    Completions {
+        /// The shell.
+        shell: clap_complete::Shell,
+    },
+}
+
+fn init_logging(verbose: u8, quiet: bool) {
+    use tracing_subscriber::EnvFilter;
+    let default = match (quiet, verbose) {
+        (true, _) => "error",
+        (_, 0) => "info",
+        (_, 1) => "debug",
+        _ => "trace",
+    };
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new(default));
+    tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_target(false).init();
+}
+
+fn main() -> ExitCode {
+    if std::env::var_os("NODEVICE_SELECT").is_none() {
+        // Mesa's device-select layer complains about XDG_RUNTIME_DIR on headless machines.
+        // SAFETY: no other thread exists yet.
+        unsafe { std::env::set_var("NODEVICE_SELECT", "1") };
+    }
+    let cli = Cli::parse();
+    init_logging(cli.verbose, cli.quiet);
+    let result = match cli.command {
+        Command::Doctor(a) => doctor::run(a),
+        Command::Mesh(c) => mesh_cmd::run(c),
+        Command::Camera(c) => camera_cmd::run(c),
+        Command::Completions { shell } => {
+            clap_complete::generate(shell, &mut Cli::command(), "photopose", &mut std::io::stdout());
+            Ok(())
+        }
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// Print a value as pretty JSON on stdout.
+pub(crate) fn print_json<T: serde::Serialize>(v: &T) -> anyhow::Result<()> {
+    println!("{}", serde_json::to_string_pretty(v)?);
+    Ok(())
+}

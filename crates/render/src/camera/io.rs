@@ -542,6 +542,10 @@ fn parse_colmap(path: &Path, text: &str) -> Result<Vec<Camera>, CameraError> {
             "SIMPLE_RADIAL" => (p[0], p[0], p[1], p[2], Distortion::brown_conrady(p[3], 0.0, 0.0, 0.0, 0.0)),
             "RADIAL" => (p[0], p[0], p[1], p[2], Distortion::brown_conrady(p[3], p[4], 0.0, 0.0, 0.0)),
             "OPENCV" => (p[0], p[1], p[2], p[3], Distortion::brown_conrady(p[4], p[5], p[6], p[7], 0.0)),
+            // FULL_OPENCV without the denominator terms is plain Brown-Conrady.
+            _ if p[9] == 0.0 && p[10] == 0.0 && p[11] == 0.0 => {
+                (p[0], p[1], p[2], p[3], Distortion::brown_conrady(p[4], p[5], p[6], p[7], p[8]))
+            }
             _ => (
                 p[0],
                 p[1],

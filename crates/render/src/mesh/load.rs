@@ -108,6 +108,9 @@ pub struct LoadReport {
     pub degenerate_dropped: usize,
     /// Polygons with more than three corners that were triangulated.
     pub polygons_triangulated: usize,
+    /// Texture files a material names that could not be loaded (the material keeps its
+    /// colour).
+    pub missing_textures: Vec<String>,
 }
 
 /// Load a mesh file into millimetres, validated.
@@ -124,9 +127,10 @@ pub fn load_mesh(path: &Path, opts: &LoadOptions) -> Result<(Mesh, LoadReport), 
         ))));
     }
     let mut polygons = 0usize;
+    let mut missing_textures = Vec::new();
     let mut mesh = match format {
         MeshFormat::Stl => load_stl(path),
-        MeshFormat::Obj => load_obj(path),
+        MeshFormat::Obj => load_obj(path, &mut missing_textures),
         MeshFormat::Ply => load_ply(path, &mut polygons),
         MeshFormat::Gltf => load_gltf(path),
     }
@@ -136,7 +140,7 @@ pub fn load_mesh(path: &Path, opts: &LoadOptions) -> Result<(Mesh, LoadReport), 
     if units != Units::Mm {
         mesh.scale(units.to_mm());
     }
-    Ok((mesh, LoadReport { format, units, degenerate_dropped: dropped, polygons_triangulated: polygons }))
+    Ok((mesh, LoadReport { format, units, degenerate_dropped: dropped, polygons_triangulated: polygons, missing_textures }))
 }
 
 /// Check indices and coordinates, drop degenerate triangles (keeping groups consistent).
@@ -238,6 +242,13 @@ fn load_stl(path: &Path) -> Result<Mesh, MeshErrorKind> {
         let n = u32::from_le_bytes(bytes[80..84].try_into().expect("4 bytes")) as u64;
         return Err(MeshErrorKind::TruncatedStl { triangles: n, expected: 84 + 50 * n, actual: bytes.len() as u64 });
     }
+    // stl_io wants "solid <name>"; the name is optional in the format, so normalise line 1.
+    let bytes = if looks_ascii && !binary_ok {
+        let rest = bytes.iter().position(|&b| b == b'\n').map_or(&[][..], |i| &bytes[i..]);
+        [b"solid photopose".as_slice(), rest].concat()
+    } else {
+        bytes
+    };
     let mut cur = Cursor::new(&bytes);
     let stl = if binary_ok && !looks_ascii {
         // Skip the ASCII probe: a binary header may start with "solid".
@@ -254,7 +265,7 @@ fn load_stl(path: &Path) -> Result<Mesh, MeshErrorKind> {
 // ------------------------------------------------------------------------------------------
 // OBJ
 
-fn load_obj(path: &Path) -> Result<Mesh, MeshErrorKind> {
+fn load_obj(path: &Path, missing: &mut Vec<String>) -> Result<Mesh, MeshErrorKind> {
     let opts = tobj::LoadOptions { triangulate: true, single_index: true, ignore_points: true, ignore_lines: true };
     let (models, materials) = tobj::load_obj(path, &opts).map_err(|e| MeshErrorKind::Parse(format!("OBJ: {e}")))?;
     let dir = path.parent().unwrap_or(Path::new("."));
@@ -270,9 +281,16 @@ fn load_obj(path: &Path) -> Result<Mesh, MeshErrorKind> {
         let texture = match &m.diffuse_texture {
             Some(name) => {
                 let tex_path = safe_join(dir, name).map_err(|_| MeshErrorKind::UnsafeUri(name.clone()))?;
-                let img = image::open(&tex_path)
-                    .map_err(|e| MeshErrorKind::Parse(format!("material `{}`: texture {}: {e}", m.name, tex_path.display())))?;
-                Some(Arc::new(img.to_rgba8()))
+                match image::open(&tex_path) {
+                    Ok(img) => Some(Arc::new(img.to_rgba8())),
+                    Err(e) => {
+                        // A missing or broken texture leaves the geometry usable: keep the
+                        // material's colour and say so.
+                        tracing::warn!("{}: material `{}`: texture {}: {e}", path.display(), m.name, tex_path.display());
+                        missing.push(format!("{}: {e}", tex_path.display()));
+                        None
+                    }
+                }
             }
             None => None,
         };

@@ -169,23 +169,42 @@ impl Mesh {
         (lo, hi)
     }
 
-    /// The distinct vertex positions and, for each vertex, the index of its position
-    /// (exact bitwise welding: vertices split only for UVs or normals share a position).
+    /// The distinct vertex positions and, for each vertex, the index of its position.
+    ///
+    /// Vertices closer than 1e-6 of the bounding-box diagonal are one position (files store
+    /// the same corner with float noise, and split vertices for UVs or normals), found with
+    /// a hash grid so the cost is linear.
     pub fn weld(&self) -> (Vec<DVec3>, Vec<u32>) {
-        let mut map: HashMap<[u32; 3], u32> = HashMap::with_capacity(self.positions.len());
-        let mut unique = Vec::new();
-        let ids = self
-            .positions
-            .iter()
-            .map(|p| {
-                // +0.0 and -0.0 are the same point.
-                let key = [(p.x + 0.0).to_bits(), (p.y + 0.0).to_bits(), (p.z + 0.0).to_bits()];
-                *map.entry(key).or_insert_with(|| {
-                    unique.push(p.as_dvec3());
-                    (unique.len() - 1) as u32
-                })
-            })
-            .collect();
+        let (lo, hi) = self.bbox();
+        let eps = ((hi - lo).length() * 1e-6).max(f64::MIN_POSITIVE);
+        let cell = |p: DVec3| ((p - lo) / eps).floor().as_i64vec3().to_array();
+        let mut grid: HashMap<[i64; 3], Vec<u32>> = HashMap::with_capacity(self.positions.len());
+        let mut unique: Vec<DVec3> = Vec::new();
+        let mut ids = Vec::with_capacity(self.positions.len());
+        for p in &self.positions {
+            let p = p.as_dvec3();
+            let c = cell(p);
+            let mut found = None;
+            'search: for dx in -1..=1 {
+                for dy in -1..=1 {
+                    for dz in -1..=1 {
+                        if let Some(list) = grid.get(&[c[0] + dx, c[1] + dy, c[2] + dz]) {
+                            if let Some(&id) = list.iter().find(|&&id| (unique[id as usize] - p).length() <= eps) {
+                                found = Some(id);
+                                break 'search;
+                            }
+                        }
+                    }
+                }
+            }
+            let id = found.unwrap_or_else(|| {
+                unique.push(p);
+                let id = (unique.len() - 1) as u32;
+                grid.entry(c).or_default().push(id);
+                id
+            });
+            ids.push(id);
+        }
         (unique, ids)
     }
 

@@ -1,0 +1,224 @@
+//! `photopose camera ...`: calibration inspection, conversion and projection checks.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use glam::DVec3;
+use photopose_render::camera::{CameraFormat, load_camera, save_camera};
+use photopose_render::pose::Isometry3;
+use serde::{Deserialize, Serialize};
+
+#[derive(clap::Subcommand)]
+pub enum Command {
+    /// Print a calibration: size, intrinsics, distortion model and coefficients.
+    ///
+    /// Example: photopose camera info left_intrinsics.yml --json
+    Info {
+        /// Calibration file: OpenCV .yml/.xml, ROS camera_info .yaml, COLMAP cameras.txt,
+        /// BOP camera.json, photopose .toml/.json.
+        file: PathBuf,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Convert a calibration between formats (chosen by the output extension, or --to).
+    ///
+    /// Example: photopose camera convert cameras.txt camera.yml
+    Convert {
+        /// Input calibration.
+        input: PathBuf,
+        /// Output file.
+        output: PathBuf,
+        /// Output format (default: from the extension; .yml is OpenCV, camera.json is BOP).
+        #[arg(long, value_enum)]
+        to: Option<FormatArg>,
+    },
+    /// Project 3D points (model frame, mm) to pixels, distortion included; prints JSON.
+    ///
+    /// The pose is `cam_from_model`, as a JSON file or inline JSON: either
+    /// {"R": [9 values, row-major], "t": [x, y, z]} or OpenCV's {"rvec": [..], "tvec": [..]}
+    /// (radians, mm). Points: a JSON list of [x, y, z], or one "x y z" (or x,y,z) per line.
+    ///
+    /// Example: photopose camera project --camera c.yml --pose '{"rvec":[0,0,0],"tvec":[0,0,500]}' --points pts.txt
+    Project {
+        /// Calibration file.
+        #[arg(long)]
+        camera: PathBuf,
+        /// Pose file or inline JSON (see above).
+        #[arg(long)]
+        pose: String,
+        /// Points file.
+        #[arg(long)]
+        points: PathBuf,
+    },
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+pub enum FormatArg {
+    OpencvYaml,
+    OpencvXml,
+    Ros,
+    Colmap,
+    Bop,
+    Toml,
+    Json,
+}
+
+impl From<FormatArg> for CameraFormat {
+    fn from(f: FormatArg) -> Self {
+        match f {
+            FormatArg::OpencvYaml => CameraFormat::OpencvYaml,
+            FormatArg::OpencvXml => CameraFormat::OpencvXml,
+            FormatArg::Ros => CameraFormat::Ros,
+            FormatArg::Colmap => CameraFormat::Colmap,
+            FormatArg::Bop => CameraFormat::Bop,
+            FormatArg::Toml => CameraFormat::Toml,
+            FormatArg::Json => CameraFormat::Json,
+        }
+    }
+}
+
+#[derive(Serialize)]
+struct CameraInfo {
+    file: String,
+    width: u32,
+    height: u32,
+    fx: f64,
+    fy: f64,
+    cx: f64,
+    cy: f64,
+    model: &'static str,
+    parameters: Vec<(&'static str, f64)>,
+    /// Horizontal and vertical field of view through the pixel edges, degrees.
+    fov_deg: Option<[f64; 2]>,
+}
+
+#[derive(Deserialize)]
+#[serde(untagged, deny_unknown_fields)]
+enum PoseInput {
+    Rt {
+        #[serde(rename = "R")]
+        r: [f64; 9],
+        t: [f64; 3],
+    },
+    Rvec {
+        rvec: [f64; 3],
+        tvec: [f64; 3],
+    },
+}
+
+#[derive(Serialize)]
+struct Projected {
+    point: [f64; 3],
+    /// (u, v) in OpenCV pixel coordinates, or null when the point is behind the camera.
+    pixel: Option<[f64; 2]>,
+    /// Whether the pixel lies inside the image.
+    inside: bool,
+}
+
+pub fn run(cmd: Command) -> anyhow::Result<()> {
+    match cmd {
+        Command::Info { file, json } => {
+            let c = load_camera(&file)?;
+            let def = c.distortion.model().def();
+            let fov = c.undistorted_bounds().ok().map(|(lo, hi)| {
+                [(hi.x.atan() - lo.x.atan()).to_degrees(), (hi.y.atan() - lo.y.atan()).to_degrees()]
+            });
+            let info = CameraInfo {
+                file: file.display().to_string(),
+                width: c.width,
+                height: c.height,
+                fx: c.fx,
+                fy: c.fy,
+                cx: c.cx,
+                cy: c.cy,
+                model: def.name,
+                parameters: def.params.iter().copied().zip(c.distortion.params().iter().copied()).collect(),
+                fov_deg: fov,
+            };
+            if json {
+                return crate::print_json(&info);
+            }
+            println!("file      : {}", info.file);
+            println!("image     : {} x {} px", c.width, c.height);
+            println!("focal     : fx {} fy {} px", c.fx, c.fy);
+            println!("principal : cx {} cy {} px (OpenCV: top-left pixel centre at 0,0)", c.cx, c.cy);
+            println!("model     : {}", def.name);
+            for (n, v) in &info.parameters {
+                println!("  {n:<7} : {v}");
+            }
+            if let Some([h, v]) = info.fov_deg {
+                println!("fov       : {h:.2} x {v:.2} deg");
+            }
+            Ok(())
+        }
+        Command::Convert { input, output, to } => {
+            let c = load_camera(&input)?;
+            save_camera(&c, &output, to.map(Into::into))?;
+            tracing::info!("wrote {}", output.display());
+            Ok(())
+        }
+        Command::Project { camera, pose, points } => {
+            let cam = load_camera(&camera)?;
+            let cam_from_model = read_pose(&pose)?;
+            let pts = read_points(&points)?;
+            let out: Vec<Projected> = pts
+                .iter()
+                .map(|p| {
+                    let pc = cam_from_model.transform_point(*p);
+                    let px = cam.project(pc).ok();
+                    let inside = px.is_some_and(|q| {
+                        q.x >= -0.5 && q.y >= -0.5 && q.x < cam.width as f64 - 0.5 && q.y < cam.height as f64 - 0.5
+                    });
+                    Projected { point: p.to_array(), pixel: px.map(|q| q.to_array()), inside }
+                })
+                .collect();
+            crate::print_json(&out)
+        }
+    }
+}
+
+fn read_pose(arg: &str) -> anyhow::Result<Isometry3> {
+    let (text, what) = if arg.trim_start().starts_with('{') {
+        (arg.to_string(), "--pose".to_string())
+    } else {
+        (std::fs::read_to_string(arg).with_context(|| format!("{arg}: cannot read pose"))?, arg.to_string())
+    };
+    let p: PoseInput = serde_json::from_str(&text).with_context(|| {
+        format!("{what}: expected {{\"R\": [9 numbers], \"t\": [3 numbers]}} or {{\"rvec\": [3], \"tvec\": [3]}}")
+    })?;
+    Ok(match p {
+        PoseInput::Rt { r, t } => {
+            let q = photopose_render::pose::rotation_from_row_major(&r).with_context(|| format!("{what}: field `R`"))?;
+            Isometry3::new(q, DVec3::from_array(t))
+        }
+        PoseInput::Rvec { rvec, tvec } => Isometry3::from_rvec_tvec(DVec3::from_array(rvec), DVec3::from_array(tvec)),
+    })
+}
+
+fn read_points(path: &Path) -> anyhow::Result<Vec<DVec3>> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("{}: cannot read points", path.display()))?;
+    if text.trim_start().starts_with('[') {
+        let v: Vec<[f64; 3]> = serde_json::from_str(&text)
+            .with_context(|| format!("{}: expected a JSON list of [x, y, z]", path.display()))?;
+        return Ok(v.into_iter().map(DVec3::from_array).collect());
+    }
+    let mut pts = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let vals: Vec<f64> = line
+            .split(|c: char| c == ',' || c.is_whitespace())
+            .filter(|s| !s.is_empty())
+            .map(str::parse)
+            .collect::<Result<_, _>>()
+            .with_context(|| format!("{}: line {}: not numbers", path.display(), i + 1))?;
+        if vals.len() != 3 {
+            bail!("{}: line {}: expected 3 coordinates, got {}", path.display(), i + 1, vals.len());
+        }
+        pts.push(DVec3::new(vals[0], vals[1], vals[2]));
+    }
+    Ok(pts)
+}

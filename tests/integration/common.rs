@@ -1,0 +1,49 @@
+//! Shared helpers: where the real test data lives, and running the built binary.
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+/// The shared data folder (`PHOTOPOSE_TEST_DATA` or `<repo>/../shared/data`).
+pub fn data_dir() -> PathBuf {
+    let dir = std::env::var_os("PHOTOPOSE_TEST_DATA").map(PathBuf::from).unwrap_or_else(|| {
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data")
+    });
+    assert!(
+        dir.join("SOURCES.tsv").is_file(),
+        "test data not found at {}; set PHOTOPOSE_TEST_DATA to the shared data folder",
+        dir.display()
+    );
+    dir
+}
+
+/// A file of the shared data.
+pub fn data(rel: &str) -> PathBuf {
+    data_dir().join(rel)
+}
+
+/// The repository root.
+pub fn repo_root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+/// Run the `photopose` binary with arguments.
+pub fn photopose(args: &[&str]) -> Output {
+    photopose_env(args, &[])
+}
+
+/// Run the `photopose` binary with arguments and extra environment.
+pub fn photopose_env(args: &[&str], env: &[(&str, &str)]) -> Output {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_photopose"));
+    cmd.args(args).env("NODEVICE_SELECT", "1");
+    for (k, v) in env {
+        cmd.env(k, v);
+    }
+    cmd.output().expect("run photopose")
+}
+
+/// Stdout of a successful run parsed as JSON (panics with stderr otherwise).
+pub fn photopose_json(args: &[&str]) -> serde_json::Value {
+    let out = photopose(args);
+    assert!(out.status.success(), "photopose {args:?} failed:\n{}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).expect("JSON output")
+}

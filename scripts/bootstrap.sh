@@ -7,7 +7,12 @@
 #   LIBTORCH=/path/to/libtorch   use your own libtorch 2.13.0 instead of the project venv
 #   PHOTOPOSE_VENV=DIR           where to keep the venv (default: <repo>/.venv-torch)
 #   PHOTOPOSE_SKIP_APT=1         never call apt-get (print what is missing instead)
+#
+# `bootstrap.sh --check` installs nothing: it says what is missing and how to get it, and
+# exits 1 if anything is.
 set -euo pipefail
+check_only=0
+[ "${1:-}" = "--check" ] && check_only=1
 
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 venv=${PHOTOPOSE_VENV:-$root/.venv-torch}
@@ -16,11 +21,13 @@ log() { echo "[bootstrap] $*" >&2; }
 
 # --- Vulkan loader and Mesa's lavapipe (software Vulkan on the CPU) ---------------------------
 have_vulkan() {
-  ldconfig -p 2>/dev/null | grep -q 'libvulkan\.so\.1' || return 1
+  ldconfig -p 2>/dev/null | grep 'libvulkan\.so\.1' >/dev/null || return 1
   ls /usr/share/vulkan/icd.d/lvp_icd*.json >/dev/null 2>&1 || ls /etc/vulkan/icd.d/*.json >/dev/null 2>&1
 }
+missing=0
 if ! have_vulkan; then
-  if [ "${PHOTOPOSE_SKIP_APT:-0}" = 1 ]; then
+  if [ "$check_only" = 1 ] || [ "${PHOTOPOSE_SKIP_APT:-0}" = 1 ]; then
+    missing=1
     log "Vulkan loader or lavapipe missing; install with: apt-get install mesa-vulkan-drivers libvulkan1"
   else
     log "installing mesa-vulkan-drivers libvulkan1 (apt)"
@@ -41,6 +48,10 @@ else
   pyver=$(python3 -c 'import sys; print(f"{sys.version_info[0]}.{sys.version_info[1]}")')
   libtorch=$venv/lib/python$pyver/site-packages/torch
   if [ ! -f "$libtorch/lib/libtorch_cpu.so" ] || [ ! -f "$venv/.photopose-torch-$torch_version" ]; then
+    if [ "$check_only" = 1 ]; then
+      log "libtorch $torch_version missing at $libtorch: run scripts/bootstrap.sh (or set LIBTORCH=/path/to/libtorch)"
+      exit 1
+    fi
     log "creating $venv with torch==$torch_version (lean install, about 1.3 GB)"
     python3 -m venv "$venv"
     "$venv/bin/pip" install -q --disable-pip-version-check --no-deps \
@@ -48,6 +59,11 @@ else
     [ -f "$libtorch/lib/libtorch_cpu.so" ] || { log "torch wheel installed but $libtorch/lib/libtorch_cpu.so is missing"; exit 1; }
     touch "$venv/.photopose-torch-$torch_version"
   fi
+fi
+
+if [ "$check_only" = 1 ]; then
+  [ "$missing" = 0 ] && log "Vulkan and libtorch $torch_version ($libtorch) are in place"
+  exit "$missing"
 fi
 
 # --- cargo configuration (git-ignored, regenerated only when it changes) ------------------------

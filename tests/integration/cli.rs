@@ -64,3 +64,17 @@ fn camera_info_convert_and_project() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--pose: field `R`"));
 }
+
+#[test]
+fn bootstrap_check_names_missing_libtorch() {
+    let out = std::process::Command::new("bash")
+        .arg(crate::common::repo_root().join("scripts/bootstrap.sh"))
+        .arg("--check")
+        .env("PHOTOPOSE_VENV", "/nonexistent/venv")
+        .env_remove("LIBTORCH")
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("libtorch 2.13.0 missing") && err.contains("scripts/bootstrap.sh"), "{err}");
+}

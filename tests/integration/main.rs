@@ -8,3 +8,4 @@ mod cli;
 mod common;
 mod gpu;
 mod meshes;
+mod render;

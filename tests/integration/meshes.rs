@@ -197,3 +197,35 @@ fn obj_relative_indices() {
     }
     assert!(m.groups.len() >= 7, "one group per object: {}", m.groups.len());
 }
+
+/// The small tobj and PLY edge cases, with counts read off the files by hand.
+#[test]
+fn obj_and_ply_edge_cases() {
+    let load = |f: &str| load_mesh(&data(f), &LoadOptions::default());
+    for f in ["obj/tobj/empty_name_triangle.obj", "obj/tobj/triangle.obj"] {
+        let (m, _) = load(f).unwrap();
+        assert_eq!(m.triangles.len(), 1, "{f}");
+        assert_eq!(m.positions, vec![glam::Vec3::ZERO, glam::Vec3::X, glam::Vec3::Y]);
+    }
+    // Only line elements: no surface to render.
+    let err = load("obj/tobj/lines.obj").unwrap_err();
+    assert!(matches!(err.kind, MeshErrorKind::Empty), "{err}");
+    let (m, _) = load("obj/tobj/triangle_colored.obj").unwrap();
+    assert_eq!(m.colors.as_ref().unwrap()[..3], [[1.0, 0.0, 0.0, 1.0], [0.0, 1.0, 0.0, 1.0], [0.0, 0.0, 1.0, 1.0]]);
+    // Two triangles, one quad (two triangles) and one triangle without UVs.
+    let (m, _) = load("obj/tobj/quad.obj").unwrap();
+    assert_eq!(m.triangles.len(), 5);
+    assert!(m.uvs.is_none(), "one object lacks UVs, so UVs are not kept half-filled");
+    let (m, _) = load("obj/tobj/quad_colored_merge.obj").unwrap();
+    assert_eq!(m.triangles.len(), 2);
+    assert_eq!(m.colors.as_ref().unwrap().len(), m.positions.len());
+    // Blender PLY with quads, normals and UVs.
+    let (m, rep) = load("meshes/trimesh/cube_blender_uv.ply").unwrap();
+    assert_eq!((m.triangles.len(), rep.polygons_triangulated), (12, 6));
+    assert!(m.normals.is_some() && m.uvs.is_some());
+    assert!(m.properties().closed);
+    // The same Duck is stored twice in the shared data.
+    let (a, _) = load("meshes/trimesh/Duck.glb").unwrap();
+    let (b, _) = load("gltf/Duck/glTF-Binary/Duck.glb").unwrap();
+    assert_eq!(a.triangles.len(), b.triangles.len());
+}

@@ -689,6 +689,27 @@ mod tests {
     }
 
     #[test]
+    fn every_colmap_model() {
+        let text = "1 SIMPLE_PINHOLE 100 80 50 50 40\n2 RADIAL 100 80 60 50 40 -0.1 0.02\n3 OPENCV 100 80 60 61 50 40 -0.1 0.02 0.001 -0.002\n4 FULL_OPENCV 100 80 60 61 50 40 -0.1 0.02 0.001 -0.002 0.003 0.1 0.01 0.001\n";
+        let c = parse_colmap(Path::new("cameras.txt"), text).unwrap();
+        assert_eq!((c[0].fx, c[0].fy, c[0].cx, c[0].cy), (50.0, 50.0, 49.5, 39.5));
+        assert_eq!(c[0].distortion.model(), DistortionModel::Pinhole);
+        assert_eq!(c[1].distortion.params(), &[-0.1, 0.02, 0.0, 0.0, 0.0]);
+        assert_eq!((c[2].fx, c[2].fy), (60.0, 61.0));
+        assert_eq!(c[2].distortion.params(), &[-0.1, 0.02, 0.001, -0.002, 0.0]);
+        assert_eq!(c[3].distortion.model(), DistortionModel::Rational);
+        assert_eq!(c[3].distortion.params(), &[-0.1, 0.02, 0.001, -0.002, 0.003, 0.1, 0.01, 0.001]);
+    }
+
+    #[test]
+    fn opencv_xml_with_old_names() {
+        let text = "<?xml version=\"1.0\"?>\n<opencv_storage>\n<Image_Width>640</Image_Width>\n<Image_Height>480</Image_Height>\n<Camera_Matrix type_id=\"opencv-matrix\">\n  <rows>3</rows>\n  <cols>3</cols>\n  <dt>d</dt>\n  <data>\n    6.5746697944293521e+002 0. 3.1950000000000000e+002 0.\n    6.5746697944293521e+002 2.3950000000000000e+002 0. 0. 1.</data></Camera_Matrix>\n<Distortion_Coefficients type_id=\"opencv-matrix\">\n  <rows>5</rows>\n  <cols>1</cols>\n  <dt>d</dt>\n  <data>\n    -4.1802327176423804e-001 5.0715244063187526e-001 0. 0.\n    -5.7843597214487474e-001</data></Distortion_Coefficients>\n</opencv_storage>\n";
+        let c = parse_opencv_xml(Path::new("out_camera_data.xml"), text).unwrap();
+        assert_eq!((c.width, c.fx, c.cx, c.cy), (640, 6.5746697944293521e+002, 319.5, 239.5));
+        assert_eq!(c.distortion.params(), &[-4.1802327176423804e-001, 5.0715244063187526e-001, 0.0, 0.0, -5.7843597214487474e-001]);
+    }
+
+    #[test]
     fn ros_camera_info() {
         let text = "image_width: 640\nimage_height: 480\ncamera_name: c\ncamera_matrix:\n  rows: 3\n  cols: 3\n  data: [500, 0, 320, 0, 500, 240, 0, 0, 1]\ndistortion_model: plumb_bob\ndistortion_coefficients:\n  rows: 1\n  cols: 5\n  data: [-0.1, 0.01, 0, 0, 0]\n";
         let c = parse_cameras(Path::new("info.yaml"), text, CameraFormat::Ros).unwrap();

@@ -4,6 +4,8 @@
 
 mod context;
 mod readback;
+mod renderer;
 
 pub use context::{AdapterReport, GpuContext, GpuError};
 pub use readback::{Readback, padded_bytes_per_row};
+pub use renderer::{DrawObject, Frame, GpuMesh, Lighting, PbrMaterial, PointLight, Renderer, clip_from_cam};

@@ -1,7 +1,7 @@
 //! The real OpenCV calibration files parse to exactly the numbers they hold.
 
-use photopose_render::camera::{CameraFormat, load_camera, save_camera};
 use photopose_render::DistortionModel;
+use photopose_render::camera::{CameraFormat, load_camera, save_camera};
 
 use crate::common::data;
 

@@ -13,7 +13,10 @@ fn doctor_reports_lavapipe_and_libtorch() {
 
 #[test]
 fn doctor_without_vulkan_says_what_to_install() {
-    let out = photopose_env(&["doctor"], &[("VK_ICD_FILENAMES", "/nonexistent/icd.json"), ("VK_DRIVER_FILES", "/nonexistent/icd.json")]);
+    let out = photopose_env(
+        &["doctor"],
+        &[("VK_ICD_FILENAMES", "/nonexistent/icd.json"), ("VK_DRIVER_FILES", "/nonexistent/icd.json")],
+    );
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("apt-get install mesa-vulkan-drivers libvulkan1"), "{err}");
@@ -21,7 +24,12 @@ fn doctor_without_vulkan_says_what_to_install() {
 
 #[test]
 fn mesh_info_json() {
-    let v = photopose_json(&["mesh", "info", data("meshes/oasis_nist/NIST_Test_Artifact_ver3b.stl").to_str().unwrap(), "--json"]);
+    let v = photopose_json(&[
+        "mesh",
+        "info",
+        data("meshes/oasis_nist/NIST_Test_Artifact_ver3b.stl").to_str().unwrap(),
+        "--json",
+    ]);
     assert_eq!(v["triangles"], 7392);
     assert_eq!(v["closed"], true);
     assert!((v["volume"].as_f64().unwrap() - 100981.049).abs() < 0.01);
@@ -46,9 +54,27 @@ fn camera_info_convert_and_project() {
     // R/t give the same pixels.
     let pts = dir.path().join("pts.txt");
     std::fs::write(&pts, "0 0 0\n10, -5, 20\n0 0 -1000\n").unwrap();
-    let a = photopose_json(&["camera", "project", "--camera", calib.to_str().unwrap(), "--pose", r#"{"rvec":[0.1,-0.2,0.3],"tvec":[5,6,400]}"#, "--points", pts.to_str().unwrap()]);
+    let a = photopose_json(&[
+        "camera",
+        "project",
+        "--camera",
+        calib.to_str().unwrap(),
+        "--pose",
+        r#"{"rvec":[0.1,-0.2,0.3],"tvec":[5,6,400]}"#,
+        "--points",
+        pts.to_str().unwrap(),
+    ]);
     let r = "[0.9357548033, -0.3029327134, -0.1805400767, 0.2831649606, 0.9505806179, -0.1273345749, 0.210191706, 0.0680313164, 0.975290309]";
-    let b = photopose_json(&["camera", "project", "--camera", calib.to_str().unwrap(), "--pose", &format!(r#"{{"R":{r},"t":[5,6,400]}}"#), "--points", pts.to_str().unwrap()]);
+    let b = photopose_json(&[
+        "camera",
+        "project",
+        "--camera",
+        calib.to_str().unwrap(),
+        "--pose",
+        &format!(r#"{{"R":{r},"t":[5,6,400]}}"#),
+        "--points",
+        pts.to_str().unwrap(),
+    ]);
     for i in 0..2 {
         for k in 0..2 {
             let (x, y) = (a[i]["pixel"][k].as_f64().unwrap(), b[i]["pixel"][k].as_f64().unwrap());
@@ -56,11 +82,29 @@ fn camera_info_convert_and_project() {
         }
     }
     assert!(a[2]["pixel"].is_null() && a[2]["inside"] == false);
-    let on_axis = photopose_json(&["camera", "project", "--camera", calib.to_str().unwrap(), "--pose", r#"{"rvec":[0,0,0],"tvec":[0,0,400]}"#, "--points", pts.to_str().unwrap()]);
+    let on_axis = photopose_json(&[
+        "camera",
+        "project",
+        "--camera",
+        calib.to_str().unwrap(),
+        "--pose",
+        r#"{"rvec":[0,0,0],"tvec":[0,0,400]}"#,
+        "--points",
+        pts.to_str().unwrap(),
+    ]);
     assert_eq!(on_axis[0]["pixel"][0], 342.28315473308373);
     assert_eq!(on_axis[0]["pixel"][1], 235.57082909788173);
     // A bad pose is an error naming the argument.
-    let out = photopose(&["camera", "project", "--camera", calib.to_str().unwrap(), "--pose", r#"{"R":[1,0,0,0,1,0,0,0,-1],"t":[0,0,1]}"#, "--points", pts.to_str().unwrap()]);
+    let out = photopose(&[
+        "camera",
+        "project",
+        "--camera",
+        calib.to_str().unwrap(),
+        "--pose",
+        r#"{"R":[1,0,0,0,1,0,0,0,-1],"t":[0,0,1]}"#,
+        "--points",
+        pts.to_str().unwrap(),
+    ]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--pose: field `R`"));
 }

@@ -5,9 +5,9 @@ use std::process::{Command, Output};
 
 /// The shared data folder (`PHOTOPOSE_TEST_DATA` or `<repo>/../shared/data`).
 pub fn data_dir() -> PathBuf {
-    let dir = std::env::var_os("PHOTOPOSE_TEST_DATA").map(PathBuf::from).unwrap_or_else(|| {
-        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data")
-    });
+    let dir = std::env::var_os("PHOTOPOSE_TEST_DATA")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"));
     assert!(
         dir.join("SOURCES.tsv").is_file(),
         "test data not found at {}; set PHOTOPOSE_TEST_DATA to the shared data folder",

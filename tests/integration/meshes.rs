@@ -52,7 +52,8 @@ fn every_real_mesh_matches_the_reference() {
 
 #[test]
 fn the_nist_artefact_is_a_closed_solid() {
-    let (mesh, report) = load_mesh(&data("meshes/oasis_nist/NIST_Test_Artifact_ver3b.stl"), &LoadOptions::default()).unwrap();
+    let (mesh, report) =
+        load_mesh(&data("meshes/oasis_nist/NIST_Test_Artifact_ver3b.stl"), &LoadOptions::default()).unwrap();
     assert_eq!(report.units, Units::Mm);
     let p = mesh.properties();
     assert!(p.closed && !p.inward);
@@ -124,7 +125,11 @@ fn broken_inputs_are_clear_errors() {
     let err = load_mesh(&nan, &LoadOptions::default()).unwrap_err();
     assert!(matches!(err.kind, MeshErrorKind::NonFinite { .. } | MeshErrorKind::Parse(_)), "{err}");
     // Size limit.
-    let err = load_mesh(&data("meshes/oasis_nist/NIST_Test_Artifact_ver3b.stl"), &LoadOptions { max_triangles: 100, ..Default::default() }).unwrap_err();
+    let err = load_mesh(
+        &data("meshes/oasis_nist/NIST_Test_Artifact_ver3b.stl"),
+        &LoadOptions { max_triangles: 100, ..Default::default() },
+    )
+    .unwrap_err();
     assert!(matches!(err.kind, MeshErrorKind::TooLarge(_)), "{err}");
     // glTF pointing outside its folder.
     let g = std::fs::read_to_string(data("gltf/BoxTextured/glTF/BoxTextured.gltf")).unwrap();

@@ -121,9 +121,10 @@ pub fn run(cmd: Command) -> anyhow::Result<()> {
         Command::Info { file, json } => {
             let c = load_camera(&file)?;
             let def = c.distortion.model().def();
-            let fov = c.undistorted_bounds().ok().map(|(lo, hi)| {
-                [(hi.x.atan() - lo.x.atan()).to_degrees(), (hi.y.atan() - lo.y.atan()).to_degrees()]
-            });
+            let fov = c
+                .undistorted_bounds()
+                .ok()
+                .map(|(lo, hi)| [(hi.x.atan() - lo.x.atan()).to_degrees(), (hi.y.atan() - lo.y.atan()).to_degrees()]);
             let info = CameraInfo {
                 file: file.display().to_string(),
                 width: c.width,
@@ -189,7 +190,8 @@ fn read_pose(arg: &str) -> anyhow::Result<Isometry3> {
     })?;
     Ok(match p {
         PoseInput::Rt { r, t } => {
-            let q = photopose_render::pose::rotation_from_row_major(&r).with_context(|| format!("{what}: field `R`"))?;
+            let q =
+                photopose_render::pose::rotation_from_row_major(&r).with_context(|| format!("{what}: field `R`"))?;
             Isometry3::new(q, DVec3::from_array(t))
         }
         PoseInput::Rvec { rvec, tvec } => Isometry3::from_rvec_tvec(DVec3::from_array(rvec), DVec3::from_array(tvec)),

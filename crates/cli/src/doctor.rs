@@ -19,9 +19,8 @@ struct Report {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let gpu = photopose_render::gpu::GpuContext::new().map(|c| c.report()).map_err(|e| e.to_string());
-    let libtorch = photopose_net::libtorch_info().map_err(|e| {
-        format!("{e}. Run scripts/bootstrap.sh, or point LIBTORCH at a libtorch 2.13.0 and rebuild")
-    });
+    let libtorch = photopose_net::libtorch_info()
+        .map_err(|e| format!("{e}. Run scripts/bootstrap.sh, or point LIBTORCH at a libtorch 2.13.0 and rebuild"));
     let report = Report { gpu, libtorch };
     if args.json {
         crate::print_json(&report)?;

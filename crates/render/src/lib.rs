@@ -3,13 +3,17 @@
 //! - [`camera`]: intrinsics, distortion models, projection, calibration file formats.
 //! - [`pose`]: rigid transforms (`b_from_a`) and rotation representations.
 //! - [`mesh`]: CAD mesh import and derived properties.
-//! - `gpu` (feature `gpu`, default on): the headless wgpu device and readback.
+//! - [`lens`]: the undistorted view and lens table for rendering distorted cameras.
+//! - [`sensor`]: the sensor model's parameters.
+//! - `gpu` (feature `gpu`, default on): the headless wgpu renderer.
 //!
 //! Units are millimetres; the camera frame is OpenCV's (x right, y down, z forward).
 
 pub mod camera;
+pub mod lens;
 pub mod mesh;
 pub mod pose;
+pub mod sensor;
 
 #[cfg(feature = "gpu")]
 pub mod gpu;

@@ -127,10 +127,7 @@ pub fn save_camera(cam: &Camera, path: &Path, format: Option<CameraFormat>) -> R
         .or_else(|| CameraFormat::for_output(path))
         .ok_or_else(|| file_err(path, "cannot tell the output format from the extension"))?;
     let text = format_camera(cam, format).map_err(|e| file_err(path, e.to_string()))?;
-    let tmp = path.with_extension(format!(
-        "{}.tmp",
-        path.extension().and_then(|e| e.to_str()).unwrap_or("")
-    ));
+    let tmp = path.with_extension(format!("{}.tmp", path.extension().and_then(|e| e.to_str()).unwrap_or("")));
     std::fs::write(&tmp, text).map_err(|e| file_err(path, format!("cannot write: {e}")))?;
     std::fs::rename(&tmp, path).map_err(|e| file_err(path, format!("cannot rename into place: {e}")))
 }
@@ -218,9 +215,13 @@ fn parse_yaml(path: &Path, text: &str) -> Result<Camera, CameraError> {
     } else {
         text.to_string()
     };
-    let root: serde_yaml::Value = serde_yaml::from_str(&body).map_err(|e| file_err(path, format!("invalid YAML: {e}")))?;
+    let root: serde_yaml::Value =
+        serde_yaml::from_str(&body).map_err(|e| file_err(path, format!("invalid YAML: {e}")))?;
     let map = root.as_mapping().ok_or_else(|| file_err(path, "top level is not a mapping"))?;
-    fn lookup<'a>(map: &'a serde_yaml::Mapping, names: &[&'static str]) -> Option<(&'static str, &'a serde_yaml::Value)> {
+    fn lookup<'a>(
+        map: &'a serde_yaml::Mapping,
+        names: &[&'static str],
+    ) -> Option<(&'static str, &'a serde_yaml::Value)> {
         names.iter().find_map(|n| map.get(*n).map(|v| (*n, v)))
     }
     let get = |names: &[&'static str]| lookup(map, names);
@@ -232,8 +233,8 @@ fn parse_yaml(path: &Path, text: &str) -> Result<Camera, CameraError> {
     };
     let width = int(&["image_width", "Image_Width", "width"])?;
     let height = int(&["image_height", "Image_Height", "height"])?;
-    let (kname, kval) = get(&["camera_matrix", "Camera_Matrix", "K"])
-        .ok_or_else(|| file_err(path, "missing field `camera_matrix`"))?;
+    let (kname, kval) =
+        get(&["camera_matrix", "Camera_Matrix", "K"]).ok_or_else(|| file_err(path, "missing field `camera_matrix`"))?;
     let k = yaml_matrix(path, kname, kval)?;
     let distortion = match get(&["distortion_coefficients", "Distortion_Coefficients", "D"]) {
         Some((dname, dval)) => {
@@ -328,7 +329,8 @@ fn camera_from_k(
             format!("field `{field}`: not an intrinsic matrix [fx 0 cx; 0 fy cy; 0 0 1] (skew is not supported)"),
         ));
     }
-    Camera::new(width, height, d[0], d[4], d[2], d[5], distortion).map_err(|e| file_err(path, format!("field `{field}`: {e}")))
+    Camera::new(width, height, d[0], d[4], d[2], d[5], distortion)
+        .map_err(|e| file_err(path, format!("field `{field}`: {e}")))
 }
 
 fn yaml_list(v: &[f64]) -> String {
@@ -341,7 +343,11 @@ fn write_opencv_yaml(c: &Camera) -> String {
     let mut s = String::from("%YAML:1.0\n---\n");
     let _ = writeln!(s, "image_width: {}", c.width);
     let _ = writeln!(s, "image_height: {}", c.height);
-    let _ = writeln!(s, "camera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: {}", yaml_list(&c.k_row_major()));
+    let _ = writeln!(
+        s,
+        "camera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: {}",
+        yaml_list(&c.k_row_major())
+    );
     let _ = writeln!(
         s,
         "distortion_coefficients: !!opencv-matrix\n   rows: {}\n   cols: 1\n   dt: d\n   data: {}",
@@ -497,14 +503,8 @@ fn write_opencv_xml(c: &Camera) -> String {
 // COLMAP cameras.txt
 
 /// COLMAP's camera models that map onto photopose's table, with their parameter counts.
-const COLMAP_MODELS: [(&str, usize); 6] = [
-    ("SIMPLE_PINHOLE", 3),
-    ("PINHOLE", 4),
-    ("SIMPLE_RADIAL", 4),
-    ("RADIAL", 5),
-    ("OPENCV", 8),
-    ("FULL_OPENCV", 12),
-];
+const COLMAP_MODELS: [(&str, usize); 6] =
+    [("SIMPLE_PINHOLE", 3), ("PINHOLE", 4), ("SIMPLE_RADIAL", 4), ("RADIAL", 5), ("OPENCV", 8), ("FULL_OPENCV", 12)];
 
 fn parse_colmap(path: &Path, text: &str) -> Result<Vec<Camera>, CameraError> {
     let mut cams = BTreeMap::new();
@@ -624,10 +624,26 @@ mod tests {
     fn cams() -> Vec<Camera> {
         vec![
             Camera::pinhole(640, 480, 500.5, 501.25, 319.75, 241.125).unwrap(),
-            Camera::new(2448, 2048, 3500.1, 3502.2, 1230.3, 1019.7, Distortion::brown_conrady(-0.02, 0.01, 1e-4, -2e-4, 0.0))
-                .unwrap(),
-            Camera::new(640, 480, 535.9, 535.9, 342.3, 235.6, Distortion::brown_conrady(-0.27, -0.04, 0.0018, -0.0003, 0.24))
-                .unwrap(),
+            Camera::new(
+                2448,
+                2048,
+                3500.1,
+                3502.2,
+                1230.3,
+                1019.7,
+                Distortion::brown_conrady(-0.02, 0.01, 1e-4, -2e-4, 0.0),
+            )
+            .unwrap(),
+            Camera::new(
+                640,
+                480,
+                535.9,
+                535.9,
+                342.3,
+                235.6,
+                Distortion::brown_conrady(-0.27, -0.04, 0.0018, -0.0003, 0.24),
+            )
+            .unwrap(),
             Camera::new(
                 1280,
                 960,
@@ -706,7 +722,10 @@ mod tests {
         let text = "<?xml version=\"1.0\"?>\n<opencv_storage>\n<Image_Width>640</Image_Width>\n<Image_Height>480</Image_Height>\n<Camera_Matrix type_id=\"opencv-matrix\">\n  <rows>3</rows>\n  <cols>3</cols>\n  <dt>d</dt>\n  <data>\n    6.5746697944293521e+002 0. 3.1950000000000000e+002 0.\n    6.5746697944293521e+002 2.3950000000000000e+002 0. 0. 1.</data></Camera_Matrix>\n<Distortion_Coefficients type_id=\"opencv-matrix\">\n  <rows>5</rows>\n  <cols>1</cols>\n  <dt>d</dt>\n  <data>\n    -4.1802327176423804e-001 5.0715244063187526e-001 0. 0.\n    -5.7843597214487474e-001</data></Distortion_Coefficients>\n</opencv_storage>\n";
         let c = parse_opencv_xml(Path::new("out_camera_data.xml"), text).unwrap();
         assert_eq!((c.width, c.fx, c.cx, c.cy), (640, 6.5746697944293521e+002, 319.5, 239.5));
-        assert_eq!(c.distortion.params(), &[-4.1802327176423804e-001, 5.0715244063187526e-001, 0.0, 0.0, -5.7843597214487474e-001]);
+        assert_eq!(
+            c.distortion.params(),
+            &[-4.1802327176423804e-001, 5.0715244063187526e-001, 0.0, 0.0, -5.7843597214487474e-001]
+        );
     }
 
     #[test]
@@ -732,9 +751,15 @@ mod tests {
         assert!(e.to_string().contains("field `camera_matrix`: 3x3 matrix but 5 data values"), "{e}");
         let e = parse_yaml(p, "image_width: -3\n").unwrap_err();
         assert!(e.to_string().contains("field `image_width`"), "{e}");
-        let e = parse_opencv_xml(Path::new("c.xml"), "<?xml version=\"1.0\"?>\n<opencv_storage><image_width>640").unwrap_err();
+        let e = parse_opencv_xml(Path::new("c.xml"), "<?xml version=\"1.0\"?>\n<opencv_storage><image_width>640")
+            .unwrap_err();
         assert!(e.to_string().starts_with("c.xml:"), "{e}");
-        let e = parse_cameras(Path::new("c.toml"), "width = 1\nheight = 1\nfx = 1\nfy = 1\ncx = 0\ncy = 0\nmodel = \"pinhole\"\nextra = 1\n", CameraFormat::Toml).unwrap_err();
+        let e = parse_cameras(
+            Path::new("c.toml"),
+            "width = 1\nheight = 1\nfx = 1\nfy = 1\ncx = 0\ncy = 0\nmodel = \"pinhole\"\nextra = 1\n",
+            CameraFormat::Toml,
+        )
+        .unwrap_err();
         assert!(e.to_string().contains("extra"), "{e}");
     }
 }

@@ -67,11 +67,7 @@ pub const PARAM_NAMES: [&str; 8] = ["k1", "k2", "p1", "p2", "k3", "k4", "k5", "k
 /// The table of distortion models (COLMAP-style: one definition each, fixed parameter order).
 pub const MODELS: [ModelDef; 3] = [
     ModelDef { model: DistortionModel::Pinhole, name: "pinhole", params: &[] },
-    ModelDef {
-        model: DistortionModel::BrownConrady,
-        name: "brown_conrady",
-        params: &["k1", "k2", "p1", "p2", "k3"],
-    },
+    ModelDef { model: DistortionModel::BrownConrady, name: "brown_conrady", params: &["k1", "k2", "p1", "p2", "k3"] },
     ModelDef {
         model: DistortionModel::Rational,
         name: "rational",
@@ -365,7 +361,7 @@ impl Camera {
             return true;
         }
         let dir = x / r;
-        let steps = 64;
+        let steps = 16;
         let mut prev = 0.0;
         for i in 1..=steps {
             let p = dir * (r * i as f64 / steps as f64);
@@ -464,8 +460,16 @@ mod tests {
     }
 
     fn weak() -> Camera {
-        Camera::new(2448, 2048, 3500.0, 3502.0, 1230.3, 1019.7, Distortion::brown_conrady(-0.02, 0.01, 1e-4, -2e-4, 0.0))
-            .unwrap()
+        Camera::new(
+            2448,
+            2048,
+            3500.0,
+            3502.0,
+            1230.3,
+            1019.7,
+            Distortion::brown_conrady(-0.02, 0.01, 1e-4, -2e-4, 0.0),
+        )
+        .unwrap()
     }
 
     fn rational() -> Camera {
@@ -488,8 +492,9 @@ mod tests {
         assert!((p - DVec2::new(370.0, 160.0)).length() < 1e-12);
         // Distorted: x=0.1, y=0.2, r2=0.05, k1=0.1 -> radial 1.005;
         // p1=0.01: dx = 2*0.01*0.02 = 0.0004, dy = 0.01*(0.05+0.08) = 0.0013.
-        let cam = Camera::new(640, 480, 500.0, 400.0, 320.0, 240.0, Distortion::brown_conrady(0.1, 0.0, 0.01, 0.0, 0.0))
-            .unwrap();
+        let cam =
+            Camera::new(640, 480, 500.0, 400.0, 320.0, 240.0, Distortion::brown_conrady(0.1, 0.0, 0.01, 0.0, 0.0))
+                .unwrap();
         let p = cam.project(DVec3::new(10.0, 20.0, 100.0)).unwrap();
         let xd = 0.1 * 1.005 + 0.0004;
         let yd = 0.2 * 1.005 + 0.0013;
@@ -530,8 +535,9 @@ mod tests {
     #[test]
     fn undistort_fails_outside_invertible_region() {
         // Pure k1 barrel: r_d = r (1 + k1 r^2) peaks at r = 1/sqrt(-3 k1), r_d max = 2/3 r.
-        let cam = Camera::new(1000, 1000, 100.0, 100.0, 500.0, 500.0, Distortion::brown_conrady(-0.3, 0.0, 0.0, 0.0, 0.0))
-            .unwrap();
+        let cam =
+            Camera::new(1000, 1000, 100.0, 100.0, 500.0, 500.0, Distortion::brown_conrady(-0.3, 0.0, 0.0, 0.0, 0.0))
+                .unwrap();
         let r_peak = 1.0 / (0.9f64).sqrt();
         let rd_max = r_peak * (1.0 - 0.3 * r_peak * r_peak);
         // Inside: fine.

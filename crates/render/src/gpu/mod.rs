@@ -5,7 +5,9 @@
 mod context;
 mod readback;
 mod renderer;
+mod scene;
 
 pub use context::{AdapterReport, GpuContext, GpuError};
 pub use readback::{Readback, padded_bytes_per_row};
-pub use renderer::{DrawObject, Frame, GpuMesh, Lighting, PbrMaterial, PointLight, Renderer, clip_from_cam};
+pub use renderer::{Frame, GpuMaterial, GpuMesh, MaterialDesc, Renderer, SurfaceLayer, SurfaceMaps, clip_from_cam};
+pub use scene::{Background, DrawObject, Light, RenderOptions, Scene};

@@ -54,9 +54,7 @@ impl Readback {
             let _ = tx.send(r);
         });
         ctx.wait()?;
-        rx.recv()
-            .map_err(|e| GpuError::Operation(e.to_string()))?
-            .map_err(|e| GpuError::Operation(e.to_string()))?;
+        rx.recv().map_err(|e| GpuError::Operation(e.to_string()))?.map_err(|e| GpuError::Operation(e.to_string()))?;
         let row = (self.width * self.bytes_per_pixel) as usize;
         let mut out = Vec::with_capacity(row * self.height as usize);
         {

@@ -1,31 +1,47 @@
-//! The forward renderer: meshes uploaded once, drawn with metallic-roughness PBR under point
-//! lights (a ring light is N of them around the lens), into colour, camera-z depth (mm) and
-//! object-id targets, read back exactly.
+//! The renderer: owns the device, the pipelines and the targets frames reuse.
 //!
-//! Projection is built from the intrinsics so that a camera-frame point lands on the pixel
-//! `Camera::project` gives (OpenCV convention, principal point anywhere, fx != fy).
+//! A frame is drawn in the undistorted pinhole view of the camera ([`UndistortedView`]):
+//! an optional shadow pass for light 0, the colour pass (PBR, MSAA 1x or 4x, resolved to
+//! linear HDR), the label pass (exact 1x camera-z depth, object ids, normals), and per
+//! object an id-only pass for full-silhouette masks. The post pass then resamples every
+//! image into the distorted output through the exact lens table (bilinear for colour,
+//! nearest for labels) and applies the sensor model. Meshes, materials and the lens table
+//! are uploaded once; per frame only the uniforms are written.
+
+use std::sync::Arc;
 
 use bytemuck::{Pod, Zeroable};
-use glam::{DMat4, DVec3, Mat4};
+use glam::{DMat3, DMat4, DQuat, DVec3};
 use wgpu::util::DeviceExt;
 
+use super::scene::{Background, Light, RenderOptions, Scene};
 use super::{GpuContext, GpuError, Readback};
 use crate::camera::Camera;
-use crate::mesh::Mesh;
+use crate::lens::UndistortedView;
+use crate::mesh::{Material, Mesh};
 use crate::pose::Isometry3;
 
-const COLOR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8UnormSrgb;
+const HDR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba16Float;
 const DEPTH_MM_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R32Float;
 const ID_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R32Uint;
+/// Normals in the undistorted view (half floats keep the label pass within 32 bytes/sample).
+const VIEW_NORMAL_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba16Float;
+/// Normals in the output (read back as f32).
+const NORMAL_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba32Float;
+const OUT_COLOR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba16Uint;
+const LUT_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rg32Float;
 const ZBUF_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 const MAX_LIGHTS: usize = 32;
+/// Near and far clip planes, mm. f32 depth keeps ordering well below 0.01 mm at rig
+/// distances; the depth *values* come from the camera-z target, not the depth buffer.
+const NEAR_MM: f64 = 1.0;
+const FAR_MM: f64 = 1.0e5;
 
 /// The clip-space matrix of a pinhole camera for wgpu (NDC y up, depth 0..1), from OpenCV
 /// intrinsics: pixel centre (u, v) maps to framebuffer position (u + 0.5, v + 0.5).
 pub fn clip_from_cam(cam: &Camera, near: f64, far: f64) -> DMat4 {
     let (w, h) = (cam.width as f64, cam.height as f64);
     let a = far / (far - near);
-    // Rows of the matrix, written as columns for glam.
     DMat4::from_cols_array(&[
         2.0 * cam.fx / w,
         0.0,
@@ -46,77 +62,88 @@ pub fn clip_from_cam(cam: &Camera, near: f64, far: f64) -> DMat4 {
     ])
 }
 
-/// A point light in the camera frame.
-#[derive(Debug, Clone, Copy)]
-pub struct PointLight {
-    /// Position, camera frame, mm.
-    pub position: DVec3,
-    /// Linear RGB radiant intensity; irradiance at distance d mm is `intensity / d^2`.
-    pub intensity: [f32; 3],
+/// One layer of triplanar surface maps (all layers of a set share one size).
+#[derive(Debug, Clone)]
+pub struct SurfaceLayer {
+    /// Albedo variation, sRGB-encoded; multiplies the material's base colour.
+    pub albedo: image::RgbaImage,
+    /// Roughness factor, linear 0..255 for 0..1; multiplies the material's roughness.
+    pub roughness: image::GrayImage,
+    /// Tangent-space normal map (OpenGL convention, +y up, z out of the surface).
+    pub normal: image::RgbaImage,
 }
 
-impl PointLight {
-    /// A ring light: `n` lights on a circle of `radius` mm around the optical axis, `offset`
-    /// mm in front of the lens, sharing `total` intensity.
-    pub fn ring(n: usize, radius: f64, offset: f64, total: [f32; 3]) -> Vec<PointLight> {
-        let k = 1.0 / n.max(1) as f32;
-        (0..n)
-            .map(|i| {
-                let t = std::f64::consts::TAU * i as f64 / n as f64;
-                PointLight {
-                    position: DVec3::new(radius * t.cos(), radius * t.sin(), offset),
-                    intensity: [total[0] * k, total[1] * k, total[2] * k],
-                }
-            })
-            .collect()
-    }
+/// Surface maps applied by triplanar projection in model millimetres: one layer for every
+/// orientation, or three (up-skin, walls, down-skin) blended by the model-frame normal
+/// against the build direction +z.
+#[derive(Debug, Clone)]
+pub struct SurfaceMaps {
+    /// One or three layers.
+    pub layers: Vec<SurfaceLayer>,
+    /// Physical size of a texel, mm.
+    pub mm_per_texel: f64,
+    /// Scale of the normal map's tangential components (1 = as stored).
+    pub normal_strength: f32,
 }
 
-/// Surface parameters of one drawn object (glTF metallic-roughness).
-#[derive(Debug, Clone, Copy)]
-pub struct PbrMaterial {
-    /// Linear base colour (for metals: F0).
+/// A material description to upload.
+#[derive(Debug, Clone)]
+pub struct MaterialDesc {
+    /// Linear base colour (for metals, F0).
     pub base_color: [f32; 3],
     /// Metalness 0..1.
     pub metallic: f32,
     /// Perceptual roughness 0..1.
     pub roughness: f32,
+    /// Base-colour texture sampled with the mesh's UVs (sRGB RGBA8).
+    pub base_color_texture: Option<Arc<image::RgbaImage>>,
+    /// Triplanar surface maps (used instead of UVs; CAD meshes have none).
+    pub maps: Option<SurfaceMaps>,
 }
 
-impl PbrMaterial {
-    /// As-built Ti-64: F0 about (0.54, 0.50, 0.45), fully metallic, rough.
-    pub const TI64: PbrMaterial = PbrMaterial { base_color: [0.54, 0.50, 0.45], metallic: 1.0, roughness: 0.45 };
+impl MaterialDesc {
+    /// As-built Ti-64: F0 about (0.54, 0.50, 0.45) linear, fully metallic, rough.
+    pub fn ti64() -> Self {
+        Self { base_color: [0.54, 0.50, 0.45], metallic: 1.0, roughness: 0.45, base_color_texture: None, maps: None }
+    }
+    /// A dielectric of one colour.
+    pub fn matte(base_color: [f32; 3], roughness: f32) -> Self {
+        Self { base_color, metallic: 0.0, roughness, base_color_texture: None, maps: None }
+    }
+    fn from_mesh_material(m: &Material, has_uvs: bool) -> Self {
+        Self {
+            base_color: [m.base_color[0], m.base_color[1], m.base_color[2]],
+            metallic: m.metallic,
+            roughness: m.roughness,
+            base_color_texture: if has_uvs { m.base_color_texture.clone() } else { None },
+            maps: None,
+        }
+    }
 }
 
-/// A mesh on the GPU: uploaded once, drawn in many frames.
+/// A material on the GPU.
+pub struct GpuMaterial {
+    bind_group: wgpu::BindGroup,
+}
+
+/// A mesh on the GPU, with its own materials: uploaded once, drawn in many frames.
 pub struct GpuMesh {
     vertices: wgpu::Buffer,
     indices: wgpu::Buffer,
-    index_count: u32,
+    groups: Vec<(std::ops::Range<u32>, usize)>,
+    materials: Vec<GpuMaterial>,
+    /// Bounding sphere in the model frame (centre, radius), for shadow frusta.
+    sphere: (DVec3, f64),
+    triangles: usize,
+    /// Closed meshes are drawn with back faces culled.
+    closed: bool,
 }
 
-/// One object of a frame.
-#[derive(Clone, Copy)]
-pub struct DrawObject<'a> {
-    /// The uploaded mesh.
-    pub mesh: &'a GpuMesh,
-    /// Where the model sits in the camera frame.
-    pub cam_from_model: Isometry3,
-    /// Its surface.
-    pub material: PbrMaterial,
-    /// Its id in the id image (0 is the background; use 1, 2, ...).
-    pub id: u32,
-}
-
-/// A frame's lighting and background.
-#[derive(Debug, Clone)]
-pub struct Lighting {
-    /// Point lights, camera frame (at most 32).
-    pub lights: Vec<PointLight>,
-    /// Ambient radiance (linear RGB).
-    pub ambient: [f32; 3],
-    /// Background colour (linear RGB).
-    pub background: [f32; 3],
+impl GpuMesh {
+    /// Number of triangles.
+    pub fn triangles(&self) -> usize {
+        self.triangles
+    }
 }
 
 /// A rendered frame, read back.
@@ -125,12 +152,23 @@ pub struct Frame {
     pub width: u32,
     /// Height, px.
     pub height: u32,
-    /// sRGB-encoded RGBA8, row-major from the top-left pixel.
-    pub color: Vec<u8>,
-    /// Camera-frame z of the visible surface, mm; 0 where nothing was drawn.
+    /// The sensor's image (RGB or grey, 8 or 16 bit).
+    pub color: image::DynamicImage,
+    /// Camera-frame z of the visible surface, mm (OpenCV frame, BOP's depth); 0 = nothing.
     pub depth_mm: Vec<f32>,
-    /// Id of the visible object per pixel; 0 for the background.
+    /// Id of the visible object per pixel (0 = background): the visible masks.
     pub ids: Vec<u32>,
+    /// Per object (id, full-silhouette mask ignoring occlusion), when asked for.
+    pub instance_masks: Vec<(u32, Vec<bool>)>,
+    /// Camera-frame unit normals of the visible surface, when asked for.
+    pub normals: Option<Vec<[f32; 3]>>,
+}
+
+impl Frame {
+    /// The visible mask of one object.
+    pub fn visible_mask(&self, id: u32) -> Vec<bool> {
+        self.ids.iter().map(|&i| i == id).collect()
+    }
 }
 
 #[repr(C)]
@@ -138,14 +176,18 @@ pub struct Frame {
 struct LightU {
     position: [f32; 4],
     color: [f32; 4],
+    spot: [f32; 4],
+    spot2: [f32; 4],
 }
 
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
 struct FrameU {
     clip_from_cam: [[f32; 4]; 4],
+    light_clip_from_cam: [[f32; 4]; 4],
     ambient: [f32; 4],
-    light_count: [u32; 4],
+    counts: [u32; 4],
+    shadow: [f32; 4],
     lights: [LightU; MAX_LIGHTS],
 }
 
@@ -153,9 +195,25 @@ struct FrameU {
 #[derive(Clone, Copy, Pod, Zeroable)]
 struct ObjectU {
     cam_from_model: [[f32; 4]; 4],
+    id: [u32; 4],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct MaterialU {
     base_color: [f32; 4],
     params: [f32; 4],
-    id: [u32; 4],
+    flags: [u32; 4],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct PostU {
+    sizes: [u32; 4],
+    intr: [f32; 4],
+    sensor: [f32; 4],
+    sensor2: [f32; 4],
+    flags: [u32; 4],
 }
 
 #[repr(C)]
@@ -163,73 +221,396 @@ struct ObjectU {
 struct Vertex {
     position: [f32; 3],
     normal: [f32; 3],
+    uv: [f32; 2],
 }
 
+/// Textures and readbacks for one (camera, msaa) configuration.
 struct Targets {
-    width: u32,
-    height: u32,
-    color: wgpu::Texture,
-    depth_mm: wgpu::Texture,
-    ids: wgpu::Texture,
+    camera: Camera,
+    msaa: u32,
+    view: UndistortedView,
+    hdr_ms_view: Option<wgpu::TextureView>,
+    hdr_view: wgpu::TextureView,
+    zbuf_ms_view: wgpu::TextureView,
     zbuf_view: wgpu::TextureView,
-    color_rb: Readback,
-    depth_rb: Readback,
-    id_rb: Readback,
+    depth_view: wgpu::TextureView,
+    ids_view: wgpu::TextureView,
+    normals_view: wgpu::TextureView,
+    face_normals_view: wgpu::TextureView,
+    inst_view: wgpu::TextureView,
+    out_color: wgpu::Texture,
+    out_depth: wgpu::Texture,
+    out_ids: wgpu::Texture,
+    out_normals: wgpu::Texture,
+    out_inst: wgpu::Texture,
+    post_buf: wgpu::Buffer,
+    post_bg: wgpu::BindGroup,
+    post_inst_bg: wgpu::BindGroup,
+    rb_color: Readback,
+    rb_depth: Readback,
+    rb_ids: Readback,
+    rb_normals: Readback,
+    rb_inst: Readback,
 }
 
-/// Owns the device, the pipeline and the per-size targets that frames reuse.
+struct Shadow {
+    size: u32,
+    view: wgpu::TextureView,
+}
+
+/// Owns the device, pipelines and reusable GPU resources.
 pub struct Renderer {
     ctx: GpuContext,
-    pipeline: wgpu::RenderPipeline,
-    frame_buf: wgpu::Buffer,
-    frame_bg: wgpu::BindGroup,
+    frame_bgl: wgpu::BindGroupLayout,
     object_bgl: wgpu::BindGroupLayout,
+    material_bgl: wgpu::BindGroupLayout,
+    post_bgl: wgpu::BindGroupLayout,
+    bg_bgl: wgpu::BindGroupLayout,
+    scene_module: wgpu::ShaderModule,
+    bg_module: wgpu::ShaderModule,
+    scene_layout: wgpu::PipelineLayout,
+    /// Colour pipelines by sample count: [double-sided, back-face culled].
+    color_pipelines: Vec<(u32, [wgpu::RenderPipeline; 2])>,
+    bg_pipelines: Vec<(u32, wgpu::RenderPipeline)>,
+    labels_pipeline: [wgpu::RenderPipeline; 2],
+    id_pipeline: [wgpu::RenderPipeline; 2],
+    shadow_pipeline: wgpu::RenderPipeline,
+    post_color: wgpu::RenderPipeline,
+    post_labels: wgpu::RenderPipeline,
+    post_ids: wgpu::RenderPipeline,
+    frame_buf: wgpu::Buffer,
     object_buf: wgpu::Buffer,
     object_bg: wgpu::BindGroup,
     object_stride: u64,
     object_capacity: usize,
+    linear_sampler: wgpu::Sampler,
+    repeat_sampler: wgpu::Sampler,
+    shadow_sampler: wgpu::Sampler,
+    dummy_2d: wgpu::TextureView,
+    dummy_albedo: wgpu::TextureView,
+    dummy_rough: wgpu::TextureView,
+    dummy_normal: wgpu::TextureView,
+    shadow: Shadow,
+    frame_bg: wgpu::BindGroup,
+    /// The shadow pass cannot bind the map it writes: this frame group has a dummy map.
+    frame_bg_shadow: wgpu::BindGroup,
     targets: Option<Targets>,
+    background: Option<(Arc<image::RgbaImage>, wgpu::BindGroup)>,
+}
+
+fn uniform_entry(binding: u32, dynamic: bool) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
+        ty: wgpu::BindingType::Buffer {
+            ty: wgpu::BufferBindingType::Uniform,
+            has_dynamic_offset: dynamic,
+            min_binding_size: None,
+        },
+        count: None,
+    }
+}
+
+fn texture_entry(
+    binding: u32,
+    sample_type: wgpu::TextureSampleType,
+    dim: wgpu::TextureViewDimension,
+) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::FRAGMENT,
+        ty: wgpu::BindingType::Texture { sample_type, view_dimension: dim, multisampled: false },
+        count: None,
+    }
+}
+
+fn sampler_entry(binding: u32, ty: wgpu::SamplerBindingType) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::FRAGMENT,
+        ty: wgpu::BindingType::Sampler(ty),
+        count: None,
+    }
+}
+
+fn color_att<'a>(
+    view: &'a wgpu::TextureView,
+    resolve: Option<&'a wgpu::TextureView>,
+    clear: wgpu::Color,
+) -> Option<wgpu::RenderPassColorAttachment<'a>> {
+    Some(wgpu::RenderPassColorAttachment {
+        view,
+        resolve_target: resolve,
+        depth_slice: None,
+        ops: wgpu::Operations {
+            load: wgpu::LoadOp::Clear(clear),
+            store: if resolve.is_some() { wgpu::StoreOp::Discard } else { wgpu::StoreOp::Store },
+        },
+    })
+}
+
+fn depth_att(view: &wgpu::TextureView) -> Option<wgpu::RenderPassDepthStencilAttachment<'_>> {
+    Some(wgpu::RenderPassDepthStencilAttachment {
+        view,
+        depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Clear(1.0), store: wgpu::StoreOp::Discard }),
+        stencil_ops: None,
+    })
 }
 
 impl Renderer {
-    /// Create the device and pipeline.
+    /// Create the device and every pipeline.
     pub fn new() -> Result<Self, GpuError> {
         let ctx = GpuContext::new()?;
-        let device = &ctx.device;
-        let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("pbr"),
-            source: wgpu::ShaderSource::Wgsl(include_str!("shader.wgsl").into()),
-        });
-        let uniform_entry = |dynamic: bool| wgpu::BindGroupLayoutEntry {
-            binding: 0,
-            visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
-            ty: wgpu::BindingType::Buffer {
-                ty: wgpu::BufferBindingType::Uniform,
-                has_dynamic_offset: dynamic,
-                min_binding_size: None,
-            },
-            count: None,
-        };
-        let frame_bgl = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        let d = &ctx.device;
+        let float = |filterable| wgpu::TextureSampleType::Float { filterable };
+        let d2 = wgpu::TextureViewDimension::D2;
+        let arr = wgpu::TextureViewDimension::D2Array;
+        let frame_bgl = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("frame"),
-            entries: &[uniform_entry(false)],
+            entries: &[
+                uniform_entry(0, false),
+                texture_entry(1, wgpu::TextureSampleType::Depth, d2),
+                sampler_entry(2, wgpu::SamplerBindingType::Comparison),
+            ],
         });
-        let object_bgl = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        let object_bgl = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("object"),
-            entries: &[uniform_entry(true)],
+            entries: &[uniform_entry(0, true)],
         });
-        let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("pbr"),
-            bind_group_layouts: &[Some(&frame_bgl), Some(&object_bgl)],
+        let material_bgl = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("material"),
+            entries: &[
+                uniform_entry(0, false),
+                texture_entry(1, float(true), d2),
+                texture_entry(2, float(true), arr),
+                texture_entry(3, float(true), arr),
+                texture_entry(4, float(true), arr),
+                sampler_entry(5, wgpu::SamplerBindingType::Filtering),
+            ],
+        });
+        let post_bgl = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("post"),
+            entries: &[
+                uniform_entry(0, false),
+                texture_entry(1, float(false), d2),
+                texture_entry(2, float(true), d2),
+                texture_entry(3, float(false), d2),
+                texture_entry(4, wgpu::TextureSampleType::Uint, d2),
+                sampler_entry(5, wgpu::SamplerBindingType::Filtering),
+                texture_entry(6, float(false), d2),
+                texture_entry(7, float(false), d2),
+            ],
+        });
+        let bg_bgl = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("background"),
+            entries: &[texture_entry(0, float(true), d2), sampler_entry(1, wgpu::SamplerBindingType::Filtering)],
+        });
+        let module = |label, src: &str| {
+            d.create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some(label),
+                source: wgpu::ShaderSource::Wgsl(src.into()),
+            })
+        };
+        let scene_module = module("scene", include_str!("shaders/scene.wgsl"));
+        let post_module = module("post", include_str!("shaders/post.wgsl"));
+        let bg_module = module("background", include_str!("shaders/background.wgsl"));
+        let scene_layout = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("scene"),
+            bind_group_layouts: &[Some(&frame_bgl), Some(&object_bgl), Some(&material_bgl)],
             immediate_size: 0,
         });
-        let attrs = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3];
+        let post_layout = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("post"),
+            bind_group_layouts: &[Some(&post_bgl)],
+            immediate_size: 0,
+        });
         let target = |format| Some(wgpu::ColorTargetState { format, blend: None, write_mask: wgpu::ColorWrites::ALL });
-        let pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-            label: Some("pbr"),
-            layout: Some(&layout),
+        let label_targets =
+            [target(DEPTH_MM_FORMAT), target(ID_FORMAT), target(VIEW_NORMAL_FORMAT), target(VIEW_NORMAL_FORMAT)];
+        let labels_pipeline = [false, true]
+            .map(|cull| Self::scene_pipeline(d, &scene_layout, &scene_module, "fs_labels", &label_targets, 1, cull));
+        let id_pipeline = [false, true].map(|cull| {
+            Self::scene_pipeline(d, &scene_layout, &scene_module, "fs_id_only", &[target(ID_FORMAT)], 1, cull)
+        });
+        let shadow_pipeline = {
+            let attrs = Self::vertex_attrs();
+            d.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+                label: Some("shadow"),
+                layout: Some(&scene_layout),
+                vertex: wgpu::VertexState {
+                    module: &scene_module,
+                    entry_point: Some("vs_shadow"),
+                    compilation_options: Default::default(),
+                    buffers: &[Some(wgpu::VertexBufferLayout {
+                        array_stride: std::mem::size_of::<Vertex>() as u64,
+                        step_mode: wgpu::VertexStepMode::Vertex,
+                        attributes: &attrs,
+                    })],
+                },
+                primitive: wgpu::PrimitiveState {
+                    topology: wgpu::PrimitiveTopology::TriangleList,
+                    ..Default::default()
+                },
+                depth_stencil: Some(wgpu::DepthStencilState {
+                    format: ZBUF_FORMAT,
+                    depth_write_enabled: Some(true),
+                    depth_compare: Some(wgpu::CompareFunction::Less),
+                    stencil: Default::default(),
+                    bias: Default::default(),
+                }),
+                multisample: wgpu::MultisampleState::default(),
+                fragment: None,
+                multiview_mask: None,
+                cache: None,
+            })
+        };
+        let post_pipeline = |entry: &str, targets: &[Option<wgpu::ColorTargetState>]| {
+            d.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+                label: Some(entry),
+                layout: Some(&post_layout),
+                vertex: wgpu::VertexState {
+                    module: &post_module,
+                    entry_point: Some("vs_full"),
+                    compilation_options: Default::default(),
+                    buffers: &[],
+                },
+                primitive: wgpu::PrimitiveState::default(),
+                depth_stencil: None,
+                multisample: wgpu::MultisampleState::default(),
+                fragment: Some(wgpu::FragmentState {
+                    module: &post_module,
+                    entry_point: Some(entry),
+                    compilation_options: Default::default(),
+                    targets,
+                }),
+                multiview_mask: None,
+                cache: None,
+            })
+        };
+        let post_color = post_pipeline("fs_color", &[target(OUT_COLOR_FORMAT)]);
+        let post_labels =
+            post_pipeline("fs_labels", &[target(DEPTH_MM_FORMAT), target(ID_FORMAT), target(NORMAL_FORMAT)]);
+        let post_ids = post_pipeline("fs_ids", &[target(ID_FORMAT)]);
+
+        let frame_buf = d.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("frame"),
+            size: std::mem::size_of::<FrameU>() as u64,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let align = d.limits().min_uniform_buffer_offset_alignment as u64;
+        let object_stride = (std::mem::size_of::<ObjectU>() as u64).div_ceil(align) * align;
+        let (object_buf, object_bg) = Self::object_buffer(d, &object_bgl, object_stride, 16);
+        let sampler = |address: wgpu::AddressMode, mip: wgpu::MipmapFilterMode| {
+            d.create_sampler(&wgpu::SamplerDescriptor {
+                address_mode_u: address,
+                address_mode_v: address,
+                address_mode_w: address,
+                mag_filter: wgpu::FilterMode::Linear,
+                min_filter: wgpu::FilterMode::Linear,
+                mipmap_filter: mip,
+                anisotropy_clamp: if mip == wgpu::MipmapFilterMode::Linear { 4 } else { 1 },
+                ..Default::default()
+            })
+        };
+        let linear_sampler = sampler(wgpu::AddressMode::ClampToEdge, wgpu::MipmapFilterMode::Nearest);
+        let repeat_sampler = sampler(wgpu::AddressMode::Repeat, wgpu::MipmapFilterMode::Linear);
+        let shadow_sampler = d.create_sampler(&wgpu::SamplerDescriptor {
+            mag_filter: wgpu::FilterMode::Linear,
+            min_filter: wgpu::FilterMode::Linear,
+            compare: Some(wgpu::CompareFunction::LessEqual),
+            ..Default::default()
+        });
+        let one = |label, format, layers: u32, px: &[u8]| {
+            d.create_texture_with_data(
+                &ctx.queue,
+                &wgpu::TextureDescriptor {
+                    label: Some(label),
+                    size: wgpu::Extent3d { width: 1, height: 1, depth_or_array_layers: layers },
+                    mip_level_count: 1,
+                    sample_count: 1,
+                    dimension: wgpu::TextureDimension::D2,
+                    format,
+                    usage: wgpu::TextureUsages::TEXTURE_BINDING,
+                    view_formats: &[],
+                },
+                wgpu::util::TextureDataOrder::LayerMajor,
+                px,
+            )
+        };
+        let arr_view = |t: wgpu::Texture| {
+            t.create_view(&wgpu::TextureViewDescriptor {
+                dimension: Some(wgpu::TextureViewDimension::D2Array),
+                ..Default::default()
+            })
+        };
+        let dummy_2d = one("white", wgpu::TextureFormat::Rgba8UnormSrgb, 1, &[255; 4]).create_view(&Default::default());
+        let dummy_albedo = arr_view(one("white arr", wgpu::TextureFormat::Rgba8UnormSrgb, 1, &[255; 4]));
+        let dummy_rough = arr_view(one("rough arr", wgpu::TextureFormat::R8Unorm, 1, &[255]));
+        let dummy_normal = arr_view(one("normal arr", wgpu::TextureFormat::Rgba8Unorm, 1, &[128, 128, 255, 255]));
+        let shadow = Self::make_shadow(d, 1);
+        let frame_bg = Self::frame_bind_group(d, &frame_bgl, &frame_buf, &shadow.view, &shadow_sampler);
+        let frame_bg_shadow =
+            Self::frame_bind_group(d, &frame_bgl, &frame_buf, &Self::make_shadow(d, 1).view, &shadow_sampler);
+        let mut r = Self {
+            color_pipelines: Vec::new(),
+            bg_pipelines: Vec::new(),
+            ctx,
+            frame_bgl,
+            object_bgl,
+            material_bgl,
+            post_bgl,
+            bg_bgl,
+            scene_module,
+            bg_module,
+            scene_layout,
+            labels_pipeline,
+            id_pipeline,
+            shadow_pipeline,
+            post_color,
+            post_labels,
+            post_ids,
+            frame_buf,
+            object_buf,
+            object_bg,
+            object_stride,
+            object_capacity: 16,
+            linear_sampler,
+            repeat_sampler,
+            shadow_sampler,
+            dummy_2d,
+            dummy_albedo,
+            dummy_rough,
+            dummy_normal,
+            shadow,
+            frame_bg,
+            frame_bg_shadow,
+            targets: None,
+            background: None,
+        };
+        r.color_pipeline(1);
+        Ok(r)
+    }
+
+    fn vertex_attrs() -> [wgpu::VertexAttribute; 3] {
+        wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32x2]
+    }
+
+    fn scene_pipeline(
+        d: &wgpu::Device,
+        layout: &wgpu::PipelineLayout,
+        module: &wgpu::ShaderModule,
+        fs: &str,
+        targets: &[Option<wgpu::ColorTargetState>],
+        samples: u32,
+        cull: bool,
+    ) -> wgpu::RenderPipeline {
+        let attrs = Self::vertex_attrs();
+        d.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some(fs),
+            layout: Some(layout),
             vertex: wgpu::VertexState {
-                module: &shader,
+                module,
                 entry_point: Some("vs_main"),
                 compilation_options: Default::default(),
                 buffers: &[Some(wgpu::VertexBufferLayout {
@@ -238,9 +619,11 @@ impl Renderer {
                     attributes: &attrs,
                 })],
             },
+            // Closed meshes cull back faces (also dodging an llvmpipe MSAA stall on hidden
+            // back faces); open meshes are drawn double-sided so their inside shows.
             primitive: wgpu::PrimitiveState {
                 topology: wgpu::PrimitiveTopology::TriangleList,
-                cull_mode: None, // open CAD meshes show their inside; the depth test resolves
+                cull_mode: cull.then_some(wgpu::Face::Back),
                 ..Default::default()
             },
             depth_stencil: Some(wgpu::DepthStencilState {
@@ -250,57 +633,86 @@ impl Renderer {
                 stencil: Default::default(),
                 bias: Default::default(),
             }),
-            multisample: wgpu::MultisampleState::default(),
+            multisample: wgpu::MultisampleState { count: samples, mask: !0, alpha_to_coverage_enabled: false },
             fragment: Some(wgpu::FragmentState {
-                module: &shader,
-                entry_point: Some("fs_main"),
+                module,
+                entry_point: Some(fs),
                 compilation_options: Default::default(),
-                targets: &[target(COLOR_FORMAT), target(DEPTH_MM_FORMAT), target(ID_FORMAT)],
+                targets,
+            }),
+            multiview_mask: None,
+            cache: None,
+        })
+    }
+
+    /// The colour pipeline (and background pipeline) for a sample count, created once.
+    fn color_pipeline(&mut self, samples: u32) {
+        if self.color_pipelines.iter().any(|(s, _)| *s == samples) {
+            return;
+        }
+        let target =
+            Some(wgpu::ColorTargetState { format: HDR_FORMAT, blend: None, write_mask: wgpu::ColorWrites::ALL });
+        let p = [false, true].map(|cull| {
+            let d = &self.ctx.device;
+            Self::scene_pipeline(
+                d,
+                &self.scene_layout,
+                &self.scene_module,
+                "fs_color",
+                &[target.clone()],
+                samples,
+                cull,
+            )
+        });
+        self.color_pipelines.push((samples, p));
+        let layout = self.ctx.device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("background"),
+            bind_group_layouts: &[Some(&self.bg_bgl)],
+            immediate_size: 0,
+        });
+        let bg = self.ctx.device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some("background"),
+            layout: Some(&layout),
+            vertex: wgpu::VertexState {
+                module: &self.bg_module,
+                entry_point: Some("vs_background"),
+                compilation_options: Default::default(),
+                buffers: &[],
+            },
+            primitive: wgpu::PrimitiveState::default(),
+            depth_stencil: Some(wgpu::DepthStencilState {
+                format: ZBUF_FORMAT,
+                depth_write_enabled: Some(false),
+                depth_compare: Some(wgpu::CompareFunction::Always),
+                stencil: Default::default(),
+                bias: Default::default(),
+            }),
+            multisample: wgpu::MultisampleState { count: samples, mask: !0, alpha_to_coverage_enabled: false },
+            fragment: Some(wgpu::FragmentState {
+                module: &self.bg_module,
+                entry_point: Some("fs_background"),
+                compilation_options: Default::default(),
+                targets: &[target],
             }),
             multiview_mask: None,
             cache: None,
         });
-        let frame_buf = device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("frame"),
-            size: std::mem::size_of::<FrameU>() as u64,
-            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        let frame_bg = device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("frame"),
-            layout: &frame_bgl,
-            entries: &[wgpu::BindGroupEntry { binding: 0, resource: frame_buf.as_entire_binding() }],
-        });
-        let align = device.limits().min_uniform_buffer_offset_alignment as u64;
-        let object_stride = (std::mem::size_of::<ObjectU>() as u64).div_ceil(align) * align;
-        let (object_buf, object_bg) = Self::object_buffer(device, &object_bgl, object_stride, 8);
-        Ok(Self {
-            ctx,
-            pipeline,
-            frame_buf,
-            frame_bg,
-            object_bgl,
-            object_buf,
-            object_bg,
-            object_stride,
-            object_capacity: 8,
-            targets: None,
-        })
+        self.bg_pipelines.push((samples, bg));
     }
 
     fn object_buffer(
-        device: &wgpu::Device,
+        d: &wgpu::Device,
         bgl: &wgpu::BindGroupLayout,
         stride: u64,
         capacity: usize,
     ) -> (wgpu::Buffer, wgpu::BindGroup) {
-        let buf = device.create_buffer(&wgpu::BufferDescriptor {
+        let buf = d.create_buffer(&wgpu::BufferDescriptor {
             label: Some("objects"),
             size: stride * capacity as u64,
             usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        let bg = device.create_bind_group(&wgpu::BindGroupDescriptor {
+        let bg = d.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("objects"),
             layout: bgl,
             entries: &[wgpu::BindGroupEntry {
@@ -315,13 +727,189 @@ impl Renderer {
         (buf, bg)
     }
 
+    fn make_shadow(d: &wgpu::Device, size: u32) -> Shadow {
+        let tex = d.create_texture(&wgpu::TextureDescriptor {
+            label: Some("shadow map"),
+            size: wgpu::Extent3d { width: size, height: size, depth_or_array_layers: 1 },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: ZBUF_FORMAT,
+            usage: wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::TEXTURE_BINDING,
+            view_formats: &[],
+        });
+        Shadow { size, view: tex.create_view(&Default::default()) }
+    }
+
+    fn frame_bind_group(
+        d: &wgpu::Device,
+        bgl: &wgpu::BindGroupLayout,
+        buf: &wgpu::Buffer,
+        shadow: &wgpu::TextureView,
+        sampler: &wgpu::Sampler,
+    ) -> wgpu::BindGroup {
+        d.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("frame"),
+            layout: bgl,
+            entries: &[
+                wgpu::BindGroupEntry { binding: 0, resource: buf.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 1, resource: wgpu::BindingResource::TextureView(shadow) },
+                wgpu::BindGroupEntry { binding: 2, resource: wgpu::BindingResource::Sampler(sampler) },
+            ],
+        })
+    }
+
     /// The device context (adapter report, device, queue).
     pub fn context(&self) -> &GpuContext {
         &self.ctx
     }
 
-    /// Upload a mesh. Meshes without normals get crease-angle (30 degree) normals.
-    pub fn upload(&self, mesh: &Mesh) -> GpuMesh {
+    /// Upload a texture with a full mip chain (box-filtered on the CPU).
+    fn upload_layers(
+        &self,
+        label: &str,
+        format: wgpu::TextureFormat,
+        layers: &[&[u8]],
+        w: u32,
+        h: u32,
+        bpp: u32,
+        array: bool,
+    ) -> wgpu::TextureView {
+        let levels = 32 - w.max(h).leading_zeros();
+        let mut data = Vec::new();
+        // LayerMajor: every mip of layer 0, then layer 1, ...
+        for px in layers {
+            let mut cur = px.to_vec();
+            let (mut cw, mut ch) = (w, h);
+            for level in 0..levels {
+                data.extend_from_slice(&cur);
+                if level + 1 == levels {
+                    break;
+                }
+                let (nw, nh) = ((cw / 2).max(1), (ch / 2).max(1));
+                let mut next = vec![0u8; (nw * nh * bpp) as usize];
+                for y in 0..nh {
+                    for x in 0..nw {
+                        for c in 0..bpp {
+                            let mut sum = 0u32;
+                            for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+                                let sx = (2 * x + dx).min(cw - 1);
+                                let sy = (2 * y + dy).min(ch - 1);
+                                sum += cur[((sy * cw + sx) * bpp + c) as usize] as u32;
+                            }
+                            next[((y * nw + x) * bpp + c) as usize] = ((sum + 2) / 4) as u8;
+                        }
+                    }
+                }
+                cur = next;
+                (cw, ch) = (nw, nh);
+            }
+        }
+        let tex = self.ctx.device.create_texture_with_data(
+            &self.ctx.queue,
+            &wgpu::TextureDescriptor {
+                label: Some(label),
+                size: wgpu::Extent3d { width: w, height: h, depth_or_array_layers: layers.len() as u32 },
+                mip_level_count: levels,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D2,
+                format,
+                usage: wgpu::TextureUsages::TEXTURE_BINDING,
+                view_formats: &[],
+            },
+            wgpu::util::TextureDataOrder::LayerMajor,
+            &data,
+        );
+        tex.create_view(&wgpu::TextureViewDescriptor {
+            dimension: Some(if array { wgpu::TextureViewDimension::D2Array } else { wgpu::TextureViewDimension::D2 }),
+            ..Default::default()
+        })
+    }
+
+    /// Upload a material (textures with mip chains); reuse it across frames and meshes.
+    pub fn upload_material(&self, desc: &MaterialDesc) -> Result<GpuMaterial, GpuError> {
+        let base_view = desc.base_color_texture.as_ref().map(|t| {
+            self.upload_layers(
+                "base colour",
+                wgpu::TextureFormat::Rgba8UnormSrgb,
+                &[t.as_raw()],
+                t.width(),
+                t.height(),
+                4,
+                false,
+            )
+        });
+        let mut tile_mm = 1.0f32;
+        let mut layer_count = 1u32;
+        let maps = match &desc.maps {
+            Some(m) => {
+                if m.layers.len() != 1 && m.layers.len() != 3 {
+                    return Err(GpuError::Operation(format!(
+                        "surface maps need 1 or 3 layers, got {}",
+                        m.layers.len()
+                    )));
+                }
+                let (w, h) = m.layers[0].albedo.dimensions();
+                for l in &m.layers {
+                    if l.albedo.dimensions() != (w, h)
+                        || l.roughness.dimensions() != (w, h)
+                        || l.normal.dimensions() != (w, h)
+                    {
+                        return Err(GpuError::Operation("every surface map of a set must have the same size".into()));
+                    }
+                }
+                if !(m.mm_per_texel > 0.0) {
+                    return Err(GpuError::Operation(format!("mm_per_texel must be positive, got {}", m.mm_per_texel)));
+                }
+                tile_mm = (m.mm_per_texel * w as f64) as f32;
+                layer_count = m.layers.len() as u32;
+                let albedo: Vec<&[u8]> = m.layers.iter().map(|l| l.albedo.as_raw().as_slice()).collect();
+                let rough: Vec<&[u8]> = m.layers.iter().map(|l| l.roughness.as_raw().as_slice()).collect();
+                let normal: Vec<&[u8]> = m.layers.iter().map(|l| l.normal.as_raw().as_slice()).collect();
+                Some((
+                    self.upload_layers("albedo maps", wgpu::TextureFormat::Rgba8UnormSrgb, &albedo, w, h, 4, true),
+                    self.upload_layers("roughness maps", wgpu::TextureFormat::R8Unorm, &rough, w, h, 1, true),
+                    self.upload_layers("normal maps", wgpu::TextureFormat::Rgba8Unorm, &normal, w, h, 4, true),
+                    m.normal_strength,
+                ))
+            }
+            None => None,
+        };
+        let u = MaterialU {
+            base_color: [desc.base_color[0], desc.base_color[1], desc.base_color[2], 1.0],
+            params: [desc.metallic, desc.roughness, tile_mm, maps.as_ref().map_or(1.0, |m| m.3)],
+            flags: [base_view.is_some() as u32, maps.is_some() as u32, layer_count, 0],
+        };
+        let buf = self.ctx.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("material"),
+            contents: bytemuck::bytes_of(&u),
+            usage: wgpu::BufferUsages::UNIFORM,
+        });
+        let (a, r, n) = match &maps {
+            Some((a, r, n, _)) => (a, r, n),
+            None => (&self.dummy_albedo, &self.dummy_rough, &self.dummy_normal),
+        };
+        let bind_group = self.ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("material"),
+            layout: &self.material_bgl,
+            entries: &[
+                wgpu::BindGroupEntry { binding: 0, resource: buf.as_entire_binding() },
+                wgpu::BindGroupEntry {
+                    binding: 1,
+                    resource: wgpu::BindingResource::TextureView(base_view.as_ref().unwrap_or(&self.dummy_2d)),
+                },
+                wgpu::BindGroupEntry { binding: 2, resource: wgpu::BindingResource::TextureView(a) },
+                wgpu::BindGroupEntry { binding: 3, resource: wgpu::BindingResource::TextureView(r) },
+                wgpu::BindGroupEntry { binding: 4, resource: wgpu::BindingResource::TextureView(n) },
+                wgpu::BindGroupEntry { binding: 5, resource: wgpu::BindingResource::Sampler(&self.repeat_sampler) },
+            ],
+        });
+        Ok(GpuMaterial { bind_group })
+    }
+
+    /// Upload a mesh with its own materials. Meshes without normals get crease-angle
+    /// (30 degree) normals, so CAD edges stay sharp.
+    pub fn upload(&self, mesh: &Mesh) -> Result<GpuMesh, GpuError> {
         let owned;
         let mesh = if mesh.normals.is_some() {
             mesh
@@ -332,160 +920,518 @@ impl Renderer {
             &owned
         };
         let normals = mesh.normals.as_ref().expect("normals computed");
-        let verts: Vec<Vertex> = mesh
-            .positions
-            .iter()
-            .zip(normals)
-            .map(|(p, n)| Vertex { position: p.to_array(), normal: n.to_array() })
+        let verts: Vec<Vertex> = (0..mesh.positions.len())
+            .map(|i| Vertex {
+                position: mesh.positions[i].to_array(),
+                normal: normals[i].to_array(),
+                uv: mesh.uvs.as_ref().map_or([0.0; 2], |u| u[i].to_array()),
+            })
             .collect();
         let idx: Vec<u32> = mesh.triangles.iter().flatten().copied().collect();
-        let device = &self.ctx.device;
-        GpuMesh {
-            vertices: device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        let d = &self.ctx.device;
+        let materials = mesh
+            .materials
+            .iter()
+            .map(|m| self.upload_material(&MaterialDesc::from_mesh_material(m, mesh.uvs.is_some())))
+            .collect::<Result<Vec<_>, _>>()?;
+        let groups = mesh.groups.iter().map(|g| (g.start * 3..(g.start + g.count) * 3, g.material)).collect();
+        let (lo, hi) = mesh.bbox();
+        let centre = (lo + hi) * 0.5;
+        let radius = mesh.positions.iter().map(|p| (p.as_dvec3() - centre).length()).fold(0.0, f64::max);
+        Ok(GpuMesh {
+            vertices: d.create_buffer_init(&wgpu::util::BufferInitDescriptor {
                 label: Some("vertices"),
                 contents: bytemuck::cast_slice(&verts),
                 usage: wgpu::BufferUsages::VERTEX,
             }),
-            indices: device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            indices: d.create_buffer_init(&wgpu::util::BufferInitDescriptor {
                 label: Some("indices"),
                 contents: bytemuck::cast_slice(&idx),
                 usage: wgpu::BufferUsages::INDEX,
             }),
-            index_count: idx.len() as u32,
-        }
+            groups,
+            materials,
+            sphere: (centre, radius),
+            triangles: mesh.triangles.len(),
+            closed: mesh.properties().closed,
+        })
     }
 
-    fn ensure_targets(&mut self, width: u32, height: u32) {
-        if self.targets.as_ref().is_some_and(|t| t.width == width && t.height == height) {
-            return;
+    fn ensure_targets(&mut self, camera: &Camera, opts: &RenderOptions) -> Result<(), GpuError> {
+        if self.targets.as_ref().is_some_and(|t| {
+            t.camera == *camera
+                && t.msaa == opts.msaa
+                && (t.view.supersample == opts.supersample || camera.distortion.is_identity())
+        }) {
+            return Ok(());
         }
-        let device = &self.ctx.device;
-        let tex = |label, format, usage| {
-            device.create_texture(&wgpu::TextureDescriptor {
+        let max_dim = self.ctx.device.limits().max_texture_dimension_2d;
+        let view =
+            UndistortedView::plan(camera, opts.supersample, max_dim).map_err(|e| GpuError::Operation(e.to_string()))?;
+        let d = &self.ctx.device;
+        let (vw, vh) = (view.camera.width, view.camera.height);
+        let (ow, oh) = (camera.width, camera.height);
+        let tex = |label, format, w, h, samples, usage| {
+            d.create_texture(&wgpu::TextureDescriptor {
                 label: Some(label),
-                size: wgpu::Extent3d { width, height, depth_or_array_layers: 1 },
+                size: wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
                 mip_level_count: 1,
-                sample_count: 1,
+                sample_count: samples,
                 dimension: wgpu::TextureDimension::D2,
                 format,
                 usage,
                 view_formats: &[],
             })
         };
-        let u = wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC;
-        let zbuf = tex("zbuf", ZBUF_FORMAT, wgpu::TextureUsages::RENDER_ATTACHMENT);
-        self.targets = Some(Targets {
-            width,
-            height,
-            color: tex("color", COLOR_FORMAT, u),
-            depth_mm: tex("depth_mm", DEPTH_MM_FORMAT, u),
-            ids: tex("ids", ID_FORMAT, u),
-            zbuf_view: zbuf.create_view(&Default::default()),
-            color_rb: Readback::new(&self.ctx, width, height, 4),
-            depth_rb: Readback::new(&self.ctx, width, height, 4),
-            id_rb: Readback::new(&self.ctx, width, height, 4),
+        use wgpu::TextureUsages as U;
+        let rt = U::RENDER_ATTACHMENT | U::TEXTURE_BINDING;
+        let out = U::RENDER_ATTACHMENT | U::COPY_SRC;
+        let v = |t: wgpu::Texture| t.create_view(&Default::default());
+        let msaa = opts.msaa;
+        let hdr_ms_view = (msaa > 1).then(|| v(tex("hdr ms", HDR_FORMAT, vw, vh, msaa, U::RENDER_ATTACHMENT)));
+        let hdr_view = v(tex("hdr", HDR_FORMAT, vw, vh, 1, rt));
+        let zbuf_ms_view = v(tex("zbuf ms", ZBUF_FORMAT, vw, vh, msaa, U::RENDER_ATTACHMENT));
+        let zbuf_view = v(tex("zbuf", ZBUF_FORMAT, vw, vh, 1, U::RENDER_ATTACHMENT));
+        let depth_view = v(tex("depth", DEPTH_MM_FORMAT, vw, vh, 1, rt));
+        let ids_view = v(tex("ids", ID_FORMAT, vw, vh, 1, rt));
+        let normals_view = v(tex("normals", VIEW_NORMAL_FORMAT, vw, vh, 1, rt));
+        let inst_view = v(tex("instance ids", ID_FORMAT, vw, vh, 1, rt));
+        let face_normals_view = v(tex("face normals", VIEW_NORMAL_FORMAT, vw, vh, 1, rt));
+        // The lens table, computed once per camera through Camera::undistort.
+        let table = view.remap_table(camera);
+        let lut: Vec<f32> = table
+            .iter()
+            .flat_map(|p| match p {
+                Some(q) => [q.x as f32, q.y as f32],
+                None => [-1.0e9, -1.0e9],
+            })
+            .collect();
+        let lut_tex = d.create_texture_with_data(
+            &self.ctx.queue,
+            &wgpu::TextureDescriptor {
+                label: Some("lens table"),
+                size: wgpu::Extent3d { width: ow, height: oh, depth_or_array_layers: 1 },
+                mip_level_count: 1,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D2,
+                format: LUT_FORMAT,
+                usage: U::TEXTURE_BINDING,
+                view_formats: &[],
+            },
+            wgpu::util::TextureDataOrder::LayerMajor,
+            bytemuck::cast_slice(&lut),
+        );
+        let lut_view = v(lut_tex);
+        let post_buf = d.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("post"),
+            size: std::mem::size_of::<PostU>() as u64,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
         });
+        let post_group = |ids: &wgpu::TextureView| {
+            d.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("post"),
+                layout: &self.post_bgl,
+                entries: &[
+                    wgpu::BindGroupEntry { binding: 0, resource: post_buf.as_entire_binding() },
+                    wgpu::BindGroupEntry { binding: 1, resource: wgpu::BindingResource::TextureView(&lut_view) },
+                    wgpu::BindGroupEntry { binding: 2, resource: wgpu::BindingResource::TextureView(&hdr_view) },
+                    wgpu::BindGroupEntry { binding: 3, resource: wgpu::BindingResource::TextureView(&depth_view) },
+                    wgpu::BindGroupEntry { binding: 4, resource: wgpu::BindingResource::TextureView(ids) },
+                    wgpu::BindGroupEntry { binding: 5, resource: wgpu::BindingResource::Sampler(&self.linear_sampler) },
+                    wgpu::BindGroupEntry { binding: 6, resource: wgpu::BindingResource::TextureView(&normals_view) },
+                    wgpu::BindGroupEntry {
+                        binding: 7,
+                        resource: wgpu::BindingResource::TextureView(&face_normals_view),
+                    },
+                ],
+            })
+        };
+        let post_bg = post_group(&ids_view);
+        let post_inst_bg = post_group(&inst_view);
+        self.targets = Some(Targets {
+            camera: *camera,
+            msaa,
+            view,
+            hdr_ms_view,
+            hdr_view,
+            zbuf_ms_view,
+            zbuf_view,
+            depth_view,
+            ids_view,
+            normals_view,
+            face_normals_view,
+            inst_view,
+            out_color: tex("out colour", OUT_COLOR_FORMAT, ow, oh, 1, out),
+            out_depth: tex("out depth", DEPTH_MM_FORMAT, ow, oh, 1, out),
+            out_ids: tex("out ids", ID_FORMAT, ow, oh, 1, out),
+            out_normals: tex("out normals", NORMAL_FORMAT, ow, oh, 1, out),
+            out_inst: tex("out instance", ID_FORMAT, ow, oh, 1, out),
+            post_buf,
+            post_bg,
+            post_inst_bg,
+            rb_color: Readback::new(&self.ctx, ow, oh, 8),
+            rb_depth: Readback::new(&self.ctx, ow, oh, 4),
+            rb_ids: Readback::new(&self.ctx, ow, oh, 4),
+            rb_normals: Readback::new(&self.ctx, ow, oh, 16),
+            rb_inst: Readback::new(&self.ctx, ow, oh, 4),
+        });
+        Ok(())
     }
 
-    /// Draw one frame and read it back. The camera must be distortion-free (lens distortion
-    /// resampling is not implemented yet, and refusing beats rendering wrong labels).
-    pub fn render(&mut self, cam: &Camera, objects: &[DrawObject], lighting: &Lighting) -> Result<Frame, GpuError> {
-        if !cam.distortion.is_identity() {
-            return Err(GpuError::Operation(
-                "this renderer draws distortion-free cameras only so far; undistort the calibration first".into(),
-            ));
+    fn set_background(&mut self, img: &Arc<image::RgbaImage>) {
+        if self.background.as_ref().is_some_and(|(i, _)| Arc::ptr_eq(i, img)) {
+            return;
         }
-        if lighting.lights.len() > MAX_LIGHTS {
-            return Err(GpuError::Operation(format!("{} lights; at most {MAX_LIGHTS}", lighting.lights.len())));
+        let view = self.upload_layers(
+            "background",
+            wgpu::TextureFormat::Rgba8UnormSrgb,
+            &[img.as_raw()],
+            img.width(),
+            img.height(),
+            4,
+            false,
+        );
+        let bg = self.ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("background"),
+            layout: &self.bg_bgl,
+            entries: &[
+                wgpu::BindGroupEntry { binding: 0, resource: wgpu::BindingResource::TextureView(&view) },
+                wgpu::BindGroupEntry { binding: 1, resource: wgpu::BindingResource::Sampler(&self.linear_sampler) },
+            ],
+        });
+        self.background = Some((img.clone(), bg));
+    }
+
+    /// The projection from the camera frame into light 0's shadow map, and the depth bias.
+    fn shadow_projection(&self, scene: &Scene) -> Option<(DMat4, f32)> {
+        let mut centre = DVec3::ZERO;
+        let mut spheres = Vec::new();
+        for o in &scene.objects {
+            let c = (scene.cam_from_world * o.world_from_model).transform_point(o.mesh.sphere.0);
+            spheres.push((c, o.mesh.sphere.1));
+            centre += c;
         }
-        self.ensure_targets(cam.width, cam.height);
-        // Near and far planes from the objects' extents would be tighter; these keep f32
-        // depth-buffer precision well below 0.01 mm at photogrammetry distances.
-        let clip = clip_from_cam(cam, 1.0, 1.0e5).as_mat4();
+        if spheres.is_empty() {
+            return None;
+        }
+        centre /= spheres.len() as f64;
+        let radius = spheres.iter().map(|(c, r)| (*c - centre).length() + r).fold(0.0, f64::max).max(1e-3);
+        let eye = match scene.lights.first()? {
+            Light::Point { position, .. } | Light::Spot { position, .. } => {
+                scene.cam_from_world.transform_point(*position)
+            }
+            Light::Directional { direction, .. } => {
+                centre - scene.cam_from_world.transform_vector(*direction).normalize() * radius * 20.0
+            }
+        };
+        let to = centre - eye;
+        let dist = to.length();
+        if dist <= radius * 1.01 {
+            return None; // the light sits inside the scene: no single frustum covers it
+        }
+        let z = to / dist;
+        let hint = if z.y.abs() < 0.9 { DVec3::Y } else { DVec3::X };
+        let x = hint.cross(z).normalize();
+        let y = z.cross(x);
+        let cam_from_light = Isometry3::new(DQuat::from_mat3(&DMat3::from_cols(x, y, z)), eye);
+        let half = (radius / dist).asin() * 1.05;
+        let size = self.shadow.size as f64;
+        let f = 0.5 * size / half.tan();
+        let light_cam =
+            Camera::pinhole(self.shadow.size, self.shadow.size, f, f, size / 2.0 - 0.5, size / 2.0 - 0.5).ok()?;
+        let (near, far) = ((dist - radius * 1.1).max(0.1), dist + radius * 1.1);
+        let m = clip_from_cam(&light_cam, near, far) * cam_from_light.inverse().to_mat4();
+        // Bias of about one shadow-map texel in depth at the scene centre, in NDC units.
+        let texel_mm = dist / f;
+        let a = far / (far - near);
+        let bias = (a * near / (dist * dist) * texel_mm * 1.5) as f32;
+        Some((m, bias))
+    }
+
+    /// Draw a frame and read every output back.
+    pub fn render(&mut self, scene: &Scene, opts: &RenderOptions) -> Result<Frame, GpuError> {
+        opts.sensor.validate().map_err(GpuError::Operation)?;
+        if opts.msaa != 1 && opts.msaa != 4 {
+            return Err(GpuError::Operation(format!("msaa must be 1 or 4, got {}", opts.msaa)));
+        }
+        if scene.lights.len() > MAX_LIGHTS {
+            return Err(GpuError::Operation(format!("{} lights; at most {MAX_LIGHTS}", scene.lights.len())));
+        }
+        scene.camera.validate().map_err(|e| GpuError::Operation(e.to_string()))?;
+        self.color_pipeline(opts.msaa);
+        self.ensure_targets(&scene.camera, opts)?;
+        if opts.shadows && self.shadow.size != opts.shadow_map_size {
+            self.shadow = Self::make_shadow(&self.ctx.device, opts.shadow_map_size);
+            self.frame_bg = Self::frame_bind_group(
+                &self.ctx.device,
+                &self.frame_bgl,
+                &self.frame_buf,
+                &self.shadow.view,
+                &self.shadow_sampler,
+            );
+        }
+        if let Background::Image(img) = &scene.background {
+            self.set_background(img);
+        }
+        let t = self.targets.as_ref().expect("targets");
+        let view_cam = t.view.camera;
+        let shadow = if opts.shadows { self.shadow_projection(scene) } else { None };
+
+        // Uniforms.
         let mut fu = FrameU {
-            clip_from_cam: clip.to_cols_array_2d(),
-            ambient: [lighting.ambient[0], lighting.ambient[1], lighting.ambient[2], 0.0],
-            light_count: [lighting.lights.len() as u32, 0, 0, 0],
+            clip_from_cam: clip_from_cam(&view_cam, NEAR_MM, FAR_MM).as_mat4().to_cols_array_2d(),
+            light_clip_from_cam: shadow.map_or(DMat4::IDENTITY, |s| s.0).as_mat4().to_cols_array_2d(),
+            ambient: [scene.ambient[0], scene.ambient[1], scene.ambient[2], 0.0],
+            counts: [scene.lights.len() as u32, shadow.is_some() as u32, 0, 0],
+            shadow: [shadow.map_or(0.0, |s| s.1), 1.0 / self.shadow.size as f32, 0.0, 0.0],
             lights: [LightU::zeroed(); MAX_LIGHTS],
         };
-        for (dst, l) in fu.lights.iter_mut().zip(&lighting.lights) {
-            let p = l.position.as_vec3();
-            *dst = LightU { position: [p.x, p.y, p.z, 1.0], color: [l.intensity[0], l.intensity[1], l.intensity[2], 0.0] };
+        for (dst, l) in fu.lights.iter_mut().zip(&scene.lights) {
+            let cw = &scene.cam_from_world;
+            let f4 = |v: DVec3, w: f32| {
+                let v = v.as_vec3();
+                [v.x, v.y, v.z, w]
+            };
+            *dst = match *l {
+                Light::Point { position, intensity } => LightU {
+                    position: f4(cw.transform_point(position), 1.0),
+                    color: [intensity[0], intensity[1], intensity[2], 0.0],
+                    spot: [0.0, 0.0, 0.0, -2.0],
+                    spot2: [0.0; 4],
+                },
+                Light::Spot { position, direction, inner_deg, outer_deg, intensity } => LightU {
+                    position: f4(cw.transform_point(position), 1.0),
+                    color: [intensity[0], intensity[1], intensity[2], 0.0],
+                    spot: f4(cw.transform_vector(direction).normalize(), outer_deg.to_radians().cos() as f32),
+                    spot2: [inner_deg.to_radians().cos() as f32, 0.0, 0.0, 0.0],
+                },
+                Light::Directional { direction, irradiance } => LightU {
+                    position: f4(-cw.transform_vector(direction).normalize(), 0.0),
+                    color: [irradiance[0], irradiance[1], irradiance[2], 0.0],
+                    spot: [0.0, 0.0, 0.0, -2.0],
+                    spot2: [0.0; 4],
+                },
+            };
         }
         self.ctx.queue.write_buffer(&self.frame_buf, 0, bytemuck::bytes_of(&fu));
-        if objects.len() > self.object_capacity {
-            self.object_capacity = objects.len().next_power_of_two();
+        let s = &opts.sensor;
+        let pu = PostU {
+            sizes: [scene.camera.width, scene.camera.height, view_cam.width, view_cam.height],
+            intr: [view_cam.fx as f32, view_cam.fy as f32, view_cam.cx as f32, view_cam.cy as f32],
+            sensor: [s.exposure, s.gain, s.full_well, s.read_noise],
+            sensor2: [s.vignetting, s.noise as u32 as f32, 0.0, 0.0],
+            flags: [s.seed, s.grey as u32, s.max_dn(), s.srgb as u32],
+        };
+        self.ctx.queue.write_buffer(&t.post_buf, 0, bytemuck::bytes_of(&pu));
+        let n = scene.objects.len();
+        if n > self.object_capacity {
+            self.object_capacity = n.next_power_of_two();
             (self.object_buf, self.object_bg) =
                 Self::object_buffer(&self.ctx.device, &self.object_bgl, self.object_stride, self.object_capacity);
         }
-        let mut staging = vec![0u8; self.object_stride as usize * objects.len()];
-        for (i, o) in objects.iter().enumerate() {
-            let m = o.material;
-            let u = ObjectU {
-                cam_from_model: Mat4::from(o.cam_from_model.to_mat4().as_mat4()).to_cols_array_2d(),
-                base_color: [m.base_color[0], m.base_color[1], m.base_color[2], 1.0],
-                params: [m.metallic, m.roughness, 0.0, 0.0],
-                id: [o.id, 0, 0, 0],
-            };
+        let t = self.targets.as_ref().expect("targets");
+        let mut staging = vec![0u8; self.object_stride as usize * n];
+        for (i, o) in scene.objects.iter().enumerate() {
+            let cam_from_model = scene.cam_from_world * o.world_from_model;
+            let u =
+                ObjectU { cam_from_model: cam_from_model.to_mat4().as_mat4().to_cols_array_2d(), id: [o.id, 0, 0, 0] };
             let at = i * self.object_stride as usize;
             staging[at..at + std::mem::size_of::<ObjectU>()].copy_from_slice(bytemuck::bytes_of(&u));
         }
-        if !staging.is_empty() {
+        if n > 0 {
             self.ctx.queue.write_buffer(&self.object_buf, 0, &staging);
         }
-        let t = self.targets.as_ref().expect("targets");
-        let views = [
-            t.color.create_view(&Default::default()),
-            t.depth_mm.create_view(&Default::default()),
-            t.ids.create_view(&Default::default()),
-        ];
-        let bg = lighting.background;
-        let clears = [
-            wgpu::Color { r: bg[0] as f64, g: bg[1] as f64, b: bg[2] as f64, a: 1.0 },
-            wgpu::Color::TRANSPARENT,
-            wgpu::Color::TRANSPARENT,
-        ];
+
+        // Draw the objects with `pipelines` ([double-sided, culled]; `None`: the one already set).
+        let draw_objects = |pass: &mut wgpu::RenderPass,
+                            only: Option<usize>,
+                            materials: bool,
+                            pipelines: Option<&[wgpu::RenderPipeline; 2]>| {
+            for (i, o) in scene.objects.iter().enumerate() {
+                if only.is_some_and(|k| k != i) {
+                    continue;
+                }
+                if let Some(p) = pipelines {
+                    pass.set_pipeline(&p[o.mesh.closed as usize]);
+                }
+                pass.set_bind_group(1, &self.object_bg, &[(i as u64 * self.object_stride) as u32]);
+                pass.set_vertex_buffer(0, o.mesh.vertices.slice(..));
+                pass.set_index_buffer(o.mesh.indices.slice(..), wgpu::IndexFormat::Uint32);
+                for (range, mat) in &o.mesh.groups {
+                    if materials {
+                        let m = o.material.unwrap_or(&o.mesh.materials[*mat]);
+                        pass.set_bind_group(2, &m.bind_group, &[]);
+                    } else if let Some(m) = o.mesh.materials.first() {
+                        pass.set_bind_group(2, &m.bind_group, &[]);
+                    }
+                    pass.draw_indexed(range.clone(), 0, 0..1);
+                }
+            }
+        };
+        let bg_color = match &scene.background {
+            Background::Color(c) => wgpu::Color { r: c[0] as f64, g: c[1] as f64, b: c[2] as f64, a: 1.0 },
+            Background::Image(_) => wgpu::Color::BLACK,
+        };
         let mut enc = self.ctx.device.create_command_encoder(&Default::default());
-        {
-            let attachments: Vec<Option<wgpu::RenderPassColorAttachment>> = views
-                .iter()
-                .zip(clears)
-                .map(|(view, c)| {
-                    Some(wgpu::RenderPassColorAttachment {
-                        view,
-                        resolve_target: None,
-                        depth_slice: None,
-                        ops: wgpu::Operations { load: wgpu::LoadOp::Clear(c), store: wgpu::StoreOp::Store },
-                    })
-                })
-                .collect();
+        if shadow.is_some() {
             let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("pbr"),
-                color_attachments: &attachments,
+                label: Some("shadow"),
+                color_attachments: &[],
                 depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-                    view: &t.zbuf_view,
-                    depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Clear(1.0), store: wgpu::StoreOp::Discard }),
+                    view: &self.shadow.view,
+                    depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Clear(1.0), store: wgpu::StoreOp::Store }),
                     stencil_ops: None,
                 }),
                 ..Default::default()
             });
-            pass.set_pipeline(&self.pipeline);
+            pass.set_pipeline(&self.shadow_pipeline);
+            pass.set_bind_group(0, &self.frame_bg_shadow, &[]);
+            draw_objects(&mut pass, None, false, None);
+        }
+        {
+            let (view, resolve) = match &t.hdr_ms_view {
+                Some(ms) => (ms, Some(&t.hdr_view)),
+                None => (&t.hdr_view, None),
+            };
+            let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("colour"),
+                color_attachments: &[color_att(view, resolve, bg_color)],
+                depth_stencil_attachment: depth_att(if opts.msaa > 1 { &t.zbuf_ms_view } else { &t.zbuf_view }),
+                ..Default::default()
+            });
+            if let (Background::Image(_), Some((_, bg))) = (&scene.background, &self.background) {
+                let p = &self.bg_pipelines.iter().find(|(s, _)| *s == opts.msaa).expect("pipeline").1;
+                pass.set_pipeline(p);
+                pass.set_bind_group(0, bg, &[]);
+                pass.draw(0..3, 0..1);
+            }
+            let p = &self.color_pipelines.iter().find(|(s, _)| *s == opts.msaa).expect("pipeline").1;
             pass.set_bind_group(0, &self.frame_bg, &[]);
-            for (i, o) in objects.iter().enumerate() {
-                pass.set_bind_group(1, &self.object_bg, &[(i as u64 * self.object_stride) as u32]);
-                pass.set_vertex_buffer(0, o.mesh.vertices.slice(..));
-                pass.set_index_buffer(o.mesh.indices.slice(..), wgpu::IndexFormat::Uint32);
-                pass.draw_indexed(0..o.mesh.index_count, 0, 0..1);
+            draw_objects(&mut pass, None, true, Some(p));
+        }
+        {
+            let zero = wgpu::Color::TRANSPARENT;
+            let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("labels"),
+                color_attachments: &[
+                    color_att(&t.depth_view, None, zero),
+                    color_att(&t.ids_view, None, zero),
+                    color_att(&t.normals_view, None, zero),
+                    color_att(&t.face_normals_view, None, zero),
+                ],
+                depth_stencil_attachment: depth_att(&t.zbuf_view),
+                ..Default::default()
+            });
+            pass.set_bind_group(0, &self.frame_bg, &[]);
+            draw_objects(&mut pass, None, false, Some(&self.labels_pipeline));
+        }
+        {
+            let out_views = [
+                t.out_color.create_view(&Default::default()),
+                t.out_depth.create_view(&Default::default()),
+                t.out_ids.create_view(&Default::default()),
+                t.out_normals.create_view(&Default::default()),
+            ];
+            let zero = wgpu::Color::TRANSPARENT;
+            {
+                let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+                    label: Some("post colour"),
+                    color_attachments: &[color_att(&out_views[0], None, zero)],
+                    ..Default::default()
+                });
+                pass.set_pipeline(&self.post_color);
+                pass.set_bind_group(0, &t.post_bg, &[]);
+                pass.draw(0..3, 0..1);
+            }
+            let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("post labels"),
+                color_attachments: &[
+                    color_att(&out_views[1], None, zero),
+                    color_att(&out_views[2], None, zero),
+                    color_att(&out_views[3], None, zero),
+                ],
+                ..Default::default()
+            });
+            pass.set_pipeline(&self.post_labels);
+            pass.set_bind_group(0, &t.post_bg, &[]);
+            pass.draw(0..3, 0..1);
+        }
+        t.rb_color.record(&mut enc, &t.out_color, wgpu::TextureAspect::All);
+        t.rb_depth.record(&mut enc, &t.out_depth, wgpu::TextureAspect::All);
+        t.rb_ids.record(&mut enc, &t.out_ids, wgpu::TextureAspect::All);
+        if opts.normals {
+            t.rb_normals.record(&mut enc, &t.out_normals, wgpu::TextureAspect::All);
+        }
+        self.ctx.queue.submit([enc.finish()]);
+
+        let (w, h) = (scene.camera.width, scene.camera.height);
+        let raw = t.rb_color.read(&self.ctx)?;
+        let dn: &[u16] = bytemuck::cast_slice(&raw);
+        let color = match (s.grey, s.bit_depth) {
+            (false, 8) => image::DynamicImage::ImageRgb8(
+                image::RgbImage::from_raw(
+                    w,
+                    h,
+                    dn.chunks_exact(4).flat_map(|c| [c[0] as u8, c[1] as u8, c[2] as u8]).collect(),
+                )
+                .expect("size"),
+            ),
+            (true, 8) => image::DynamicImage::ImageLuma8(
+                image::GrayImage::from_raw(w, h, dn.chunks_exact(4).map(|c| c[0] as u8).collect()).expect("size"),
+            ),
+            (false, _) => image::DynamicImage::ImageRgb16(
+                image::ImageBuffer::from_raw(w, h, dn.chunks_exact(4).flat_map(|c| [c[0], c[1], c[2]]).collect())
+                    .expect("size"),
+            ),
+            (true, _) => image::DynamicImage::ImageLuma16(
+                image::ImageBuffer::from_raw(w, h, dn.chunks_exact(4).map(|c| c[0]).collect()).expect("size"),
+            ),
+        };
+        let depth_mm = bytemuck::cast_slice(&t.rb_depth.read(&self.ctx)?).to_vec();
+        let ids: Vec<u32> = bytemuck::cast_slice(&t.rb_ids.read(&self.ctx)?).to_vec();
+        let normals = if opts.normals {
+            let raw = t.rb_normals.read(&self.ctx)?;
+            let f: &[f32] = bytemuck::cast_slice(&raw);
+            Some(f.chunks_exact(4).map(|c| [c[0], c[1], c[2]]).collect())
+        } else {
+            None
+        };
+
+        // Full silhouettes, one object at a time.
+        let mut instance_masks = Vec::new();
+        if opts.instance_masks {
+            for (k, o) in scene.objects.iter().enumerate() {
+                let mut enc = self.ctx.device.create_command_encoder(&Default::default());
+                {
+                    let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+                        label: Some("instance"),
+                        color_attachments: &[color_att(&t.inst_view, None, wgpu::Color::TRANSPARENT)],
+                        depth_stencil_attachment: depth_att(&t.zbuf_view),
+                        ..Default::default()
+                    });
+                    pass.set_bind_group(0, &self.frame_bg, &[]);
+                    draw_objects(&mut pass, Some(k), false, Some(&self.id_pipeline));
+                }
+                {
+                    let view = t.out_inst.create_view(&Default::default());
+                    let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+                        label: Some("post instance"),
+                        color_attachments: &[color_att(&view, None, wgpu::Color::TRANSPARENT)],
+                        ..Default::default()
+                    });
+                    pass.set_pipeline(&self.post_ids);
+                    pass.set_bind_group(0, &t.post_inst_bg, &[]);
+                    pass.draw(0..3, 0..1);
+                }
+                t.rb_inst.record(&mut enc, &t.out_inst, wgpu::TextureAspect::All);
+                self.ctx.queue.submit([enc.finish()]);
+                let raw = t.rb_inst.read(&self.ctx)?;
+                let v: &[u32] = bytemuck::cast_slice(&raw);
+                instance_masks.push((o.id, v.iter().map(|&x| x == o.id).collect()));
             }
         }
-        t.color_rb.record(&mut enc, &t.color, wgpu::TextureAspect::All);
-        t.depth_rb.record(&mut enc, &t.depth_mm, wgpu::TextureAspect::All);
-        t.id_rb.record(&mut enc, &t.ids, wgpu::TextureAspect::All);
-        self.ctx.queue.submit([enc.finish()]);
-        let color = t.color_rb.read(&self.ctx)?;
-        let depth_mm = bytemuck::cast_slice(&t.depth_rb.read(&self.ctx)?).to_vec();
-        let ids = bytemuck::cast_slice(&t.id_rb.read(&self.ctx)?).to_vec();
-        Ok(Frame { width: t.width, height: t.height, color, depth_mm, ids })
+        Ok(Frame { width: w, height: h, color, depth_mm, ids, instance_masks, normals })
     }
 }
 

@@ -116,8 +116,9 @@ pub struct LoadReport {
 /// Load a mesh file into millimetres, validated.
 pub fn load_mesh(path: &Path, opts: &LoadOptions) -> Result<(Mesh, LoadReport), MeshError> {
     let err = |kind| MeshError { path: path.to_path_buf(), kind };
-    let format = MeshFormat::from_path(path)
-        .ok_or_else(|| err(MeshErrorKind::Unsupported("unknown mesh extension (use .stl, .obj, .ply, .gltf or .glb)".into())))?;
+    let format = MeshFormat::from_path(path).ok_or_else(|| {
+        err(MeshErrorKind::Unsupported("unknown mesh extension (use .stl, .obj, .ply, .gltf or .glb)".into()))
+    })?;
     let meta = std::fs::metadata(path).map_err(|e| err(MeshErrorKind::Io(e.to_string())))?;
     if meta.len() > opts.max_file_bytes {
         return Err(err(MeshErrorKind::TooLarge(format!(
@@ -140,7 +141,10 @@ pub fn load_mesh(path: &Path, opts: &LoadOptions) -> Result<(Mesh, LoadReport), 
     if units != Units::Mm {
         mesh.scale(units.to_mm());
     }
-    Ok((mesh, LoadReport { format, units, degenerate_dropped: dropped, polygons_triangulated: polygons, missing_textures }))
+    Ok((
+        mesh,
+        LoadReport { format, units, degenerate_dropped: dropped, polygons_triangulated: polygons, missing_textures },
+    ))
 }
 
 /// Check indices and coordinates, drop degenerate triangles (keeping groups consistent).
@@ -286,7 +290,12 @@ fn load_obj(path: &Path, missing: &mut Vec<String>) -> Result<Mesh, MeshErrorKin
                     Err(e) => {
                         // A missing or broken texture leaves the geometry usable: keep the
                         // material's colour and say so.
-                        tracing::warn!("{}: material `{}`: texture {}: {e}", path.display(), m.name, tex_path.display());
+                        tracing::warn!(
+                            "{}: material `{}`: texture {}: {e}",
+                            path.display(),
+                            m.name,
+                            tex_path.display()
+                        );
                         missing.push(format!("{}: {e}", tex_path.display()));
                         None
                     }
@@ -350,12 +359,12 @@ fn load_ply(path: &Path, polygons: &mut usize) -> Result<Mesh, MeshErrorKind> {
     use ply_rs_bw::ply::{DefaultElement, Property};
     let f = std::fs::File::open(path).map_err(|e| MeshErrorKind::Io(e.to_string()))?;
     let mut reader = std::io::BufReader::new(f);
-    let ply = Parser::<DefaultElement>::new()
-        .read_ply(&mut reader)
-        .map_err(|e| MeshErrorKind::Parse(format!("PLY: {e}")))?;
+    let ply =
+        Parser::<DefaultElement>::new().read_ply(&mut reader).map_err(|e| MeshErrorKind::Parse(format!("PLY: {e}")))?;
     let verts = ply.payload.get("vertex").ok_or_else(|| MeshErrorKind::Parse("PLY has no `vertex` element".into()))?;
     let faces = ply.payload.get("face").map(Vec::as_slice).unwrap_or(&[]);
-    let scalar = |e: &DefaultElement, names: &[&str]| names.iter().find_map(|n| e.get(*n)).and_then(Property::to_f32_lossy);
+    let scalar =
+        |e: &DefaultElement, names: &[&str]| names.iter().find_map(|n| e.get(*n)).and_then(Property::to_f32_lossy);
     let mut positions = Vec::with_capacity(verts.len());
     for (i, v) in verts.iter().enumerate() {
         let get = |k: &str| scalar(v, &[k]).ok_or_else(|| MeshErrorKind::Parse(format!("vertex {i} has no `{k}`")));
@@ -366,8 +375,12 @@ fn load_ply(path: &Path, polygons: &mut usize) -> Result<Mesh, MeshErrorKind> {
         verts
             .iter()
             .map(|v| {
-                Vec3::new(scalar(v, &["nx"]).unwrap_or(0.0), scalar(v, &["ny"]).unwrap_or(0.0), scalar(v, &["nz"]).unwrap_or(0.0))
-                    .normalize_or_zero()
+                Vec3::new(
+                    scalar(v, &["nx"]).unwrap_or(0.0),
+                    scalar(v, &["ny"]).unwrap_or(0.0),
+                    scalar(v, &["nz"]).unwrap_or(0.0),
+                )
+                .normalize_or_zero()
             })
             .collect()
     });
@@ -387,7 +400,12 @@ fn load_ply(path: &Path, polygons: &mut usize) -> Result<Mesh, MeshErrorKind> {
             .iter()
             .map(|v| {
                 let c = |k: &str, d: u8| v.get(k).and_then(Property::to_u8_color_lossy).unwrap_or(d) as f32 / 255.0;
-                [srgb_to_linear(c("red", 0)), srgb_to_linear(c("green", 0)), srgb_to_linear(c("blue", 0)), c("alpha", 255)]
+                [
+                    srgb_to_linear(c("red", 0)),
+                    srgb_to_linear(c("green", 0)),
+                    srgb_to_linear(c("blue", 0)),
+                    c("alpha", 255),
+                ]
             })
             .collect()
     });
@@ -477,8 +495,10 @@ fn load_gltf(path: &Path) -> Result<Mesh, MeshErrorKind> {
         }
     }
     let base = path.parent();
-    let buffers = gltf::import_buffers(doc, base, gltf.blob.clone()).map_err(|e| MeshErrorKind::Parse(format!("glTF buffers: {e}")))?;
-    let images = gltf::import_images(doc, base, &buffers).map_err(|e| MeshErrorKind::Parse(format!("glTF images: {e}")))?;
+    let buffers = gltf::import_buffers(doc, base, gltf.blob.clone())
+        .map_err(|e| MeshErrorKind::Parse(format!("glTF buffers: {e}")))?;
+    let images =
+        gltf::import_images(doc, base, &buffers).map_err(|e| MeshErrorKind::Parse(format!("glTF images: {e}")))?;
     let textures: Vec<Arc<image::RgbaImage>> = images.iter().map(|d| Arc::new(gltf_image_to_rgba(d))).collect();
 
     let mut materials: Vec<Material> = doc
@@ -544,21 +564,28 @@ fn load_gltf(path: &Path) -> Result<Mesh, MeshErrorKind> {
                 Some(i) => i.into_u32().collect(),
                 None => (0..nv as u32).collect(),
             };
-            let tris: Vec<[u32; 3]> = match prim.mode() {
-                gltf::mesh::Mode::Triangles => idx.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).collect(),
-                gltf::mesh::Mode::TriangleStrip => (2..idx.len())
-                    .map(|i| if i % 2 == 0 { [idx[i - 2], idx[i - 1], idx[i]] } else { [idx[i - 1], idx[i - 2], idx[i]] })
-                    .collect(),
-                gltf::mesh::Mode::TriangleFan => (2..idx.len()).map(|i| [idx[0], idx[i - 1], idx[i]]).collect(),
-                other => {
-                    tracing::warn!("{}: skipping a {other:?} primitive", path.display());
-                    continue;
-                }
-            };
+            let tris: Vec<[u32; 3]> =
+                match prim.mode() {
+                    gltf::mesh::Mode::Triangles => idx.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).collect(),
+                    gltf::mesh::Mode::TriangleStrip => (2..idx.len())
+                        .map(|i| {
+                            if i % 2 == 0 { [idx[i - 2], idx[i - 1], idx[i]] } else { [idx[i - 1], idx[i - 2], idx[i]] }
+                        })
+                        .collect(),
+                    gltf::mesh::Mode::TriangleFan => (2..idx.len()).map(|i| [idx[0], idx[i - 1], idx[i]]).collect(),
+                    other => {
+                        tracing::warn!("{}: skipping a {other:?} primitive", path.display());
+                        continue;
+                    }
+                };
             let start = mesh.triangles.len() as u32;
             for t in tris {
                 if let Some(&i) = t.iter().find(|&&i| i as usize >= nv) {
-                    return Err(MeshErrorKind::IndexOutOfRange { face: mesh.triangles.len(), index: i as u64, count: nv });
+                    return Err(MeshErrorKind::IndexOutOfRange {
+                        face: mesh.triangles.len(),
+                        index: i as u64,
+                        count: nv,
+                    });
                 }
                 let t = if flip { [t[0], t[2], t[1]] } else { t };
                 mesh.triangles.push(t.map(|i| base + i));
@@ -620,7 +647,8 @@ mod tests {
 
     #[test]
     fn unsafe_uris_are_refused() {
-        for bad in ["../x.bin", "/etc/passwd", "http://example.com/a.bin", "a/../../b.bin", "C:/x.bin", "%2e%2e/x.bin"] {
+        for bad in ["../x.bin", "/etc/passwd", "http://example.com/a.bin", "a/../../b.bin", "C:/x.bin", "%2e%2e/x.bin"]
+        {
             assert!(check_gltf_uri(bad).is_err(), "{bad}");
         }
         for ok in ["a.bin", "sub/a.png", "data:application/octet-stream;base64,AAAA", "fuze%20uv.jpg"] {
@@ -630,10 +658,8 @@ mod tests {
 
     #[test]
     fn degenerate_triangles_dropped_and_counted() {
-        let mut m = single_group(
-            vec![Vec3::ZERO, Vec3::X, Vec3::Y, Vec3::X * 2.0],
-            vec![[0, 1, 2], [0, 0, 1], [0, 1, 3]],
-        );
+        let mut m =
+            single_group(vec![Vec3::ZERO, Vec3::X, Vec3::Y, Vec3::X * 2.0], vec![[0, 1, 2], [0, 0, 1], [0, 1, 3]]);
         assert_eq!(validate(&mut m, 100).unwrap(), 2);
         assert_eq!(m.triangles, vec![[0, 1, 2]]);
         assert_eq!(m.groups[0].count, 1);

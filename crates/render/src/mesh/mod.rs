@@ -75,7 +75,13 @@ pub struct Material {
 
 impl Default for Material {
     fn default() -> Self {
-        Self { name: String::new(), base_color: [0.8, 0.8, 0.8, 1.0], base_color_texture: None, metallic: 0.0, roughness: 0.5 }
+        Self {
+            name: String::new(),
+            base_color: [0.8, 0.8, 0.8, 1.0],
+            base_color_texture: None,
+            metallic: 0.0,
+            roughness: 0.5,
+        }
     }
 }
 

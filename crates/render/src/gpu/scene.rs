@@ -1,0 +1,149 @@
+//! What a frame draws: objects with poses and materials, lights, background, options.
+
+use std::sync::Arc;
+
+use glam::DVec3;
+
+use super::renderer::{GpuMaterial, GpuMesh};
+use crate::camera::Camera;
+use crate::pose::Isometry3;
+use crate::sensor::SensorModel;
+
+/// A light in the world frame. Intensities are linear RGB in the renderer's radiance units:
+/// point and spot lights give irradiance `intensity / d^2` at `d` mm; a directional light
+/// gives `irradiance`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Light {
+    /// Isotropic point light.
+    Point {
+        /// Position, world frame, mm.
+        position: DVec3,
+        /// Radiant intensity.
+        intensity: [f32; 3],
+    },
+    /// Spot light with a smooth edge between the inner and outer cone.
+    Spot {
+        /// Position, world frame, mm.
+        position: DVec3,
+        /// Axis (pointing away from the light), world frame.
+        direction: DVec3,
+        /// Half-angle of full intensity, degrees.
+        inner_deg: f64,
+        /// Half-angle where intensity reaches zero, degrees.
+        outer_deg: f64,
+        /// Radiant intensity on the axis.
+        intensity: [f32; 3],
+    },
+    /// Light from infinitely far away.
+    Directional {
+        /// Direction the light travels, world frame.
+        direction: DVec3,
+        /// Irradiance on a surface facing the light.
+        irradiance: [f32; 3],
+    },
+}
+
+impl Light {
+    /// A ring light: `n` point lights on a circle of `radius` mm around the camera's optical
+    /// axis, `offset` mm in front of the lens, sharing `total` intensity. `world_from_cam`
+    /// places the camera.
+    pub fn ring(world_from_cam: &Isometry3, n: usize, radius: f64, offset: f64, total: [f32; 3]) -> Vec<Light> {
+        let k = 1.0 / n.max(1) as f32;
+        (0..n)
+            .map(|i| {
+                let t = std::f64::consts::TAU * i as f64 / n as f64;
+                Light::Point {
+                    position: world_from_cam.transform_point(DVec3::new(radius * t.cos(), radius * t.sin(), offset)),
+                    intensity: [total[0] * k, total[1] * k, total[2] * k],
+                }
+            })
+            .collect()
+    }
+}
+
+/// One object of a scene.
+#[derive(Clone, Copy)]
+pub struct DrawObject<'a> {
+    /// The uploaded mesh.
+    pub mesh: &'a GpuMesh,
+    /// Where the model sits in the world.
+    pub world_from_model: Isometry3,
+    /// A material for the whole mesh, or `None` for the mesh's own materials.
+    pub material: Option<&'a GpuMaterial>,
+    /// Its id in the id image and masks (1, 2, ...; 0 is the background).
+    pub id: u32,
+}
+
+/// Everything one frame draws.
+#[derive(Clone)]
+pub struct Scene<'a> {
+    /// The calibrated camera (distortion included).
+    pub camera: Camera,
+    /// Where the camera is: maps world points into the OpenCV camera frame.
+    pub cam_from_world: Isometry3,
+    /// The objects (the part, the stage, a backdrop: all ordinary meshes).
+    pub objects: Vec<DrawObject<'a>>,
+    /// Lights (at most 32); light 0 casts shadows when `shadows` is on.
+    pub lights: Vec<Light>,
+    /// Ambient radiance (linear RGB).
+    pub ambient: [f32; 3],
+    /// Background.
+    pub background: Background,
+}
+
+/// What shows where no object is.
+#[derive(Clone, Debug)]
+pub enum Background {
+    /// A uniform linear-RGB radiance.
+    Color([f32; 3]),
+    /// An image stretched over the output frame (sRGB-encoded RGBA8), lit at radiance 1.
+    Image(Arc<image::RgbaImage>),
+}
+
+/// Per-frame rendering options.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RenderOptions {
+    /// MSAA samples for colour: 1 or 4. Depth, ids and masks are always exact 1x.
+    pub msaa: u32,
+    /// Undistorted-view pixels per output pixel when the camera distorts (see
+    /// [`crate::lens::UndistortedView`]).
+    pub supersample: f64,
+    /// Shadow map for light 0.
+    pub shadows: bool,
+    /// Shadow-map size, px.
+    pub shadow_map_size: u32,
+    /// Render one full-silhouette (occlusion-free) mask per object, as BOP's `mask`.
+    pub instance_masks: bool,
+    /// Read back camera-frame normals.
+    pub normals: bool,
+    /// The sensor model.
+    pub sensor: SensorModel,
+}
+
+impl Default for RenderOptions {
+    fn default() -> Self {
+        Self {
+            msaa: 4,
+            supersample: 2.0,
+            shadows: true,
+            shadow_map_size: 2048,
+            instance_masks: false,
+            normals: false,
+            sensor: SensorModel::default(),
+        }
+    }
+}
+
+impl RenderOptions {
+    /// The bare raster pass: no MSAA, no shadows, no extra outputs, ideal sensor.
+    pub fn bare() -> Self {
+        Self {
+            msaa: 1,
+            shadows: false,
+            instance_masks: false,
+            normals: false,
+            sensor: SensorModel::ideal(),
+            ..Self::default()
+        }
+    }
+}

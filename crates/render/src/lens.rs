@@ -1,0 +1,119 @@
+//! Rendering through a distorting lens: the enlarged pinhole view to draw, and the table
+//! that maps each output pixel to its place in that view through the exact `Camera` model.
+
+use glam::DVec2;
+
+use crate::camera::{Camera, CameraError};
+
+/// The undistorted pinhole view a distorted camera is rendered through.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct UndistortedView {
+    /// The pinhole camera drawn (same optical axis, focal lengths times `supersample`).
+    pub camera: Camera,
+    /// Pixels of the view per output pixel near the principal point.
+    pub supersample: f64,
+}
+
+impl UndistortedView {
+    /// Plan the view for `out`: covers the rays of every output pixel (so no output pixel is
+    /// left void), at `supersample` times the output's focal lengths, shrunk if needed to
+    /// fit `max_dim` pixels per side. A distortion-free camera is its own view.
+    pub fn plan(out: &Camera, supersample: f64, max_dim: u32) -> Result<Self, CameraError> {
+        if out.distortion.is_identity() {
+            return Ok(Self { camera: *out, supersample: 1.0 });
+        }
+        let (lo, hi) = out.undistorted_bounds()?;
+        let mut s = supersample.max(0.25);
+        loop {
+            let (fx, fy) = (out.fx * s, out.fy * s);
+            // One pixel of margin on each side for bilinear and nearest lookups.
+            let w = ((hi.x - lo.x) * fx).ceil() as u32 + 3;
+            let h = ((hi.y - lo.y) * fy).ceil() as u32 + 3;
+            if w <= max_dim && h <= max_dim {
+                let camera = Camera::pinhole(w, h, fx, fy, -lo.x * fx + 1.0, -lo.y * fy + 1.0)?;
+                return Ok(Self { camera, supersample: s });
+            }
+            s *= 0.9 * (max_dim as f64 / w.max(h) as f64).min(1.0 / 0.9);
+        }
+    }
+
+    /// For every output pixel (row-major), its position in the view's pixels (OpenCV
+    /// convention), or `None` where the lens model is not invertible.
+    pub fn remap_table(&self, out: &Camera) -> Vec<Option<DVec2>> {
+        use rayon::prelude::*;
+        let v = &self.camera;
+        (0..out.height)
+            .into_par_iter()
+            .flat_map_iter(|y| {
+                (0..out.width).map(move |x| {
+                    let n = out.undistort(DVec2::new(x as f64, y as f64)).ok()?;
+                    Some(DVec2::new(v.fx * n.x + v.cx, v.fy * n.y + v.cy))
+                })
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::Distortion;
+    use glam::DVec3;
+
+    fn strong() -> Camera {
+        Camera::new(
+            640,
+            480,
+            535.9,
+            535.9,
+            342.3,
+            235.6,
+            Distortion::brown_conrady(-0.266, -0.0386, 0.00178, -0.00028, 0.238),
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn identity_for_pinhole() {
+        let c = Camera::pinhole(100, 80, 90.0, 91.0, 49.0, 40.0).unwrap();
+        let v = UndistortedView::plan(&c, 2.0, 8192).unwrap();
+        assert_eq!(v.camera, c);
+        let t = v.remap_table(&c);
+        assert_eq!(t[81 * 0 + 5], Some(DVec2::new(5.0, 0.0)));
+        assert_eq!(t[(3 * 100 + 7) as usize], Some(DVec2::new(7.0, 3.0)));
+    }
+
+    #[test]
+    fn table_is_the_exact_lens_mapping() {
+        let out = strong();
+        let v = UndistortedView::plan(&out, 2.0, 8192).unwrap();
+        let t = v.remap_table(&out);
+        // Every output pixel maps inside the view.
+        for p in t.iter() {
+            let p = p.expect("invertible everywhere");
+            assert!(
+                p.x >= 0.0 && p.y >= 0.0 && p.x <= v.camera.width as f64 - 1.0 && p.y <= v.camera.height as f64 - 1.0
+            );
+        }
+        // A 3D point seen in the view at position q appears in the output where
+        // Camera::project puts it, and the table sends that pixel back to q.
+        let p3 = DVec3::new(-60.0, 35.0, 300.0);
+        let px = out.project(p3).unwrap();
+        let q = v.camera.project(p3).unwrap();
+        let (x, y) = (px.x.round() as u32, px.y.round() as u32);
+        let at = t[(y * out.width + x) as usize].unwrap();
+        // The table is sampled at the rounded pixel: compare through the local scale.
+        let step = t[(y * out.width + x + 1) as usize].unwrap() - at;
+        assert!((at + step * (px.x - x as f64) - q).length() < 2.0 * v.supersample);
+        let px_back =
+            out.normalized_to_pixel(DVec2::new((at.x - v.camera.cx) / v.camera.fx, (at.y - v.camera.cy) / v.camera.fy));
+        assert!((px_back - DVec2::new(x as f64, y as f64)).length() < 1e-6);
+    }
+
+    #[test]
+    fn shrinks_to_fit() {
+        let v = UndistortedView::plan(&strong(), 8.0, 2048).unwrap();
+        assert!(v.camera.width <= 2048 && v.camera.height <= 2048);
+        assert!(v.supersample < 8.0 && v.supersample > 1.0);
+    }
+}

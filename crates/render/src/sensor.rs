@@ -1,0 +1,86 @@
+//! The camera sensor model applied to the rendered radiance: vignetting, exposure,
+//! Poisson-Gaussian noise, gain, tone encoding and quantisation. The GPU applies it in the
+//! post pass; this module holds its parameters and their meaning.
+
+use serde::{Deserialize, Serialize};
+
+/// Sensor parameters. Signal chain per pixel and channel:
+///
+/// 1. `radiance *= mix(1, cos^4(theta), vignetting)` (theta: the pixel ray's angle to the axis)
+/// 2. electrons `e = radiance / exposure * full_well` (radiance `exposure` fills the well)
+/// 3. noise (when `noise`): `e += sqrt(e) * N(0,1)` (shot noise, the Gaussian limit of
+///    Poisson, good above ~10 e-) `+ read_noise * N(0,1)`
+/// 4. `dn = clamp(e / full_well * gain, 0, 1)`, then sRGB-encoded if `srgb`
+/// 5. quantised to `bit_depth` (8 or 16) bits; grey sensors use Rec. 709 luminance.
+///
+/// Noise is a pure function of (`seed`, pixel): the same seed gives the same image.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SensorModel {
+    /// Radiance that saturates the well at gain 1 (linear units of the renderer).
+    pub exposure: f32,
+    /// Analogue gain applied after the noise.
+    pub gain: f32,
+    /// Full-well capacity, electrons.
+    pub full_well: f32,
+    /// Read noise, electrons RMS.
+    pub read_noise: f32,
+    /// Natural vignetting strength, 0 (none) to 1 (full cos^4 law).
+    pub vignetting: f32,
+    /// Whether to add shot and read noise.
+    pub noise: bool,
+    /// Output bits per channel: 8 or 16.
+    pub bit_depth: u8,
+    /// Grey (monochrome) instead of RGB.
+    pub grey: bool,
+    /// sRGB-encode (as most cameras' 8-bit output is) instead of linear.
+    pub srgb: bool,
+    /// Noise seed.
+    pub seed: u32,
+}
+
+impl Default for SensorModel {
+    fn default() -> Self {
+        Self {
+            exposure: 1.0,
+            gain: 1.0,
+            full_well: 10_000.0,
+            read_noise: 5.0,
+            vignetting: 0.0,
+            noise: false,
+            bit_depth: 8,
+            grey: false,
+            srgb: true,
+            seed: 0,
+        }
+    }
+}
+
+impl SensorModel {
+    /// An ideal sensor: no noise, no vignetting, 8-bit sRGB.
+    pub fn ideal() -> Self {
+        Self::default()
+    }
+
+    /// Check the parameters.
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.exposure > 0.0 && self.exposure.is_finite()) {
+            return Err(format!("sensor.exposure must be positive, got {}", self.exposure));
+        }
+        if !(self.gain > 0.0 && self.full_well > 0.0 && self.read_noise >= 0.0) {
+            return Err("sensor.gain and sensor.full_well must be positive, sensor.read_noise non-negative".into());
+        }
+        if !(0.0..=1.0).contains(&self.vignetting) {
+            return Err(format!("sensor.vignetting must be in [0, 1], got {}", self.vignetting));
+        }
+        if self.bit_depth != 8 && self.bit_depth != 16 {
+            return Err(format!("sensor.bit_depth must be 8 or 16, got {}", self.bit_depth));
+        }
+        Ok(())
+    }
+
+    /// The largest digital number.
+    pub fn max_dn(&self) -> u32 {
+        if self.bit_depth == 16 { 65535 } else { 255 }
+    }
+}

@@ -122,3 +122,88 @@ fn bootstrap_check_names_missing_libtorch() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("libtorch 2.13.0 missing") && err.contains("scripts/bootstrap.sh"), "{err}");
 }
+
+#[test]
+fn render_writes_colour_depth_and_masks() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
+    let mesh = data("meshes/oasis_nist/NIST_Test_Artifact_ver3b.stl");
+    let calib = data("calib/left_intrinsics.yml");
+    let out = photopose(&[
+        "render",
+        "--mesh",
+        mesh.to_str().unwrap(),
+        "--origin",
+        "bbox",
+        "--camera",
+        calib.to_str().unwrap(),
+        "--pose",
+        r#"{"rvec":[2.6,0,0.3],"tvec":[0,0,380]}"#,
+        "--out",
+        &p("c.png"),
+        "--depth",
+        &p("d.exr"),
+        "--mask",
+        &p("m.png"),
+        "--mask-full",
+        &p("mf.png"),
+        "--noise",
+        "--bit-depth",
+        "16",
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let c = image::open(p("c.png")).unwrap();
+    assert_eq!((c.width(), c.height()), (640, 480));
+    assert!(matches!(c, image::DynamicImage::ImageRgb16(_)));
+    let (w, h, depth) = photopose_render::output::read_depth_exr(std::path::Path::new(&p("d.exr"))).unwrap();
+    assert_eq!((w, h), (640, 480));
+    let m = image::open(p("m.png")).unwrap().to_luma8();
+    // Depth is set exactly where the visible mask is, at the part's distance.
+    for (z, px) in depth.iter().zip(m.as_raw()) {
+        assert_eq!(*z > 0.0, *px == 255);
+        if *z > 0.0 {
+            assert!((300.0..460.0).contains(z), "{z}");
+        }
+    }
+    let mf = image::open(p("mf.png")).unwrap().to_luma8();
+    assert_eq!(m, mf, "a single part hides nothing of itself");
+    assert!(m.as_raw().iter().filter(|&&v| v == 255).count() > 5000);
+    // A BOP 16-bit depth PNG with a depth scale.
+    let out = photopose(&[
+        "render",
+        "--mesh",
+        mesh.to_str().unwrap(),
+        "--origin",
+        "bbox",
+        "--camera",
+        calib.to_str().unwrap(),
+        "--pose",
+        r#"{"rvec":[2.6,0,0.3],"tvec":[0,0,380]}"#,
+        "--out",
+        &p("c2.png"),
+        "--depth",
+        &p("d.png"),
+        "--depth-scale",
+        "0.1",
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let d16 = image::open(p("d.png")).unwrap().into_luma16();
+    for (a, b) in d16.as_raw().iter().zip(&depth) {
+        assert!((*a as f64 * 0.1 - *b as f64).abs() <= 0.05 + 1e-3, "{a} vs {b}");
+    }
+    // Behind the camera: a clear error, nothing written.
+    let out = photopose(&[
+        "render",
+        "--mesh",
+        mesh.to_str().unwrap(),
+        "--camera",
+        calib.to_str().unwrap(),
+        "--pose",
+        r#"{"rvec":[0,0,0],"tvec":[0,0,-100]}"#,
+        "--out",
+        &p("bad.png"),
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("behind the camera"));
+    assert!(!std::path::Path::new(&p("bad.png")).exists());
+}

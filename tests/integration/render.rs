@@ -229,3 +229,303 @@ fn nist_artefact_under_a_ring_light() {
         }
     }
 }
+
+/// Nearest hit of a ray from the origin along `dir` with the mesh placed by `cam_from_model`:
+/// (distance along dir, triangle, barycentrics u, v). Möller-Trumbore.
+fn ray_cast(mesh: &Mesh, cam_from_model: &Isometry3, dir: DVec3) -> Option<(f64, usize, f64, f64)> {
+    let mut best: Option<(f64, usize, f64, f64)> = None;
+    for (k, t) in mesh.triangles.iter().enumerate() {
+        let [a, b, c] = t.map(|i| cam_from_model.transform_point(mesh.positions[i as usize].as_dvec3()));
+        let (e1, e2) = (b - a, c - a);
+        let p = dir.cross(e2);
+        let det = e1.dot(p);
+        if det.abs() < 1e-12 {
+            continue;
+        }
+        let s = -a;
+        let u = s.dot(p) / det;
+        let q = s.cross(e1);
+        let v = dir.dot(q) / det;
+        let d = e2.dot(q) / det;
+        if u >= 0.0 && v >= 0.0 && u + v <= 1.0 && d > 0.0 && best.is_none_or(|b| d < b.0) {
+            best = Some((d, k, u, v));
+        }
+    }
+    best
+}
+
+/// BoxTextured's Cesium logo shows the right way round: with ambient light only, every
+/// rendered pixel of the box equals its texture at the UV an independent ray cast finds
+/// (glTF convention, v = 0 at the top row); sampling with v flipped would not match.
+#[test]
+fn box_textured_shows_its_texture_the_right_way_round() {
+    let (mesh, _) = load_mesh(&data("gltf/BoxTextured/glTF/BoxTextured.gltf"), &LoadOptions::default()).unwrap();
+    let tex = mesh.materials[0].base_color_texture.clone().unwrap();
+    let uvs = mesh.uvs.clone().unwrap();
+    let cam = Camera::pinhole(320, 240, 300.0, 300.0, 160.0, 120.0).unwrap();
+    let cam_from_model =
+        Isometry3::new(EulerAngles::from_degrees(25.0, 20.0, 10.0).to_quat(), DVec3::new(0.0, 0.0, 3000.0));
+    let mut r = Renderer::new().unwrap();
+    let g = r.upload(&mesh).unwrap();
+    let scene = Scene {
+        camera: cam,
+        cam_from_world: Isometry3::IDENTITY,
+        objects: vec![DrawObject { mesh: &g, world_from_model: cam_from_model, material: None, id: 1 }],
+        lights: vec![],
+        ambient: [1.0; 3],
+        background: Background::Color([0.0; 3]),
+    };
+    let f = r.render(&scene, &RenderOptions { msaa: 1, ..RenderOptions::default() }).unwrap();
+    let img = f.color.to_rgb8();
+    // glTF's default sampler repeats: BoxTextured's UVs run from 0 to 2.
+    let sample = |u: f64, v: f64| {
+        let (u, v) = (u.rem_euclid(1.0), v.rem_euclid(1.0));
+        let (x, y) = ((u * tex.width() as f64 - 0.5).round(), (v * tex.height() as f64 - 0.5).round());
+        let p = tex
+            .get_pixel(x.clamp(0.0, tex.width() as f64 - 1.0) as u32, y.clamp(0.0, tex.height() as f64 - 1.0) as u32);
+        [p[0] as f64, p[1] as f64, p[2] as f64]
+    };
+    let (mut right, mut flipped, mut n) = (0.0, 0.0, 0);
+    for y in (0..240).step_by(2) {
+        for x in (0..320).step_by(2) {
+            if f.ids[(y * 320 + x) as usize] != 1 {
+                continue;
+            }
+            let ray = DVec3::new((x as f64 - cam.cx) / cam.fx, (y as f64 - cam.cy) / cam.fy, 1.0);
+            let Some((_, k, bu, bv)) = ray_cast(&mesh, &cam_from_model, ray) else { continue };
+            let t = mesh.triangles[k];
+            let uv = uvs[t[0] as usize].as_dvec2() * (1.0 - bu - bv)
+                + uvs[t[1] as usize].as_dvec2() * bu
+                + uvs[t[2] as usize].as_dvec2() * bv;
+            let px = img.get_pixel(x, y);
+            let got = [px[0] as f64, px[1] as f64, px[2] as f64];
+            let diff = |e: [f64; 3]| (0..3).map(|c| (e[c] - got[c]).abs()).sum::<f64>() / 3.0;
+            right += diff(sample(uv.x, uv.y));
+            flipped += diff(sample(uv.x, 1.0 - uv.y));
+            n += 1;
+        }
+    }
+    let (right, flipped) = (right / n as f64, flipped / n as f64);
+    assert!(n > 1000, "{n} pixels of the box");
+    assert!(right < 12.0 && flipped > 3.0 * right, "mean |diff|: as mapped {right:.1}, v flipped {flipped:.1}");
+}
+
+/// Noise statistics of a flat field match the sensor model; the seed makes it repeatable.
+#[test]
+fn sensor_noise_statistics_and_seed() {
+    use photopose_render::sensor::SensorModel;
+    let cam = Camera::pinhole(256, 192, 300.0, 300.0, 127.5, 95.5).unwrap();
+    let mut r = Renderer::new().unwrap();
+    let sensor = SensorModel {
+        noise: true,
+        srgb: false,
+        bit_depth: 16,
+        full_well: 10_000.0,
+        read_noise: 5.0,
+        seed: 7,
+        ..SensorModel::default()
+    };
+    let scene = Scene {
+        camera: cam,
+        cam_from_world: Isometry3::IDENTITY,
+        objects: vec![],
+        lights: vec![],
+        ambient: [0.0; 3],
+        background: Background::Color([0.25; 3]),
+    };
+    let opts = RenderOptions { msaa: 1, shadows: false, sensor, ..RenderOptions::default() };
+    let a = r.render(&scene, &opts).unwrap().color.to_rgb16();
+    let vals: Vec<f64> = a.as_raw().iter().map(|&v| v as f64).collect();
+    let mean = vals.iter().sum::<f64>() / vals.len() as f64;
+    let sd = (vals.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / vals.len() as f64).sqrt();
+    // 2500 e- of signal; sd = sqrt(2500 + 5^2) e-; 65535 / 10000 DN per e-.
+    let (want_mean, want_sd) = (0.25 * 65535.0, (2525.0f64).sqrt() * 6.5535);
+    assert!((mean - want_mean).abs() < 0.002 * want_mean, "mean {mean} vs {want_mean}");
+    assert!((sd - want_sd).abs() < 0.03 * want_sd, "sd {sd} vs {want_sd}");
+    // Channels are independent.
+    let ch = |c: usize| a.pixels().map(move |p| p[c] as f64 - mean);
+    let cov: f64 = ch(0).zip(ch(1)).map(|(x, y)| x * y).sum::<f64>() / (vals.len() / 3) as f64;
+    assert!(cov.abs() / (sd * sd) < 0.03, "R/G correlation {}", cov / (sd * sd));
+    let b = r.render(&scene, &opts).unwrap().color.to_rgb16();
+    assert_eq!(a, b, "same seed, same image");
+    let c = r
+        .render(&scene, &RenderOptions { sensor: SensorModel { seed: 8, ..sensor }, ..opts })
+        .unwrap()
+        .color
+        .to_rgb16();
+    assert_ne!(a, c);
+    // Vignetting: the corner ray is theta off-axis; linear DN falls by cos^4(theta).
+    let v = RenderOptions { sensor: SensorModel { noise: false, vignetting: 1.0, ..sensor }, ..opts };
+    let img = r.render(&scene, &v).unwrap().color.to_rgb16();
+    let corner = img.get_pixel(0, 0)[1] as f64;
+    let centre = 0.25 * 65535.0;
+    let n2 = (127.5f64 / 300.0).powi(2) + (95.5f64 / 300.0).powi(2);
+    let want = 1.0 / (1.0 + n2).powi(2);
+    assert!((corner / centre - want).abs() < 2e-3, "corner ratio {} vs {want}", corner / centre);
+}
+
+/// Visible masks come from the id image; full masks ignore occlusion.
+#[test]
+fn visible_and_full_masks_of_overlapping_objects() {
+    let cam = Camera::pinhole(320, 240, 400.0, 400.0, 159.5, 119.5).unwrap();
+    let s = 40.0;
+    let sq = quad([DVec3::new(-s, -s, 0.0), DVec3::new(s, -s, 0.0), DVec3::new(s, s, 0.0), DVec3::new(-s, s, 0.0)]);
+    let mut r = Renderer::new().unwrap();
+    let g = r.upload(&sq).unwrap();
+    let mat = r.upload_material(&MaterialDesc::matte([0.5; 3], 0.5)).unwrap();
+    let scene = Scene {
+        camera: cam,
+        cam_from_world: Isometry3::IDENTITY,
+        objects: vec![
+            DrawObject {
+                mesh: &g,
+                world_from_model: Isometry3::from_translation(DVec3::new(0.0, 0.0, 500.0)),
+                material: Some(&mat),
+                id: 1,
+            },
+            DrawObject {
+                mesh: &g,
+                world_from_model: Isometry3::from_translation(DVec3::new(30.0, 10.0, 400.0)),
+                material: Some(&mat),
+                id: 2,
+            },
+        ],
+        lights: vec![],
+        ambient: [0.5; 3],
+        background: Background::Color([0.0; 3]),
+    };
+    let f = r.render(&scene, &RenderOptions { instance_masks: true, ..RenderOptions::default() }).unwrap();
+    let vis1 = f.visible_mask(1);
+    let full1 = &f.instance_masks.iter().find(|(id, _)| *id == 1).unwrap().1;
+    let full2 = &f.instance_masks.iter().find(|(id, _)| *id == 2).unwrap().1;
+    let count = |m: &[bool]| m.iter().filter(|&&b| b).count();
+    assert!(vis1.iter().zip(full1.iter()).all(|(v, f)| !v || *f), "visible within full");
+    assert!(count(full1) > count(&vis1) + 1000, "the front square hides part of the back one");
+    assert_eq!(&f.visible_mask(2), full2, "nothing hides the front square");
+    // The back square's full mask is the exact projection: 80 mm at 500 mm, f = 400 -> 64 px.
+    assert_eq!(count(full1), 64 * 64);
+}
+
+/// Light 0 casts shadows: a block on a plate darkens the plate on the far side.
+#[test]
+fn shadow_map_darkens_the_plate_behind_a_block() {
+    let cam = Camera::pinhole(320, 240, 350.0, 350.0, 159.5, 119.5).unwrap();
+    let s = 60.0;
+    let plate = quad([DVec3::new(-s, -s, 0.0), DVec3::new(-s, s, 0.0), DVec3::new(s, s, 0.0), DVec3::new(s, -s, 0.0)]);
+    let (block, _) = load_mesh(&data("meshes/trimesh/20mm-xyz-cube.stl"), &LoadOptions::default()).unwrap();
+    let mut block = block;
+    block.recentre(Origin::BboxCentre).unwrap();
+    let mut r = Renderer::new().unwrap();
+    let (gp, gb) = (r.upload(&plate).unwrap(), r.upload(&block).unwrap());
+    let mat = r.upload_material(&MaterialDesc::matte([0.6; 3], 0.7)).unwrap();
+    // World: plate in z = 0, camera 300 mm above looking down (OpenCV z forward = world -z).
+    let cam_from_world =
+        Isometry3::new(EulerAngles::from_degrees(0.0, 180.0, 0.0).to_quat(), DVec3::new(0.0, 0.0, 300.0));
+    let scene = Scene {
+        camera: cam,
+        cam_from_world,
+        objects: vec![
+            DrawObject { mesh: &gp, world_from_model: Isometry3::IDENTITY, material: Some(&mat), id: 1 },
+            DrawObject {
+                mesh: &gb,
+                world_from_model: Isometry3::from_translation(DVec3::new(0.0, 0.0, 10.0)),
+                material: Some(&mat),
+                id: 2,
+            },
+        ],
+        lights: vec![Light::Point { position: DVec3::new(-150.0, 0.0, 120.0), intensity: [1.5e4; 3] }],
+        ambient: [0.01; 3],
+        background: Background::Color([0.0; 3]),
+    };
+    let on = r.render(&scene, &RenderOptions::default()).unwrap();
+    let off = r.render(&scene, &RenderOptions { shadows: false, ..RenderOptions::default() }).unwrap();
+    let (a, b) = (on.color.to_rgb8(), off.color.to_rgb8());
+    let mut darker = 0;
+    let mut plate_px = 0;
+    for i in 0..(320 * 240) {
+        if on.ids[i] != 1 {
+            continue;
+        }
+        plate_px += 1;
+        let (x, y) = ((i % 320) as u32, (i / 320) as u32);
+        let (va, vb) = (a.get_pixel(x, y)[1] as f64, b.get_pixel(x, y)[1] as f64);
+        if va < 0.5 * vb {
+            darker += 1;
+        }
+    }
+    // The shadow of a 20 mm cube lit from 40 degrees above the plate spans a few hundred px.
+    assert!(darker > 200 && darker < plate_px / 4, "{darker} of {plate_px} plate pixels in shadow");
+}
+
+/// Triplanar maps land at their physical size: a checkerboard of 8-texel squares at
+/// 0.1 mm per texel has a period of 1.6 mm, i.e. 8 px at 5 px/mm.
+#[test]
+fn triplanar_maps_at_physical_scale() {
+    use photopose_render::gpu::{SurfaceLayer, SurfaceMaps};
+    let n = 64u32;
+    let albedo = image::RgbaImage::from_fn(n, n, |x, y| {
+        if ((x / 8) + (y / 8)) % 2 == 0 { image::Rgba([255; 4]) } else { image::Rgba([40, 40, 40, 255]) }
+    });
+    let layer = SurfaceLayer {
+        albedo,
+        roughness: image::GrayImage::from_pixel(n, n, image::Luma([255])),
+        normal: image::RgbaImage::from_pixel(n, n, image::Rgba([128, 128, 255, 255])),
+    };
+    let maps = SurfaceMaps { layers: vec![layer], mm_per_texel: 0.1, normal_strength: 1.0 };
+    let cam = Camera::pinhole(256, 64, 1000.0, 1000.0, 127.5, 31.5).unwrap();
+    let s = 30.0;
+    let plane = quad([DVec3::new(-s, -s, 0.0), DVec3::new(s, -s, 0.0), DVec3::new(s, s, 0.0), DVec3::new(-s, s, 0.0)]);
+    let mut r = Renderer::new().unwrap();
+    let g = r.upload(&plane).unwrap();
+    let mat = r.upload_material(&MaterialDesc { maps: Some(maps), ..MaterialDesc::matte([1.0; 3], 0.5) }).unwrap();
+    let scene = Scene {
+        camera: cam,
+        cam_from_world: Isometry3::IDENTITY,
+        objects: vec![DrawObject {
+            mesh: &g,
+            world_from_model: Isometry3::from_translation(DVec3::new(0.0, 0.0, 200.0)),
+            material: Some(&mat),
+            id: 1,
+        }],
+        lights: vec![],
+        ambient: [1.0; 3],
+        background: Background::Color([0.0; 3]),
+    };
+    let f = r.render(&scene, &RenderOptions { msaa: 1, ..RenderOptions::default() }).unwrap();
+    let img = f.color.to_luma8();
+    let row: Vec<bool> = (0..256).map(|x| img.get_pixel(x, 32)[0] > 128).collect();
+    let edges: Vec<usize> = (1..256).filter(|&x| row[x] != row[x - 1]).collect();
+    let period = 2.0 * (edges.last().unwrap() - edges[0]) as f64 / (edges.len() - 1) as f64;
+    assert!((period - 8.0).abs() < 0.2, "period {period} px ({} edges)", edges.len());
+}
+
+/// A fixed scene matches the committed golden image: mean |diff| below 0.5 DN and 99.9% of
+/// pixels within 4 DN (lavapipe's rasterisation is deterministic; the slack covers other
+/// LLVM versions). Set PHOTOPOSE_BLESS=1 to rewrite the golden image after a deliberate
+/// change, and look at it before committing.
+#[test]
+fn golden_image_of_a_fixed_scene() {
+    let cam = Camera::pinhole(320, 240, 700.0, 700.0, 159.5, 119.5).unwrap();
+    let mesh = nist();
+    let mut r = Renderer::new().unwrap();
+    let g = r.upload(&mesh).unwrap();
+    let mat = r.upload_material(&MaterialDesc::ti64()).unwrap();
+    let cam_from_model =
+        Isometry3::new(EulerAngles::from_degrees(0.0, -140.0, 20.0).to_quat(), DVec3::new(0.0, 0.0, 400.0));
+    let mut scene = one_object(cam, &g, &mat, cam_from_model, 1.2e6);
+    scene.lights.push(Light::Directional { direction: DVec3::new(1.0, 1.0, 1.0), irradiance: [0.3; 3] });
+    let f = r.render(&scene, &RenderOptions::default()).unwrap();
+    let img = f.color.to_rgb8();
+    let path = crate::common::repo_root().join("tests/golden/nist_ring_light_320x240.png");
+    if std::env::var_os("PHOTOPOSE_BLESS").is_some() {
+        std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+        img.save(&path).unwrap();
+    }
+    let golden = image::open(&path).expect("golden image (run once with PHOTOPOSE_BLESS=1)").to_rgb8();
+    assert_eq!(golden.dimensions(), img.dimensions());
+    let diffs: Vec<i32> =
+        img.as_raw().iter().zip(golden.as_raw()).map(|(a, b)| (*a as i32 - *b as i32).abs()).collect();
+    let mean = diffs.iter().sum::<i32>() as f64 / diffs.len() as f64;
+    let over = diffs.iter().filter(|&&d| d > 4).count();
+    assert!(mean < 0.5 && over * 1000 <= diffs.len(), "mean |diff| {mean:.3}, {over} values over 4 DN");
+}

@@ -5,8 +5,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, bail};
 use glam::DVec3;
 use photopose_render::camera::{CameraFormat, load_camera, save_camera};
-use photopose_render::pose::Isometry3;
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 
 #[derive(clap::Subcommand)]
 pub enum Command {
@@ -93,20 +92,6 @@ struct CameraInfo {
     fov_deg: Option<[f64; 2]>,
 }
 
-#[derive(Deserialize)]
-#[serde(untagged, deny_unknown_fields)]
-enum PoseInput {
-    Rt {
-        #[serde(rename = "R")]
-        r: [f64; 9],
-        t: [f64; 3],
-    },
-    Rvec {
-        rvec: [f64; 3],
-        tvec: [f64; 3],
-    },
-}
-
 #[derive(Serialize)]
 struct Projected {
     point: [f64; 3],
@@ -161,7 +146,7 @@ pub fn run(cmd: Command) -> anyhow::Result<()> {
         }
         Command::Project { camera, pose, points } => {
             let cam = load_camera(&camera)?;
-            let cam_from_model = read_pose(&pose)?;
+            let cam_from_model = crate::pose_arg::read_pose(&pose)?;
             let pts = read_points(&points)?;
             let out: Vec<Projected> = pts
                 .iter()
@@ -177,25 +162,6 @@ pub fn run(cmd: Command) -> anyhow::Result<()> {
             crate::print_json(&out)
         }
     }
-}
-
-fn read_pose(arg: &str) -> anyhow::Result<Isometry3> {
-    let (text, what) = if arg.trim_start().starts_with('{') {
-        (arg.to_string(), "--pose".to_string())
-    } else {
-        (std::fs::read_to_string(arg).with_context(|| format!("{arg}: cannot read pose"))?, arg.to_string())
-    };
-    let p: PoseInput = serde_json::from_str(&text).with_context(|| {
-        format!("{what}: expected {{\"R\": [9 numbers], \"t\": [3 numbers]}} or {{\"rvec\": [3], \"tvec\": [3]}}")
-    })?;
-    Ok(match p {
-        PoseInput::Rt { r, t } => {
-            let q =
-                photopose_render::pose::rotation_from_row_major(&r).with_context(|| format!("{what}: field `R`"))?;
-            Isometry3::new(q, DVec3::from_array(t))
-        }
-        PoseInput::Rvec { rvec, tvec } => Isometry3::from_rvec_tvec(DVec3::from_array(rvec), DVec3::from_array(tvec)),
-    })
 }
 
 fn read_points(path: &Path) -> anyhow::Result<Vec<DVec3>> {

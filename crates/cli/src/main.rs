@@ -5,6 +5,8 @@
 mod camera_cmd;
 mod doctor;
 mod mesh_cmd;
+mod pose_arg;
+mod render_cmd;
 
 use std::process::ExitCode;
 
@@ -37,6 +39,10 @@ enum Command {
     /// Inspect, convert and check camera calibrations.
     #[command(subcommand)]
     Camera(camera_cmd::Command),
+    /// Render one frame of a mesh as the calibrated camera sees it: colour, depth, masks.
+    ///
+    /// Example: photopose render --mesh part.stl --camera calib.yml --pose pose.json --out img.png --depth d.exr
+    Render(render_cmd::Args),
     /// Print shell completions.
     ///
     /// Example: photopose completions bash > /etc/bash_completion.d/photopose
@@ -70,6 +76,7 @@ fn main() -> ExitCode {
         Command::Doctor(a) => doctor::run(a),
         Command::Mesh(c) => mesh_cmd::run(c),
         Command::Camera(c) => camera_cmd::run(c),
+        Command::Render(a) => render_cmd::run(a),
         Command::Completions { shell } => {
             clap_complete::generate(shell, &mut Cli::command(), "photopose", &mut std::io::stdout());
             Ok(())

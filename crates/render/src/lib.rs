@@ -5,6 +5,7 @@
 //! - [`mesh`]: CAD mesh import and derived properties.
 //! - [`lens`]: the undistorted view and lens table for rendering distorted cameras.
 //! - [`sensor`]: the sensor model's parameters.
+//! - [`output`]: writing colour, depth (EXR, BOP PNG), masks and normals atomically.
 //! - `gpu` (feature `gpu`, default on): the headless wgpu renderer.
 //!
 //! Units are millimetres; the camera frame is OpenCV's (x right, y down, z forward).
@@ -12,6 +13,7 @@
 pub mod camera;
 pub mod lens;
 pub mod mesh;
+pub mod output;
 pub mod pose;
 pub mod sensor;
 

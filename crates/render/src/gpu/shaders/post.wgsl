@@ -129,11 +129,17 @@ fn fs_color(@builtin(position) frag: vec4<f32>) -> @location(0) vec4<u32> {
     if (post.sensor2.y > 0.5) {
         let h1 = pcg3d(vec3<u32>(p.x, p.y, post.flags.x));
         let h2 = pcg3d(h1 ^ vec3<u32>(0x9e3779b9u));
+        let h3 = pcg3d(h2 ^ vec3<u32>(0x85ebca6bu));
         let g1 = gauss2(h1);
         let g2 = gauss2(h2);
+        let g3 = gauss2(h3);
+        // Six independent normals: shot noise per channel, then read noise per channel.
         var shot = vec3<f32>(g1.x, g1.y, g2.x);
-        if (post.flags.y == 1u) { shot = vec3<f32>(g1.x); }
-        let read = select(vec3<f32>(g2.y, g1.y, g1.x), vec3<f32>(g2.y), post.flags.y == 1u);
+        var read = vec3<f32>(g2.y, g3.x, g3.y);
+        if (post.flags.y == 1u) {
+            shot = vec3<f32>(g1.x);
+            read = vec3<f32>(g1.y);
+        }
         // Shot noise (Gaussian approximation of Poisson, sd sqrt(e)) plus read noise.
         e = e + sqrt(e) * shot + post.sensor.w * read;
     }

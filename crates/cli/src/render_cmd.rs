@@ -1,0 +1,186 @@
+//! `photopose render`: one frame of a mesh seen by a calibrated camera.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, bail};
+use photopose_render::camera::load_camera;
+use photopose_render::gpu::{Background, DrawObject, Light, MaterialDesc, RenderOptions, Renderer, Scene};
+use photopose_render::mesh::{LoadOptions, Origin, Units, load_mesh};
+use photopose_render::output;
+use photopose_render::pose::Isometry3;
+use photopose_render::sensor::SensorModel;
+
+/// Arguments of `photopose render`.
+#[derive(clap::Args)]
+#[command(after_help = "\
+The pose is cam_from_model (model millimetres to the OpenCV camera frame: x right, y down,
+z forward), as a JSON file or inline JSON: {\"R\": [9 values, row-major], \"t\": [x, y, z]}
+or OpenCV's {\"rvec\": [rx, ry, rz], \"tvec\": [x, y, z]} (Rodrigues vector in radians, mm).
+
+Example:
+  photopose render --mesh part.stl --camera calib.yml \\
+    --pose '{\"rvec\": [2.6, 0, 0], \"tvec\": [0, 0, 400]}' \\
+    --out img.png --depth depth.exr --mask mask.png")]
+pub struct Args {
+    /// The mesh (.stl, .obj, .ply, .gltf, .glb).
+    #[arg(long)]
+    mesh: PathBuf,
+    /// The unit the mesh is drawn in (mm, cm, m, in); default mm, or m for glTF.
+    #[arg(long, value_parser = parse_units)]
+    units: Option<Units>,
+    /// Move the model origin before posing: `file` (as drawn), `bbox` or `com`.
+    #[arg(long, default_value = "file")]
+    origin: String,
+    /// Calibration file (any format `photopose camera info` reads).
+    #[arg(long)]
+    camera: PathBuf,
+    /// cam_from_model: JSON file or inline JSON (see below).
+    #[arg(long)]
+    pose: String,
+    /// Colour image (PNG).
+    #[arg(long)]
+    out: PathBuf,
+    /// Depth in mm: .exr (f32) or .png (BOP 16-bit, with --depth-scale).
+    #[arg(long)]
+    depth: Option<PathBuf>,
+    /// BOP depth scale for a .png depth: mm per unit.
+    #[arg(long, default_value_t = 0.1)]
+    depth_scale: f64,
+    /// Visible mask (PNG, 255 inside).
+    #[arg(long)]
+    mask: Option<PathBuf>,
+    /// Full-silhouette mask ignoring occlusion (PNG), as BOP's `mask`.
+    #[arg(long)]
+    mask_full: Option<PathBuf>,
+    /// Camera-frame normals (EXR).
+    #[arg(long)]
+    normals: Option<PathBuf>,
+    /// Material: ti64 (as-built Ti-6Al-4V) or grey (matte plastic).
+    #[arg(long, default_value = "ti64")]
+    material: String,
+    /// Lamps of the ring light around the lens.
+    #[arg(long, default_value_t = 8)]
+    ring: usize,
+    /// Ring-light radius, mm.
+    #[arg(long, default_value_t = 40.0)]
+    ring_radius: f64,
+    /// Total ring-light intensity (default: scaled to the part's distance).
+    #[arg(long)]
+    intensity: Option<f32>,
+    /// MSAA samples for colour (1 or 4).
+    #[arg(long, default_value_t = 4)]
+    msaa: u32,
+    /// Turn off the shadow map.
+    #[arg(long)]
+    no_shadows: bool,
+    /// Add shot and read noise.
+    #[arg(long)]
+    noise: bool,
+    /// Noise seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u32,
+    /// Natural vignetting strength 0..1.
+    #[arg(long, default_value_t = 0.0)]
+    vignetting: f32,
+    /// Bits per channel of the colour image (8 or 16).
+    #[arg(long, default_value_t = 8)]
+    bit_depth: u8,
+    /// Monochrome sensor.
+    #[arg(long)]
+    grey: bool,
+    /// Background colour, linear RGB "r,g,b".
+    #[arg(long, default_value = "0.01,0.01,0.012")]
+    background: String,
+}
+
+fn parse_units(s: &str) -> Result<Units, String> {
+    Units::parse(s).ok_or_else(|| format!("unknown unit `{s}` (mm, cm, m, in)"))
+}
+
+fn parse_rgb(s: &str) -> anyhow::Result<[f32; 3]> {
+    let v: Vec<f32> =
+        s.split(',').map(|x| x.trim().parse()).collect::<Result<_, _>>().context("--background: expected r,g,b")?;
+    match v.as_slice() {
+        [r, g, b] => Ok([*r, *g, *b]),
+        _ => bail!("--background: expected three numbers r,g,b"),
+    }
+}
+
+pub fn run(a: Args) -> anyhow::Result<()> {
+    let (mut mesh, report) = load_mesh(&a.mesh, &LoadOptions { units: a.units, ..Default::default() })?;
+    match a.origin.as_str() {
+        "file" => {}
+        "bbox" => {
+            mesh.recentre(Origin::BboxCentre).map_err(anyhow::Error::msg)?;
+        }
+        "com" => {
+            mesh.recentre(Origin::CentreOfMass).map_err(|e| anyhow::anyhow!("{}: {e}", a.mesh.display()))?;
+        }
+        o => bail!("--origin: `{o}` is not one of file, bbox, com"),
+    }
+    tracing::debug!("{}: {} triangles ({:?})", a.mesh.display(), mesh.num_triangles(), report.units);
+    let camera = load_camera(&a.camera)?;
+    let cam_from_model: Isometry3 = crate::pose_arg::read_pose(&a.pose)?;
+    if cam_from_model.translation.z <= 0.0 {
+        bail!("--pose: the model origin is behind the camera (t.z = {} mm)", cam_from_model.translation.z);
+    }
+    let material = match a.material.as_str() {
+        "ti64" => MaterialDesc::ti64(),
+        "grey" => MaterialDesc::matte([0.5, 0.5, 0.5], 0.6),
+        m => bail!("--material: `{m}` is not one of ti64, grey"),
+    };
+    let z = cam_from_model.translation.length();
+    let intensity = a.intensity.unwrap_or((7.5 * z * z) as f32);
+    let sensor = SensorModel {
+        noise: a.noise,
+        seed: a.seed,
+        vignetting: a.vignetting,
+        bit_depth: a.bit_depth,
+        grey: a.grey,
+        ..SensorModel::default()
+    };
+    sensor.validate().map_err(anyhow::Error::msg)?;
+    let opts = RenderOptions {
+        msaa: a.msaa,
+        shadows: !a.no_shadows,
+        instance_masks: a.mask_full.is_some(),
+        normals: a.normals.is_some(),
+        sensor,
+        ..RenderOptions::default()
+    };
+    let mut renderer = Renderer::new()?;
+    let gmesh = renderer.upload(&mesh)?;
+    let gmat = renderer.upload_material(&material)?;
+    let scene = Scene {
+        camera,
+        cam_from_world: Isometry3::IDENTITY,
+        objects: vec![DrawObject { mesh: &gmesh, world_from_model: cam_from_model, material: Some(&gmat), id: 1 }],
+        lights: Light::ring(&Isometry3::IDENTITY, a.ring, a.ring_radius, 0.0, [intensity; 3]),
+        ambient: [0.02; 3],
+        background: Background::Color(parse_rgb(&a.background)?),
+    };
+    let f = renderer.render(&scene, &opts)?;
+    let visible = f.ids.iter().filter(|&&i| i == 1).count();
+    if visible == 0 {
+        tracing::warn!("the part is not in view at this pose");
+    }
+    output::write_png(&a.out, &f.color)?;
+    if let Some(p) = &a.depth {
+        match p.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() {
+            Some("exr") => output::write_depth_exr(p, f.width, f.height, &f.depth_mm)?,
+            Some("png") => output::write_depth_png_bop(p, f.width, f.height, &f.depth_mm, a.depth_scale)?,
+            _ => bail!("--depth: {} must end in .exr or .png", p.display()),
+        }
+    }
+    if let Some(p) = &a.mask {
+        output::write_mask_png(p, f.width, f.height, &f.visible_mask(1))?;
+    }
+    if let (Some(p), Some((_, m))) = (&a.mask_full, f.instance_masks.first()) {
+        output::write_mask_png(p, f.width, f.height, m)?;
+    }
+    if let (Some(p), Some(n)) = (&a.normals, &f.normals) {
+        output::write_normals_exr(p, f.width, f.height, n)?;
+    }
+    tracing::info!("wrote {} ({} x {}, {visible} part pixels)", a.out.display(), f.width, f.height);
+    Ok(())
+}

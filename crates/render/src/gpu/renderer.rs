@@ -124,6 +124,8 @@ impl MaterialDesc {
 /// A material on the GPU.
 pub struct GpuMaterial {
     bind_group: wgpu::BindGroup,
+    /// Which shader variant draws it (bit 0: UV texture, bit 1: triplanar maps).
+    kind: usize,
 }
 
 /// A mesh on the GPU, with its own materials: uploaded once, drawn in many frames.
@@ -227,6 +229,8 @@ struct Vertex {
 /// Textures and readbacks for one (camera, msaa) configuration.
 struct Targets {
     camera: Camera,
+    /// The MSAA the options asked for, and the one used (1 when the view is supersampled).
+    requested_msaa: u32,
     msaa: u32,
     view: UndistortedView,
     hdr_ms_view: Option<wgpu::TextureView>,
@@ -269,8 +273,8 @@ pub struct Renderer {
     scene_module: wgpu::ShaderModule,
     bg_module: wgpu::ShaderModule,
     scene_layout: wgpu::PipelineLayout,
-    /// Colour pipelines by sample count: [double-sided, back-face culled].
-    color_pipelines: Vec<(u32, [wgpu::RenderPipeline; 2])>,
+    /// Colour pipelines by (sample count, shadows): [material kind][double-sided, culled].
+    color_pipelines: Vec<((u32, bool), Vec<[wgpu::RenderPipeline; 2]>)>,
     bg_pipelines: Vec<(u32, wgpu::RenderPipeline)>,
     labels_pipeline: [wgpu::RenderPipeline; 2],
     id_pipeline: [wgpu::RenderPipeline; 2],
@@ -427,10 +431,11 @@ impl Renderer {
         let target = |format| Some(wgpu::ColorTargetState { format, blend: None, write_mask: wgpu::ColorWrites::ALL });
         let label_targets =
             [target(DEPTH_MM_FORMAT), target(ID_FORMAT), target(VIEW_NORMAL_FORMAT), target(VIEW_NORMAL_FORMAT)];
-        let labels_pipeline = [false, true]
-            .map(|cull| Self::scene_pipeline(d, &scene_layout, &scene_module, "fs_labels", &label_targets, 1, cull));
+        let labels_pipeline = [false, true].map(|cull| {
+            Self::scene_pipeline(d, &scene_layout, &scene_module, "fs_labels", &label_targets, 1, cull, &[])
+        });
         let id_pipeline = [false, true].map(|cull| {
-            Self::scene_pipeline(d, &scene_layout, &scene_module, "fs_id_only", &[target(ID_FORMAT)], 1, cull)
+            Self::scene_pipeline(d, &scene_layout, &scene_module, "fs_id_only", &[target(ID_FORMAT)], 1, cull, &[])
         });
         let shadow_pipeline = {
             let attrs = Self::vertex_attrs();
@@ -509,7 +514,8 @@ impl Renderer {
                 mag_filter: wgpu::FilterMode::Linear,
                 min_filter: wgpu::FilterMode::Linear,
                 mipmap_filter: mip,
-                anisotropy_clamp: if mip == wgpu::MipmapFilterMode::Linear { 4 } else { 1 },
+                // No anisotropic filtering: llvmpipe implements it in software at great cost.
+                anisotropy_clamp: 1,
                 ..Default::default()
             })
         };
@@ -588,7 +594,7 @@ impl Renderer {
             targets: None,
             background: None,
         };
-        r.color_pipeline(1);
+        r.color_pipeline(1, false);
         Ok(r)
     }
 
@@ -604,6 +610,7 @@ impl Renderer {
         targets: &[Option<wgpu::ColorTargetState>],
         samples: u32,
         cull: bool,
+        constants: &[(&str, f64)],
     ) -> wgpu::RenderPipeline {
         let attrs = Self::vertex_attrs();
         d.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
@@ -637,7 +644,7 @@ impl Renderer {
             fragment: Some(wgpu::FragmentState {
                 module,
                 entry_point: Some(fs),
-                compilation_options: Default::default(),
+                compilation_options: wgpu::PipelineCompilationOptions { constants, ..Default::default() },
                 targets,
             }),
             multiview_mask: None,
@@ -645,26 +652,40 @@ impl Renderer {
         })
     }
 
-    /// The colour pipeline (and background pipeline) for a sample count, created once.
-    fn color_pipeline(&mut self, samples: u32) {
-        if self.color_pipelines.iter().any(|(s, _)| *s == samples) {
+    /// The colour pipelines (every material kind) for a sample count and shadow setting, and
+    /// the background pipeline for the sample count, created once.
+    fn color_pipeline(&mut self, samples: u32, shadows: bool) {
+        if self.color_pipelines.iter().any(|(k, _)| *k == (samples, shadows)) {
             return;
         }
         let target =
             Some(wgpu::ColorTargetState { format: HDR_FORMAT, blend: None, write_mask: wgpu::ColorWrites::ALL });
-        let p = [false, true].map(|cull| {
-            let d = &self.ctx.device;
-            Self::scene_pipeline(
-                d,
-                &self.scene_layout,
-                &self.scene_module,
-                "fs_color",
-                &[target.clone()],
-                samples,
-                cull,
-            )
-        });
-        self.color_pipelines.push((samples, p));
+        let kinds = (0..4)
+            .map(|kind: usize| {
+                let constants = [
+                    ("UV_TEXTURE", (kind & 1) as f64),
+                    ("TRIPLANAR", (kind >> 1 & 1) as f64),
+                    ("SHADOWS", shadows as u32 as f64),
+                ];
+                [false, true].map(|cull| {
+                    let d = &self.ctx.device;
+                    Self::scene_pipeline(
+                        d,
+                        &self.scene_layout,
+                        &self.scene_module,
+                        "fs_color",
+                        &[target.clone()],
+                        samples,
+                        cull,
+                        &constants,
+                    )
+                })
+            })
+            .collect();
+        self.color_pipelines.push(((samples, shadows), kinds));
+        if self.bg_pipelines.iter().any(|(s, _)| *s == samples) {
+            return;
+        }
         let layout = self.ctx.device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("background"),
             bind_group_layouts: &[Some(&self.bg_bgl)],
@@ -904,7 +925,7 @@ impl Renderer {
                 wgpu::BindGroupEntry { binding: 5, resource: wgpu::BindingResource::Sampler(&self.repeat_sampler) },
             ],
         });
-        Ok(GpuMaterial { bind_group })
+        Ok(GpuMaterial { bind_group, kind: base_view.is_some() as usize | (maps.is_some() as usize) << 1 })
     }
 
     /// Upload a mesh with its own materials. Meshes without normals get crease-angle
@@ -960,7 +981,7 @@ impl Renderer {
     fn ensure_targets(&mut self, camera: &Camera, opts: &RenderOptions) -> Result<(), GpuError> {
         if self.targets.as_ref().is_some_and(|t| {
             t.camera == *camera
-                && t.msaa == opts.msaa
+                && t.requested_msaa == opts.msaa
                 && (t.view.supersample == opts.supersample || camera.distortion.is_identity())
         }) {
             return Ok(());
@@ -987,7 +1008,9 @@ impl Renderer {
         let rt = U::RENDER_ATTACHMENT | U::TEXTURE_BINDING;
         let out = U::RENDER_ATTACHMENT | U::COPY_SRC;
         let v = |t: wgpu::Texture| t.create_view(&Default::default());
-        let msaa = opts.msaa;
+        // A view supersampled 2x or more already gives every output pixel at least four
+        // colour samples through the bilinear lens resampling: MSAA on top would only cost.
+        let msaa = if view.supersample >= 2.0 { 1 } else { opts.msaa };
         let hdr_ms_view = (msaa > 1).then(|| v(tex("hdr ms", HDR_FORMAT, vw, vh, msaa, U::RENDER_ATTACHMENT)));
         let hdr_view = v(tex("hdr", HDR_FORMAT, vw, vh, 1, rt));
         let zbuf_ms_view = v(tex("zbuf ms", ZBUF_FORMAT, vw, vh, msaa, U::RENDER_ATTACHMENT));
@@ -1051,6 +1074,7 @@ impl Renderer {
         let post_inst_bg = post_group(&inst_view);
         self.targets = Some(Targets {
             camera: *camera,
+            requested_msaa: opts.msaa,
             msaa,
             view,
             hdr_ms_view,
@@ -1159,8 +1183,9 @@ impl Renderer {
             return Err(GpuError::Operation(format!("{} lights; at most {MAX_LIGHTS}", scene.lights.len())));
         }
         scene.camera.validate().map_err(|e| GpuError::Operation(e.to_string()))?;
-        self.color_pipeline(opts.msaa);
         self.ensure_targets(&scene.camera, opts)?;
+        let msaa = self.targets.as_ref().expect("targets").msaa;
+        self.color_pipeline(msaa, opts.shadows);
         if opts.shadows && self.shadow.size != opts.shadow_map_size {
             self.shadow = Self::make_shadow(&self.ctx.device, opts.shadow_map_size);
             self.frame_bg = Self::frame_bind_group(
@@ -1243,28 +1268,29 @@ impl Renderer {
             self.ctx.queue.write_buffer(&self.object_buf, 0, &staging);
         }
 
-        // Draw the objects with `pipelines` ([double-sided, culled]; `None`: the one already set).
+        // Draw the objects. `colour`: pipelines by material kind (per group); otherwise
+        // `pipelines` ([double-sided, culled]) or, when `None`, the pipeline already set.
         let draw_objects = |pass: &mut wgpu::RenderPass,
                             only: Option<usize>,
-                            materials: bool,
+                            colour: Option<&[[wgpu::RenderPipeline; 2]]>,
                             pipelines: Option<&[wgpu::RenderPipeline; 2]>| {
             for (i, o) in scene.objects.iter().enumerate() {
                 if only.is_some_and(|k| k != i) {
                     continue;
                 }
+                let cull = o.mesh.closed as usize;
                 if let Some(p) = pipelines {
-                    pass.set_pipeline(&p[o.mesh.closed as usize]);
+                    pass.set_pipeline(&p[cull]);
                 }
                 pass.set_bind_group(1, &self.object_bg, &[(i as u64 * self.object_stride) as u32]);
                 pass.set_vertex_buffer(0, o.mesh.vertices.slice(..));
                 pass.set_index_buffer(o.mesh.indices.slice(..), wgpu::IndexFormat::Uint32);
                 for (range, mat) in &o.mesh.groups {
-                    if materials {
-                        let m = o.material.unwrap_or(&o.mesh.materials[*mat]);
-                        pass.set_bind_group(2, &m.bind_group, &[]);
-                    } else if let Some(m) = o.mesh.materials.first() {
-                        pass.set_bind_group(2, &m.bind_group, &[]);
+                    let m = o.material.unwrap_or(&o.mesh.materials[*mat]);
+                    if let Some(kinds) = colour {
+                        pass.set_pipeline(&kinds[m.kind][cull]);
                     }
+                    pass.set_bind_group(2, &m.bind_group, &[]);
                     pass.draw_indexed(range.clone(), 0, 0..1);
                 }
             }
@@ -1287,7 +1313,7 @@ impl Renderer {
             });
             pass.set_pipeline(&self.shadow_pipeline);
             pass.set_bind_group(0, &self.frame_bg_shadow, &[]);
-            draw_objects(&mut pass, None, false, None);
+            draw_objects(&mut pass, None, None, None);
         }
         {
             let (view, resolve) = match &t.hdr_ms_view {
@@ -1297,18 +1323,18 @@ impl Renderer {
             let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("colour"),
                 color_attachments: &[color_att(view, resolve, bg_color)],
-                depth_stencil_attachment: depth_att(if opts.msaa > 1 { &t.zbuf_ms_view } else { &t.zbuf_view }),
+                depth_stencil_attachment: depth_att(if msaa > 1 { &t.zbuf_ms_view } else { &t.zbuf_view }),
                 ..Default::default()
             });
             if let (Background::Image(_), Some((_, bg))) = (&scene.background, &self.background) {
-                let p = &self.bg_pipelines.iter().find(|(s, _)| *s == opts.msaa).expect("pipeline").1;
+                let p = &self.bg_pipelines.iter().find(|(s, _)| *s == msaa).expect("pipeline").1;
                 pass.set_pipeline(p);
                 pass.set_bind_group(0, bg, &[]);
                 pass.draw(0..3, 0..1);
             }
-            let p = &self.color_pipelines.iter().find(|(s, _)| *s == opts.msaa).expect("pipeline").1;
+            let kinds = &self.color_pipelines.iter().find(|(k, _)| *k == (msaa, opts.shadows)).expect("pipeline").1;
             pass.set_bind_group(0, &self.frame_bg, &[]);
-            draw_objects(&mut pass, None, true, Some(p));
+            draw_objects(&mut pass, None, Some(kinds), None);
         }
         {
             let zero = wgpu::Color::TRANSPARENT;
@@ -1324,7 +1350,7 @@ impl Renderer {
                 ..Default::default()
             });
             pass.set_bind_group(0, &self.frame_bg, &[]);
-            draw_objects(&mut pass, None, false, Some(&self.labels_pipeline));
+            draw_objects(&mut pass, None, None, Some(&self.labels_pipeline));
         }
         {
             let out_views = [
@@ -1411,7 +1437,7 @@ impl Renderer {
                         ..Default::default()
                     });
                     pass.set_bind_group(0, &self.frame_bg, &[]);
-                    draw_objects(&mut pass, Some(k), false, Some(&self.id_pipeline));
+                    draw_objects(&mut pass, Some(k), None, Some(&self.id_pipeline));
                 }
                 {
                     let view = t.out_inst.create_view(&Default::default());

@@ -103,7 +103,10 @@ pub enum Background {
 /// Per-frame rendering options.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RenderOptions {
-    /// MSAA samples for colour: 1 or 4. Depth, ids and masks are always exact 1x.
+    /// MSAA samples for colour: 1 or 4. Depth, ids and masks are always exact 1x. A
+    /// distorting camera's view is supersampled (`supersample` >= 2 gives each output pixel
+    /// at least four colour samples through the bilinear lens resampling), so MSAA is not
+    /// added on top there.
     pub msaa: u32,
     /// Undistorted-view pixels per output pixel when the camera distorts (see
     /// [`crate::lens::UndistortedView`]).
@@ -126,7 +129,7 @@ impl Default for RenderOptions {
             msaa: 4,
             supersample: 2.0,
             shadows: true,
-            shadow_map_size: 2048,
+            shadow_map_size: 1024,
             instance_masks: false,
             normals: false,
             sensor: SensorModel::default(),

@@ -7,6 +7,12 @@
 // and the camera-frame normal.
 
 const PI: f32 = 3.14159265358979;
+
+// Pipeline-overridable switches: each material kind gets its own pipeline, so the code of
+// features a material does not use is compiled out (llvmpipe runs untaken branches).
+override UV_TEXTURE: bool = false;
+override TRIPLANAR: bool = false;
+override SHADOWS: bool = false;
 const MAX_LIGHTS: u32 = 32u;
 
 struct Light {
@@ -133,19 +139,25 @@ fn surface(i: VsOut, n_model_in: vec3<f32>) -> Surface {
     s.albedo = material.base_color.rgb;
     s.roughness = material.params.y;
     s.n_model = n_model_in;
-    if (material.flags.x == 1u) {
+    if (UV_TEXTURE) {
         s.albedo = s.albedo * textureSample(base_tex, tex_sampler, i.uv).rgb;
     }
-    if (material.flags.y == 1u) {
+    if (TRIPLANAR) {
         let n = n_model_in;
+        // Blend weights; small ones are cut to zero so their planes are not sampled.
         var bw = pow(abs(n), vec3<f32>(4.0));
+        bw = bw / max(bw.x + bw.y + bw.z, 1e-6);
+        bw = max(bw - vec3<f32>(0.05), vec3<f32>(0.0));
         bw = bw / max(bw.x + bw.y + bw.z, 1e-6);
         let lw = layer_weights(n.z, material.flags.z);
         let p = i.p_model / material.params.z;
         // Projection planes: x uses (z, y), y uses (x, z), z uses (x, y).
-        let sx = sample_plane(p.zy, lw, material.flags.z);
-        let sy = sample_plane(p.xz, lw, material.flags.z);
-        let sz = sample_plane(p.xy, lw, material.flags.z);
+        var sx = array<vec4<f32>, 3>(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.5, 0.5, 1.0, 0.0));
+        var sy = sx;
+        var sz = sx;
+        if (bw.x > 0.0) { sx = sample_plane(p.zy, lw, material.flags.z); }
+        if (bw.y > 0.0) { sy = sample_plane(p.xz, lw, material.flags.z); }
+        if (bw.z > 0.0) { sz = sample_plane(p.xy, lw, material.flags.z); }
         let albedo = sx[0].rgb * bw.x + sy[0].rgb * bw.y + sz[0].rgb * bw.z;
         let rough = sx[1].r * bw.x + sy[1].r * bw.y + sz[1].r * bw.z;
         s.albedo = s.albedo * albedo;
@@ -164,7 +176,7 @@ fn surface(i: VsOut, n_model_in: vec3<f32>) -> Surface {
 }
 
 fn shadow_factor(p_cam: vec3<f32>, n_cam: vec3<f32>, l: vec3<f32>) -> f32 {
-    if (frame.counts.y == 0u) { return 1.0; }
+    if (!SHADOWS || frame.counts.y == 0u) { return 1.0; }
     let c = frame.light_clip_from_cam * vec4<f32>(p_cam, 1.0);
     if (c.w <= 0.0) { return 1.0; }
     let ndc = c.xyz / c.w;
@@ -172,14 +184,8 @@ fn shadow_factor(p_cam: vec3<f32>, n_cam: vec3<f32>, l: vec3<f32>) -> f32 {
     if (any(uv < vec2<f32>(0.0)) || any(uv > vec2<f32>(1.0))) { return 1.0; }
     let slope = 1.0 - max(dot(n_cam, l), 0.0);
     let ref_depth = ndc.z - frame.shadow.x * (1.0 + 4.0 * slope);
-    let t = frame.shadow.y;
-    var lit = 0.0;
-    for (var dy = -1; dy <= 1; dy = dy + 1) {
-        for (var dx = -1; dx <= 1; dx = dx + 1) {
-            lit = lit + textureSampleCompareLevel(shadow_map, shadow_sampler, uv + vec2<f32>(f32(dx), f32(dy)) * t, ref_depth);
-        }
-    }
-    return lit / 9.0;
+    // One bilinear comparison tap: 2x2 percentage-closer filtering in hardware.
+    return textureSampleCompareLevel(shadow_map, shadow_sampler, uv, ref_depth);
 }
 
 @fragment
@@ -221,7 +227,9 @@ fn fs_color(i: VsOut, @builtin(front_facing) front: bool) -> @location(0) vec4<f
         let h = normalize(l + v);
         let nh = max(dot(n, h), 0.0);
         let vh = max(dot(v, h), 0.0);
-        let f = f0 + (vec3<f32>(1.0) - f0) * pow(1.0 - vh, 5.0);
+        let m = 1.0 - vh;
+        let m2 = m * m;
+        let f = f0 + (vec3<f32>(1.0) - f0) * (m2 * m2 * m);
         let g = g_schlick(nv, kk) * g_schlick(nl, kk);
         let spec = d_ggx(nh, a) * g * f / (4.0 * nv * nl + 1e-6);
         let diffuse = (vec3<f32>(1.0) - f) * (1.0 - metallic) * s.albedo / PI;

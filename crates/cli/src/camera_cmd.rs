@@ -28,9 +28,10 @@ pub enum Command {
         input: PathBuf,
         /// Output file.
         output: PathBuf,
-        /// Output format (default: from the extension; .yml is OpenCV, camera.json is BOP).
-        #[arg(long, value_enum)]
-        to: Option<FormatArg>,
+        /// Output format: opencv-yaml, opencv-xml, ros, colmap, bop, toml, json (default:
+        /// from the extension; .yml is OpenCV, camera.json is BOP).
+        #[arg(long)]
+        to: Option<CameraFormat>,
     },
     /// Project 3D points (model frame, mm) to pixels, distortion included; prints JSON.
     ///
@@ -50,31 +51,6 @@ pub enum Command {
         #[arg(long)]
         points: PathBuf,
     },
-}
-
-#[derive(Clone, Copy, clap::ValueEnum)]
-pub enum FormatArg {
-    OpencvYaml,
-    OpencvXml,
-    Ros,
-    Colmap,
-    Bop,
-    Toml,
-    Json,
-}
-
-impl From<FormatArg> for CameraFormat {
-    fn from(f: FormatArg) -> Self {
-        match f {
-            FormatArg::OpencvYaml => CameraFormat::OpencvYaml,
-            FormatArg::OpencvXml => CameraFormat::OpencvXml,
-            FormatArg::Ros => CameraFormat::Ros,
-            FormatArg::Colmap => CameraFormat::Colmap,
-            FormatArg::Bop => CameraFormat::Bop,
-            FormatArg::Toml => CameraFormat::Toml,
-            FormatArg::Json => CameraFormat::Json,
-        }
-    }
 }
 
 #[derive(Serialize)]
@@ -140,7 +116,7 @@ pub fn run(cmd: Command) -> anyhow::Result<()> {
         }
         Command::Convert { input, output, to } => {
             let c = load_camera(&input)?;
-            save_camera(&c, &output, to.map(Into::into))?;
+            save_camera(&c, &output, to)?;
             tracing::info!("wrote {}", output.display());
             Ok(())
         }

@@ -31,7 +31,30 @@ pub enum CameraFormat {
     Json,
 }
 
+impl std::str::FromStr for CameraFormat {
+    type Err = String;
+    /// The kebab-case name: opencv-yaml, opencv-xml, ros, colmap, bop, toml, json.
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::ALL.into_iter().find(|f| f.name() == s).ok_or_else(|| {
+            format!("unknown camera format `{s}` ({})", Self::ALL.map(|f| f.name()).join(", "))
+        })
+    }
+}
+
 impl CameraFormat {
+    /// The kebab-case name used on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::OpencvYaml => "opencv-yaml",
+            Self::OpencvXml => "opencv-xml",
+            Self::Ros => "ros",
+            Self::Colmap => "colmap",
+            Self::Bop => "bop",
+            Self::Toml => "toml",
+            Self::Json => "json",
+        }
+    }
+
     /// Every format, for help texts.
     pub const ALL: [CameraFormat; 7] =
         [Self::OpencvYaml, Self::OpencvXml, Self::Ros, Self::Colmap, Self::Bop, Self::Toml, Self::Json];
@@ -672,6 +695,7 @@ mod tests {
         let p = Path::new("mem");
         for cam in cams() {
             for f in CameraFormat::ALL {
+                assert_eq!(f.name().parse::<CameraFormat>(), Ok(f));
                 let text = match format_camera(&cam, f) {
                     Ok(t) => t,
                     Err(_) => {

@@ -529,3 +529,33 @@ fn golden_image_of_a_fixed_scene() {
     let over = diffs.iter().filter(|&&d| d > 4).count();
     assert!(mean < 0.5 && over * 1000 <= diffs.len(), "mean |diff| {mean:.3}, {over} values over 4 DN");
 }
+
+/// An image background is stretched over the frame (sRGB in, sRGB out).
+#[test]
+fn image_background() {
+    let img = image::RgbaImage::from_fn(2, 2, |x, y| match (x, y) {
+        (0, 0) => image::Rgba([200, 30, 30, 255]),
+        (1, 0) => image::Rgba([30, 200, 30, 255]),
+        (0, 1) => image::Rgba([30, 30, 200, 255]),
+        _ => image::Rgba([120, 120, 120, 255]),
+    });
+    let cam = Camera::pinhole(64, 48, 60.0, 60.0, 31.5, 23.5).unwrap();
+    let mut r = Renderer::new().unwrap();
+    let scene = Scene {
+        camera: cam,
+        cam_from_world: Isometry3::IDENTITY,
+        objects: vec![],
+        lights: vec![],
+        ambient: [0.0; 3],
+        background: Background::Image(std::sync::Arc::new(img)),
+    };
+    let f = r.render(&scene, &RenderOptions::default()).unwrap();
+    let out = f.color.to_rgb8();
+    for ((x, y), want) in
+        [((0, 0), [200, 30, 30]), ((63, 0), [30, 200, 30]), ((0, 47), [30, 30, 200]), ((63, 47), [120, 120, 120])]
+    {
+        let p = out.get_pixel(x, y).0;
+        assert!(p.iter().zip(want).all(|(a, b)| (*a as i32 - b).abs() <= 2), "({x}, {y}): {p:?} vs {want:?}");
+    }
+    assert!(f.ids.iter().all(|&i| i == 0) && f.depth_mm.iter().all(|&d| d == 0.0));
+}

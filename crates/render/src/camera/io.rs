@@ -35,9 +35,10 @@ impl std::str::FromStr for CameraFormat {
     type Err = String;
     /// The kebab-case name: opencv-yaml, opencv-xml, ros, colmap, bop, toml, json.
     fn from_str(s: &str) -> Result<Self, String> {
-        Self::ALL.into_iter().find(|f| f.name() == s).ok_or_else(|| {
-            format!("unknown camera format `{s}` ({})", Self::ALL.map(|f| f.name()).join(", "))
-        })
+        Self::ALL
+            .into_iter()
+            .find(|f| f.name() == s)
+            .ok_or_else(|| format!("unknown camera format `{s}` ({})", Self::ALL.map(|f| f.name()).join(", ")))
     }
 }
 

@@ -559,3 +559,48 @@ fn image_background() {
     }
     assert!(f.ids.iter().all(|&i| i == 0) && f.depth_mm.iter().all(|&d| d == 0.0));
 }
+
+/// Optical blur: a sharp vertical edge spreads into an erf whose 10-90% width is
+/// 2.563 sigma (pixel sampling adds a little); without blur it spans under two pixels.
+#[test]
+fn optical_blur_spreads_an_edge_by_sigma() {
+    use photopose_render::sensor::SensorModel;
+    let cam = Camera::pinhole(160, 40, 200.0, 200.0, 79.5, 19.5).unwrap();
+    let z = 300.0;
+    // The edge at u = 80.0 exactly (between pixel centres 79 and 80 would be 79.5).
+    let x0 = (80.0 - cam.cx) * z / cam.fx;
+    let edge = quad([
+        DVec3::new(x0, -100.0, z),
+        DVec3::new(200.0, -100.0, z),
+        DVec3::new(200.0, 100.0, z),
+        DVec3::new(x0, 100.0, z),
+    ]);
+    let mut r = Renderer::new().unwrap();
+    let g = r.upload(&edge).unwrap();
+    let mat = r.upload_material(&MaterialDesc::matte([1.0; 3], 0.5)).unwrap();
+    let scene = Scene {
+        camera: cam,
+        cam_from_world: Isometry3::IDENTITY,
+        objects: vec![DrawObject { mesh: &g, world_from_model: Isometry3::IDENTITY, material: Some(&mat), id: 1 }],
+        lights: vec![],
+        ambient: [0.5; 3],
+        background: Background::Color([0.0; 3]),
+    };
+    let mut width = |sigma: f32| {
+        let sensor = SensorModel { srgb: false, bit_depth: 16, blur_sigma: sigma, ..SensorModel::default() };
+        let f = r.render(&scene, &RenderOptions { sensor, ..RenderOptions::default() }).unwrap();
+        let img = f.color.to_luma16();
+        let row: Vec<f64> = (0..160).map(|x| img.get_pixel(x, 20)[0] as f64).collect();
+        let top = row[150];
+        // Linear interpolation of the 10% and 90% crossings.
+        let cross = |level: f64| {
+            let k = (1..160).find(|&x| row[x] >= level * top).unwrap();
+            (k - 1) as f64 + (level * top - row[k - 1]) / (row[k] - row[k - 1])
+        };
+        cross(0.9) - cross(0.1)
+    };
+    let sharp = width(0.0);
+    let blurred = width(2.0);
+    assert!(sharp < 2.0, "sharp edge width {sharp}");
+    assert!((blurred - 2.563 * 2.0).abs() < 0.1 * 2.563 * 2.0, "blurred width {blurred} vs {}", 2.563 * 2.0);
+}

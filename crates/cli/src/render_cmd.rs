@@ -82,6 +82,9 @@ pub struct Args {
     /// Natural vignetting strength 0..1.
     #[arg(long, default_value_t = 0.0)]
     vignetting: f32,
+    /// Optical blur: Gaussian sigma in pixels (0: sharp).
+    #[arg(long, default_value_t = 0.0)]
+    blur: f32,
     /// Bits per channel of the colour image (8 or 16).
     #[arg(long, default_value_t = 8)]
     bit_depth: u8,
@@ -135,6 +138,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         noise: a.noise,
         seed: a.seed,
         vignetting: a.vignetting,
+        blur_sigma: a.blur,
         bit_depth: a.bit_depth,
         grey: a.grey,
         ..SensorModel::default()

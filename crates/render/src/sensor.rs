@@ -6,6 +6,7 @@ use serde::{Deserialize, Serialize};
 
 /// Sensor parameters. Signal chain per pixel and channel:
 ///
+/// 0. optical blur: a Gaussian of `blur_sigma` output pixels on the radiance (0: none)
 /// 1. `radiance *= mix(1, cos^4(theta), vignetting)` (theta: the pixel ray's angle to the axis)
 /// 2. electrons `e = radiance / exposure * full_well` (radiance `exposure` fills the well)
 /// 3. noise (when `noise`): `e += sqrt(e) * N(0,1)` (shot noise, the Gaussian limit of
@@ -27,6 +28,8 @@ pub struct SensorModel {
     pub read_noise: f32,
     /// Natural vignetting strength, 0 (none) to 1 (full cos^4 law).
     pub vignetting: f32,
+    /// Optical blur: Gaussian standard deviation in output pixels (0: sharp; at most 16).
+    pub blur_sigma: f32,
     /// Whether to add shot and read noise.
     pub noise: bool,
     /// Output bits per channel: 8 or 16.
@@ -47,6 +50,7 @@ impl Default for SensorModel {
             full_well: 10_000.0,
             read_noise: 5.0,
             vignetting: 0.0,
+            blur_sigma: 0.0,
             noise: false,
             bit_depth: 8,
             grey: false,
@@ -72,6 +76,9 @@ impl SensorModel {
         }
         if !(0.0..=1.0).contains(&self.vignetting) {
             return Err(format!("sensor.vignetting must be in [0, 1], got {}", self.vignetting));
+        }
+        if !(0.0..=16.0).contains(&self.blur_sigma) {
+            return Err(format!("sensor.blur_sigma must be in [0, 16] px, got {}", self.blur_sigma));
         }
         if self.bit_depth != 8 && self.bit_depth != 16 {
             return Err(format!("sensor.bit_depth must be 8 or 16, got {}", self.bit_depth));

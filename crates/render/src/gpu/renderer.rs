@@ -249,7 +249,11 @@ struct Targets {
     out_inst: wgpu::Texture,
     post_buf: wgpu::Buffer,
     post_bg: wgpu::BindGroup,
+    post_blur_bg: wgpu::BindGroup,
     post_inst_bg: wgpu::BindGroup,
+    blur_tmp_view: wgpu::TextureView,
+    blurred_view: wgpu::TextureView,
+    blur_bgs: [wgpu::BindGroup; 2],
     rb_color: Readback,
     rb_depth: Readback,
     rb_ids: Readback,
@@ -270,6 +274,10 @@ pub struct Renderer {
     material_bgl: wgpu::BindGroupLayout,
     post_bgl: wgpu::BindGroupLayout,
     bg_bgl: wgpu::BindGroupLayout,
+    blur_bgl: wgpu::BindGroupLayout,
+    blur_pipeline: wgpu::RenderPipeline,
+    /// Blur uniforms for the x and the y pass.
+    blur_bufs: [wgpu::Buffer; 2],
     scene_module: wgpu::ShaderModule,
     bg_module: wgpu::ShaderModule,
     scene_layout: wgpu::PipelineLayout,
@@ -409,6 +417,10 @@ impl Renderer {
             label: Some("background"),
             entries: &[texture_entry(0, float(true), d2), sampler_entry(1, wgpu::SamplerBindingType::Filtering)],
         });
+        let blur_bgl = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("blur"),
+            entries: &[uniform_entry(0, false), texture_entry(1, float(false), d2)],
+        });
         let module = |label, src: &str| {
             d.create_shader_module(wgpu::ShaderModuleDescriptor {
                 label: Some(label),
@@ -418,6 +430,45 @@ impl Renderer {
         let scene_module = module("scene", include_str!("shaders/scene.wgsl"));
         let post_module = module("post", include_str!("shaders/post.wgsl"));
         let bg_module = module("background", include_str!("shaders/background.wgsl"));
+        let blur_module = module("blur", include_str!("shaders/blur.wgsl"));
+        let blur_layout = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("blur"),
+            bind_group_layouts: &[Some(&blur_bgl)],
+            immediate_size: 0,
+        });
+        let blur_pipeline = d.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some("blur"),
+            layout: Some(&blur_layout),
+            vertex: wgpu::VertexState {
+                module: &blur_module,
+                entry_point: Some("vs_full"),
+                compilation_options: Default::default(),
+                buffers: &[],
+            },
+            primitive: wgpu::PrimitiveState::default(),
+            depth_stencil: None,
+            multisample: wgpu::MultisampleState::default(),
+            fragment: Some(wgpu::FragmentState {
+                module: &blur_module,
+                entry_point: Some("fs_blur"),
+                compilation_options: Default::default(),
+                targets: &[Some(wgpu::ColorTargetState {
+                    format: HDR_FORMAT,
+                    blend: None,
+                    write_mask: wgpu::ColorWrites::ALL,
+                })],
+            }),
+            multiview_mask: None,
+            cache: None,
+        });
+        let blur_bufs = [0, 1].map(|_| {
+            d.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("blur"),
+                size: 16,
+                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            })
+        });
         let scene_layout = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("scene"),
             bind_group_layouts: &[Some(&frame_bgl), Some(&object_bgl), Some(&material_bgl)],
@@ -567,6 +618,9 @@ impl Renderer {
             material_bgl,
             post_bgl,
             bg_bgl,
+            blur_bgl,
+            blur_pipeline,
+            blur_bufs,
             scene_module,
             bg_module,
             scene_layout,
@@ -1051,14 +1105,14 @@ impl Renderer {
             usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        let post_group = |ids: &wgpu::TextureView| {
+        let post_group = |ids: &wgpu::TextureView, hdr: &wgpu::TextureView| {
             d.create_bind_group(&wgpu::BindGroupDescriptor {
                 label: Some("post"),
                 layout: &self.post_bgl,
                 entries: &[
                     wgpu::BindGroupEntry { binding: 0, resource: post_buf.as_entire_binding() },
                     wgpu::BindGroupEntry { binding: 1, resource: wgpu::BindingResource::TextureView(&lut_view) },
-                    wgpu::BindGroupEntry { binding: 2, resource: wgpu::BindingResource::TextureView(&hdr_view) },
+                    wgpu::BindGroupEntry { binding: 2, resource: wgpu::BindingResource::TextureView(hdr) },
                     wgpu::BindGroupEntry { binding: 3, resource: wgpu::BindingResource::TextureView(&depth_view) },
                     wgpu::BindGroupEntry { binding: 4, resource: wgpu::BindingResource::TextureView(ids) },
                     wgpu::BindGroupEntry { binding: 5, resource: wgpu::BindingResource::Sampler(&self.linear_sampler) },
@@ -1070,8 +1124,23 @@ impl Renderer {
                 ],
             })
         };
-        let post_bg = post_group(&ids_view);
-        let post_inst_bg = post_group(&inst_view);
+        // Optical blur: hdr -> (along x) tmp -> (along y) blurred, read by the post pass.
+        let blur_tmp_view = v(tex("blur tmp", HDR_FORMAT, vw, vh, 1, rt));
+        let blurred_view = v(tex("blurred", HDR_FORMAT, vw, vh, 1, rt));
+        let blur_group = |buf: &wgpu::Buffer, src: &wgpu::TextureView| {
+            d.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("blur"),
+                layout: &self.blur_bgl,
+                entries: &[
+                    wgpu::BindGroupEntry { binding: 0, resource: buf.as_entire_binding() },
+                    wgpu::BindGroupEntry { binding: 1, resource: wgpu::BindingResource::TextureView(src) },
+                ],
+            })
+        };
+        let blur_bgs = [blur_group(&self.blur_bufs[0], &hdr_view), blur_group(&self.blur_bufs[1], &blur_tmp_view)];
+        let post_bg = post_group(&ids_view, &hdr_view);
+        let post_blur_bg = post_group(&ids_view, &blurred_view);
+        let post_inst_bg = post_group(&inst_view, &hdr_view);
         self.targets = Some(Targets {
             camera: *camera,
             requested_msaa: opts.msaa,
@@ -1093,7 +1162,11 @@ impl Renderer {
             out_inst: tex("out instance", ID_FORMAT, ow, oh, 1, out),
             post_buf,
             post_bg,
+            post_blur_bg,
             post_inst_bg,
+            blur_tmp_view,
+            blurred_view,
+            blur_bgs,
             rb_color: Readback::new(&self.ctx, ow, oh, 8),
             rb_depth: Readback::new(&self.ctx, ow, oh, 4),
             rb_ids: Readback::new(&self.ctx, ow, oh, 4),
@@ -1249,6 +1322,14 @@ impl Renderer {
             flags: [s.seed, s.grey as u32, s.max_dn(), s.srgb as u32],
         };
         self.ctx.queue.write_buffer(&t.post_buf, 0, bytemuck::bytes_of(&pu));
+        let blur = s.blur_sigma > 0.0;
+        if blur {
+            // Sigma in view pixels: output pixels times the view's supersampling.
+            let sigma = s.blur_sigma * t.view.supersample as f32;
+            for (k, buf) in self.blur_bufs.iter().enumerate() {
+                self.ctx.queue.write_buffer(buf, 0, bytemuck::bytes_of(&[sigma, k as f32, 0.0, 0.0]));
+            }
+        }
         let n = scene.objects.len();
         if n > self.object_capacity {
             self.object_capacity = n.next_power_of_two();
@@ -1336,6 +1417,18 @@ impl Renderer {
             pass.set_bind_group(0, &self.frame_bg, &[]);
             draw_objects(&mut pass, None, Some(kinds), None);
         }
+        if blur {
+            for (k, dst) in [&t.blur_tmp_view, &t.blurred_view].into_iter().enumerate() {
+                let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+                    label: Some("blur"),
+                    color_attachments: &[color_att(dst, None, wgpu::Color::TRANSPARENT)],
+                    ..Default::default()
+                });
+                pass.set_pipeline(&self.blur_pipeline);
+                pass.set_bind_group(0, &t.blur_bgs[k], &[]);
+                pass.draw(0..3, 0..1);
+            }
+        }
         {
             let zero = wgpu::Color::TRANSPARENT;
             let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
@@ -1367,7 +1460,7 @@ impl Renderer {
                     ..Default::default()
                 });
                 pass.set_pipeline(&self.post_color);
-                pass.set_bind_group(0, &t.post_bg, &[]);
+                pass.set_bind_group(0, if blur { &t.post_blur_bg } else { &t.post_bg }, &[]);
                 pass.draw(0..3, 0..1);
             }
             let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {

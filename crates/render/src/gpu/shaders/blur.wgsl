@@ -1,0 +1,35 @@
+// Separable Gaussian blur of the linear HDR image (optical blur before the sensor):
+// `fs_blur` runs once along x and once along y.
+
+struct Blur {
+    // x: sigma in pixels of the view, y: direction (0: x, 1: y)
+    params: vec4<f32>,
+};
+
+@group(0) @binding(0) var<uniform> blur: Blur;
+@group(0) @binding(1) var src: texture_2d<f32>;
+
+@vertex
+fn vs_full(@builtin(vertex_index) i: u32) -> @builtin(position) vec4<f32> {
+    let x = f32((i << 1u) & 2u);
+    let y = f32(i & 2u);
+    return vec4<f32>(x * 2.0 - 1.0, 1.0 - y * 2.0, 0.0, 1.0);
+}
+
+@fragment
+fn fs_blur(@builtin(position) frag: vec4<f32>) -> @location(0) vec4<f32> {
+    let size = vec2<i32>(textureDimensions(src));
+    let p = vec2<i32>(frag.xy);
+    let sigma = blur.params.x;
+    let r = i32(ceil(3.0 * sigma));
+    let dir = select(vec2<i32>(1, 0), vec2<i32>(0, 1), blur.params.y > 0.5);
+    var acc = vec4<f32>(0.0);
+    var wsum = 0.0;
+    for (var k = -r; k <= r; k = k + 1) {
+        let q = clamp(p + dir * k, vec2<i32>(0), size - vec2<i32>(1));
+        let w = exp(-0.5 * f32(k * k) / (sigma * sigma));
+        acc = acc + w * textureLoad(src, q, 0);
+        wsum = wsum + w;
+    }
+    return acc / wsum;
+}

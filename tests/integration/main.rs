@@ -9,3 +9,4 @@ mod common;
 mod gpu;
 mod meshes;
 mod render;
+mod surfaces;

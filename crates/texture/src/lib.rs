@@ -1,1 +1,10 @@
-//! photopose-texture
+//! photopose-texture: measured and synthetic surface topography, in pure Rust.
+//!
+//! - [`surface`]: height maps with their sampling (heights in µm, pitch in mm), readers for
+//!   measurement formats, form removal.
+//! - [`iso`]: ISO 25178-2 areal field parameters.
+
+pub mod iso;
+pub mod surface;
+
+pub use surface::{Surface, SurfaceError};

@@ -1,0 +1,34 @@
+//! Measured surfaces: the real X3P parses, and its ISO 25178 height parameters equal the
+//! values numpy computes independently (tests/reference/surface_reference.py).
+
+use photopose_texture::Surface;
+use photopose_texture::iso::parameters;
+
+use crate::common::data;
+
+#[test]
+fn x3p_sample_land_parses_with_iso_parameters() {
+    let mut s = Surface::load(&data("surface/x3ptools/sample-land.x3p")).unwrap();
+    assert_eq!((s.nx, s.ny), (918, 256));
+    assert!((s.dx_mm - 0.00258).abs() < 1e-12 && (s.dy_mm - 0.00258).abs() < 1e-12);
+    assert_eq!(s.valid_points(), 209_716);
+    s.level();
+    let p = parameters(&s);
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-6 * b.abs();
+    assert!(close(p.sa, 29.016238572366795), "{p:?}");
+    assert!(close(p.sq, 33.64027570219823), "{p:?}");
+    assert!(close(p.ssk, -0.47346397011706787), "{p:?}");
+    assert!(close(p.sku, 2.0057807641684904), "{p:?}");
+    assert!(close(p.sz, 135.61283368434786), "{p:?}");
+}
+
+#[test]
+fn broken_surfaces_are_named_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = dir.path().join("broken.x3p");
+    std::fs::write(&f, b"PK\x03\x04 not really").unwrap();
+    let e = Surface::load(&f).unwrap_err().to_string();
+    assert!(e.contains("broken.x3p") && e.contains("zip"), "{e}");
+    let e = Surface::load(&data("surface/surfalize/test_1.plu")).unwrap_err().to_string();
+    assert!(e.contains("unknown surface format"), "{e}");
+}

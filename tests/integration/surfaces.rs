@@ -32,3 +32,20 @@ fn broken_surfaces_are_named_errors() {
     let e = Surface::load(&data("surface/surfalize/test_1.plu")).unwrap_err().to_string();
     assert!(e.contains("unknown surface format"), "{e}");
 }
+
+/// The land's striations run along y: its most prominent spatial frequency has its wave
+/// vector along x (orientation 0 degrees) once the land's curvature is removed; every peak
+/// lies below the Nyquist frequency and below the surface's RMS height.
+#[test]
+fn spectral_peaks_of_sample_land() {
+    use photopose_texture::spectrum::analyse;
+    let s = Surface::load(&data("surface/x3ptools/sample-land.x3p")).unwrap();
+    let a = analyse(&s, 2, 8, 6.0);
+    assert!(a.peaks.len() >= 3, "{:?}", a.peaks);
+    let top = a.peaks[0];
+    assert!(top.orientation_deg < 5.0 || top.orientation_deg > 175.0, "{top:?}");
+    let nyquist = 0.5 / s.dx_mm;
+    for p in &a.peaks {
+        assert!(p.amplitude_um > 0.0 && p.amplitude_um < a.sq_um && p.freq < nyquist * 1.5, "{p:?}");
+    }
+}

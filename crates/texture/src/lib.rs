@@ -3,8 +3,10 @@
 //! - [`surface`]: height maps with their sampling (heights in µm, pitch in mm), readers for
 //!   measurement formats, form removal.
 //! - [`iso`]: ISO 25178-2 areal field parameters.
+//! - [`spectrum`]: spectral peaks and radial profile; tileable synthesis that keeps them.
 
 pub mod iso;
+pub mod spectrum;
 pub mod surface;
 
 pub use surface::{Surface, SurfaceError};

@@ -1,0 +1,311 @@
+//! Spectral analysis and synthesis of height maps.
+//!
+//! Analysis: the windowed 2D spectrum of a levelled surface, its most prominent peaks
+//! (frequency, orientation, amplitude) and the radially averaged amplitude of the rest.
+//! Synthesis: a tileable height map of any size and pitch whose spectrum holds the peaks
+//! (at the nearest frequency the new grid can represent, with seeded random phases) plus a
+//! background with the radial profile of the measurement, scaled so the total RMS height
+//! (Sq) equals the measurement's.
+
+use rustfft::FftPlanner;
+use rustfft::num_complex::Complex;
+use serde::Serialize;
+
+use crate::Surface;
+
+/// One prominent spatial frequency.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Peak {
+    /// Frequency along x, cycles per mm.
+    pub fx: f64,
+    /// Frequency along y, cycles per mm.
+    pub fy: f64,
+    /// |f|, cycles per mm.
+    pub freq: f64,
+    /// Direction of the wave vector from +x towards +y, degrees in [0, 180).
+    pub orientation_deg: f64,
+    /// Amplitude of the sinusoid, µm.
+    pub amplitude_um: f64,
+}
+
+/// What the analysis keeps for synthesis.
+#[derive(Debug, Clone, Serialize)]
+pub struct Analysis {
+    /// Prominent peaks, strongest first.
+    pub peaks: Vec<Peak>,
+    /// Radially averaged amplitude spectrum of everything but the peaks: (cycles/mm,
+    /// relative amplitude per bin), increasing frequency.
+    pub radial: Vec<(f64, f64)>,
+    /// RMS height of the levelled measurement, µm.
+    pub sq_um: f64,
+    /// Frequency resolution along x and y, cycles per mm.
+    pub df: (f64, f64),
+}
+
+fn fft2(data: &mut [Complex<f64>], nx: usize, ny: usize, inverse: bool) {
+    let mut planner = FftPlanner::new();
+    let (fx, fy) = if inverse {
+        (planner.plan_fft_inverse(nx), planner.plan_fft_inverse(ny))
+    } else {
+        (planner.plan_fft_forward(nx), planner.plan_fft_forward(ny))
+    };
+    for row in data.chunks_exact_mut(nx) {
+        fx.process(row);
+    }
+    let mut col = vec![Complex::new(0.0, 0.0); ny];
+    for x in 0..nx {
+        for y in 0..ny {
+            col[y] = data[y * nx + x];
+        }
+        fy.process(&mut col);
+        for y in 0..ny {
+            data[y * nx + x] = col[y];
+        }
+    }
+}
+
+/// Signed frequency index of bin k of an n-point FFT.
+fn signed(k: usize, n: usize) -> i64 {
+    if k <= n / 2 { k as i64 } else { k as i64 - n as i64 }
+}
+
+/// Analyse a surface: remove its form (least-squares polynomial of total degree
+/// `form_order`: 1 a plane, 2 for curved parts), fill missing points with the mean, apply a
+/// Hann window, and find up to `max_peaks` spectral peaks that stand `prominence` times
+/// above the radially averaged background at their frequency.
+pub fn analyse(surface: &Surface, form_order: usize, max_peaks: usize, prominence: f64) -> Analysis {
+    let mut s = surface.clone();
+    s.remove_polynomial(form_order);
+    let (nx, ny) = (s.nx, s.ny);
+    let valid: Vec<f64> = s.z_um.iter().copied().filter(|z| z.is_finite()).collect();
+    let mean = valid.iter().sum::<f64>() / valid.len().max(1) as f64;
+    let sq = (valid.iter().map(|z| (z - mean).powi(2)).sum::<f64>() / valid.len().max(1) as f64).sqrt();
+    let hann = |i: usize, n: usize| 0.5 - 0.5 * (std::f64::consts::TAU * i as f64 / n as f64).cos();
+    let mut wsum = 0.0;
+    let mut data: Vec<Complex<f64>> = (0..nx * ny)
+        .map(|i| {
+            let w = hann(i % nx, nx) * hann(i / nx, ny);
+            wsum += w;
+            let z = s.z_um[i];
+            Complex::new(if z.is_finite() { (z - mean) * w } else { 0.0 }, 0.0)
+        })
+        .collect();
+    fft2(&mut data, nx, ny, false);
+    // Amplitude of a sinusoid from its (one-sided) bin: 2 |F| / sum(w).
+    let amp: Vec<f64> = data.iter().map(|c| 2.0 * c.norm() / wsum).collect();
+    let (dfx, dfy) = (1.0 / (nx as f64 * s.dx_mm), 1.0 / (ny as f64 * s.dy_mm));
+    let freq_of = |k: usize| {
+        let (kx, ky) = (signed(k % nx, nx), signed(k / nx, ny));
+        (kx as f64 * dfx, ky as f64 * dfy)
+    };
+    // Radial background: median amplitude in rings one bin wide.
+    let df = dfx.max(dfy);
+    let nbins = ((0.5 / s.dx_mm).hypot(0.5 / s.dy_mm) / df).ceil() as usize + 2;
+    let mut rings: Vec<Vec<f64>> = vec![Vec::new(); nbins];
+    for (k, a) in amp.iter().enumerate() {
+        let (f1, f2) = freq_of(k);
+        let b = (f1.hypot(f2) / df).round() as usize;
+        if b > 0 && b < nbins {
+            rings[b].push(*a);
+        }
+    }
+    let median = |v: &mut Vec<f64>| {
+        if v.is_empty() {
+            return 0.0;
+        }
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let background: Vec<f64> = rings.iter_mut().map(median).collect();
+    // Peaks: local maxima of the amplitude (8-neighbourhood, periodic), one of each
+    // conjugate pair, well above the ring's background. A Hann-windowed sinusoid between
+    // bins spreads over neighbours: sum the 3x3 power around the maximum.
+    let at = |kx: i64, ky: i64| amp[(ky.rem_euclid(ny as i64) as usize) * nx + kx.rem_euclid(nx as i64) as usize];
+    let mut peaks = Vec::new();
+    for k in 1..nx * ny {
+        let (kx, ky) = (signed(k % nx, nx), signed(k / nx, ny));
+        if ky < 0 || (ky == 0 && kx <= 0) {
+            continue;
+        }
+        let a = amp[k];
+        let (f1, f2) = freq_of(k);
+        let b = (f1.hypot(f2) / df).round() as usize;
+        if b < 2 || b >= nbins || a < prominence * background[b] {
+            continue;
+        }
+        if (-1..=1).any(|dy| (-1..=1).any(|dx| (dx, dy) != (0, 0) && at(kx + dx, ky + dy) > a)) {
+            continue;
+        }
+        // By Parseval, a windowed sinusoid of amplitude A has sum(amp^2) = (1.5 A)^2 over
+        // its lobe for the 2D Hann window (1.5 = sqrt of the window's noise bandwidth per
+        // axis, squared over two axes); the 3x3 neighbourhood holds nearly all of it.
+        let energy: f64 =
+            (-1..=1).flat_map(|dy| (-1..=1).map(move |dx| (dx, dy))).map(|(dx, dy)| at(kx + dx, ky + dy).powi(2)).sum();
+        let amplitude = (energy / (1.5 * 1.5)).sqrt();
+        let mut o = f2.atan2(f1).to_degrees();
+        if o < 0.0 {
+            o += 180.0;
+        }
+        if o >= 180.0 {
+            o -= 180.0;
+        }
+        peaks.push(Peak { fx: f1, fy: f2, freq: f1.hypot(f2), orientation_deg: o, amplitude_um: amplitude });
+    }
+    peaks.sort_by(|a, b| b.amplitude_um.total_cmp(&a.amplitude_um));
+    peaks.truncate(max_peaks);
+    let radial = background.iter().enumerate().skip(1).map(|(b, a)| (b as f64 * df, *a)).collect();
+    Analysis { peaks, radial, sq_um: sq, df: (dfx, dfy) }
+}
+
+/// Parameters of a synthesis.
+#[derive(Debug, Clone)]
+pub struct SynthParams {
+    /// Samples per side (the map is square and tiles seamlessly).
+    pub size: usize,
+    /// Pitch, mm per sample.
+    pub pitch_mm: f64,
+    /// Seed of the random phases.
+    pub seed: u64,
+}
+
+/// SplitMix64: a tiny seeded generator for the phases (reproducible across platforms).
+struct SplitMix(u64);
+
+impl SplitMix {
+    fn next_f64(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^= z >> 31;
+        (z >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+/// Synthesise a tileable surface from an analysis.
+pub fn synthesize(a: &Analysis, p: &SynthParams) -> Surface {
+    let n = p.size.max(4);
+    let df = 1.0 / (n as f64 * p.pitch_mm);
+    let mut rng = SplitMix(p.seed);
+    let mut spec = vec![Complex::new(0.0, 0.0); n * n];
+    let idx = |kx: i64, ky: i64| (ky.rem_euclid(n as i64) as usize) * n + kx.rem_euclid(n as i64) as usize;
+    // Background with the measured radial profile and random phases (Hermitian, so real).
+    let radial_at = |f: f64| -> f64 {
+        if a.radial.is_empty() {
+            return 0.0;
+        }
+        let step = a.radial[0].0;
+        let t = f / step - 1.0;
+        if t <= 0.0 {
+            return a.radial[0].1;
+        }
+        let i = t.floor() as usize;
+        if i + 1 >= a.radial.len() {
+            return 0.0; // beyond the measured band
+        }
+        let w = t - i as f64;
+        a.radial[i].1 * (1.0 - w) + a.radial[i + 1].1 * w
+    };
+    for ky in 0..=(n as i64 / 2) {
+        for kx in -(n as i64 / 2)..(n as i64 / 2) {
+            if ky == 0 && kx <= 0 {
+                continue;
+            }
+            let f = (kx as f64 * df).hypot(ky as f64 * df);
+            let mag = radial_at(f);
+            let ph = rng.next_f64() * std::f64::consts::TAU;
+            let c = Complex::from_polar(mag, ph);
+            spec[idx(kx, ky)] = c;
+            spec[idx(-kx, -ky)] = c.conj();
+        }
+    }
+    // Scale the background so that background + peaks have the measured Sq.
+    let peak_power: f64 = a.peaks.iter().map(|pk| pk.amplitude_um.powi(2) / 2.0).sum();
+    let bg_target = (a.sq_um.powi(2) - peak_power).max(0.0).sqrt();
+    // The inverse FFT sums c e^{i k x} unnormalised: a conjugate pair of magnitude |c| is a
+    // sinusoid of amplitude 2|c|, variance 2|c|^2, so the variance is the sum of |c|^2.
+    let bg_var = spec.iter().map(|c| c.norm_sqr()).sum::<f64>();
+    let scale = if bg_var > 0.0 { bg_target / bg_var.sqrt() } else { 0.0 };
+    for c in &mut spec {
+        *c *= scale;
+    }
+    // The peaks, at the nearest representable frequency: a sinusoid of amplitude A is the
+    // pair (A/2) e^{i phi} at k and its conjugate at -k.
+    for pk in &a.peaks {
+        let (kx, ky) = ((pk.fx / df).round() as i64, (pk.fy / df).round() as i64);
+        if kx == 0 && ky == 0 {
+            continue;
+        }
+        let c = Complex::from_polar(pk.amplitude_um / 2.0, rng.next_f64() * std::f64::consts::TAU);
+        spec[idx(kx, ky)] = c;
+        spec[idx(-kx, -ky)] = c.conj();
+    }
+    fft2(&mut spec, n, n, true);
+    let z: Vec<f64> = spec.iter().map(|c| c.re).collect();
+    Surface::new(n, n, p.pitch_mm, p.pitch_mm, z).expect("valid size")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::iso::parameters;
+    use std::f64::consts::TAU;
+
+    /// Two sinusoids plus deterministic pseudo-noise.
+    fn test_surface() -> Surface {
+        let mut r = SplitMix(3);
+        let noise: Vec<f64> = (0..256 * 256).map(|_| r.next_f64() - 0.5).collect();
+        let s = Surface::from_fn(256, 256, 0.002, 0.002, |x, y| {
+            2.0 * (TAU * 20.0 * x).sin() + 1.0 * (TAU * (15.0 * x + 30.0 * y)).cos()
+        })
+        .unwrap();
+        let z = s.z_um.iter().zip(&noise).map(|(z, n)| z + 0.4 * n).collect();
+        Surface::new(256, 256, 0.002, 0.002, z).unwrap()
+    }
+
+    #[test]
+    fn finds_the_prominent_frequencies_and_amplitudes() {
+        let a = analyse(&test_surface(), 1, 4, 8.0);
+        assert!(a.peaks.len() >= 2, "{:?}", a.peaks);
+        let (p1, p2) = (a.peaks[0], a.peaks[1]);
+        // 20 cycles/mm along x; (15, 30) cycles/mm. One bin is 1/(256*0.002) = 1.95 /mm.
+        assert!((p1.fx - 20.0).abs() <= a.df.0 && p1.fy.abs() <= a.df.1, "{p1:?}");
+        assert!((p1.amplitude_um - 2.0).abs() < 0.2, "{p1:?}");
+        assert!((p2.fx - 15.0).abs() <= a.df.0 && (p2.fy - 30.0).abs() <= a.df.1, "{p2:?}");
+        assert!((p2.amplitude_um - 1.0).abs() < 0.1, "{p2:?}");
+    }
+
+    #[test]
+    fn synthesis_keeps_peaks_and_sq_and_tiles() {
+        let src = test_surface();
+        let a = analyse(&src, 1, 4, 8.0);
+        let s = synthesize(&a, &SynthParams { size: 512, pitch_mm: 0.0015, seed: 42 });
+        let b = analyse(&s, 1, 4, 8.0);
+        for want in &a.peaks[..2] {
+            let got = b
+                .peaks
+                .iter()
+                .find(|p| (p.fx - want.fx).abs() <= b.df.0 * 1.5 && (p.fy - want.fy).abs() <= b.df.1 * 1.5);
+            let got = got.unwrap_or_else(|| panic!("peak {want:?} lost: {:?}", b.peaks));
+            assert!((got.amplitude_um - want.amplitude_um).abs() < 0.1 * want.amplitude_um, "{got:?} vs {want:?}");
+        }
+        let (pa, pb) = (
+            parameters(&{
+                let mut c = src.clone();
+                c.level();
+                c
+            }),
+            parameters(&s),
+        );
+        assert!((pb.sq - pa.sq).abs() < 0.05 * pa.sq, "Sq {} vs {}", pb.sq, pa.sq);
+        // Tiles: the jump across the seam is like any step inside.
+        let n = s.nx;
+        let seam: f64 = (0..n).map(|y| (s.at(0, y) - s.at(n - 1, y)).abs()).sum::<f64>() / n as f64;
+        let inner: f64 = (0..n).map(|y| (s.at(n / 2, y) - s.at(n / 2 - 1, y)).abs()).sum::<f64>() / n as f64;
+        assert!(seam < 1.5 * inner, "seam {seam} vs inner {inner}");
+        // Same seed, same map; another seed, another map.
+        let again = synthesize(&a, &SynthParams { size: 512, pitch_mm: 0.0015, seed: 42 });
+        assert_eq!(again.z_um, s.z_um);
+        assert_ne!(synthesize(&a, &SynthParams { size: 512, pitch_mm: 0.0015, seed: 43 }).z_um, s.z_um);
+    }
+}

@@ -157,6 +157,60 @@ pub fn analyse(surface: &Surface, form_order: usize, max_peaks: usize, prominenc
     Analysis { peaks, radial, sq_um: sq, df: (dfx, dfy) }
 }
 
+/// Reshape `target`'s height distribution to `reference`'s by quantile mapping (keeps the
+/// rank order, so the pattern and its tiling stay; Sa, Sq, Ssk, Sku follow the reference).
+/// NaNs in the reference are ignored.
+pub fn match_histogram(target: &mut Surface, reference: &Surface) {
+    let mut refv: Vec<f64> = reference.z_um.iter().copied().filter(|z| z.is_finite()).collect();
+    if refv.is_empty() {
+        return;
+    }
+    refv.sort_by(f64::total_cmp);
+    let mean = refv.iter().sum::<f64>() / refv.len() as f64;
+    let mut order: Vec<usize> = (0..target.z_um.len()).collect();
+    order.sort_by(|&a, &b| target.z_um[a].total_cmp(&target.z_um[b]));
+    let n = order.len();
+    for (rank, &i) in order.iter().enumerate() {
+        // Quantile (rank + 0.5) / n of the reference, linearly interpolated.
+        let q = (rank as f64 + 0.5) / n as f64 * refv.len() as f64 - 0.5;
+        let lo = q.floor().clamp(0.0, (refv.len() - 1) as f64) as usize;
+        let hi = (lo + 1).min(refv.len() - 1);
+        let w = (q - lo as f64).clamp(0.0, 1.0);
+        target.z_um[i] = refv[lo] * (1.0 - w) + refv[hi] * w - mean;
+    }
+}
+
+/// Synthesise, then make the height distribution follow `reference` while keeping the
+/// peaks: alternate histogram matching with restoring the peaks' amplitudes in the spectrum
+/// (an iterative amplitude-adjusted Fourier scheme), ending on the histogram.
+pub fn synthesize_matched(a: &Analysis, p: &SynthParams, reference: &Surface, iterations: usize) -> Surface {
+    let mut s = synthesize(a, p);
+    let n = s.nx;
+    let df = 1.0 / (n as f64 * p.pitch_mm);
+    let idx = |kx: i64, ky: i64| (ky.rem_euclid(n as i64) as usize) * n + kx.rem_euclid(n as i64) as usize;
+    for _ in 0..iterations {
+        match_histogram(&mut s, reference);
+        let mut spec: Vec<Complex<f64>> = s.z_um.iter().map(|&z| Complex::new(z, 0.0)).collect();
+        fft2(&mut spec, n, n, false);
+        for pk in &a.peaks {
+            let (kx, ky) = ((pk.fx / df).round() as i64, (pk.fy / df).round() as i64);
+            // Forward DFT of a sinusoid of amplitude A: |F| = A n^2 / 2 at k and -k.
+            let want = pk.amplitude_um * (n * n) as f64 / 2.0;
+            for k in [idx(kx, ky), idx(-kx, -ky)] {
+                let c = spec[k];
+                spec[k] = if c.norm() > 0.0 { c * (want / c.norm()) } else { Complex::new(want, 0.0) };
+            }
+        }
+        fft2(&mut spec, n, n, true);
+        let norm = (n * n) as f64;
+        for (z, c) in s.z_um.iter_mut().zip(&spec) {
+            *z = c.re / norm;
+        }
+    }
+    match_histogram(&mut s, reference);
+    s
+}
+
 /// Parameters of a synthesis.
 #[derive(Debug, Clone)]
 pub struct SynthParams {
@@ -273,6 +327,24 @@ mod tests {
         assert!((p1.amplitude_um - 2.0).abs() < 0.2, "{p1:?}");
         assert!((p2.fx - 15.0).abs() <= a.df.0 && (p2.fy - 30.0).abs() <= a.df.1, "{p2:?}");
         assert!((p2.amplitude_um - 1.0).abs() < 0.1, "{p2:?}");
+    }
+
+    #[test]
+    fn histogram_matching_copies_the_distribution() {
+        let r = Surface::from_fn(64, 64, 0.01, 0.01, |x, y| (x * 40.0).sin().powi(3) * 3.0 + y).unwrap();
+        let mut t = Surface::from_fn(64, 64, 0.01, 0.01, |x, y| (x * 13.0 + y * 7.0).sin()).unwrap();
+        let before: Vec<usize> = {
+            let mut o: Vec<usize> = (0..t.z_um.len()).collect();
+            o.sort_by(|&a, &b| t.z_um[a].total_cmp(&t.z_um[b]));
+            o
+        };
+        match_histogram(&mut t, &r);
+        let (pr, pt) = (parameters(&r), parameters(&t));
+        assert!(
+            (pr.sq - pt.sq).abs() < 1e-9 * pr.sq && (pr.ssk - pt.ssk).abs() < 1e-9 && (pr.sku - pt.sku).abs() < 1e-9
+        );
+        // Rank order kept.
+        assert!(before.windows(2).all(|w| t.z_um[w[0]] <= t.z_um[w[1]]));
     }
 
     #[test]

@@ -207,3 +207,28 @@ fn render_writes_colour_depth_and_masks() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("behind the camera"));
     assert!(!std::path::Path::new(&p("bad.png")).exists());
 }
+
+#[test]
+fn texture_analyse_json_and_plot() {
+    let dir = tempfile::tempdir().unwrap();
+    let plot = dir.path().join("psd.png");
+    let v = photopose_json(&[
+        "texture",
+        "analyse",
+        data("surface/x3ptools/sample-land.x3p").to_str().unwrap(),
+        "--json",
+        "--plot",
+        plot.to_str().unwrap(),
+    ]);
+    assert_eq!((v["nx"].as_u64(), v["ny"].as_u64()), (Some(918), Some(256)));
+    // Plane removal: the numpy reference values of tests/integration/surfaces.rs.
+    assert!((v["iso"]["sq"].as_f64().unwrap() - 33.64027570219823).abs() < 1e-6);
+    assert!(!v["peaks"].as_array().unwrap().is_empty());
+    let img = image::open(&plot).unwrap().to_rgb8();
+    assert_eq!(img.dimensions(), (800, 500));
+    // The curve is drawn: some blue pixels.
+    assert!(img.pixels().filter(|p| p[2] > 200 && p[0] < 80 && p[1] < 80).count() > 300);
+    let bad = photopose(&["texture", "analyse", data("calib/left_intrinsics.yml").to_str().unwrap()]);
+    assert_eq!(bad.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("unknown surface format"));
+}

@@ -7,6 +7,7 @@ mod doctor;
 mod mesh_cmd;
 mod pose_arg;
 mod render_cmd;
+mod texture_cmd;
 
 use std::process::ExitCode;
 
@@ -43,6 +44,9 @@ enum Command {
     ///
     /// Example: photopose render --mesh part.stl --camera calib.yml --pose pose.json --out img.png --depth d.exr
     Render(render_cmd::Args),
+    /// Analyse measured surfaces (ISO 25178 parameters, prominent spatial frequencies).
+    #[command(subcommand)]
+    Texture(texture_cmd::Command),
     /// Print shell completions.
     ///
     /// Example: photopose completions bash > /etc/bash_completion.d/photopose
@@ -77,6 +81,7 @@ fn main() -> ExitCode {
         Command::Mesh(c) => mesh_cmd::run(c),
         Command::Camera(c) => camera_cmd::run(c),
         Command::Render(a) => render_cmd::run(a),
+        Command::Texture(c) => texture_cmd::run(c),
         Command::Completions { shell } => {
             clap_complete::generate(shell, &mut Cli::command(), "photopose", &mut std::io::stdout());
             Ok(())

@@ -129,28 +129,15 @@ fn render_writes_colour_depth_and_masks() {
     let p = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
     let mesh = data("meshes/oasis_nist/NIST_Test_Artifact_ver3b.stl");
     let calib = data("calib/left_intrinsics.yml");
-    let out = photopose(&[
-        "render",
-        "--mesh",
-        mesh.to_str().unwrap(),
-        "--origin",
-        "bbox",
-        "--camera",
-        calib.to_str().unwrap(),
-        "--pose",
-        r#"{"rvec":[2.6,0,0.3],"tvec":[0,0,380]}"#,
-        "--out",
-        &p("c.png"),
-        "--depth",
-        &p("d.exr"),
-        "--mask",
-        &p("m.png"),
-        "--mask-full",
-        &p("mf.png"),
-        "--noise",
-        "--bit-depth",
-        "16",
-    ]);
+    let (mesh, calib) = (mesh.to_str().unwrap(), calib.to_str().unwrap());
+    let render = |extra: &[&str]| {
+        let mut args = vec!["render", "--mesh", mesh, "--origin", "bbox", "--camera", calib];
+        args.extend_from_slice(&["--pose", r#"{"rvec":[2.6,0,0.3],"tvec":[0,0,380]}"#]);
+        args.extend_from_slice(extra);
+        photopose(&args)
+    };
+    let (c, d, m, mf) = (p("c.png"), p("d.exr"), p("m.png"), p("mf.png"));
+    let out = render(&["--out", &c, "--depth", &d, "--mask", &m, "--mask-full", &mf, "--noise", "--bit-depth", "16"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let c = image::open(p("c.png")).unwrap();
     assert_eq!((c.width(), c.height()), (640, 480));
@@ -169,23 +156,8 @@ fn render_writes_colour_depth_and_masks() {
     assert_eq!(m, mf, "a single part hides nothing of itself");
     assert!(m.as_raw().iter().filter(|&&v| v == 255).count() > 5000);
     // A BOP 16-bit depth PNG with a depth scale.
-    let out = photopose(&[
-        "render",
-        "--mesh",
-        mesh.to_str().unwrap(),
-        "--origin",
-        "bbox",
-        "--camera",
-        calib.to_str().unwrap(),
-        "--pose",
-        r#"{"rvec":[2.6,0,0.3],"tvec":[0,0,380]}"#,
-        "--out",
-        &p("c2.png"),
-        "--depth",
-        &p("d.png"),
-        "--depth-scale",
-        "0.1",
-    ]);
+    let (c2, d16) = (p("c2.png"), p("d.png"));
+    let out = render(&["--out", &c2, "--depth", &d16, "--depth-scale", "0.1"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let d16 = image::open(p("d.png")).unwrap().into_luma16();
     for (a, b) in d16.as_raw().iter().zip(&depth) {
@@ -195,9 +167,9 @@ fn render_writes_colour_depth_and_masks() {
     let out = photopose(&[
         "render",
         "--mesh",
-        mesh.to_str().unwrap(),
+        mesh,
         "--camera",
-        calib.to_str().unwrap(),
+        calib,
         "--pose",
         r#"{"rvec":[0,0,0],"tvec":[0,0,-100]}"#,
         "--out",

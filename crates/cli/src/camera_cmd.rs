@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use glam::DVec3;
-use photopose_render::camera::{CameraFormat, load_camera, save_camera};
+use photopose_render::camera::{CameraFile, CameraFormat, load_camera, save_camera};
 use serde::Serialize;
 
 #[derive(clap::Subcommand)]
@@ -56,13 +56,10 @@ pub enum Command {
 #[derive(Serialize)]
 struct CameraInfo {
     file: String,
-    width: u32,
-    height: u32,
-    fx: f64,
-    fy: f64,
-    cx: f64,
-    cy: f64,
-    model: &'static str,
+    /// Size, intrinsics, model and coefficients, as photopose's camera file has them.
+    #[serde(flatten)]
+    camera: CameraFile,
+    /// The coefficients with their names from the model table.
     parameters: Vec<(&'static str, f64)>,
     /// Horizontal and vertical field of view through the pixel edges, degrees.
     fov_deg: Option<[f64; 2]>,
@@ -88,13 +85,7 @@ pub fn run(cmd: Command) -> anyhow::Result<()> {
                 .map(|(lo, hi)| [(hi.x.atan() - lo.x.atan()).to_degrees(), (hi.y.atan() - lo.y.atan()).to_degrees()]);
             let info = CameraInfo {
                 file: file.display().to_string(),
-                width: c.width,
-                height: c.height,
-                fx: c.fx,
-                fy: c.fy,
-                cx: c.cx,
-                cy: c.cy,
-                model: def.name,
+                camera: CameraFile::from(&c),
                 parameters: def.params.iter().copied().zip(c.distortion.params().iter().copied()).collect(),
                 fov_deg: fov,
             };

@@ -57,21 +57,8 @@ impl UndistortedView {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::camera::Distortion;
+    use crate::camera::tests::strong;
     use glam::DVec3;
-
-    fn strong() -> Camera {
-        Camera::new(
-            640,
-            480,
-            535.9,
-            535.9,
-            342.3,
-            235.6,
-            Distortion::brown_conrady(-0.266, -0.0386, 0.00178, -0.00028, 0.238),
-        )
-        .unwrap()
-    }
 
     #[test]
     fn identity_for_pinhole() {

@@ -296,19 +296,13 @@ mod tests {
     #[test]
     fn plane_removal_leaves_the_residual() {
         let mut s = Surface::from_fn(40, 30, 0.01, 0.01, |x, y| 3.0 + 20.0 * x - 7.0 * y + (x * 900.0).sin()).unwrap();
-        let before = s.clone();
         s.level();
         // What is left is the sine, minus its own (small) planar part.
-        let resid: f64 = s
+        let resid = s
             .z_um
             .iter()
-            .zip(&before.z_um)
             .enumerate()
-            .map(|(i, (a, b))| {
-                let x = (i % 40) as f64 * 0.01;
-                let _ = b;
-                (a - (x * 900.0).sin()).abs()
-            })
+            .map(|(i, z)| (z - ((i % 40) as f64 * 0.01 * 900.0).sin()).abs())
             .fold(0.0, f64::max);
         assert!(resid < 0.2, "{resid}");
         let mean: f64 = s.z_um.iter().sum::<f64>() / s.z_um.len() as f64;

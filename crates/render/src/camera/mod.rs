@@ -13,7 +13,7 @@
 
 mod io;
 
-pub use io::{CameraFormat, load_camera, load_cameras, save_camera};
+pub use io::{CameraFile, CameraFormat, format_camera, load_camera, load_cameras, parse_cameras, save_camera};
 
 use glam::{DMat2, DMat3, DVec2, DVec3};
 use serde::{Deserialize, Serialize};
@@ -436,10 +436,11 @@ impl Camera {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
-    fn strong() -> Camera {
+    /// The real left_intrinsics.yml calibration (strong barrel distortion), for tests.
+    pub(crate) fn strong() -> Camera {
         // The real left_intrinsics.yml calibration: strong barrel distortion.
         Camera::new(
             640,

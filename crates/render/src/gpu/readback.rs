@@ -48,17 +48,32 @@ impl Readback {
 
     /// Map the buffer (after the copy was submitted) and return tightly packed rows.
     pub fn read(&self, ctx: &GpuContext) -> Result<Vec<u8>, GpuError> {
-        let slice = self.buffer.slice(..);
+        let pending = self.map();
+        ctx.wait()?;
+        self.take(pending)
+    }
+
+    /// Start mapping the buffer; several readbacks can be mapped, then waited for once
+    /// with [`GpuContext::wait`], then collected with [`Readback::take`].
+    pub fn map(&self) -> Pending {
         let (tx, rx) = std::sync::mpsc::channel();
-        slice.map_async(wgpu::MapMode::Read, move |r| {
+        self.buffer.slice(..).map_async(wgpu::MapMode::Read, move |r| {
             let _ = tx.send(r);
         });
-        ctx.wait()?;
-        rx.recv().map_err(|e| GpuError::Operation(e.to_string()))?.map_err(|e| GpuError::Operation(e.to_string()))?;
+        Pending(rx)
+    }
+
+    /// Collect a mapped buffer (after the wait) as tightly packed rows, and unmap it.
+    pub fn take(&self, pending: Pending) -> Result<Vec<u8>, GpuError> {
+        pending
+            .0
+            .recv()
+            .map_err(|e| GpuError::Operation(e.to_string()))?
+            .map_err(|e| GpuError::Operation(e.to_string()))?;
         let row = (self.width * self.bytes_per_pixel) as usize;
         let mut out = Vec::with_capacity(row * self.height as usize);
         {
-            let data = slice.get_mapped_range().map_err(|e| GpuError::Operation(e.to_string()))?;
+            let data = self.buffer.slice(..).get_mapped_range().map_err(|e| GpuError::Operation(e.to_string()))?;
             for y in 0..self.height as usize {
                 let start = y * self.padded_bpr as usize;
                 out.extend_from_slice(&data[start..start + row]);
@@ -68,3 +83,6 @@ impl Readback {
         Ok(out)
     }
 }
+
+/// A buffer map in flight (see [`Readback::map`]).
+pub struct Pending(std::sync::mpsc::Receiver<Result<(), wgpu::BufferAsyncError>>);

@@ -247,6 +247,8 @@ struct Targets {
     out_ids: wgpu::Texture,
     out_normals: wgpu::Texture,
     out_inst: wgpu::Texture,
+    /// Views of the five output textures, in that order (created once, not per frame).
+    out_views: [wgpu::TextureView; 5],
     post_buf: wgpu::Buffer,
     post_bg: wgpu::BindGroup,
     post_blur_bg: wgpu::BindGroup,
@@ -1028,7 +1030,7 @@ impl Renderer {
             materials,
             sphere: (centre, radius),
             triangles: mesh.triangles.len(),
-            closed: mesh.properties().closed,
+            closed: mesh.is_closed(),
         })
     }
 
@@ -1141,6 +1143,11 @@ impl Renderer {
         let post_bg = post_group(&ids_view, &hdr_view);
         let post_blur_bg = post_group(&ids_view, &blurred_view);
         let post_inst_bg = post_group(&inst_view, &hdr_view);
+        let out_color = tex("out colour", OUT_COLOR_FORMAT, ow, oh, 1, out);
+        let out_depth = tex("out depth", DEPTH_MM_FORMAT, ow, oh, 1, out);
+        let out_ids = tex("out ids", ID_FORMAT, ow, oh, 1, out);
+        let out_normals = tex("out normals", NORMAL_FORMAT, ow, oh, 1, out);
+        let out_inst = tex("out instance", ID_FORMAT, ow, oh, 1, out);
         self.targets = Some(Targets {
             camera: *camera,
             requested_msaa: opts.msaa,
@@ -1155,11 +1162,13 @@ impl Renderer {
             normals_view,
             face_normals_view,
             inst_view,
-            out_color: tex("out colour", OUT_COLOR_FORMAT, ow, oh, 1, out),
-            out_depth: tex("out depth", DEPTH_MM_FORMAT, ow, oh, 1, out),
-            out_ids: tex("out ids", ID_FORMAT, ow, oh, 1, out),
-            out_normals: tex("out normals", NORMAL_FORMAT, ow, oh, 1, out),
-            out_inst: tex("out instance", ID_FORMAT, ow, oh, 1, out),
+            out_views: [&out_color, &out_depth, &out_ids, &out_normals, &out_inst]
+                .map(|t| t.create_view(&Default::default())),
+            out_color,
+            out_depth,
+            out_ids,
+            out_normals,
+            out_inst,
             post_buf,
             post_bg,
             post_blur_bg,
@@ -1446,12 +1455,7 @@ impl Renderer {
             draw_objects(&mut pass, None, None, Some(&self.labels_pipeline));
         }
         {
-            let out_views = [
-                t.out_color.create_view(&Default::default()),
-                t.out_depth.create_view(&Default::default()),
-                t.out_ids.create_view(&Default::default()),
-                t.out_normals.create_view(&Default::default()),
-            ];
+            let out_views = &t.out_views;
             let zero = wgpu::Color::TRANSPARENT;
             {
                 let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
@@ -1485,7 +1489,12 @@ impl Renderer {
         self.ctx.queue.submit([enc.finish()]);
 
         let (w, h) = (scene.camera.width, scene.camera.height);
-        let raw = t.rb_color.read(&self.ctx)?;
+        // Map every readback, wait for the GPU once, then collect.
+        let pending = [&t.rb_color, &t.rb_depth, &t.rb_ids].map(|rb| rb.map());
+        let pending_normals = opts.normals.then(|| t.rb_normals.map());
+        self.ctx.wait()?;
+        let [p_color, p_depth, p_ids] = pending;
+        let raw = t.rb_color.take(p_color)?;
         let dn: &[u16] = bytemuck::cast_slice(&raw);
         let color = match (s.grey, s.bit_depth) {
             (false, 8) => image::DynamicImage::ImageRgb8(
@@ -1507,10 +1516,10 @@ impl Renderer {
                 image::ImageBuffer::from_raw(w, h, dn.chunks_exact(4).map(|c| c[0]).collect()).expect("size"),
             ),
         };
-        let depth_mm = bytemuck::cast_slice(&t.rb_depth.read(&self.ctx)?).to_vec();
-        let ids: Vec<u32> = bytemuck::cast_slice(&t.rb_ids.read(&self.ctx)?).to_vec();
-        let normals = if opts.normals {
-            let raw = t.rb_normals.read(&self.ctx)?;
+        let depth_mm = bytemuck::cast_slice(&t.rb_depth.take(p_depth)?).to_vec();
+        let ids: Vec<u32> = bytemuck::cast_slice(&t.rb_ids.take(p_ids)?).to_vec();
+        let normals = if let Some(p) = pending_normals {
+            let raw = t.rb_normals.take(p)?;
             let f: &[f32] = bytemuck::cast_slice(&raw);
             Some(f.chunks_exact(4).map(|c| [c[0], c[1], c[2]]).collect())
         } else {
@@ -1533,10 +1542,10 @@ impl Renderer {
                     draw_objects(&mut pass, Some(k), None, Some(&self.id_pipeline));
                 }
                 {
-                    let view = t.out_inst.create_view(&Default::default());
+                    let view = &t.out_views[4];
                     let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
                         label: Some("post instance"),
-                        color_attachments: &[color_att(&view, None, wgpu::Color::TRANSPARENT)],
+                        color_attachments: &[color_att(view, None, wgpu::Color::TRANSPARENT)],
                         ..Default::default()
                     });
                     pass.set_pipeline(&self.post_ids);

@@ -223,31 +223,21 @@ impl Mesh {
         diameter_of(&pts)
     }
 
+    /// Whether every edge is shared by exactly two consistently oriented triangles (on the
+    /// welded topology): the cheap part of [`Mesh::properties`].
+    pub fn is_closed(&self) -> bool {
+        let (_, ids) = self.weld();
+        let tri: Vec<[u32; 3]> = self.triangles.iter().map(|t| t.map(|i| ids[i as usize])).collect();
+        !tri.is_empty() && edge_defects(&tri) == (0, 0)
+    }
+
     /// Every geometric property at once.
     pub fn properties(&self) -> MeshProperties {
         let (lo, hi) = self.bbox();
         let (pts, ids) = self.weld();
         let tri: Vec<[u32; 3]> =
             self.triangles.iter().map(|t| [ids[t[0] as usize], ids[t[1] as usize], ids[t[2] as usize]]).collect();
-        // Directed edge counts on the welded topology.
-        let mut edges: HashMap<(u32, u32), u32> = HashMap::with_capacity(tri.len() * 3);
-        for t in &tri {
-            for k in 0..3 {
-                *edges.entry((t[k], t[(k + 1) % 3])).or_default() += 1;
-            }
-        }
-        let (mut boundary, mut bad) = (0usize, 0usize);
-        for (&(a, b), &n) in &edges {
-            let back = edges.get(&(b, a)).copied().unwrap_or(0);
-            if back > 0 && a > b {
-                continue; // counted from the other direction
-            }
-            match (n, back) {
-                (1, 1) => {}
-                (1, 0) => boundary += 1,
-                _ => bad += 1,
-            }
-        }
+        let (boundary, bad) = edge_defects(&tri);
         let closed = boundary == 0 && bad == 0 && !tri.is_empty();
         // Area, signed volume and first moments, about the bbox centre for precision.
         let c = (lo + hi) * 0.5;
@@ -387,6 +377,30 @@ impl Mesh {
     }
 }
 
+/// (boundary edges, bad edges) of a triangle list: an undirected edge is fine when used once
+/// in each direction, a boundary when used once, bad otherwise (non-manifold or flipped).
+fn edge_defects(tri: &[[u32; 3]]) -> (usize, usize) {
+    let mut edges: HashMap<(u32, u32), u32> = HashMap::with_capacity(tri.len() * 3);
+    for t in tri {
+        for k in 0..3 {
+            *edges.entry((t[k], t[(k + 1) % 3])).or_default() += 1;
+        }
+    }
+    let (mut boundary, mut bad) = (0usize, 0usize);
+    for (&(a, b), &n) in &edges {
+        let back = edges.get(&(b, a)).copied().unwrap_or(0);
+        if back > 0 && a > b {
+            continue; // counted from the other direction
+        }
+        match (n, back) {
+            (1, 1) => {}
+            (1, 0) => boundary += 1,
+            _ => bad += 1,
+        }
+    }
+    (boundary, bad)
+}
+
 /// Exact diameter of a point set by branch and bound.
 fn diameter_of(pts: &[DVec3]) -> f64 {
     if pts.len() < 2 {
@@ -458,7 +472,7 @@ mod tests {
     fn cuboid_properties_by_hand() {
         let m = cuboid(10.0, 20.0, 30.0);
         let p = m.properties();
-        assert!(p.closed && !p.inward);
+        assert!(p.closed && !p.inward && m.is_closed());
         assert!((p.volume.unwrap() - 6000.0).abs() < 1e-9);
         assert!((p.area - 2.0 * (200.0 + 300.0 + 600.0)).abs() < 1e-9);
         assert!((p.diameter - (100.0f64 + 400.0 + 900.0).sqrt()).abs() < 1e-9);
@@ -471,7 +485,7 @@ mod tests {
         let mut m = cuboid(1.0, 1.0, 1.0);
         m.triangles.pop();
         let p = m.properties();
-        assert!(!p.closed);
+        assert!(!p.closed && !m.is_closed());
         assert_eq!(p.boundary_edges, 3);
         assert!(p.volume.is_none() && p.center_of_mass.is_none());
         assert!(m.clone().recentre(Origin::CentreOfMass).is_err());

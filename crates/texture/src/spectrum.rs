@@ -42,26 +42,38 @@ pub struct Analysis {
     pub df: (f64, f64),
 }
 
-fn fft2(data: &mut [Complex<f64>], nx: usize, ny: usize, inverse: bool) {
+pub(crate) fn fft2(data: &mut [Complex<f64>], nx: usize, ny: usize, inverse: bool) {
+    use rayon::prelude::*;
     let mut planner = FftPlanner::new();
     let (fx, fy) = if inverse {
         (planner.plan_fft_inverse(nx), planner.plan_fft_inverse(ny))
     } else {
         (planner.plan_fft_forward(nx), planner.plan_fft_forward(ny))
     };
-    for row in data.chunks_exact_mut(nx) {
-        fx.process(row);
-    }
-    let mut col = vec![Complex::new(0.0, 0.0); ny];
-    for x in 0..nx {
-        for y in 0..ny {
-            col[y] = data[y * nx + x];
+    data.par_chunks_exact_mut(nx).for_each(|row| fx.process(row));
+    // Columns: transpose, transform rows, transpose back (cache-friendly and parallel).
+    let mut t = transpose(data, nx, ny);
+    t.par_chunks_exact_mut(ny).for_each(|row| fy.process(row));
+    data.copy_from_slice(&transpose(&t, ny, nx));
+}
+
+/// Blocked transpose of an `ny x nx` row-major matrix into `nx x ny`.
+fn transpose(src: &[Complex<f64>], nx: usize, ny: usize) -> Vec<Complex<f64>> {
+    use rayon::prelude::*;
+    const B: usize = 32;
+    let mut dst = vec![Complex::new(0.0, 0.0); nx * ny];
+    dst.par_chunks_mut(B * ny).enumerate().for_each(|(bx, out)| {
+        let x0 = bx * B;
+        let x1 = (x0 + B).min(nx);
+        for y0 in (0..ny).step_by(B) {
+            for y in y0..(y0 + B).min(ny) {
+                for x in x0..x1 {
+                    out[(x - x0) * ny + y] = src[y * nx + x];
+                }
+            }
         }
-        fy.process(&mut col);
-        for y in 0..ny {
-            data[y * nx + x] = col[y];
-        }
-    }
+    });
+    dst
 }
 
 /// Signed frequency index of bin k of an n-point FFT.
@@ -236,14 +248,24 @@ impl SplitMix {
     }
 }
 
+/// A uniform phase in [0, 2 pi) from a hash of (seed, kx, ky).
+fn phase(seed: u64, kx: i64, ky: i64) -> f64 {
+    let mut r = SplitMix(seed ^ (kx as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ (ky as u64).wrapping_mul(0xc2b2_ae3d_27d4_eb4f));
+    r.next_f64();
+    r.next_f64() * std::f64::consts::TAU
+}
+
 /// Synthesise a tileable surface from an analysis.
+///
+/// Built directly as the half spectrum of a real map (kx in 0..=n/2, every ky), held column
+/// by column so the inverse transform runs as parallel complex FFTs along y followed by
+/// parallel complex-to-real FFTs along x.
 pub fn synthesize(a: &Analysis, p: &SynthParams) -> Surface {
-    let n = p.size.max(4);
+    use rayon::prelude::*;
+    let n = p.size.max(4) & !1; // even, so the Nyquist bin is well defined
+    let nh = n / 2 + 1;
     let df = 1.0 / (n as f64 * p.pitch_mm);
-    let mut rng = SplitMix(p.seed);
-    let mut spec = vec![Complex::new(0.0, 0.0); n * n];
-    let idx = |kx: i64, ky: i64| (ky.rem_euclid(n as i64) as usize) * n + kx.rem_euclid(n as i64) as usize;
-    // Background with the measured radial profile and random phases (Hermitian, so real).
+    let half = n as i64 / 2;
     let radial_at = |f: f64| -> f64 {
         if a.radial.is_empty() {
             return 0.0;
@@ -260,42 +282,72 @@ pub fn synthesize(a: &Analysis, p: &SynthParams) -> Surface {
         let w = t - i as f64;
         a.radial[i].1 * (1.0 - w) + a.radial[i + 1].1 * w
     };
-    for ky in 0..=(n as i64 / 2) {
-        for kx in -(n as i64 / 2)..(n as i64 / 2) {
-            if ky == 0 && kx <= 0 {
+    // cols[kx][y]: bin (kx, signed(y)). Each bin's phase is a hash of (seed, kx, ky) so the
+    // work can run in any order; bins with kx = 0 are made Hermitian in ky (real result).
+    let mut cols = vec![Complex::new(0.0, 0.0); nh * n];
+    cols.par_chunks_exact_mut(n).enumerate().for_each(|(kx, col)| {
+        let kx = kx as i64;
+        if kx == half {
+            return; // the unpaired Nyquist column stays zero
+        }
+        for (y, c) in col.iter_mut().enumerate() {
+            let ky = signed(y, n);
+            if (kx == 0 && ky <= 0) || ky == -half {
                 continue;
             }
             let f = (kx as f64 * df).hypot(ky as f64 * df);
-            let mag = radial_at(f);
-            let ph = rng.next_f64() * std::f64::consts::TAU;
-            let c = Complex::from_polar(mag, ph);
-            spec[idx(kx, ky)] = c;
-            spec[idx(-kx, -ky)] = c.conj();
+            *c = Complex::from_polar(radial_at(f), phase(p.seed, kx, ky));
         }
-    }
-    // Scale the background so that background + peaks have the measured Sq.
+        if kx == 0 {
+            for y in 1..n / 2 {
+                col[n - y] = col[y].conj();
+            }
+        }
+    });
+    // Scale the background so that background + peaks have the measured Sq. The inverse
+    // transform sums c e^{i k x} unnormalised: a conjugate pair of magnitude |c| is a
+    // sinusoid of variance 2|c|^2; the half spectrum holds one of each pair (kx = 0 both).
     let peak_power: f64 = a.peaks.iter().map(|pk| pk.amplitude_um.powi(2) / 2.0).sum();
     let bg_target = (a.sq_um.powi(2) - peak_power).max(0.0).sqrt();
-    // The inverse FFT sums c e^{i k x} unnormalised: a conjugate pair of magnitude |c| is a
-    // sinusoid of amplitude 2|c|, variance 2|c|^2, so the variance is the sum of |c|^2.
-    let bg_var = spec.iter().map(|c| c.norm_sqr()).sum::<f64>();
+    let bg_var: f64 = cols
+        .par_chunks_exact(n)
+        .enumerate()
+        .map(|(kx, col)| col.iter().map(|c| c.norm_sqr()).sum::<f64>() * if kx == 0 { 1.0 } else { 2.0 })
+        .sum();
     let scale = if bg_var > 0.0 { bg_target / bg_var.sqrt() } else { 0.0 };
-    for c in &mut spec {
-        *c *= scale;
-    }
+    cols.par_iter_mut().for_each(|c| *c *= scale);
     // The peaks, at the nearest representable frequency: a sinusoid of amplitude A is the
-    // pair (A/2) e^{i phi} at k and its conjugate at -k.
+    // pair (A/2) e^{i phi} at k and its conjugate at -k; store the member with kx >= 0.
+    let mut rng = SplitMix(p.seed ^ 0x5eed_0f9e_a4);
     for pk in &a.peaks {
-        let (kx, ky) = ((pk.fx / df).round() as i64, (pk.fy / df).round() as i64);
-        if kx == 0 && ky == 0 {
-            continue;
-        }
+        let (mut kx, mut ky) = ((pk.fx / df).round() as i64, (pk.fy / df).round() as i64);
         let c = Complex::from_polar(pk.amplitude_um / 2.0, rng.next_f64() * std::f64::consts::TAU);
-        spec[idx(kx, ky)] = c;
-        spec[idx(-kx, -ky)] = c.conj();
+        if (kx == 0 && ky == 0) || kx.abs() >= half || ky.abs() >= half {
+            continue; // the mean, or beyond what the grid can hold
+        }
+        let mut c = c;
+        if kx < 0 {
+            (kx, ky, c) = (-kx, -ky, c.conj());
+        }
+        let col = &mut cols[kx as usize * n..(kx as usize + 1) * n];
+        col[ky.rem_euclid(n as i64) as usize] = c;
+        if kx == 0 {
+            col[(-ky).rem_euclid(n as i64) as usize] = c.conj();
+        }
     }
-    fft2(&mut spec, n, n, true);
-    let z: Vec<f64> = spec.iter().map(|c| c.re).collect();
+    let mut planner = FftPlanner::new();
+    let fy = planner.plan_fft_inverse(n);
+    cols.par_chunks_exact_mut(n).for_each(|col| fy.process(col));
+    let mut rows = transpose(&cols, n, nh); // rows[y][kx]
+    drop(cols);
+    let c2r = realfft::RealFftPlanner::<f64>::new().plan_fft_inverse(n);
+    let mut z = vec![0.0; n * n];
+    z.par_chunks_exact_mut(n).zip(rows.par_chunks_exact_mut(nh)).for_each(|(out, row)| {
+        row[0].im = 0.0;
+        row[nh - 1].im = 0.0;
+        let mut scratch = c2r.make_scratch_vec();
+        c2r.process_with_scratch(row, out, &mut scratch).expect("sizes match the plan");
+    });
     Surface::new(n, n, p.pitch_mm, p.pitch_mm, z).expect("valid size")
 }
 

@@ -1,6 +1,8 @@
 //! ISO 25178-2 areal field parameters of a (levelled) surface: height parameters Sa, Sq,
 //! Ssk, Sku, Sp, Sv, Sz and the hybrid parameter Sdq. Heights in µm; Sdq is dimensionless.
 //! Missing points (NaN) are skipped; Sdq uses only complete finite-difference stencils.
+//! Spatial parameters Sal and Str come from the areal autocorrelation function (ACF)
+//! computed by FFT ([`spatial`]).
 
 use serde::Serialize;
 
@@ -70,6 +72,101 @@ pub fn parameters(s: &Surface) -> IsoParameters {
     }
 }
 
+/// ISO 25178-2 spatial parameters.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SpatialParameters {
+    /// Autocorrelation length: the shortest horizontal distance at which the normalised ACF
+    /// falls to `threshold`, mm.
+    pub sal_mm: f64,
+    /// Texture aspect ratio: shortest over longest such distance (0..1; 1 = isotropic).
+    /// `None` where the ACF does not fall to the threshold within half the field in some
+    /// direction (a strongly directional texture: Str is then below `sal / half field`).
+    pub str: Option<f64>,
+    /// Direction of the longest decay length (the lay), degrees from +x towards +y, [0, 180).
+    pub lay_deg: f64,
+    /// The threshold used (ISO default 0.2).
+    pub threshold: f64,
+}
+
+/// Sal and Str of a surface from its ACF. Missing points are filled first and the mean
+/// removed. `periodic`: the surface tiles (a synthesis), so the ACF is circular; otherwise
+/// the surface is zero-padded to twice its size (the biased estimate, which decays at the
+/// borders). Decay lengths are found along rays every 0.5 degrees, out to half the field.
+pub fn spatial(s: &Surface, periodic: bool, threshold: f64) -> SpatialParameters {
+    use rustfft::num_complex::Complex;
+    let mut f = s.clone();
+    f.fill_missing();
+    let mean = f.z_um.iter().sum::<f64>() / f.z_um.len() as f64;
+    let (px, py) = if periodic { (f.nx, f.ny) } else { (2 * f.nx, 2 * f.ny) };
+    let mut buf = vec![Complex::new(0.0, 0.0); px * py];
+    for y in 0..f.ny {
+        for x in 0..f.nx {
+            buf[y * px + x].re = f.at(x, y) - mean;
+        }
+    }
+    crate::spectrum::fft2(&mut buf, px, py, false);
+    for c in &mut buf {
+        *c = Complex::new(c.norm_sqr(), 0.0);
+    }
+    crate::spectrum::fft2(&mut buf, px, py, true);
+    let zero = buf[0].re;
+    let acf = |x: f64, y: f64| -> f64 {
+        // Bilinear, with the circular wrap of the (padded) array.
+        let (x0, y0) = (x.floor(), y.floor());
+        let (fx, fy) = (x - x0, y - y0);
+        let at = |i: f64, j: f64| {
+            buf[(j as i64).rem_euclid(py as i64) as usize * px + (i as i64).rem_euclid(px as i64) as usize].re
+        };
+        ((at(x0, y0) * (1.0 - fx) + at(x0 + 1.0, y0) * fx) * (1.0 - fy)
+            + (at(x0, y0 + 1.0) * (1.0 - fx) + at(x0 + 1.0, y0 + 1.0) * fx) * fy)
+            / zero
+    };
+    let r_max = 0.5 * (f.nx as f64 * f.dx_mm).min(f.ny as f64 * f.dy_mm);
+    let dr = 0.25 * f.dx_mm.min(f.dy_mm);
+    let (mut shortest, mut longest, mut all_decay) = (f64::INFINITY, 0.0f64, true);
+    // The lay: the ray with the longest decay; among rays that never decay, the one whose
+    // ACF stays highest on average.
+    let (mut lay, mut best) = (0.0, f64::NEG_INFINITY);
+    for step in 0..360 {
+        let th = (step as f64 * 0.5).to_radians();
+        let (c, sn) = (th.cos(), th.sin());
+        let (mut prev, mut r, mut sum, mut n) = (1.0, 0.0, 0.0, 0.0);
+        let mut found = None;
+        while r < r_max {
+            r += dr;
+            let v = acf(r * c / f.dx_mm, r * sn / f.dy_mm);
+            sum += v;
+            n += 1.0;
+            if v <= threshold {
+                // Linear interpolation between the last two samples.
+                found = Some(r - dr * (threshold - v) / (prev - v));
+                break;
+            }
+            prev = v;
+        }
+        let score = match found {
+            Some(l) => {
+                shortest = shortest.min(l);
+                longest = longest.max(l);
+                l
+            }
+            None => {
+                all_decay = false;
+                r_max * (2.0 + sum / n)
+            }
+        };
+        if score > best {
+            (best, lay) = (score, step as f64 * 0.5);
+        }
+    }
+    SpatialParameters {
+        sal_mm: shortest,
+        str: all_decay.then(|| shortest / longest),
+        lay_deg: lay,
+        threshold,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -122,5 +219,35 @@ mod tests {
         let m4 = 3.0 * a.powi(4) / 8.0 + 6.0 * (a * a / 2.0) * (b * b / 2.0) + 3.0 * b.powi(4) / 8.0;
         let sku = m4 / ((a * a + b * b) / 2.0).powi(2);
         assert!(close(p.sku, sku, 2e-3), "{} vs {sku}", p.sku);
+    }
+
+    #[test]
+    fn sal_and_str_of_crossed_sines_by_hand() {
+        // z = sin(2 pi x / L) + sin(2 pi y / L): ACF(t) = (cos(2 pi tx / L) + cos(2 pi ty / L)) / 2.
+        // Along an axis it reaches 0.2 at t = acos(-0.6) L / (2 pi); along a diagonal at
+        // t = acos(0.2) sqrt2 L / (2 pi). Sal is the diagonal one, Str their ratio.
+        let (l, n, dx) = (0.064, 256, 0.001); // 64 samples per period, 4 periods
+        let s = Surface::from_fn(n, n, dx, dx, |x, y| (2.0 * PI * x / l).sin() + (2.0 * PI * y / l).sin()).unwrap();
+        let axis = (-0.6f64).acos() * l / (2.0 * PI);
+        let diag = 0.2f64.acos() * 2f64.sqrt() * l / (2.0 * PI);
+        let p = spatial(&s, true, 0.2);
+        assert!(close(p.sal_mm, diag, 2e-3), "Sal {} vs {diag}", p.sal_mm);
+        let str = p.str.unwrap();
+        assert!(close(str, diag / axis, 3e-3), "Str {str} vs {}", diag / axis);
+        assert!(p.lay_deg % 90.0 < 1.0 || p.lay_deg % 90.0 > 89.0, "{p:?}");
+        // The zero-padded (non-periodic) estimate is biased low by (1 - t/field) per axis.
+        let q = spatial(&s, false, 0.2);
+        assert!(close(q.sal_mm, diag, 0.06), "Sal {} vs {diag}", q.sal_mm);
+    }
+
+    #[test]
+    fn a_lay_in_one_direction_has_no_str() {
+        // Grooves along y: the ACF never decays along y, the lay is 90 degrees.
+        let (l, n, dx) = (0.032, 128, 0.001);
+        let s = Surface::from_fn(n, n, dx, dx, |x, _| (2.0 * PI * x / l).sin()).unwrap();
+        let p = spatial(&s, true, 0.2);
+        assert!(p.str.is_none() && (p.lay_deg - 90.0).abs() < 1.0, "{p:?}");
+        let want = 0.2f64.acos() * l / (2.0 * PI);
+        assert!(close(p.sal_mm, want, 2e-3), "Sal {} vs {want}", p.sal_mm);
     }
 }

@@ -3,7 +3,6 @@
 //!
 //! Grid layout: row-major, `z[y * nx + x]`, x along the first axis of the instrument.
 
-use std::io::Read;
 use std::path::Path;
 
 /// Errors reading or processing a surface.
@@ -16,7 +15,7 @@ pub struct SurfaceError {
     pub message: String,
 }
 
-fn err(path: &Path, message: impl Into<String>) -> SurfaceError {
+pub(crate) fn err(path: &Path, message: impl Into<String>) -> SurfaceError {
     SurfaceError { path: path.display().to_string(), message: message.into() }
 }
 
@@ -116,11 +115,91 @@ impl Surface {
         }
     }
 
-    /// Read a surface file by extension: `.x3p` (ISO 5436-2).
+    /// Fill missing (NaN) points smoothly from their neighbours (push-pull: average the valid
+    /// points down an image pyramid, then fill each level's holes from the level below by
+    /// bilinear interpolation and relax them with Laplace sweeps). Valid points are
+    /// never changed. Returns how many points were filled.
+    pub fn fill_missing(&mut self) -> usize {
+        let missing = self.z_um.len() - self.valid_points();
+        if missing == 0 || missing == self.z_um.len() {
+            return 0;
+        }
+        fill_level(&mut self.z_um, self.nx, self.ny);
+        missing
+    }
+
+    /// Read a self-describing surface file by extension (see [`crate::formats`]); grids and
+    /// images without their own pitch need [`Surface::load_with`].
     pub fn load(path: &Path) -> Result<Self, SurfaceError> {
-        match path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() {
-            Some("x3p") => read_x3p(path),
-            _ => Err(err(path, "unknown surface format (supported: .x3p)")),
+        crate::formats::load(path, &crate::formats::RasterOptions::default())
+    }
+
+    /// Read any supported surface file; `raster` gives the sampling of formats that do not
+    /// carry it (CSV/ASCII grids, PNG, TIFF, EXR).
+    pub fn load_with(path: &Path, raster: &crate::formats::RasterOptions) -> Result<Self, SurfaceError> {
+        crate::formats::load(path, raster)
+    }
+}
+
+/// Push-pull hole filling of one pyramid level (recursive).
+fn fill_level(z: &mut [f64], nx: usize, ny: usize) {
+    if z.iter().all(|v| v.is_finite()) {
+        return;
+    }
+    let hole: Vec<bool> = z.iter().map(|v| !v.is_finite()).collect();
+    let (cx, cy) = (nx.div_ceil(2), ny.div_ceil(2));
+    let mut coarse = vec![f64::NAN; cx * cy];
+    for j in 0..cy {
+        for i in 0..cx {
+            let (mut sum, mut n) = (0.0, 0);
+            for (x, y) in [(2 * i, 2 * j), (2 * i + 1, 2 * j), (2 * i, 2 * j + 1), (2 * i + 1, 2 * j + 1)] {
+                if x < nx && y < ny && z[y * nx + x].is_finite() {
+                    sum += z[y * nx + x];
+                    n += 1;
+                }
+            }
+            if n > 0 {
+                coarse[j * cx + i] = sum / n as f64;
+            }
+        }
+    }
+    if cx * cy < nx * ny {
+        fill_level(&mut coarse, cx, cy);
+    } else {
+        // 1 x 1: cannot happen with a valid point present; fall back to the mean.
+        let m = z.iter().filter(|v| v.is_finite()).sum::<f64>() / z.iter().filter(|v| v.is_finite()).count() as f64;
+        coarse.iter_mut().for_each(|c| *c = m);
+    }
+    for y in 0..ny {
+        for x in 0..nx {
+            if hole[y * nx + x] {
+                // Coarse sample i sits at fine coordinate 2i + 0.5.
+                let (u, v) = (((x as f64 - 0.5) / 2.0).max(0.0), ((y as f64 - 0.5) / 2.0).max(0.0));
+                let (i0, j0) = ((u as usize).min(cx - 1), (v as usize).min(cy - 1));
+                let (i1, j1) = ((i0 + 1).min(cx - 1), (j0 + 1).min(cy - 1));
+                let (fu, fv) = (u - i0 as f64, v - j0 as f64);
+                let c = |i: usize, j: usize| coarse[j * cx + i];
+                z[y * nx + x] = (c(i0, j0) * (1.0 - fu) + c(i1, j0) * fu) * (1.0 - fv)
+                    + (c(i0, j1) * (1.0 - fu) + c(i1, j1) * fu) * fv;
+            }
+        }
+    }
+    for _ in 0..16 {
+        for y in 0..ny {
+            for x in 0..nx {
+                if hole[y * nx + x] {
+                    let mut sum = 0.0;
+                    let mut n = 0.0;
+                    for (dx, dy) in [(-1i64, 0i64), (1, 0), (0, -1), (0, 1)] {
+                        let (xx, yy) = (x as i64 + dx, y as i64 + dy);
+                        if xx >= 0 && yy >= 0 && (xx as usize) < nx && (yy as usize) < ny {
+                            sum += z[yy as usize * nx + xx as usize];
+                            n += 1.0;
+                        }
+                    }
+                    z[y * nx + x] = sum / n;
+                }
+            }
         }
     }
 }
@@ -152,143 +231,6 @@ fn solve(a: &mut [f64], b: &mut [f64], m: usize) -> Option<Vec<f64>> {
     Some(x)
 }
 
-/// A minimal element tree of main.xml.
-#[derive(Default, Debug)]
-struct Node {
-    text: String,
-    children: Vec<(String, Node)>,
-}
-
-impl Node {
-    fn get(&self, path: &[&str]) -> Option<&Node> {
-        let mut n = self;
-        for p in path {
-            n = &n.children.iter().find(|(k, _)| k == p)?.1;
-        }
-        Some(n)
-    }
-    fn text(&self, path: &[&str]) -> Option<&str> {
-        self.get(path).map(|n| n.text.trim())
-    }
-}
-
-fn parse_xml(path: &Path, xml: &str) -> Result<Node, SurfaceError> {
-    use quick_xml::events::Event;
-    let mut reader = quick_xml::Reader::from_str(xml);
-    let mut stack = vec![(String::new(), Node::default())];
-    loop {
-        match reader.read_event() {
-            Err(e) => return Err(err(path, format!("main.xml: {e}"))),
-            Ok(Event::Eof) => break,
-            Ok(Event::Start(e)) => stack.push((AsRef::<str>::as_ref(&e.name()).to_string(), Node::default())),
-            Ok(Event::Empty(e)) => {
-                let name = AsRef::<str>::as_ref(&e.name()).to_string();
-                stack.last_mut().expect("root").1.children.push((name, Node::default()));
-            }
-            Ok(Event::End(_)) => {
-                let (name, node) = stack.pop().expect("balanced");
-                stack.last_mut().ok_or_else(|| err(path, "main.xml: unbalanced"))?.1.children.push((name, node));
-            }
-            Ok(Event::Text(t)) => stack.last_mut().expect("root").1.text.push_str(&t.xml10_content()),
-            Ok(_) => {}
-        }
-    }
-    if stack.len() != 1 {
-        return Err(err(path, "main.xml: truncated"));
-    }
-    Ok(stack.pop().expect("root").1)
-}
-
-/// Read an ISO 5436-2 X3P file (a zip holding main.xml and the binary point data). Supports
-/// surfaces (FeatureType SUR) with incremental x/y axes and absolute z of types D, F, L, I;
-/// heights are converted from metres to µm and the pitch to mm.
-pub fn read_x3p(path: &Path) -> Result<Surface, SurfaceError> {
-    let f = std::fs::File::open(path).map_err(|e| err(path, format!("cannot read: {e}")))?;
-    let mut zip = zip::ZipArchive::new(f).map_err(|e| err(path, format!("not a zip archive: {e}")))?;
-    let names: Vec<String> = zip
-        .file_names()
-        .map(|n| n.map(|n| n.into_owned()))
-        .collect::<Result<_, _>>()
-        .map_err(|e| err(path, format!("bad zip directory: {e}")))?;
-    let main = names
-        .iter()
-        .find(|n| (n.as_str() == "main.xml" || n.ends_with("/main.xml")) && !n.starts_with("__MACOSX"))
-        .ok_or_else(|| err(path, "no main.xml in the archive"))?
-        .clone();
-    let prefix = main.trim_end_matches("main.xml").to_string();
-    let mut xml = String::new();
-    zip.by_name(&main)
-        .map_err(|e| err(path, e.to_string()))?
-        .read_to_string(&mut xml)
-        .map_err(|e| err(path, format!("main.xml: {e}")))?;
-    let root = parse_xml(path, &xml)?;
-    let field = |p: &[&str]| -> Result<&str, SurfaceError> {
-        root.text(p).ok_or_else(|| err(path, format!("main.xml: missing {}", p.join("/"))))
-    };
-    let num = |p: &[&str]| -> Result<f64, SurfaceError> {
-        let t = field(p)?;
-        t.parse().map_err(|_| err(path, format!("main.xml: {} = `{t}` is not a number", p.join("/"))))
-    };
-    let ft = field(&["ISO5436", "Record1", "FeatureType"])?;
-    if ft != "SUR" {
-        return Err(err(path, format!("FeatureType {ft}: only areal surfaces (SUR) are supported")));
-    }
-    for ax in ["CX", "CY"] {
-        let t = field(&["ISO5436", "Record1", "Axes", ax, "AxisType"])?;
-        if t != "I" {
-            return Err(err(
-                path,
-                format!("axis {ax} is of type {t}: only incremental (I) x and y axes are supported"),
-            ));
-        }
-    }
-    let dx_m = num(&["ISO5436", "Record1", "Axes", "CX", "Increment"])?;
-    let dy_m = num(&["ISO5436", "Record1", "Axes", "CY", "Increment"])?;
-    let z_type = field(&["ISO5436", "Record1", "Axes", "CZ", "DataType"])?.to_string();
-    let z_inc = root
-        .text(&["ISO5436", "Record1", "Axes", "CZ", "Increment"])
-        .and_then(|t| t.parse::<f64>().ok())
-        .unwrap_or(1.0);
-    let z_off =
-        root.text(&["ISO5436", "Record1", "Axes", "CZ", "Offset"]).and_then(|t| t.parse::<f64>().ok()).unwrap_or(0.0);
-    let nx = num(&["ISO5436", "Record3", "MatrixDimension", "SizeX"])? as usize;
-    let ny = num(&["ISO5436", "Record3", "MatrixDimension", "SizeY"])? as usize;
-    let nz = num(&["ISO5436", "Record3", "MatrixDimension", "SizeZ"])? as usize;
-    if nz != 1 {
-        return Err(err(path, format!("SizeZ = {nz}: only single-layer surfaces are supported")));
-    }
-    let link = field(&["ISO5436", "Record3", "DataLink", "PointDataLink"])?;
-    let mut bin = Vec::new();
-    zip.by_name(&format!("{prefix}{link}"))
-        .map_err(|e| err(path, format!("point data {link}: {e}")))?
-        .read_to_end(&mut bin)
-        .map_err(|e| err(path, format!("point data {link}: {e}")))?;
-    let n = nx * ny;
-    let size = match z_type.as_str() {
-        "D" | "L" => 8,
-        "F" | "I" => 4,
-        t => return Err(err(path, format!("CZ DataType {t} is not supported (D, F, L, I)"))),
-    };
-    if bin.len() != n * size {
-        return Err(err(
-            path,
-            format!("point data has {} bytes; {nx} x {ny} values of {size} bytes need {}", bin.len(), n * size),
-        ));
-    }
-    let raw = |i: usize| -> f64 {
-        let b = &bin[i * size..(i + 1) * size];
-        match z_type.as_str() {
-            "D" => f64::from_le_bytes(b.try_into().expect("8 bytes")),
-            "F" => f32::from_le_bytes(b.try_into().expect("4 bytes")) as f64,
-            "L" => i64::from_le_bytes(b.try_into().expect("8 bytes")) as f64 * z_inc + z_off,
-            _ => i32::from_le_bytes(b.try_into().expect("4 bytes")) as f64 * z_inc + z_off,
-        }
-    };
-    // Floating-point data is stored in metres without increment; integer data is scaled above.
-    let z_um = (0..n).map(|i| raw(i) * 1e6).collect();
-    Surface::new(nx, ny, dx_m * 1e3, dy_m * 1e3, z_um).map_err(|e| err(path, e.message))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -307,6 +249,36 @@ mod tests {
         assert!(resid < 0.2, "{resid}");
         let mean: f64 = s.z_um.iter().sum::<f64>() / s.z_um.len() as f64;
         assert!(mean.abs() < 1e-9);
+    }
+
+    #[test]
+    fn filling_holes_keeps_valid_points_and_interpolates_smooth_surfaces() {
+        let f = |x: f64, y: f64| 10.0 * x + 4.0 * y + 2.0;
+        let full = Surface::from_fn(64, 48, 0.01, 0.01, f).unwrap();
+        let mut s = full.clone();
+        // A 10 x 12 hole, a scattered pattern and a missing corner.
+        for y in 0..48 {
+            for x in 0..64 {
+                let hole = (20..30).contains(&x) && (10..22).contains(&y);
+                if hole || (x * 7 + y * 3) % 11 == 0 || (x < 3 && y < 3) {
+                    s.z_um[y * 64 + x] = f64::NAN;
+                }
+            }
+        }
+        let before = s.clone();
+        let filled = s.fill_missing();
+        assert_eq!(filled, before.z_um.len() - before.valid_points());
+        assert_eq!(s.valid_points(), s.z_um.len());
+        for (i, (a, b)) in before.z_um.iter().zip(&s.z_um).enumerate() {
+            if a.is_finite() {
+                assert_eq!(a, b);
+            } else {
+                // On a plane the fill is close to the plane inside (harmonic); at the corner,
+                // where it must extrapolate, it flattens (the plane rises 0.1 µm per point).
+                let tol = if i % 64 < 3 && i / 64 < 3 { 0.3 } else { 0.05 };
+                assert!((b - full.z_um[i]).abs() < tol, "point {i}: {b} vs {}", full.z_um[i]);
+            }
+        }
     }
 
     #[test]

@@ -204,3 +204,75 @@ fn texture_analyse_json_and_plot() {
     assert_eq!(bad.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("unknown surface format"));
 }
+
+/// `texture synth --pbf` writes three skins of maps with a manifest, reports Sa rising from
+/// up-skin to down-skin, and `render --maps` draws a part with them; `--from` a measured
+/// SUR keeps its Sq; a broken surface is a named error with exit 1.
+#[test]
+fn texture_synth_and_render_with_maps() {
+    let dir = tempfile::tempdir().unwrap();
+    let maps = dir.path().join("maps");
+    let v = photopose_json(&[
+        "texture",
+        "synth",
+        "--pbf",
+        "--size",
+        "256",
+        "--pitch",
+        "0.004",
+        "--texel",
+        "0.008",
+        "--out",
+        maps.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!((v["maps_size"].as_u64(), v["texel_mm"].as_f64()), (Some(128), Some(0.008)));
+    let sa: Vec<f64> = v["skins"].as_array().unwrap().iter().map(|k| k["iso"]["sa"].as_f64().unwrap()).collect();
+    assert!(sa.len() == 3 && sa[0] < sa[1] && sa[1] < sa[2], "{sa:?}");
+    for skin in ["up", "wall", "down"] {
+        for m in ["normal.png", "albedo.png", "roughness.png", "height.png", "height.exr"] {
+            assert!(maps.join(format!("{skin}_{m}")).is_file(), "{skin}_{m}");
+        }
+    }
+    let img = dir.path().join("part.png");
+    let out = photopose(&[
+        "render",
+        "--mesh",
+        data("meshes/oasis_nist/NIST_Test_Artifact_ver3b.stl").to_str().unwrap(),
+        "--origin",
+        "bbox",
+        "--camera",
+        data("calib/left_intrinsics.yml").to_str().unwrap(),
+        "--pose",
+        r#"{"rvec": [2.4, 0, 0], "tvec": [0, 0, 450]}"#,
+        "--maps",
+        maps.to_str().unwrap(),
+        "--out",
+        img.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let lum = image::open(&img).unwrap().to_luma8();
+    assert!(lum.pixels().filter(|p| p[0] > 40).count() > 5000);
+
+    let land = dir.path().join("sur");
+    let v = photopose_json(&[
+        "texture",
+        "synth",
+        "--from",
+        data("surface/surfalize/test_uncompressed.sur").to_str().unwrap(),
+        "--size",
+        "256",
+        "--out",
+        land.to_str().unwrap(),
+        "--json",
+    ]);
+    let sq = v["skins"][0]["iso"]["sq"].as_f64().unwrap();
+    assert!((sq - 0.05574256381518751).abs() < 0.05 * 0.0557, "Sq {sq}");
+
+    let broken = dir.path().join("broken.sur");
+    std::fs::write(&broken, b"DIGITAL SURF but far too short").unwrap();
+    let bad = photopose(&["texture", "synth", "--from", broken.to_str().unwrap(), "--out", land.to_str().unwrap()]);
+    assert_eq!(bad.status.code(), Some(1));
+    let e = String::from_utf8_lossy(&bad.stderr);
+    assert!(e.contains("broken.sur") && e.contains("512-byte"), "{e}");
+}

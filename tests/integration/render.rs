@@ -604,3 +604,103 @@ fn optical_blur_spreads_an_edge_by_sigma() {
     assert!(sharp < 2.0, "sharp edge width {sharp}");
     assert!((blurred - 2.563 * 2.0).abs() < 0.1 * 2.563 * 2.0, "blurred width {blurred} vs {}", 2.563 * 2.0);
 }
+
+/// Normal maps from the texture crate light up the side of each ridge that faces the light,
+/// along both map axes (a sign error in x or y, or a swapped axis, flips or kills the
+/// correlation): a plane facing the camera carries ridges h = A sin(2 pi x / P) (then along
+/// y); a directional light from +x (then +y) must make the image brightest where dh/dx < 0.
+#[test]
+fn texture_normal_maps_shade_the_side_facing_the_light() {
+    use photopose_render::gpu::SurfaceMaps;
+    use photopose_texture::maps::{MapParams, maps_from_height};
+    use photopose_texture::pbf::Skin;
+    let (n, texel, cycles) = (64usize, 0.1, 4.0);
+    let period = n as f64 * texel / cycles; // 1.6 mm = 8 px at 5 px/mm
+    let amp_um = 0.3 * period / std::f64::consts::TAU * 1000.0; // slope amplitude 0.3
+    let cam = Camera::pinhole(320, 320, 1000.0, 1000.0, 159.5, 159.5).unwrap();
+    let s = 20.0;
+    // Counter-clockwise seen from the camera: the face looks at it (normal -z).
+    let plane = quad([DVec3::new(-s, -s, 0.0), DVec3::new(-s, s, 0.0), DVec3::new(s, s, 0.0), DVec3::new(s, -s, 0.0)]);
+    let mut r = Renderer::new().unwrap();
+    let g = r.upload(&plane).unwrap();
+    for axis in 0..2 {
+        let h = photopose_texture::Surface::from_fn(n, n, texel, texel, |x, y| {
+            amp_um * (std::f64::consts::TAU * if axis == 0 { x } else { y } / period).sin()
+        })
+        .unwrap();
+        let mp = MapParams { texel_mm: texel, cavity_darkening: 0.0, ..Default::default() };
+        let set = maps_from_height(&h, Skin::Up, &mp).unwrap();
+        let maps = SurfaceMaps::from_texture(std::slice::from_ref(&set)).unwrap();
+        let mat = r.upload_material(&MaterialDesc { maps: Some(maps), ..MaterialDesc::matte([1.0; 3], 1.0) }).unwrap();
+        // Towards the light (the light travels the other way).
+        let dir = if axis == 0 { DVec3::new(1.0, 0.0, -1.0) } else { DVec3::new(0.0, 1.0, -1.0) };
+        let mut scene = one_object(cam, &g, &mat, Isometry3::from_translation(DVec3::new(0.0, 0.0, 200.0)), 0.0);
+        scene.lights = vec![Light::Directional { direction: -dir.normalize(), irradiance: [3.0; 3] }];
+        let f = r.render(&scene, &RenderOptions { msaa: 1, shadows: false, ..RenderOptions::default() }).unwrap();
+        let img = f.color.to_luma8();
+        // Along the ridge axis through the centre: brightness against -cos(k (x - texel/2)).
+        let (mut sb, mut se, mut sbb, mut see, mut sbe, mut m) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+        for i in 70..250u32 {
+            let (u, v) = if axis == 0 { (i, 160) } else { (160, i) };
+            let b = img.get_pixel(u, v)[0] as f64;
+            let x = (i as f64 - 159.5) * 200.0 / 1000.0; // model mm along the axis
+            let e = -(std::f64::consts::TAU * (x - texel / 2.0) / period).cos();
+            (sb, se, sbb, see, sbe, m) = (sb + b, se + e, sbb + b * b, see + e * e, sbe + b * e, m + 1.0);
+        }
+        let corr =
+            (sbe / m - sb / m * se / m) / ((sbb / m - (sb / m).powi(2)).sqrt() * (see / m - (se / m).powi(2)).sqrt());
+        assert!(corr > 0.8, "axis {axis}: brightness vs expected shading correlation {corr}");
+    }
+}
+
+/// The parametric PBF maps (three skins) render on the NIST artefact: the part is lit, its
+/// faces show texture (more local variation than the untextured material), and the picture
+/// is kept in docs/nist_pbf_maps.png (PHOTOPOSE_BLESS=1 rewrites it).
+#[test]
+fn pbf_maps_on_the_nist_artefact() {
+    use photopose_render::gpu::SurfaceMaps;
+    use photopose_texture::maps::{MapParams, maps_from_height};
+    use photopose_texture::pbf::{PbfParams, Skin, synthesize_pbf};
+    let sets: Vec<_> = Skin::ALL
+        .iter()
+        .map(|&skin| {
+            let h = synthesize_pbf(&PbfParams::preset(skin), 1024, 0.004);
+            maps_from_height(&h, skin, &MapParams { texel_mm: 0.016, ..Default::default() }).unwrap()
+        })
+        .collect();
+    let maps = SurfaceMaps::from_texture(&sets).unwrap();
+    let cam = Camera::pinhole(640, 480, 1400.0, 1400.0, 319.5, 239.5).unwrap();
+    let pose = Isometry3::new(EulerAngles::from_degrees(0.0, -140.0, 20.0).to_quat(), DVec3::new(0.0, 0.0, 400.0));
+    let mut r = Renderer::new().unwrap();
+    let g = r.upload(&nist()).unwrap();
+    let textured = r.upload_material(&MaterialDesc::textured_metal(maps)).unwrap();
+    let plain = r.upload_material(&MaterialDesc::ti64()).unwrap();
+    let opts = RenderOptions::default();
+    let ft = r.render(&one_object(cam, &g, &textured, pose, 1.2e6), &opts).unwrap();
+    let fp = r.render(&one_object(cam, &g, &plain, pose, 1.2e6), &opts).unwrap();
+    // Local variation: mean absolute difference of horizontal neighbours inside the part.
+    let texture = |f: &Frame| {
+        let img = f.color.to_luma8();
+        let (mut s, mut k) = (0.0, 0.0);
+        for v in 0..f.height {
+            for u in 1..f.width - 1 {
+                let i = (v * f.width + u) as usize;
+                if f.ids[i] == 1 && f.ids[i - 1] == 1 && f.ids[i + 1] == 1 {
+                    s += (img.get_pixel(u, v)[0] as f64 - img.get_pixel(u - 1, v)[0] as f64).abs();
+                    k += 1.0;
+                }
+            }
+        }
+        s / k
+    };
+    let (tt, tp) = (texture(&ft), texture(&fp));
+    assert!(tt > 1.5 * tp, "textured {tt} vs plain {tp}");
+    let part: Vec<u8> =
+        ft.color.to_luma8().pixels().zip(&ft.ids).filter(|(_, id)| **id == 1).map(|(p, _)| p[0]).collect();
+    let mean = part.iter().map(|&v| v as f64).sum::<f64>() / part.len() as f64;
+    assert!(mean > 30.0 && mean < 200.0, "mean part luminance {mean}");
+    if std::env::var_os("PHOTOPOSE_BLESS").is_some() {
+        photopose_render::output::write_png(&crate::common::repo_root().join("docs/nist_pbf_maps.png"), &ft.color)
+            .unwrap();
+    }
+}

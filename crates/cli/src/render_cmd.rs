@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, bail};
 use photopose_render::camera::load_camera;
-use photopose_render::gpu::{Background, DrawObject, Light, MaterialDesc, RenderOptions, Renderer, Scene};
+use photopose_render::gpu::{Background, DrawObject, Light, MaterialDesc, RenderOptions, Renderer, Scene, SurfaceMaps};
 use photopose_render::mesh::{LoadOptions, Origin, Units, load_mesh};
 use photopose_render::output;
 use photopose_render::pose::Isometry3;
@@ -58,6 +58,10 @@ pub struct Args {
     /// Material: ti64 (as-built Ti-6Al-4V) or grey (matte plastic).
     #[arg(long, default_value = "ti64")]
     material: String,
+    /// Surface maps folder (from `photopose texture synth`), applied by triplanar
+    /// projection at their physical size; replaces --material with a textured metal.
+    #[arg(long)]
+    maps: Option<PathBuf>,
     /// Lamps of the ring light around the lens.
     #[arg(long, default_value_t = 8)]
     ring: usize,
@@ -127,10 +131,14 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if cam_from_model.translation.z <= 0.0 {
         bail!("--pose: the model origin is behind the camera (t.z = {} mm)", cam_from_model.translation.z);
     }
-    let material = match a.material.as_str() {
-        "ti64" => MaterialDesc::ti64(),
-        "grey" => MaterialDesc::matte([0.5, 0.5, 0.5], 0.6),
-        m => bail!("--material: `{m}` is not one of ti64, grey"),
+    let material = match (a.material.as_str(), &a.maps) {
+        (_, Some(dir)) => {
+            let (_, sets) = photopose_texture::maps::load_maps(dir)?;
+            MaterialDesc::textured_metal(SurfaceMaps::from_texture(&sets)?)
+        }
+        ("ti64", None) => MaterialDesc::ti64(),
+        ("grey", None) => MaterialDesc::matte([0.5, 0.5, 0.5], 0.6),
+        (m, None) => bail!("--material: `{m}` is not one of ti64, grey"),
     };
     let z = cam_from_model.translation.length();
     let intensity = a.intensity.unwrap_or((7.5 * z * z) as f32);

@@ -1,22 +1,65 @@
-//! `photopose texture ...`: surface analysis.
+//! `photopose texture ...`: surface analysis and texture-map synthesis.
 
 use std::path::PathBuf;
 
-use anyhow::Context;
+use anyhow::{Context, bail};
 use photopose_texture::Surface;
-use photopose_texture::iso::{IsoParameters, parameters};
-use photopose_texture::spectrum::{Peak, analyse};
+use photopose_texture::formats::RasterOptions;
+use photopose_texture::iso::{IsoParameters, SpatialParameters, parameters, spatial};
+use photopose_texture::maps::{MapParams, maps_from_height, save_maps};
+use photopose_texture::pbf::{PbfParams, Skin, synthesize_pbf};
+use photopose_texture::spectrum::{Peak, SynthParams, analyse, synthesize_matched};
 use serde::Serialize;
+
+/// How to read surfaces that carry no sampling of their own (grids and images).
+#[derive(clap::Args, Clone)]
+pub struct RasterArgs {
+    /// Pitch of an input grid or image, mm ("0.001", or "0.001,0.002" for x,y).
+    #[arg(long)]
+    input_pitch: Option<String>,
+    /// Height of one stored unit of a grid or image, µm.
+    #[arg(long, default_value_t = 1.0)]
+    z_scale: f64,
+    /// A stored value that marks a missing point.
+    #[arg(long)]
+    missing: Option<f64>,
+}
+
+impl RasterArgs {
+    fn options(&self) -> anyhow::Result<RasterOptions> {
+        let pitch_mm = match &self.input_pitch {
+            None => None,
+            Some(p) => {
+                let v: Vec<f64> = p
+                    .split(',')
+                    .map(|x| x.trim().parse())
+                    .collect::<Result<_, _>>()
+                    .with_context(|| format!("--input-pitch `{p}`: expected mm, or x,y in mm"))?;
+                match v.as_slice() {
+                    [d] => Some((*d, *d)),
+                    [x, y] => Some((*x, *y)),
+                    _ => bail!("--input-pitch `{p}`: expected one or two numbers"),
+                }
+            }
+        };
+        Ok(RasterOptions { pitch_mm, z_scale_um: self.z_scale, missing: self.missing })
+    }
+}
 
 #[derive(clap::Subcommand)]
 pub enum Command {
-    /// ISO 25178 parameters and the most prominent spatial frequencies of a measured surface,
-    /// with a plot of its radially averaged spectrum.
+    /// ISO 25178 parameters (height, Sdq, Sal, Str) and the most prominent spatial
+    /// frequencies of a measured surface, with a plot of its radially averaged spectrum.
+    ///
+    /// Reads .x3p, .sur, .sdf; and .csv/.txt/.asc grids, 16-bit .png/.tif and .exr height
+    /// maps with --input-pitch.
     ///
     /// Example: photopose texture analyse sample-land.x3p --form 2 --plot psd.png --json
     Analyse {
-        /// The surface (.x3p).
+        /// The surface file.
         surface: PathBuf,
+        #[command(flatten)]
+        raster: RasterArgs,
         /// Form removal: degree of the least-squares polynomial (1 plane, 2 quadratic, 3 cubic).
         #[arg(long, default_value_t = 1)]
         form: usize,
@@ -33,6 +76,165 @@ pub enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Synthesise tileable texture maps (height, normal, albedo, roughness; PNG and EXR)
+    /// at physical scale, from a measured surface or from the parametric PBF Ti-64 model.
+    ///
+    /// --from keeps the measurement's prominent frequencies and height distribution and
+    /// writes one set; --pbf writes up-skin, wall and down-skin sets for the renderer to
+    /// blend by the surface normal against the build direction. The height map is
+    /// SIZE x SIZE samples at PITCH mm; the maps are made at --texel mm (default: the pitch).
+    ///
+    /// Examples:
+    ///   photopose texture synth --pbf --size 1024 --pitch 0.004 --texel 0.016 --out maps/
+    ///   photopose texture synth --from sample-land.x3p --form 2 --size 2048 --out land/
+    Synth {
+        /// A measured surface to imitate.
+        #[arg(long, conflicts_with = "pbf", required_unless_present_any = ["pbf", "print_defaults"])]
+        from: Option<PathBuf>,
+        /// Use the parametric PBF Ti-6Al-4V model (defaults from the literature).
+        #[arg(long)]
+        pbf: bool,
+        /// With --pbf: a TOML file of model parameters per skin (`[up]`, `[wall]`, `[down]`),
+        /// each overriding the defaults `--print-defaults` shows.
+        #[arg(long, requires = "pbf")]
+        pbf_config: Option<PathBuf>,
+        /// Print the PBF model's default parameters as TOML and exit.
+        #[arg(long)]
+        print_defaults: bool,
+        #[command(flatten)]
+        raster: RasterArgs,
+        /// With --from: form removal degree before the analysis.
+        #[arg(long, default_value_t = 1)]
+        form: usize,
+        /// Samples per side of the height map.
+        #[arg(long, default_value_t = 1024)]
+        size: usize,
+        /// Pitch of the height map, mm per sample (default: the measurement's, or 0.004).
+        #[arg(long)]
+        pitch: Option<f64>,
+        /// Texel size of the maps, mm (a whole multiple of the pitch).
+        #[arg(long)]
+        texel: Option<f64>,
+        /// Seed.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Output folder.
+        #[arg(long, required_unless_present = "print_defaults")]
+        out: Option<PathBuf>,
+        /// Print a JSON summary.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Serialize, serde::Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct PbfConfig {
+    up: Option<toml::Table>,
+    wall: Option<toml::Table>,
+    down: Option<toml::Table>,
+}
+
+fn pbf_params(config: Option<&PathBuf>, seed: u64) -> anyhow::Result<Vec<PbfParams>> {
+    let cfg: PbfConfig = match config {
+        None => PbfConfig::default(),
+        Some(p) => {
+            let t = std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
+            toml::from_str(&t).with_context(|| format!("{}: not a PBF model config", p.display()))?
+        }
+    };
+    Skin::ALL
+        .iter()
+        .map(|&skin| {
+            let over = match skin {
+                Skin::Up => &cfg.up,
+                Skin::Wall => &cfg.wall,
+                Skin::Down => &cfg.down,
+            };
+            let mut table = toml::Table::try_from(PbfParams { seed, ..PbfParams::preset(skin) })?;
+            for (k, v) in over.iter().flatten() {
+                table.insert(k.clone(), v.clone());
+            }
+            let p: PbfParams = table.try_into().with_context(|| {
+                format!("{}: [{}]", config.map(|c| c.display().to_string()).unwrap_or_default(), skin.name())
+            })?;
+            anyhow::ensure!(p.skin == skin, "[{}]: skin must be {}", skin.name(), skin.name());
+            Ok(p)
+        })
+        .collect()
+}
+
+#[derive(Serialize)]
+struct SynthReport {
+    out: String,
+    size: usize,
+    pitch_mm: f64,
+    texel_mm: f64,
+    maps_size: usize,
+    skins: Vec<SkinReport>,
+}
+
+#[derive(Serialize)]
+struct SkinReport {
+    skin: Skin,
+    iso: IsoParameters,
+    spatial: SpatialParameters,
+}
+
+fn synth(
+    from: Option<PathBuf>,
+    raster: &RasterArgs,
+    config: Option<&PathBuf>,
+    form: usize,
+    size: usize,
+    pitch: Option<f64>,
+    texel: Option<f64>,
+    seed: u64,
+    out: &std::path::Path,
+) -> anyhow::Result<SynthReport> {
+    anyhow::ensure!((8..=16384).contains(&size), "--size {size}: give 8 to 16384 samples");
+    let (heights, source) = match &from {
+        Some(path) => {
+            let s = Surface::load_with(path, &raster.options()?)?;
+            let pitch = pitch.unwrap_or(s.dx_mm);
+            let a = analyse(&s, form, 8, 6.0);
+            let mut reference = s.clone();
+            reference.remove_polynomial(form);
+            reference.fill_missing();
+            let h = synthesize_matched(&a, &SynthParams { size, pitch_mm: pitch, seed }, &reference, 8);
+            let src = serde_json::json!({"from": path.display().to_string(), "form": form, "seed": seed,
+                "peaks": a.peaks});
+            (vec![(Skin::Up, h)], src)
+        }
+        None => {
+            let pitch = pitch.unwrap_or(0.004);
+            let params = pbf_params(config, seed)?;
+            let hs = params.iter().map(|p| (p.skin, synthesize_pbf(p, size, pitch))).collect();
+            (hs, serde_json::json!({"pbf": params}))
+        }
+    };
+    let pitch = heights[0].1.dx_mm;
+    anyhow::ensure!(pitch > 0.0 && pitch.is_finite(), "--pitch must be positive");
+    let texel = texel.unwrap_or(pitch);
+    let factor = (texel / pitch).round();
+    anyhow::ensure!(
+        factor >= 1.0 && (factor * pitch - texel).abs() < 1e-6 * texel && heights[0].1.nx % factor as usize == 0,
+        "--texel {texel} mm must be a whole multiple of the pitch {pitch} mm that divides --size {size}"
+    );
+    let mp = MapParams { texel_mm: texel, ..MapParams::default() };
+    let sets = heights.iter().map(|(skin, h)| maps_from_height(h, *skin, &mp)).collect::<Result<Vec<_>, _>>()?;
+    save_maps(out, &sets, source)?;
+    Ok(SynthReport {
+        out: out.display().to_string(),
+        size: heights[0].1.nx,
+        pitch_mm: pitch,
+        texel_mm: sets[0].texel_mm,
+        maps_size: sets[0].size,
+        skins: heights
+            .iter()
+            .map(|(skin, h)| SkinReport { skin: *skin, iso: parameters(h), spatial: spatial(h, true, 0.2) })
+            .collect(),
+    })
 }
 
 #[derive(Serialize)]
@@ -44,12 +246,73 @@ struct Report {
     valid_points: usize,
     form_order: usize,
     iso: IsoParameters,
+    spatial: SpatialParameters,
     peaks: Vec<Peak>,
 }
 
 pub fn run(cmd: Command) -> anyhow::Result<()> {
-    let Command::Analyse { surface, form, peaks, prominence, plot, json } = cmd;
-    let s = Surface::load(&surface)?;
+    match cmd {
+        Command::Analyse { surface, raster, form, peaks, prominence, plot, json } => {
+            analyse_cmd(surface, &raster, form, peaks, prominence, plot, json)
+        }
+        Command::Synth { print_defaults: true, .. } => {
+            let mut t = toml::Table::new();
+            for skin in Skin::ALL {
+                t.insert(skin.name().into(), toml::Value::try_from(PbfParams::preset(skin))?);
+            }
+            print!("{}", toml::to_string_pretty(&t)?);
+            Ok(())
+        }
+        Command::Synth {
+            from,
+            pbf: _,
+            pbf_config,
+            print_defaults: _,
+            raster,
+            form,
+            size,
+            pitch,
+            texel,
+            seed,
+            out,
+            json,
+        } => {
+            let out = out.expect("clap requires --out");
+            let r = synth(from, &raster, pbf_config.as_ref(), form, size, pitch, texel, seed, &out)?;
+            if json {
+                return crate::print_json(&r);
+            }
+            println!(
+                "wrote {} : {} x {} maps at {} mm per texel (height map {} x {} at {} mm)",
+                r.out, r.maps_size, r.maps_size, r.texel_mm, r.size, r.size, r.pitch_mm
+            );
+            for k in &r.skins {
+                let str = k.spatial.str.map_or("-".to_string(), |v| format!("{v:.3}"));
+                println!(
+                    "  {:<5} Sa {:7.3} um  Sq {:7.3} um  Ssk {:6.3}  Sku {:6.3}  Sal {:.4} mm  Str {str}",
+                    k.skin.name(),
+                    k.iso.sa,
+                    k.iso.sq,
+                    k.iso.ssk,
+                    k.iso.sku,
+                    k.spatial.sal_mm
+                );
+            }
+            Ok(())
+        }
+    }
+}
+
+fn analyse_cmd(
+    surface: PathBuf,
+    raster: &RasterArgs,
+    form: usize,
+    peaks: usize,
+    prominence: f64,
+    plot: Option<PathBuf>,
+    json: bool,
+) -> anyhow::Result<()> {
+    let s = Surface::load_with(&surface, &raster.options()?)?;
     let mut lev = s.clone();
     lev.remove_polynomial(form);
     let a = analyse(&s, form, peaks, prominence);
@@ -61,6 +324,7 @@ pub fn run(cmd: Command) -> anyhow::Result<()> {
         valid_points: s.valid_points(),
         form_order: form,
         iso: parameters(&lev),
+        spatial: spatial(&lev, false, 0.2),
         peaks: a.peaks.clone(),
     };
     if let Some(p) = &plot {
@@ -77,6 +341,13 @@ pub fn run(cmd: Command) -> anyhow::Result<()> {
     println!("form   : polynomial of degree {form} removed");
     println!("Sa {:.4} um  Sq {:.4} um  Ssk {:.4}  Sku {:.4}", i.sa, i.sq, i.ssk, i.sku);
     println!("Sp {:.4} um  Sv {:.4} um  Sz {:.4} um  Sdq {:.5}", i.sp, i.sv, i.sz, i.sdq);
+    let sp = &report.spatial;
+    match sp.str {
+        Some(v) => println!("Sal {:.5} mm  Str {v:.4}  lay {:.1} deg", sp.sal_mm, sp.lay_deg),
+        None => {
+            println!("Sal {:.5} mm  Str - (the ACF does not decay along the lay, {:.1} deg)", sp.sal_mm, sp.lay_deg)
+        }
+    }
     println!(
         "{:>4} {:>12} {:>12} {:>12} {:>10} {:>12}",
         "#", "f (1/mm)", "fx (1/mm)", "fy (1/mm)", "angle", "amp (um)"

@@ -54,7 +54,7 @@ fn read_all(path: &Path) -> Result<Vec<u8>, SurfaceError> {
 fn pitch(path: &Path, raster: &RasterOptions, what: &str) -> Result<(f64, f64), SurfaceError> {
     let (dx, dy) = raster
         .pitch_mm
-        .ok_or_else(|| err(path, format!("{what} carries no pitch: give it (e.g. --pitch 0.001 for 1 µm)")))?;
+        .ok_or_else(|| err(path, format!("{what} carries no pitch: give it (e.g. --input-pitch 0.001 for 1 µm)")))?;
     if !(dx > 0.0 && dy > 0.0 && dx.is_finite() && dy.is_finite()) {
         return Err(err(path, format!("pitch {dx} x {dy} mm must be positive")));
     }
@@ -228,9 +228,9 @@ pub fn read_sdf(path: &Path) -> Result<Surface, SurfaceError> {
             7 => 8,
             _ => return Err(err(path, format!("DataType {dt}: supported are 5 (i16), 6 (i32), 7 (f64)"))),
         };
-        let d = b.get(data_start..data_start + n * size).ok_or_else(|| {
-            err(path, format!("binary data shorter than {nx} x {ny} values of {size} bytes"))
-        })?;
+        let d = b
+            .get(data_start..data_start + n * size)
+            .ok_or_else(|| err(path, format!("binary data shorter than {nx} x {ny} values of {size} bytes")))?;
         (0..n)
             .map(|i| match size {
                 2 => i16::from_le_bytes([d[2 * i], d[2 * i + 1]]) as f64,
@@ -311,7 +311,8 @@ pub fn read_image(path: &Path, raster: &RasterOptions) -> Result<Surface, Surfac
             return Err(err(path, format!("{:?} image: a height map must be single-channel grey", other.color())));
         }
     };
-    let z = values.into_iter().map(|v| if raster.missing == Some(v) { f64::NAN } else { v * raster.z_scale_um }).collect();
+    let z =
+        values.into_iter().map(|v| if raster.missing == Some(v) { f64::NAN } else { v * raster.z_scale_um }).collect();
     finish(path, w, h, dx, dy, z)
 }
 
@@ -474,4 +475,3 @@ pub fn read_x3p(path: &Path) -> Result<Surface, SurfaceError> {
     let z_um = (0..n).map(|i| raw(i) * 1e6).collect();
     Surface::new(nx, ny, dx_m * 1e3, dy_m * 1e3, z_um).map_err(|e| err(path, e.message))
 }
-

@@ -159,12 +159,7 @@ pub fn spatial(s: &Surface, periodic: bool, threshold: f64) -> SpatialParameters
             (best, lay) = (score, step as f64 * 0.5);
         }
     }
-    SpatialParameters {
-        sal_mm: shortest,
-        str: all_decay.then(|| shortest / longest),
-        lay_deg: lay,
-        threshold,
-    }
+    SpatialParameters { sal_mm: shortest, str: all_decay.then(|| shortest / longest), lay_deg: lay, threshold }
 }
 
 #[cfg(test)]

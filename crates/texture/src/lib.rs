@@ -8,6 +8,8 @@
 
 pub mod formats;
 pub mod iso;
+pub mod maps;
+pub mod pbf;
 pub mod spectrum;
 pub mod surface;
 

@@ -134,12 +134,11 @@ pub fn analyse(surface: &Surface, form_order: usize, max_peaks: usize, prominenc
     // bins spreads over neighbours: sum the 3x3 power around the maximum.
     let at = |kx: i64, ky: i64| amp[(ky.rem_euclid(ny as i64) as usize) * nx + kx.rem_euclid(nx as i64) as usize];
     let mut peaks = Vec::new();
-    for k in 1..nx * ny {
+    for (k, &a) in amp.iter().enumerate().skip(1) {
         let (kx, ky) = (signed(k % nx, nx), signed(k / nx, ny));
         if ky < 0 || (ky == 0 && kx <= 0) {
             continue;
         }
-        let a = amp[k];
         let (f1, f2) = freq_of(k);
         let b = (f1.hypot(f2) / df).round() as usize;
         if b < 2 || b >= nbins || a < prominence * background[b] {
@@ -250,7 +249,9 @@ impl SplitMix {
 
 /// A uniform phase in [0, 2 pi) from a hash of (seed, kx, ky).
 fn phase(seed: u64, kx: i64, ky: i64) -> f64 {
-    let mut r = SplitMix(seed ^ (kx as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ (ky as u64).wrapping_mul(0xc2b2_ae3d_27d4_eb4f));
+    let mut r = SplitMix(
+        seed ^ (kx as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ (ky as u64).wrapping_mul(0xc2b2_ae3d_27d4_eb4f),
+    );
     r.next_f64();
     r.next_f64() * std::f64::consts::TAU
 }
@@ -318,7 +319,7 @@ pub fn synthesize(a: &Analysis, p: &SynthParams) -> Surface {
     cols.par_iter_mut().for_each(|c| *c *= scale);
     // The peaks, at the nearest representable frequency: a sinusoid of amplitude A is the
     // pair (A/2) e^{i phi} at k and its conjugate at -k; store the member with kx >= 0.
-    let mut rng = SplitMix(p.seed ^ 0x5eed_0f9e_a4);
+    let mut rng = SplitMix(p.seed ^ 0x005e_ed0f_9ea4);
     for pk in &a.peaks {
         let (mut kx, mut ky) = ((pk.fx / df).round() as i64, (pk.fy / df).round() as i64);
         let c = Complex::from_polar(pk.amplitude_um / 2.0, rng.next_f64() * std::f64::consts::TAU);

@@ -69,8 +69,37 @@ pub struct SurfaceLayer {
     pub albedo: image::RgbaImage,
     /// Roughness factor, linear 0..255 for 0..1; multiplies the material's roughness.
     pub roughness: image::GrayImage,
-    /// Tangent-space normal map (OpenGL convention, +y up, z out of the surface).
+    /// Tangent-space normal map, (n + 1) / 2: x along the image's columns (+u), y along its
+    /// rows (+v), z out of the surface (as [`photopose_texture::maps`] writes them).
     pub normal: image::RgbaImage,
+}
+
+impl SurfaceMaps {
+    /// Maps made by the texture crate: one set (every orientation) or three (up-skin,
+    /// walls, down-skin, in that order). Albedo and roughness are absolute, so use them with
+    /// [`MaterialDesc::textured_metal`] (base colour and roughness factors of 1).
+    pub fn from_texture(sets: &[photopose_texture::maps::MapSet]) -> Result<Self, GpuError> {
+        use photopose_texture::pbf::Skin;
+        let ok = match sets {
+            [_] => true,
+            [a, b, c] => (a.skin, b.skin, c.skin) == (Skin::Up, Skin::Wall, Skin::Down),
+            _ => false,
+        };
+        if !ok || sets.iter().any(|s| s.size != sets[0].size || s.texel_mm != sets[0].texel_mm) {
+            return Err(GpuError::Operation(
+                "surface maps: give one set, or up, wall and down sets of one size and texel".into(),
+            ));
+        }
+        let layers = sets
+            .iter()
+            .map(|s| SurfaceLayer {
+                albedo: s.albedo_image(),
+                roughness: s.roughness_image(),
+                normal: s.normal_image(),
+            })
+            .collect();
+        Ok(Self { layers, mm_per_texel: sets[0].texel_mm, normal_strength: 1.0 })
+    }
 }
 
 /// Surface maps applied by triplanar projection in model millimetres: one layer for every
@@ -105,6 +134,10 @@ impl MaterialDesc {
     /// As-built Ti-64: F0 about (0.54, 0.50, 0.45) linear, fully metallic, rough.
     pub fn ti64() -> Self {
         Self { base_color: [0.54, 0.50, 0.45], metallic: 1.0, roughness: 0.45, base_color_texture: None, maps: None }
+    }
+    /// A metal whose colour and roughness come entirely from its surface maps (factors 1).
+    pub fn textured_metal(maps: SurfaceMaps) -> Self {
+        Self { base_color: [1.0; 3], metallic: 1.0, roughness: 1.0, base_color_texture: None, maps: Some(maps) }
     }
     /// A dielectric of one colour.
     pub fn matte(base_color: [f32; 3], roughness: f32) -> Self {

@@ -1,0 +1,315 @@
+//! The rig: a camera on a linear stage looking at a part placed on a rotation stage, as a
+//! close-range photogrammetry setup is built, described in TOML.
+//!
+//! **Frames.** The world (stage) frame has its origin at the centre of the rotation stage's
+//! top face, +z up along the stage axis (the part's build direction), millimetres. The
+//! camera frame is OpenCV's (x right, y down, z forward). The camera rides the rail without
+//! turning: at travel `s` its centre is `origin_mm + s * axis`, and its orientation is the
+//! one that, from `origin_mm`, points the optical axis at `look_at_mm` with image-up towards
+//! +z, rolled by `roll_deg` about the optical axis.
+//!
+//! **Placement.** `world_from_model = Rz(stage angle) * T(offset) * Rz(part yaw) * rest`,
+//! where `rest` is the resting pose (the model as drawn, lifted so its lowest point touches
+//! z = 0) and the offset is uniform in a disc of `offset_radius_mm`.
+
+use std::path::{Path, PathBuf};
+
+use glam::{DMat3, DQuat, DVec3};
+use photopose_render::Camera;
+use photopose_render::camera::CameraFile;
+use photopose_render::pose::Isometry3;
+use photopose_render::sensor::SensorModel;
+use serde::{Deserialize, Serialize};
+
+use crate::DatasetError;
+
+/// The whole rig (TOML; unknown keys are rejected).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Rig {
+    /// The camera and the output image size.
+    pub camera: CameraConfig,
+    /// The camera's linear stage.
+    pub linear_stage: LinearStage,
+    /// The rotation stage the part sits on.
+    pub rotation_stage: RotationStage,
+    /// Where and how the part is placed on the stage.
+    pub placement: Placement,
+    /// Lights.
+    pub lights: Lights,
+    /// Background behind the stage.
+    #[serde(default)]
+    pub background: BackgroundConfig,
+    /// The sensor model (exposure, gain, noise, vignetting, blur, bit depth, grey).
+    #[serde(default)]
+    pub sensor: SensorModel,
+    /// Surface texture of the part.
+    #[serde(default)]
+    pub texture: TextureConfig,
+    /// Renderer settings.
+    #[serde(default)]
+    pub render: RenderConfig,
+}
+
+/// The camera: a calibration file (any format photopose reads) or an inline calibration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraConfig {
+    /// Calibration file, relative to the rig file.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub file: Option<PathBuf>,
+    /// Inline calibration (photopose's camera TOML table).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inline: Option<InlineCamera>,
+    /// Output image size [width, height]: the calibration is scaled to it (same aspect).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub image_size: Option<[u32; 2]>,
+}
+
+/// An inline calibration (the fields of photopose's camera TOML).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InlineCamera {
+    /// Width, px.
+    pub width: u32,
+    /// Height, px.
+    pub height: u32,
+    /// Focal length x, px.
+    pub fx: f64,
+    /// Focal length y, px.
+    pub fy: f64,
+    /// Principal point x, px (OpenCV convention).
+    pub cx: f64,
+    /// Principal point y, px.
+    pub cy: f64,
+    /// Distortion model: pinhole, brown_conrady or rational.
+    pub model: String,
+    /// Distortion parameters in OpenCV order.
+    #[serde(default)]
+    pub distortion: Vec<f64>,
+}
+
+/// The linear stage carrying the camera.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LinearStage {
+    /// Camera centre at travel 0, world mm.
+    pub origin_mm: [f64; 3],
+    /// Rail direction (normalised on load).
+    pub axis: [f64; 3],
+    /// Travel range sampled uniformly, mm.
+    pub travel_mm: [f64; 2],
+    /// The optical axis at travel 0 passes through this point, world mm.
+    pub look_at_mm: [f64; 3],
+    /// Camera roll about its optical axis, degrees (0: image up towards +z).
+    #[serde(default)]
+    pub roll_deg: f64,
+}
+
+/// The rotation stage.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RotationStage {
+    /// Radius of the disc, mm (drawn as a dark cylinder below z = 0).
+    pub disc_radius_mm: f64,
+    /// Thickness of the disc, mm.
+    pub disc_height_mm: f64,
+    /// Linear RGB colour of the disc.
+    pub disc_color: [f32; 3],
+    /// Stage angle range sampled uniformly, degrees.
+    pub angle_deg: [f64; 2],
+}
+
+/// Placement of the part on the stage.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Placement {
+    /// The part's origin lands uniformly within this radius of the stage centre, mm.
+    pub offset_radius_mm: f64,
+    /// The part's own rotation on the stage, degrees, sampled uniformly.
+    pub yaw_deg: [f64; 2],
+}
+
+/// Lights: a ring light around the lens, ambient, and optional extra lights.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Lights {
+    /// Lamps on the ring.
+    pub ring_lamps: usize,
+    /// Ring radius, mm.
+    pub ring_radius_mm: f64,
+    /// Total ring intensity (W/sr-like units of the renderer) at 1 mm; scales as 1/d^2.
+    pub ring_intensity: f32,
+    /// Each sample scales the intensity by a factor uniform in [1 - j, 1 + j].
+    #[serde(default)]
+    pub intensity_jitter: f32,
+    /// Ambient linear RGB.
+    #[serde(default)]
+    pub ambient: [f32; 3],
+    /// A key light for shadows: direction it travels, world frame (none if absent).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub key_direction: Option<[f64; 3]>,
+    /// Irradiance of the key light.
+    #[serde(default)]
+    pub key_irradiance: f32,
+}
+
+/// What is behind the stage.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BackgroundConfig {
+    /// Uniform linear RGB.
+    pub color: [f32; 3],
+    /// An image instead (relative to the rig file).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub image: Option<PathBuf>,
+}
+
+impl Default for BackgroundConfig {
+    fn default() -> Self {
+        Self { color: [0.01, 0.01, 0.012], image: None }
+    }
+}
+
+/// Surface texture of the part.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TextureConfig {
+    /// `none` (plain Ti-64), `pbf` (the parametric PBF model's three skins) or `maps` (a
+    /// folder from `photopose texture synth`).
+    pub kind: String,
+    /// With `maps`: the folder, relative to the rig file.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub maps: Option<PathBuf>,
+    /// With `pbf`: height-map samples per side.
+    pub size: usize,
+    /// With `pbf`: height-map pitch, mm.
+    pub pitch_mm: f64,
+    /// With `pbf`: texel of the maps, mm.
+    pub texel_mm: f64,
+    /// With `pbf`: seed.
+    pub seed: u64,
+}
+
+impl Default for TextureConfig {
+    fn default() -> Self {
+        Self { kind: "pbf".into(), maps: None, size: 1024, pitch_mm: 0.004, texel_mm: 0.016, seed: 1 }
+    }
+}
+
+/// Renderer settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RenderConfig {
+    /// MSAA samples for colour (1 or 4).
+    pub msaa: u32,
+    /// Shadow map for the key light.
+    pub shadows: bool,
+    /// Supersampling of the undistorted view for distorted cameras.
+    pub supersample: u32,
+}
+
+impl Default for RenderConfig {
+    fn default() -> Self {
+        Self { msaa: 4, shadows: true, supersample: 2 }
+    }
+}
+
+fn bad(path: &Path, m: impl Into<String>) -> DatasetError {
+    DatasetError::Config { path: path.to_path_buf(), message: m.into() }
+}
+
+impl Rig {
+    /// Read and validate a rig file.
+    pub fn load(path: &Path) -> Result<(Self, Camera), DatasetError> {
+        let text = std::fs::read_to_string(path).map_err(|e| bad(path, format!("cannot read: {e}")))?;
+        let rig: Rig = toml::from_str(&text).map_err(|e| bad(path, e.to_string()))?;
+        let cam = rig.validate(path)?;
+        Ok((rig, cam))
+    }
+
+    /// The bundled default rig (`assets/rig/default.toml`, compiled in).
+    pub fn default_rig() -> Self {
+        toml::from_str(DEFAULT_RIG).expect("the bundled rig parses")
+    }
+
+    /// Check ranges and resolve the camera (files relative to `path`'s folder).
+    pub fn validate(&self, path: &Path) -> Result<Camera, DatasetError> {
+        let base = path.parent().unwrap_or(Path::new("."));
+        let cam = match (&self.camera.file, &self.camera.inline) {
+            (Some(f), None) => photopose_render::camera::load_camera(&base.join(f))?,
+            (None, Some(c)) => {
+                let model = toml::Value::String(c.model.clone())
+                    .try_into()
+                    .map_err(|_| bad(path, format!("camera.inline.model `{}` is not pinhole, brown_conrady or rational", c.model)))?;
+                CameraFile {
+                    width: c.width,
+                    height: c.height,
+                    fx: c.fx,
+                    fy: c.fy,
+                    cx: c.cx,
+                    cy: c.cy,
+                    model,
+                    distortion: c.distortion.clone(),
+                }
+                .into_camera()
+                .map_err(|e| bad(path, format!("camera.inline: {e}")))?
+            }
+            _ => return Err(bad(path, "[camera] needs exactly one of `file` and `inline`")),
+        };
+        let cam = match self.camera.image_size {
+            Some([w, h]) => cam.scaled(w, h).map_err(|e| bad(path, format!("camera.image_size: {e}")))?,
+            None => cam,
+        };
+        let ls = &self.linear_stage;
+        let axis = DVec3::from(ls.axis);
+        if !(axis.length() > 1e-9) || ls.travel_mm[0] > ls.travel_mm[1] {
+            return Err(bad(path, "linear_stage: axis must be non-zero and travel_mm ordered [min, max]"));
+        }
+        let look = DVec3::from(ls.look_at_mm) - DVec3::from(ls.origin_mm);
+        if look.length() < 1.0 || look.normalize().cross(DVec3::Z).length() < 1e-6 {
+            return Err(bad(path, "linear_stage: look_at_mm must differ from origin_mm and not be straight below or above it"));
+        }
+        let rs = &self.rotation_stage;
+        if rs.angle_deg[0] > rs.angle_deg[1] || rs.disc_radius_mm <= 0.0 || rs.disc_height_mm <= 0.0 {
+            return Err(bad(path, "rotation_stage: disc sizes must be positive and angle_deg ordered"));
+        }
+        let p = &self.placement;
+        if p.offset_radius_mm < 0.0 || p.yaw_deg[0] > p.yaw_deg[1] {
+            return Err(bad(path, "placement: offset_radius_mm must be >= 0 and yaw_deg ordered"));
+        }
+        if self.lights.ring_lamps == 0 || !(0.0..1.0).contains(&self.lights.intensity_jitter) {
+            return Err(bad(path, "lights: ring_lamps must be >= 1 and intensity_jitter in [0, 1)"));
+        }
+        if !matches!(self.texture.kind.as_str(), "none" | "pbf" | "maps") || (self.texture.kind == "maps") != self.texture.maps.is_some() {
+            return Err(bad(path, "texture: kind is none, pbf or maps (maps needs `maps = \"folder\"`)"));
+        }
+        if self.render.msaa != 1 && self.render.msaa != 4 {
+            return Err(bad(path, "render.msaa must be 1 or 4"));
+        }
+        self.sensor.validate().map_err(|e| bad(path, format!("sensor: {e}")))?;
+        Ok(cam)
+    }
+
+    /// The camera's fixed orientation: cam_from_world rotation.
+    pub fn cam_from_world_rotation(&self) -> DQuat {
+        let ls = &self.linear_stage;
+        let z = (DVec3::from(ls.look_at_mm) - DVec3::from(ls.origin_mm)).normalize();
+        let x = z.cross(DVec3::Z).normalize();
+        let y = z.cross(x);
+        // Columns of world_from_cam are the camera axes in the world.
+        let world_from_cam = DMat3::from_cols(x, y, z) * DMat3::from_rotation_z(ls.roll_deg.to_radians());
+        DQuat::from_mat3(&world_from_cam).inverse()
+    }
+
+    /// cam_from_world at a travel position.
+    pub fn cam_from_world(&self, travel_mm: f64) -> Isometry3 {
+        let ls = &self.linear_stage;
+        let centre = DVec3::from(ls.origin_mm) + travel_mm * DVec3::from(ls.axis).normalize();
+        let r = self.cam_from_world_rotation();
+        Isometry3::new(r, -(r * centre))
+    }
+}
+
+/// The bundled default rig.
+pub const DEFAULT_RIG: &str = include_str!("../../../assets/rig/default.toml");

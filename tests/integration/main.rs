@@ -6,6 +6,7 @@
 mod cameras;
 mod cli;
 mod common;
+mod datasets;
 mod gpu;
 mod meshes;
 mod render;

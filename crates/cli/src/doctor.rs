@@ -51,10 +51,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     match (&report.gpu, &report.libtorch) {
         (Ok(_), Ok(t)) => {
-            if let Some(v) = &t.version {
-                if !v.starts_with("2.13.") {
-                    bail!("libtorch {v} found, but photopose is built for 2.13.0 (tch 0.26)");
-                }
+            if let Some(v) = &t.version
+                && !v.starts_with("2.13.")
+            {
+                bail!("libtorch {v} found, but photopose is built for 2.13.0 (tch 0.26)");
             }
             Ok(())
         }

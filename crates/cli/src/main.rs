@@ -3,6 +3,7 @@
 //! Exit codes: 0 success, 1 failure (bad input, failed check), 2 usage error (clap).
 
 mod camera_cmd;
+mod dataset_cmd;
 mod doctor;
 mod mesh_cmd;
 mod pose_arg;
@@ -47,6 +48,9 @@ enum Command {
     /// Analyse measured surfaces (ISO 25178 parameters, prominent spatial frequencies).
     #[command(subcommand)]
     Texture(texture_cmd::Command),
+    /// Datasets: generate labelled images on the rig, verify, export to BOP, preview.
+    #[command(subcommand)]
+    Dataset(dataset_cmd::Command),
     /// Print shell completions.
     ///
     /// Example: photopose completions bash > /etc/bash_completion.d/photopose
@@ -82,6 +86,7 @@ fn main() -> ExitCode {
         Command::Camera(c) => camera_cmd::run(c),
         Command::Render(a) => render_cmd::run(a),
         Command::Texture(c) => texture_cmd::run(c),
+        Command::Dataset(c) => dataset_cmd::run(c),
         Command::Completions { shell } => {
             clap_complete::generate(shell, &mut Cli::command(), "photopose", &mut std::io::stdout());
             Ok(())

@@ -33,16 +33,19 @@ pub struct ArtefactInfo {
 
 /// The four artefacts, in a fixed order.
 pub fn all() -> Vec<(ArtefactInfo, Mesh)> {
-    let info = |name: &str, d: &str| ArtefactInfo {
-        name: name.into(),
-        description: d.into(),
-        symmetries_discrete: vec![],
-    };
+    let info =
+        |name: &str, d: &str| ArtefactInfo { name: name.into(), description: d.into(), symmetries_discrete: vec![] };
     vec![
         (info("pyramid", "stepped pyramid, 64 mm square, 4 steps of 8 mm, corner pin and side tab"), pyramid()),
-        (info("am_artefact", "AM test plate 90 x 70 mm: through-holes, pins, staircase, ramp, hollow boss"), am_artefact()),
+        (
+            info("am_artefact", "AM test plate 90 x 70 mm: through-holes, pins, staircase, ramp, hollow boss"),
+            am_artefact(),
+        ),
         (info("freeform", "70 x 50 mm block with a smooth asymmetric freeform top"), freeform()),
-        (info("thin_wall", "60 mm plate with 1.2 mm walls of three heights, a curved wall and a square tube"), thin_wall()),
+        (
+            info("thin_wall", "60 mm plate with 1.2 mm walls of three heights, a curved wall and a square tube"),
+            thin_wall(),
+        ),
     ]
 }
 
@@ -70,7 +73,14 @@ fn rect(c: DVec2, w: f64, h: f64) -> Vec<DVec2> {
 impl Builder {
     /// Extrude `outer` (any orientation) minus `holes` from z0 to z1, then map every
     /// vertex through `to_model` (a rigid map; orientation is preserved).
-    fn extrude_with(&mut self, outer: &[DVec2], holes: &[Vec<DVec2>], z0: f64, z1: f64, to_model: impl Fn(DVec3) -> DVec3) {
+    fn extrude_with(
+        &mut self,
+        outer: &[DVec2],
+        holes: &[Vec<DVec2>],
+        z0: f64,
+        z1: f64,
+        to_model: impl Fn(DVec3) -> DVec3,
+    ) {
         let mut rings: Vec<Vec<DVec2>> = vec![outer.to_vec()];
         rings.extend(holes.iter().cloned());
         // Outer ring counter-clockwise, holes clockwise: then every wall faces outwards.
@@ -129,7 +139,14 @@ impl Builder {
 
     /// A block over [x0, x1] x [y0, y1] from z = 0 up to the height field `top`, sampled on an
     /// nx x ny grid: top grid, four walls and a flat bottom, one closed shell.
-    fn heightfield(&mut self, (x0, x1): (f64, f64), (y0, y1): (f64, f64), nx: usize, ny: usize, top: impl Fn(f64, f64) -> f64) {
+    fn heightfield(
+        &mut self,
+        (x0, x1): (f64, f64),
+        (y0, y1): (f64, f64),
+        nx: usize,
+        ny: usize,
+        top: impl Fn(f64, f64) -> f64,
+    ) {
         let base = self.positions.len() as u32;
         let (w, h) = (nx + 1, ny + 1);
         let xy = |i: usize, j: usize| (x0 + (x1 - x0) * i as f64 / nx as f64, y0 + (y1 - y0) * j as f64 / ny as f64);
@@ -188,6 +205,13 @@ impl Builder {
     }
 }
 
+/// The rotation stage's disc: a cylinder of `radius` from z = -height to 0.
+pub fn stage_disc(radius: f64, height: f64) -> Mesh {
+    let mut b = Builder::default();
+    b.extrude(&circle(DVec2::ZERO, radius, 96), &[], -height, 0.0);
+    b.finish()
+}
+
 fn pyramid() -> Mesh {
     let mut b = Builder::default();
     for (k, side) in [64.0, 48.0, 32.0, 16.0].iter().enumerate() {
@@ -201,8 +225,11 @@ fn pyramid() -> Mesh {
 
 fn am_artefact() -> Mesh {
     let mut b = Builder::default();
-    let holes =
-        vec![circle(DVec2::new(-32.0, 22.0), 4.0, 48), circle(DVec2::new(-32.0, -2.0), 2.5, 40), circle(DVec2::new(-32.0, -22.0), 1.5, 32)];
+    let holes = vec![
+        circle(DVec2::new(-32.0, 22.0), 4.0, 48),
+        circle(DVec2::new(-32.0, -2.0), 2.5, 40),
+        circle(DVec2::new(-32.0, -22.0), 1.5, 32),
+    ];
     b.extrude(&rect(DVec2::ZERO, 90.0, 70.0), &holes, 0.0, 6.0);
     // Pins of three diameters and heights.
     for (x, d, h) in [(-16.0, 4.0, 6.0), (-6.0, 6.0, 10.0), (6.0, 8.0, 14.0)] {
@@ -223,7 +250,11 @@ fn am_artefact() -> Mesh {
     // A 20 degree ramp.
     let run = 24.0;
     b.extrude_profile_y(
-        &[DVec2::new(-20.0, 6.0), DVec2::new(-20.0 + run, 6.0), DVec2::new(-20.0 + run, 6.0 + run * 20f64.to_radians().tan())],
+        &[
+            DVec2::new(-20.0, 6.0),
+            DVec2::new(-20.0 + run, 6.0),
+            DVec2::new(-20.0 + run, 6.0 + run * 20f64.to_radians().tan()),
+        ],
         -30.0,
         -18.0,
     );
@@ -234,7 +265,9 @@ fn am_artefact() -> Mesh {
 
 fn freeform() -> Mesh {
     let mut b = Builder::default();
-    let bump = |x: f64, y: f64, cx: f64, cy: f64, s: f64, h: f64| h * (-((x - cx).powi(2) + (y - cy).powi(2)) / (2.0 * s * s)).exp();
+    let bump = |x: f64, y: f64, cx: f64, cy: f64, s: f64, h: f64| {
+        h * (-((x - cx).powi(2) + (y - cy).powi(2)) / (2.0 * s * s)).exp()
+    };
     b.heightfield((-35.0, 35.0), (-25.0, 25.0), 140, 100, |x, y| {
         4.0 + bump(x, y, -12.0, 6.0, 9.0, 14.0)
             + bump(x, y, 16.0, -8.0, 7.0, 8.0)
@@ -257,13 +290,34 @@ fn thin_wall() -> Mesh {
     // A curved wall: an annular sector from 200 to 320 degrees about (0, -8).
     let (c, r0, r1) = (DVec2::new(0.0, -8.0), 18.0, 18.0 + t);
     let n = 48;
-    let arc = |r: f64| (0..=n).map(move |i| c + r * DVec2::from_angle((200.0 + 120.0 * i as f64 / n as f64).to_radians()));
+    let arc =
+        |r: f64| (0..=n).map(move |i| c + r * DVec2::from_angle((200.0 + 120.0 * i as f64 / n as f64).to_radians()));
     let mut sector: Vec<DVec2> = arc(r1).collect();
     sector.extend(arc(r0).collect::<Vec<_>>().into_iter().rev());
     b.extrude(&sector, &[], 3.0, 15.0);
     // A square tube.
-    b.extrude(&rect(DVec2::new(-20.0, -2.0), 10.0, 10.0), &[rect(DVec2::new(-20.0, -2.0), 10.0 - 2.0 * t, 10.0 - 2.0 * t)], 3.0, 15.0);
+    b.extrude(
+        &rect(DVec2::new(-20.0, -2.0), 10.0, 10.0),
+        &[rect(DVec2::new(-20.0, -2.0), 10.0 - 2.0 * t, 10.0 - 2.0 * t)],
+        3.0,
+        15.0,
+    );
     b.finish()
+}
+
+/// A mesh as binary STL bytes (deterministic: an 80-byte header naming photopose).
+pub fn stl_bytes(mesh: &Mesh) -> Vec<u8> {
+    let tris = mesh.triangles.iter().map(|t| {
+        let v = t.map(|i| mesh.positions[i as usize]);
+        let n = (v[1] - v[0]).cross(v[2] - v[0]).normalize_or_zero();
+        stl_io::Triangle {
+            normal: stl_io::Normal::new(n.to_array()),
+            vertices: v.map(|p| stl_io::Vertex::new(p.to_array())),
+        }
+    });
+    let mut out = Vec::new();
+    stl_io::write_stl(&mut out, tris).expect("writing to memory");
+    out
 }
 
 /// Mean distance (capped at `cap` mm) from surface samples of `mesh` to the nearest sample of
@@ -303,7 +357,8 @@ pub fn symmetry_residual(mesh: &Mesh, m: glam::DMat3, samples: usize, cap: f64) 
 fn surface_samples(mesh: &Mesh, n: usize) -> Vec<DVec3> {
     use rand::{RngExt, SeedableRng};
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-    let tri: Vec<[DVec3; 3]> = mesh.triangles.iter().map(|t| t.map(|i| mesh.positions[i as usize].as_dvec3())).collect();
+    let tri: Vec<[DVec3; 3]> =
+        mesh.triangles.iter().map(|t| t.map(|i| mesh.positions[i as usize].as_dvec3())).collect();
     let mut cdf = Vec::with_capacity(tri.len());
     let mut acc = 0.0;
     for t in &tri {
@@ -339,8 +394,15 @@ mod tests {
             assert!(p.bbox_min[2].abs() < 1e-6, "{} does not rest on z = 0", info.name);
             // Rotations about the build axis and mirror images do not map it onto itself.
             let rz = |deg: f64| glam::DMat3::from_rotation_z(deg.to_radians());
-            let mirrors = [glam::DMat3::from_diagonal(DVec3::new(-1.0, 1.0, 1.0)), glam::DMat3::from_diagonal(DVec3::new(1.0, -1.0, 1.0))];
-            for (k, m) in [rz(90.0), rz(180.0), rz(270.0), mirrors[0], mirrors[1], mirrors[0] * rz(90.0), mirrors[1] * rz(90.0)].into_iter().enumerate() {
+            let mirrors = [
+                glam::DMat3::from_diagonal(DVec3::new(-1.0, 1.0, 1.0)),
+                glam::DMat3::from_diagonal(DVec3::new(1.0, -1.0, 1.0)),
+            ];
+            for (k, m) in
+                [rz(90.0), rz(180.0), rz(270.0), mirrors[0], mirrors[1], mirrors[0] * rz(90.0), mirrors[1] * rz(90.0)]
+                    .into_iter()
+                    .enumerate()
+            {
                 let r = symmetry_residual(&mesh, m, 6000, 2.0);
                 assert!(r > 0.15, "{}: candidate symmetry {k} leaves only {r} mm", info.name);
             }

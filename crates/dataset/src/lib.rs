@@ -2,8 +2,15 @@
 //! disk (resumable, sharded, verified) and BOP export.
 
 pub mod artefacts;
+pub mod bop;
+#[cfg(feature = "gpu")]
+pub mod generate;
+pub mod preview;
 pub mod rig;
 pub mod sample;
+#[cfg(feature = "gpu")]
+pub mod scene;
+pub mod store;
 
 use std::path::PathBuf;
 

@@ -239,9 +239,9 @@ impl Rig {
         let cam = match (&self.camera.file, &self.camera.inline) {
             (Some(f), None) => photopose_render::camera::load_camera(&base.join(f))?,
             (None, Some(c)) => {
-                let model = toml::Value::String(c.model.clone())
-                    .try_into()
-                    .map_err(|_| bad(path, format!("camera.inline.model `{}` is not pinhole, brown_conrady or rational", c.model)))?;
+                let model = toml::Value::String(c.model.clone()).try_into().map_err(|_| {
+                    bad(path, format!("camera.inline.model `{}` is not pinhole, brown_conrady or rational", c.model))
+                })?;
                 CameraFile {
                     width: c.width,
                     height: c.height,
@@ -268,7 +268,10 @@ impl Rig {
         }
         let look = DVec3::from(ls.look_at_mm) - DVec3::from(ls.origin_mm);
         if look.length() < 1.0 || look.normalize().cross(DVec3::Z).length() < 1e-6 {
-            return Err(bad(path, "linear_stage: look_at_mm must differ from origin_mm and not be straight below or above it"));
+            return Err(bad(
+                path,
+                "linear_stage: look_at_mm must differ from origin_mm and not be straight below or above it",
+            ));
         }
         let rs = &self.rotation_stage;
         if rs.angle_deg[0] > rs.angle_deg[1] || rs.disc_radius_mm <= 0.0 || rs.disc_height_mm <= 0.0 {
@@ -281,7 +284,9 @@ impl Rig {
         if self.lights.ring_lamps == 0 || !(0.0..1.0).contains(&self.lights.intensity_jitter) {
             return Err(bad(path, "lights: ring_lamps must be >= 1 and intensity_jitter in [0, 1)"));
         }
-        if !matches!(self.texture.kind.as_str(), "none" | "pbf" | "maps") || (self.texture.kind == "maps") != self.texture.maps.is_some() {
+        if !matches!(self.texture.kind.as_str(), "none" | "pbf" | "maps")
+            || (self.texture.kind == "maps") != self.texture.maps.is_some()
+        {
             return Err(bad(path, "texture: kind is none, pbf or maps (maps needs `maps = \"folder\"`)"));
         }
         if self.render.msaa != 1 && self.render.msaa != 4 {

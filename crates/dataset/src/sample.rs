@@ -84,7 +84,12 @@ pub fn poses(rig: &Rig, rest: &Isometry3, s: &StageSample) -> SamplePoses {
     let yaw = Isometry3::from_rotation(DQuat::from_rotation_z(s.part_yaw_deg.to_radians()));
     let world_from_model = stage * offset * yaw * *rest;
     let cam_from_world = rig.cam_from_world(s.travel_mm);
-    SamplePoses { cam_from_world, world_from_model, cam_from_model: cam_from_world * world_from_model, world_from_stage: stage }
+    SamplePoses {
+        cam_from_world,
+        world_from_model,
+        cam_from_model: cam_from_world * world_from_model,
+        world_from_stage: stage,
+    }
 }
 
 /// The paper's six values of a pose.

@@ -66,7 +66,7 @@ mod tests {
         let v = UndistortedView::plan(&c, 2.0, 8192).unwrap();
         assert_eq!(v.camera, c);
         let t = v.remap_table(&c);
-        assert_eq!(t[81 * 0 + 5], Some(DVec2::new(5.0, 0.0)));
+        assert_eq!(t[5], Some(DVec2::new(5.0, 0.0)));
         assert_eq!(t[(3 * 100 + 7) as usize], Some(DVec2::new(7.0, 3.0)));
     }
 

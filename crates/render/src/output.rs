@@ -60,7 +60,7 @@ pub fn write_depth_exr(path: &Path, width: u32, height: u32, depth_mm: &[f32]) -
         let channels = SpecificChannels::build()
             .with_channel("Z")
             .with_pixel_fn(|pos: Vec2<usize>| (depth_mm[pos.y() * width as usize + pos.x()],));
-        Image::from_channels((width as usize, height as usize), channels).write().to_file(p)
+        Image::from_channels((width as usize, height as usize), channels).write().non_parallel().to_file(p)
     })
 }
 
@@ -128,7 +128,7 @@ pub fn write_normals_exr(path: &Path, width: u32, height: u32, normals: &[[f32; 
                 (n[0], n[1], n[2])
             },
         );
-        Image::from_channels((width as usize, height as usize), channels).write().to_file(p)
+        Image::from_channels((width as usize, height as usize), channels).write().non_parallel().to_file(p)
     })
 }
 

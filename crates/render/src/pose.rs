@@ -100,8 +100,7 @@ impl Isometry3 {
     }
     /// The rotation matrix row-major (BOP's `cam_R_m2c` order).
     pub fn rotation_row_major(&self) -> [f64; 9] {
-        let m = self.rotation_matrix().transpose().to_cols_array();
-        m
+        self.rotation_matrix().transpose().to_cols_array()
     }
     /// The 4x4 homogeneous matrix.
     pub fn to_mat4(&self) -> DMat4 {

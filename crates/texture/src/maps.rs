@@ -217,6 +217,7 @@ impl MapSet {
                 .with_pixel_fn(|pos: Vec2<usize>| (self.height_um[pos.y() * size + pos.x()],));
             Image::from_channels((size, size), channels)
                 .write()
+                .non_parallel() // blocks in a fixed order: the same map gives the same bytes
                 .to_buffered(&mut buf)
                 .map_err(|e| err(&exr_path, e.to_string()))?;
         }
@@ -299,6 +300,12 @@ pub fn write_bytes_atomic(path: &Path, bytes: &[u8]) -> Result<(), SurfaceError>
     std::fs::create_dir_all(dir).map_err(|e| err(path, format!("cannot create folder: {e}")))?;
     let mut tmp = tempfile::NamedTempFile::new_in(dir).map_err(|e| err(path, format!("cannot write: {e}")))?;
     tmp.write_all(bytes).map_err(|e| err(path, format!("cannot write: {e}")))?;
+    // Temporary files are private (0600); the result is an ordinary file.
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let _ = tmp.as_file().set_permissions(std::fs::Permissions::from_mode(0o644));
+    }
     tmp.persist(path).map_err(|e| err(path, format!("cannot rename into place: {}", e.error)))?;
     Ok(())
 }

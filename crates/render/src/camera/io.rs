@@ -184,7 +184,7 @@ pub fn format_camera(cam: &Camera, format: CameraFormat) -> Result<String, Camer
 /// model = "brown_conrady"            # pinhole | brown_conrady | rational
 /// distortion = [-0.27, -0.04, 0.0018, -0.0003, 0.24]   # k1 k2 p1 p2 k3 [k4 k5 k6]
 /// ```
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CameraFile {
     /// Image width, px.
@@ -235,7 +235,7 @@ impl CameraFile {
 fn parse_yaml(path: &Path, text: &str) -> Result<Camera, CameraError> {
     // OpenCV writes `%YAML:1.0`, which is not a valid YAML 1.2 directive: drop it.
     let body: String = if text.trim_start().starts_with("%YAML") {
-        text.trim_start().splitn(2, '\n').nth(1).unwrap_or("").to_string()
+        text.trim_start().split_once('\n').map(|x| x.1).unwrap_or("").to_string()
     } else {
         text.to_string()
     };

@@ -164,10 +164,10 @@ fn validate(mesh: &mut Mesh, max_triangles: usize) -> Result<usize, MeshErrorKin
         ("uvs", mesh.uvs.as_ref().map(Vec::len)),
         ("colors", mesh.colors.as_ref().map(Vec::len)),
     ] {
-        if let Some(len) = len {
-            if len != n {
-                return Err(MeshErrorKind::Parse(format!("{len} {name} for {n} vertices")));
-            }
+        if let Some(len) = len
+            && len != n
+        {
+            return Err(MeshErrorKind::Parse(format!("{len} {name} for {n} vertices")));
         }
     }
     if mesh.triangles.len() > max_triangles {
@@ -468,12 +468,13 @@ fn percent_decode(s: &str) -> String {
     let mut out = Vec::with_capacity(b.len());
     let mut i = 0;
     while i < b.len() {
-        if b[i] == b'%' && i + 2 < b.len() {
-            if let Some(v) = std::str::from_utf8(&b[i + 1..i + 3]).ok().and_then(|h| u8::from_str_radix(h, 16).ok()) {
-                out.push(v);
-                i += 3;
-                continue;
-            }
+        if b[i] == b'%'
+            && i + 2 < b.len()
+            && let Some(v) = std::str::from_utf8(&b[i + 1..i + 3]).ok().and_then(|h| u8::from_str_radix(h, 16).ok())
+        {
+            out.push(v);
+            i += 3;
+            continue;
         }
         out.push(b[i]);
         i += 1;
@@ -552,13 +553,10 @@ fn load_gltf(path: &Path) -> Result<Mesh, MeshErrorKind> {
                 Some(t) if all_uv => uvs.extend(t.into_f32().map(Vec2::from_array)),
                 _ => all_uv = false,
             }
-            match reader.read_colors(0) {
-                Some(c) => {
-                    any_c = true;
-                    colors.resize(base as usize, [1.0; 4]);
-                    colors.extend(c.into_rgba_f32());
-                }
-                None => {}
+            if let Some(c) = reader.read_colors(0) {
+                any_c = true;
+                colors.resize(base as usize, [1.0; 4]);
+                colors.extend(c.into_rgba_f32());
             }
             let idx: Vec<u32> = match reader.read_indices() {
                 Some(i) => i.into_u32().collect(),

@@ -194,11 +194,11 @@ impl Mesh {
             'search: for dx in -1..=1 {
                 for dy in -1..=1 {
                     for dz in -1..=1 {
-                        if let Some(list) = grid.get(&[c[0] + dx, c[1] + dy, c[2] + dz]) {
-                            if let Some(&id) = list.iter().find(|&&id| (unique[id as usize] - p).length() <= eps) {
-                                found = Some(id);
-                                break 'search;
-                            }
+                        if let Some(list) = grid.get(&[c[0] + dx, c[1] + dy, c[2] + dz])
+                            && let Some(&id) = list.iter().find(|&&id| (unique[id as usize] - p).length() <= eps)
+                        {
+                            found = Some(id);
+                            break 'search;
                         }
                     }
                 }

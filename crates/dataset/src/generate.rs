@@ -1,0 +1,315 @@
+//! Generating a dataset (feature `gpu`): render on this thread while a writer thread
+//! encodes and writes, resume where an earlier run stopped, split the work into shards.
+
+use std::path::{Path, PathBuf};
+use std::sync::mpsc;
+
+use glam::DVec3;
+use photopose_render::Camera;
+use photopose_render::camera::CameraFile;
+use photopose_render::mesh::Mesh;
+use photopose_render::output;
+
+use crate::DatasetError;
+use crate::artefacts::ArtefactInfo;
+use crate::rig::Rig;
+use crate::sample::{Normalisation, SixDof, draw};
+use crate::scene::{PART_ID, RigRenderer};
+use crate::store::{
+    ArtefactEntry, FORMAT, Label, Manifest, Outputs, Split, Store, finalise, sample_stem, sha256_hex, val_ids,
+    write_atomic,
+};
+
+/// One artefact to render: its metadata, the mesh, and the mesh file's bytes (copied into
+/// the dataset and hashed).
+pub struct ArtefactSource {
+    /// Metadata.
+    pub info: ArtefactInfo,
+    /// The mesh in mm.
+    pub mesh: Mesh,
+    /// The file's bytes; written as `artefacts/NAME.EXT`.
+    pub bytes: Vec<u8>,
+    /// Its extension (stl, obj, ply, glb...).
+    pub ext: String,
+}
+
+/// What to generate.
+pub struct GenerateSpec {
+    /// The rig.
+    pub rig: Rig,
+    /// Folder relative paths in the rig resolve against.
+    pub rig_dir: PathBuf,
+    /// The camera (resolved and scaled by [`Rig::validate`]).
+    pub camera: Camera,
+    /// The artefacts.
+    pub artefacts: Vec<ArtefactSource>,
+    /// Samples per artefact.
+    pub count: u64,
+    /// Sampler seed.
+    pub seed: u64,
+    /// Extra outputs.
+    pub outputs: Outputs,
+    /// Percentage in the validation split.
+    pub val_percent: u32,
+    /// The output folder.
+    pub out: PathBuf,
+    /// This run renders the ids with `id % n == k` (k, n).
+    pub shard: (u64, u64),
+    /// Stop after this many new samples (a time-boxed run; the next run resumes).
+    pub limit: Option<u64>,
+}
+
+/// What a run did.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct GenerateReport {
+    /// Samples of the whole dataset.
+    pub total: u64,
+    /// Samples this shard owns.
+    pub shard_total: u64,
+    /// Found complete from an earlier run.
+    pub skipped: u64,
+    /// Rendered now.
+    pub rendered: u64,
+    /// Whether the whole dataset is now complete (labels.jsonl written).
+    pub complete: bool,
+    /// Seconds spent.
+    pub seconds: f64,
+}
+
+struct Job {
+    label: Label,
+    frame: photopose_render::gpu::Frame,
+    depth: bool,
+    masks: bool,
+}
+
+fn write_job(store: &Store, mut job: Job) -> Result<(), DatasetError> {
+    let f = &job.frame;
+    let stem = sample_stem(job.label.id);
+    let mut png = std::io::Cursor::new(Vec::new());
+    f.color
+        .write_to(&mut png, image::ImageFormat::Png)
+        .map_err(|e| DatasetError::Io { path: store.dir.join(&job.label.image), message: e.to_string() })?;
+    job.label.image_sha256 = sha256_hex(png.get_ref());
+    write_atomic(&store.dir.join(&job.label.image), png.get_ref())?;
+    let oerr = |e: output::OutputError| DatasetError::Io { path: e.path, message: e.message };
+    if job.depth {
+        let rel = format!("depth/{stem}.exr");
+        output::write_depth_exr(&store.dir.join(&rel), f.width, f.height, &f.depth_mm).map_err(oerr)?;
+        job.label.depth = Some(rel);
+    }
+    if job.masks {
+        let full = f.instance_masks.iter().find(|(id, _)| *id == PART_ID).map(|m| m.1.clone()).unwrap_or_default();
+        let rel = format!("mask/{stem}.png");
+        output::write_mask_png(&store.dir.join(&rel), f.width, f.height, &full).map_err(oerr)?;
+        job.label.mask = Some(rel);
+        let rel = format!("mask_visib/{stem}.png");
+        output::write_mask_png(&store.dir.join(&rel), f.width, f.height, &f.visible_mask(PART_ID)).map_err(oerr)?;
+        job.label.mask_visib = Some(rel);
+    }
+    // The label last: its presence marks the sample complete.
+    let json = serde_json::to_vec_pretty(&job.label).expect("serialisable");
+    write_atomic(&store.label_path(job.label.id), &json)
+}
+
+fn bbox(mask: impl Iterator<Item = (usize, bool)>, width: usize) -> ([i64; 4], u64) {
+    let (mut x0, mut y0, mut x1, mut y1, mut n) = (i64::MAX, i64::MAX, i64::MIN, i64::MIN, 0u64);
+    for (i, m) in mask {
+        if m {
+            let (x, y) = ((i % width) as i64, (i / width) as i64);
+            (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
+            n += 1;
+        }
+    }
+    if n == 0 { ([-1, -1, 0, 0], 0) } else { ([x0, y0, x1 - x0 + 1, y1 - y0 + 1], n) }
+}
+
+/// Generate (or resume) a dataset. `progress(done, total)` is called after every sample of
+/// this shard (done counts samples found complete too).
+pub fn generate(spec: &GenerateSpec, progress: &dyn Fn(u64, u64)) -> Result<GenerateReport, DatasetError> {
+    let t0 = std::time::Instant::now();
+    let (k, n) = spec.shard;
+    if n == 0 || k >= n {
+        return Err(DatasetError::Config { path: spec.out.clone(), message: format!("shard {k}/{n}: need k < n") });
+    }
+    let store = Store::new(&spec.out);
+    let mut artefacts = Vec::new();
+    for a in &spec.artefacts {
+        artefacts.push(ArtefactEntry {
+            info: a.info.clone(),
+            file: format!("artefacts/{}.{}", a.info.name, a.ext),
+            sha256: sha256_hex(&a.bytes),
+            diameter_mm: a.mesh.properties().diameter,
+        });
+    }
+    let rests: Vec<_> = spec.artefacts.iter().map(|a| crate::sample::rest_on_plane(&a.mesh)).collect();
+    let manifest = Manifest {
+        format: FORMAT.into(),
+        photopose_version: env!("CARGO_PKG_VERSION").into(),
+        rig: spec.rig.clone(),
+        camera: CameraFile::from(&spec.camera),
+        artefacts,
+        seed: spec.seed,
+        count_per_artefact: spec.count,
+        val_percent: spec.val_percent,
+        outputs: spec.outputs,
+        normalisation: Normalisation::from_rig(&spec.rig, &rests),
+        complete: false,
+    };
+    if store.manifest_path().is_file() {
+        let old = store.manifest()?;
+        if !old.same_job(&manifest) {
+            return Err(DatasetError::Config {
+                path: store.manifest_path(),
+                message: "a dataset with other settings (rig, artefacts, seed, count or outputs) is here; \
+                          choose another --out or delete it"
+                    .into(),
+            });
+        }
+        store.clean_temporaries();
+    } else {
+        std::fs::create_dir_all(&spec.out)
+            .map_err(|e| DatasetError::Io { path: spec.out.clone(), message: e.to_string() })?;
+        store.write_manifest(&manifest)?;
+    }
+    for (a, e) in spec.artefacts.iter().zip(&manifest.artefacts) {
+        let p = store.dir.join(&e.file);
+        if !p.is_file() {
+            write_atomic(&p, &a.bytes)?;
+        }
+    }
+    let val = val_ids(&manifest);
+    let ids: Vec<u64> = (0..manifest.total()).filter(|id| id % n == k).collect();
+    let todo: Vec<u64> = ids.iter().copied().filter(|&id| !store.label_path(id).is_file()).collect();
+    let skipped = (ids.len() - todo.len()) as u64;
+    let todo: Vec<u64> = match spec.limit {
+        Some(l) => todo.into_iter().take(l as usize).collect(),
+        None => todo,
+    };
+    let mut rendered = 0;
+    if !todo.is_empty() {
+        let meshes: Vec<Mesh> = spec.artefacts.iter().map(|a| a.mesh.clone()).collect();
+        let mut rr = RigRenderer::new(&spec.rig, spec.camera, &meshes, &spec.rig_dir)?;
+        let rot = spec.rig.cam_from_world_rotation();
+        let verts: Vec<Vec<DVec3>> =
+            meshes.iter().map(|m| m.positions.iter().map(|p| p.as_dvec3()).collect()).collect();
+        let (tx, rx) = mpsc::sync_channel::<Job>(3);
+        let writer_store = store.clone();
+        let writer = std::thread::spawn(move || -> Result<(), DatasetError> {
+            for job in rx {
+                write_job(&writer_store, job)?;
+            }
+            Ok(())
+        });
+        let mut result = Ok(());
+        for &id in &todo {
+            let (ai, _) = manifest.locate(id);
+            let s = draw(&spec.rig, spec.seed, id);
+            let (frame, poses) = match rr.render(ai, &s) {
+                Ok(x) => x,
+                Err(e) => {
+                    result = Err(e);
+                    break;
+                }
+            };
+            let w = frame.width as usize;
+            let full = frame.instance_masks.iter().find(|(i, _)| *i == PART_ID).map(|m| m.1.as_slice()).unwrap_or(&[]);
+            let (_, px_all) = bbox(full.iter().copied().enumerate(), w);
+            let (bbox_visib, px_visib) = bbox(frame.ids.iter().map(|&i| i == PART_ID).enumerate(), w);
+            // The projected model's box (distortion included), from its vertices.
+            let (mut lo, mut hi) = (glam::DVec2::splat(f64::INFINITY), glam::DVec2::splat(f64::NEG_INFINITY));
+            for v in &verts[ai] {
+                if let Ok(uv) = rr.camera().project(poses.cam_from_model.transform_point(*v)) {
+                    (lo, hi) = (lo.min(uv), hi.max(uv));
+                }
+            }
+            // Pixel centres are at integers: the box holds the centres the silhouette covers.
+            let bbox_obj = if lo.x.is_finite() {
+                let (x0, y0) = (lo.x.ceil() as i64, lo.y.ceil() as i64);
+                [x0, y0, hi.x.floor() as i64 - x0 + 1, hi.y.floor() as i64 - y0 + 1]
+            } else {
+                [-1, -1, 0, 0]
+            };
+            let six = SixDof::from_pose(&poses.cam_from_model, rot);
+            let label = Label {
+                id,
+                artefact: manifest.artefacts[ai].info.name.clone(),
+                split: if val.contains(&id) { Split::Val } else { Split::Train },
+                image: format!("images/{}.png", sample_stem(id)),
+                image_sha256: String::new(),
+                depth: None,
+                mask: None,
+                mask_visib: None,
+                cam_from_model: poses.cam_from_model,
+                six,
+                normalised: manifest.normalisation.apply(&six),
+                stage: s,
+                bbox_obj,
+                bbox_visib,
+                px_count_all: px_all,
+                px_count_visib: px_visib,
+                visib_fract: if px_all > 0 { px_visib as f64 / px_all as f64 } else { 0.0 },
+            };
+            let job = Job { label, frame, depth: spec.outputs.depth, masks: spec.outputs.masks };
+            if tx.send(job).is_err() {
+                break; // the writer stopped on an error; it is reported below
+            }
+            rendered += 1;
+            progress(skipped + rendered, ids.len() as u64);
+        }
+        drop(tx);
+        let written = writer
+            .join()
+            .map_err(|_| DatasetError::Io { path: spec.out.clone(), message: "writer thread panicked".into() })?;
+        result?;
+        written?;
+    }
+    let complete = finalise(&store)?;
+    Ok(GenerateReport {
+        total: manifest.total(),
+        shard_total: ids.len() as u64,
+        skipped,
+        rendered,
+        complete,
+        seconds: t0.elapsed().as_secs_f64(),
+    })
+}
+
+/// The bundled artefacts as generation sources (STL bytes made by [`crate::artefacts`]).
+pub fn bundled_sources(names: &[&str]) -> Result<Vec<ArtefactSource>, DatasetError> {
+    let all = crate::artefacts::all();
+    names
+        .iter()
+        .map(|&n| {
+            let (info, mesh) = all.iter().find(|(i, _)| i.name == n).cloned().ok_or_else(|| DatasetError::Config {
+                path: PathBuf::from(n),
+                message: format!(
+                    "no bundled artefact `{n}` (have: {})",
+                    all.iter().map(|(i, _)| i.name.as_str()).collect::<Vec<_>>().join(", ")
+                ),
+            })?;
+            Ok(ArtefactSource { bytes: crate::artefacts::stl_bytes(&mesh), info, mesh, ext: "stl".into() })
+        })
+        .collect()
+}
+
+/// A mesh file as a generation source (its name from the file stem).
+pub fn file_source(path: &Path) -> Result<ArtefactSource, DatasetError> {
+    let (mesh, _) = photopose_render::mesh::load_mesh(path, &Default::default())?;
+    let bytes =
+        std::fs::read(path).map_err(|e| DatasetError::Io { path: path.to_path_buf(), message: e.to_string() })?;
+    let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "part".into());
+    let ext = path.extension().map(|s| s.to_string_lossy().to_ascii_lowercase()).unwrap_or_else(|| "stl".into());
+    if ext == "gltf" || ext == "obj" {
+        return Err(DatasetError::Config {
+            path: path.to_path_buf(),
+            message: "give a single-file mesh (.stl, .ply, .glb) so the dataset can hold a copy".into(),
+        });
+    }
+    Ok(ArtefactSource {
+        info: ArtefactInfo { name, description: path.display().to_string(), symmetries_discrete: vec![] },
+        mesh,
+        bytes,
+        ext,
+    })
+}

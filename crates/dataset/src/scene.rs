@@ -1,0 +1,148 @@
+//! Rendering rig samples (feature `gpu`): the parts, the stage disc, the lights and the
+//! sensor of a [`Rig`], uploaded once and drawn for many samples.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use glam::{DQuat, DVec3};
+use photopose_render::Camera;
+use photopose_render::gpu::{
+    Background, DrawObject, Frame, GpuMaterial, GpuMesh, Light, MaterialDesc, RenderOptions, Renderer, Scene,
+    SurfaceMaps,
+};
+use photopose_render::mesh::Mesh;
+use photopose_render::pose::Isometry3;
+use photopose_texture::maps::{MapParams, load_maps, maps_from_height};
+use photopose_texture::pbf::{PbfParams, Skin, synthesize_pbf};
+
+use crate::DatasetError;
+use crate::rig::Rig;
+use crate::sample::{SamplePoses, StageSample, poses, rest_on_plane};
+
+/// Object id of the part in the id buffer (the disc is 2).
+pub const PART_ID: u32 = 1;
+
+/// The surface maps a rig asks for (None for plain Ti-64). `rig_dir` resolves relative paths.
+pub fn rig_maps(rig: &Rig, rig_dir: &Path) -> Result<Option<Vec<photopose_texture::maps::MapSet>>, DatasetError> {
+    let t = &rig.texture;
+    Ok(match t.kind.as_str() {
+        "pbf" => {
+            let mp = MapParams { texel_mm: t.texel_mm, ..MapParams::default() };
+            let sets = Skin::ALL
+                .iter()
+                .map(|&skin| {
+                    let h = synthesize_pbf(&PbfParams { seed: t.seed, ..PbfParams::preset(skin) }, t.size, t.pitch_mm);
+                    maps_from_height(&h, skin, &mp)
+                })
+                .collect::<Result<Vec<_>, _>>()?;
+            Some(sets)
+        }
+        "maps" => Some(load_maps(&rig_dir.join(t.maps.as_ref().expect("validated")))?.1),
+        _ => None,
+    })
+}
+
+/// A renderer set up for one rig and its parts.
+pub struct RigRenderer {
+    renderer: Renderer,
+    rig: Rig,
+    camera: Camera,
+    parts: Vec<(GpuMesh, Isometry3)>,
+    disc: GpuMesh,
+    disc_mat: GpuMaterial,
+    part_mat: GpuMaterial,
+    background: Background,
+    opts: RenderOptions,
+}
+
+impl RigRenderer {
+    /// Upload the parts (each resting on the stage as modelled), the disc and the materials.
+    pub fn new(rig: &Rig, camera: Camera, parts: &[Mesh], rig_dir: &Path) -> Result<Self, DatasetError> {
+        let renderer = Renderer::new()?;
+        let uploaded = parts
+            .iter()
+            .map(|m| Ok((renderer.upload(m)?, rest_on_plane(m))))
+            .collect::<Result<Vec<_>, DatasetError>>()?;
+        let rs = &rig.rotation_stage;
+        let disc = renderer.upload(&crate::artefacts::stage_disc(rs.disc_radius_mm, rs.disc_height_mm))?;
+        let disc_mat = renderer.upload_material(&MaterialDesc::matte(rs.disc_color, 0.7))?;
+        let part_desc = match rig_maps(rig, rig_dir)? {
+            Some(sets) => MaterialDesc::textured_metal(SurfaceMaps::from_texture(&sets)?),
+            None => MaterialDesc::ti64(),
+        };
+        let part_mat = renderer.upload_material(&part_desc)?;
+        let background = match &rig.background.image {
+            Some(p) => {
+                let path = rig_dir.join(p);
+                let img = image::open(&path).map_err(|e| DatasetError::Config {
+                    path: path.clone(),
+                    message: format!("background image: {e}"),
+                })?;
+                Background::Image(Arc::new(img.to_rgba8()))
+            }
+            None => Background::Color(rig.background.color),
+        };
+        let opts = RenderOptions {
+            msaa: rig.render.msaa,
+            supersample: rig.render.supersample as f64,
+            shadows: rig.render.shadows && rig.lights.key_direction.is_some(),
+            instance_masks: true,
+            normals: false,
+            sensor: rig.sensor,
+            ..RenderOptions::default()
+        };
+        Ok(Self { renderer, rig: rig.clone(), camera, parts: uploaded, disc, disc_mat, part_mat, background, opts })
+    }
+
+    /// The camera images are rendered with.
+    pub fn camera(&self) -> &Camera {
+        &self.camera
+    }
+
+    /// Resting poses of the parts.
+    pub fn rests(&self) -> Vec<Isometry3> {
+        self.parts.iter().map(|p| p.1).collect()
+    }
+
+    /// Render part `part` at sample `s`.
+    pub fn render(&mut self, part: usize, s: &StageSample) -> Result<(Frame, SamplePoses), DatasetError> {
+        let (mesh, rest) = &self.parts[part];
+        let p = poses(&self.rig, rest, s);
+        let l = &self.rig.lights;
+        let world_from_cam = p.cam_from_world.inverse();
+        let mut lights = Vec::new();
+        if let Some(d) = l.key_direction {
+            lights
+                .push(Light::Directional { direction: DVec3::from(d).normalize(), irradiance: [l.key_irradiance; 3] });
+        }
+        let phase = Isometry3::from_rotation(DQuat::from_rotation_z(s.ring_phase_deg.to_radians()));
+        lights.extend(Light::ring(
+            &(world_from_cam * phase),
+            l.ring_lamps,
+            l.ring_radius_mm,
+            0.0,
+            [l.ring_intensity * s.light_gain; 3],
+        ));
+        let scene = Scene {
+            camera: self.camera,
+            cam_from_world: p.cam_from_world,
+            objects: vec![
+                DrawObject { mesh, world_from_model: p.world_from_model, material: Some(&self.part_mat), id: PART_ID },
+                DrawObject {
+                    mesh: &self.disc,
+                    world_from_model: p.world_from_stage,
+                    material: Some(&self.disc_mat),
+                    id: 2,
+                },
+            ],
+            lights,
+            ambient: l.ambient,
+            background: self.background.clone(),
+        };
+        let opts = RenderOptions {
+            sensor: photopose_render::sensor::SensorModel { seed: s.noise_seed, ..self.opts.sensor },
+            ..self.opts
+        };
+        Ok((self.renderer.render(&scene, &opts)?, p))
+    }
+}

@@ -1,0 +1,304 @@
+//! Datasets end to end on a small, fast rig: generation, resume and shards give identical
+//! files, verify catches tampering, the BOP export has BOP's layout and fields, labels agree
+//! with the rendered masks, and the bundled artefacts in assets/ are what the code makes.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use crate::common::{photopose, photopose_json, repo_root};
+
+/// The default rig at 160 x 120 with a pinhole camera (BOP holds no distortion).
+fn small_rig(dir: &Path) -> std::path::PathBuf {
+    let rig = photopose_dataset::rig::DEFAULT_RIG
+        .replace("image_size = [640, 480]", "image_size = [160, 120]")
+        .replace("model = \"brown_conrady\"", "model = \"pinhole\"")
+        .replace("distortion = [-0.08, 0.12, 0.0002, -0.0001, 0.0]", "distortion = []")
+        .replace("size = 1024", "size = 256");
+    let p = dir.join("rig.toml");
+    std::fs::write(&p, rig).unwrap();
+    p
+}
+
+/// Every file under `dir` (relative path -> SHA-256), skipping `skip` names.
+fn tree(dir: &Path) -> BTreeMap<String, String> {
+    let mut out = BTreeMap::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                let rel = p.strip_prefix(dir).unwrap().to_string_lossy().into_owned();
+                out.insert(rel, photopose_dataset::store::sha256_hex(&std::fs::read(&p).unwrap()));
+            }
+        }
+    }
+    out
+}
+
+fn generate(rig: &Path, out: &Path, extra: &[&str]) -> serde_json::Value {
+    let mut args = vec![
+        "dataset",
+        "generate",
+        "--rig",
+        rig.to_str().unwrap(),
+        "--artefact",
+        "pyramid",
+        "--artefact",
+        "thin_wall",
+        "--count",
+        "5",
+        "--seed",
+        "9",
+        "--depth",
+        "--masks",
+        "--json",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    photopose_json(&args)
+}
+
+#[test]
+fn generation_resumes_and_shards_identically_and_verifies() {
+    let dir = tempfile::tempdir().unwrap();
+    let rig = small_rig(dir.path());
+    let full = dir.path().join("full");
+    let r = generate(&rig, &full, &[]);
+    assert_eq!(
+        (r["total"].as_u64(), r["rendered"].as_u64(), r["complete"].as_bool()),
+        (Some(10), Some(10), Some(true))
+    );
+    let want = tree(&full);
+    assert_eq!(want.keys().filter(|k| k.starts_with("images/")).count(), 10);
+    assert_eq!(want.keys().filter(|k| k.starts_with("mask_visib/")).count(), 10);
+
+    // Interrupted after 4 samples (a left-over temporary file as a kill would leave), then resumed.
+    let resumed = dir.path().join("resumed");
+    let r = generate(&rig, &resumed, &["--limit", "4"]);
+    assert_eq!((r["rendered"].as_u64(), r["complete"].as_bool()), (Some(4), Some(false)));
+    std::fs::write(resumed.join("images/.000007.png.123.tmp"), b"half").unwrap();
+    let r = generate(&rig, &resumed, &[]);
+    assert_eq!(
+        (r["rendered"].as_u64(), r["skipped"].as_u64(), r["complete"].as_bool()),
+        (Some(6), Some(4), Some(true))
+    );
+    assert_eq!(tree(&resumed), want, "a resumed run must end identical to an uninterrupted one");
+
+    // Two shards into one folder.
+    let sharded = dir.path().join("sharded");
+    let a = generate(&rig, &sharded, &["--shard", "1/2"]);
+    assert_eq!((a["shard_total"].as_u64(), a["complete"].as_bool()), (Some(5), Some(false)));
+    let b = generate(&rig, &sharded, &["--shard", "0/2"]);
+    assert_eq!(b["complete"].as_bool(), Some(true));
+    assert_eq!(tree(&sharded), want, "shards must add up to the same dataset");
+
+    // Verify: sound, then catches a changed image and a missing label.
+    let v = photopose_json(&["dataset", "verify", full.to_str().unwrap(), "--json"]);
+    assert_eq!((v["complete"].as_u64(), v["train"].as_u64(), v["val"].as_u64()), (Some(10), Some(8), Some(2)));
+    assert!(v["problems"].as_array().unwrap().is_empty(), "{v}");
+    let img = full.join("images/000003.png");
+    let mut b = std::fs::read(&img).unwrap();
+    let n = b.len();
+    b[n - 20] ^= 0xff;
+    std::fs::write(&img, b).unwrap();
+    std::fs::remove_file(full.join("labels/000006.json")).unwrap();
+    let out = photopose(&["dataset", "verify", full.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(1));
+    let s = String::from_utf8_lossy(&out.stdout);
+    assert!(s.contains("sample 3: images/000003.png: hash differs") && s.contains("sample 6: missing"), "{s}");
+
+    // Another seed into the same folder is refused, not mixed in.
+    let out = photopose(&[
+        "dataset",
+        "generate",
+        "--rig",
+        rig.to_str().unwrap(),
+        "--artefact",
+        "pyramid",
+        "--count",
+        "5",
+        "--seed",
+        "10",
+        "--out",
+        resumed.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("other settings"));
+}
+
+/// The labels describe the images: the projected model box matches the visible mask's box
+/// (the parts are fully in view), the pose puts the model origin inside it, and the six
+/// values and normalisation are consistent with the manifest.
+#[test]
+fn labels_agree_with_the_rendered_masks() {
+    let dir = tempfile::tempdir().unwrap();
+    let rig = small_rig(dir.path());
+    let d = dir.path().join("d");
+    generate(&rig, &d, &[]);
+    let store = photopose_dataset::store::Store::new(&d);
+    let m = store.manifest().unwrap();
+    for l in store.labels().unwrap() {
+        assert!(l.visib_fract > 0.99, "{}: visible {}", l.id, l.visib_fract);
+        // The projected model's box, clipped to the image, is the visible box (within the
+        // rasteriser's tie rule at an edge through a pixel centre).
+        let [x, y, w, h] = l.bbox_obj;
+        let (cw, ch) = (m.camera.width as i64, m.camera.height as i64);
+        let (x0, y0, x1, y1) = (x.max(0), y.max(0), (x + w).min(cw), (y + h).min(ch));
+        let clipped = [x0, y0, x1 - x0, y1 - y0];
+        for k in 0..4 {
+            assert!((clipped[k] - l.bbox_visib[k]).abs() <= 1, "{}: {:?} vs {:?}", l.id, clipped, l.bbox_visib);
+        }
+        let mask = image::open(d.join(l.mask_visib.as_ref().unwrap())).unwrap().to_luma8();
+        assert_eq!(mask.pixels().filter(|p| p[0] == 255).count() as u64, l.px_count_visib);
+        let t = l.cam_from_model.translation;
+        let (u, v) = (m.camera.fx * t.x / t.z + m.camera.cx, m.camera.fy * t.y / t.z + m.camera.cy);
+        let [x, y, w, h] = l.bbox_visib;
+        assert!(u > x as f64 && u < (x + w) as f64 && v > y as f64 && v < (y + h) as f64);
+        let n = m.normalisation.apply(&l.six);
+        assert!(n.iter().all(|v| (0.0..=1.0).contains(v)));
+    }
+}
+
+#[test]
+fn bop_export_has_the_bop_layout() {
+    let dir = tempfile::tempdir().unwrap();
+    let rig = small_rig(dir.path());
+    let d = dir.path().join("d");
+    generate(&rig, &d, &[]);
+    let bop = dir.path().join("bop");
+    let out = photopose(&["dataset", "export-bop", d.to_str().unwrap(), bop.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let read = |p: &str| -> serde_json::Value { serde_json::from_slice(&std::fs::read(bop.join(p)).unwrap()).unwrap() };
+    let cam = read("camera.json");
+    assert_eq!(
+        (cam["width"].as_u64(), cam["height"].as_u64(), cam["depth_scale"].as_f64()),
+        (Some(160), Some(120), Some(0.1))
+    );
+    let info = read("models/models_info.json");
+    assert!(info["1"]["diameter"].as_f64().unwrap() > 64.0 && info["2"]["size_x"].as_f64().unwrap() > 50.0);
+    for obj in ["obj_000001.ply", "obj_000002.ply"] {
+        let (mesh, _) = photopose_render::mesh::load_mesh(&bop.join("models").join(obj), &Default::default()).unwrap();
+        assert!(mesh.properties().closed);
+    }
+    // The pyramid is scene 000001; its train images 0..5 minus the validation ones.
+    let mut images = 0;
+    for split in ["train", "val"] {
+        for scene in ["000001", "000002"] {
+            let s = format!("{split}/{scene}");
+            let gt = read(&format!("{s}/scene_gt.json"));
+            let gi = read(&format!("{s}/scene_gt_info.json"));
+            let sc = read(&format!("{s}/scene_camera.json"));
+            for (im, v) in gt.as_object().unwrap() {
+                images += 1;
+                let g = &v[0];
+                assert_eq!(g["cam_R_m2c"].as_array().unwrap().len(), 9);
+                assert!(g["cam_t_m2c"][2].as_f64().unwrap() > 200.0);
+                assert_eq!(g["obj_id"].as_u64().unwrap(), scene.parse::<u64>().unwrap());
+                assert_eq!(sc[im]["cam_K"].as_array().unwrap().len(), 9);
+                assert!(gi[im][0]["visib_fract"].as_f64().unwrap() > 0.99);
+                let id: u64 = im.parse().unwrap();
+                for f in
+                    [format!("rgb/{id:06}.png"), format!("depth/{id:06}.png"), format!("mask_visib/{id:06}_000000.png")]
+                {
+                    assert!(bop.join(&s).join(&f).is_file(), "{s}/{f}");
+                }
+                let depth = image::open(bop.join(&s).join(format!("depth/{id:06}.png"))).unwrap();
+                assert!(matches!(depth, image::DynamicImage::ImageLuma16(_)));
+            }
+        }
+    }
+    assert_eq!(images, 10);
+    // A distorting camera is refused with a reason.
+    let rig2 = photopose_dataset::rig::DEFAULT_RIG.replace("image_size = [640, 480]", "image_size = [64, 48]");
+    std::fs::write(dir.path().join("rig2.toml"), rig2).unwrap();
+    let d2 = dir.path().join("d2");
+    photopose_json(&[
+        "dataset",
+        "generate",
+        "--rig",
+        dir.path().join("rig2.toml").to_str().unwrap(),
+        "--artefact",
+        "pyramid",
+        "--count",
+        "1",
+        "--json",
+        "--out",
+        d2.to_str().unwrap(),
+    ]);
+    let out = photopose(&["dataset", "export-bop", d2.to_str().unwrap(), dir.path().join("bop2").to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("distorts"));
+    // Preview: a contact sheet of the right size.
+    let sheet = dir.path().join("sheet.png");
+    let out = photopose(&[
+        "dataset",
+        "preview",
+        d.to_str().unwrap(),
+        "--out",
+        sheet.to_str().unwrap(),
+        "--count",
+        "6",
+        "--columns",
+        "3",
+    ]);
+    assert!(out.status.success());
+    let img = image::open(&sheet).unwrap();
+    assert_eq!((img.width(), img.height()), (960, 2 * (240 + 46)));
+}
+
+#[test]
+fn bundled_artefacts_in_assets_are_what_the_code_makes() {
+    for (info, mesh) in photopose_dataset::artefacts::all() {
+        let file = repo_root().join(format!("assets/artefacts/{}.stl", info.name));
+        let bytes = std::fs::read(&file).unwrap_or_else(|e| panic!("{}: {e}", file.display()));
+        assert!(
+            bytes == photopose_dataset::artefacts::stl_bytes(&mesh),
+            "{} differs: run `photopose dataset artefacts --out assets/artefacts`",
+            file.display()
+        );
+    }
+    let meta: Vec<photopose_dataset::artefacts::ArtefactInfo> =
+        serde_json::from_slice(&std::fs::read(repo_root().join("assets/artefacts/artefacts.json")).unwrap()).unwrap();
+    assert_eq!(meta.len(), 4);
+}
+
+#[test]
+fn broken_rigs_are_named_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("bad.toml");
+    std::fs::write(&p, photopose_dataset::rig::DEFAULT_RIG.replace("roll_deg = 0.0", "roll_deg = 0.0\ntilt = 3"))
+        .unwrap();
+    let out = photopose(&[
+        "dataset",
+        "generate",
+        "--rig",
+        p.to_str().unwrap(),
+        "--count",
+        "1",
+        "--out",
+        dir.path().join("o").to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(e.contains("bad.toml") && e.contains("tilt"), "{e}");
+    std::fs::write(
+        &p,
+        photopose_dataset::rig::DEFAULT_RIG.replace("travel_mm = [0.0, 200.0]", "travel_mm = [200.0, 0.0]"),
+    )
+    .unwrap();
+    let out = photopose(&[
+        "dataset",
+        "generate",
+        "--rig",
+        p.to_str().unwrap(),
+        "--count",
+        "1",
+        "--out",
+        dir.path().join("o").to_str().unwrap(),
+    ]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("travel_mm"));
+    assert!(!dir.path().join("o").exists(), "nothing is written for a bad rig");
+}

@@ -302,3 +302,40 @@ fn broken_rigs_are_named_errors() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("travel_mm"));
     assert!(!dir.path().join("o").exists(), "nothing is written for a bad rig");
 }
+
+/// The training loader resizes once with scaled intrinsics and the normalised labels; the
+/// on-the-fly source renders the same sample as the dataset for the same (seed, id).
+#[test]
+fn loader_and_on_the_fly_source() {
+    use photopose_dataset::loader::{CachedDataset, InputSpec, OnTheFly, to_input_bytes};
+    let dir = tempfile::tempdir().unwrap();
+    let rig = small_rig(dir.path());
+    let d = dir.path().join("d");
+    generate(&rig, &d, &[]);
+    let spec = InputSpec { width: 64, height: 64, channels: 3 };
+    let ds = CachedDataset::load(&d, spec).unwrap();
+    assert_eq!(ds.labels.len(), 10);
+    assert_eq!(
+        (ds.split(photopose_dataset::store::Split::Val).len(), ds.split(photopose_dataset::store::Split::Train).len()),
+        (2, 8)
+    );
+    // 160 x 120 -> 64 x 64: fx scales by 0.4, fy by 64/120.
+    let m = &ds.manifest.camera;
+    assert!((ds.camera.fx - m.fx * 0.4).abs() < 1e-9 && (ds.camera.fy - m.fy * 64.0 / 120.0).abs() < 1e-9);
+    assert!((ds.camera.cx - ((m.cx + 0.5) * 0.4 - 0.5)).abs() < 1e-9);
+    let mut buf = Vec::new();
+    ds.image_into(0, &mut buf);
+    assert_eq!(buf.len(), 3 * 64 * 64);
+    let (lo, hi) = buf.iter().fold((1f32, 0f32), |(a, b), &v| (a.min(v), b.max(v)));
+    assert!(lo < 0.1 && hi > 0.4, "{lo}..{hi}");
+    assert_eq!(ds.target(3), ds.labels[3].normalised.map(|v| v as f32));
+
+    let (r, cam) = photopose_dataset::rig::Rig::load(&rig).unwrap();
+    let (_, pyramid) = photopose_dataset::artefacts::all().remove(0);
+    let mut src = OnTheFly::new(&r, cam, &[pyramid], dir.path(), ds.manifest.normalisation, 9, 0, spec).unwrap();
+    let (img, target, pose) = src.next_sample().unwrap();
+    assert_eq!(target, ds.target(0));
+    assert!(pose.translation.distance(ds.labels[0].cam_from_model.translation) < 1e-9);
+    let stored = image::open(d.join(&ds.labels[0].image)).unwrap();
+    assert_eq!(img, to_input_bytes(&stored, &spec));
+}

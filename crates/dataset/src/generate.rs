@@ -189,7 +189,7 @@ pub fn generate(spec: &GenerateSpec, progress: &dyn Fn(u64, u64)) -> Result<Gene
     let mut rendered = 0;
     if !todo.is_empty() {
         let meshes: Vec<Mesh> = spec.artefacts.iter().map(|a| a.mesh.clone()).collect();
-        let mut rr = RigRenderer::new(&spec.rig, spec.camera, &meshes, &spec.rig_dir)?;
+        let mut rr = RigRenderer::new(&spec.rig, spec.camera, &meshes, &spec.rig_dir, spec.outputs.masks)?;
         let rot = spec.rig.cam_from_world_rotation();
         let verts: Vec<Vec<DVec3>> =
             meshes.iter().map(|m| m.positions.iter().map(|p| p.as_dvec3()).collect()).collect();
@@ -213,9 +213,13 @@ pub fn generate(spec: &GenerateSpec, progress: &dyn Fn(u64, u64)) -> Result<Gene
                 }
             };
             let w = frame.width as usize;
-            let full = frame.instance_masks.iter().find(|(i, _)| *i == PART_ID).map(|m| m.1.as_slice()).unwrap_or(&[]);
-            let (_, px_all) = bbox(full.iter().copied().enumerate(), w);
             let (bbox_visib, px_visib) = bbox(frame.ids.iter().map(|&i| i == PART_ID).enumerate(), w);
+            // The full silhouette is rendered with --masks; without, the visible one stands in
+            // (the stage is below the part and hides it only along the contact line).
+            let px_all = match frame.instance_masks.iter().find(|(i, _)| *i == PART_ID) {
+                Some((_, m)) => bbox(m.iter().copied().enumerate(), w).1,
+                None => px_visib,
+            };
             // The projected model's box (distortion included), from its vertices.
             let (mut lo, mut hi) = (glam::DVec2::splat(f64::INFINITY), glam::DVec2::splat(f64::NEG_INFINITY));
             for v in &verts[ai] {

@@ -5,6 +5,7 @@ pub mod artefacts;
 pub mod bop;
 #[cfg(feature = "gpu")]
 pub mod generate;
+pub mod loader;
 pub mod preview;
 pub mod rig;
 pub mod sample;

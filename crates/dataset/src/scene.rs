@@ -57,7 +57,14 @@ pub struct RigRenderer {
 
 impl RigRenderer {
     /// Upload the parts (each resting on the stage as modelled), the disc and the materials.
-    pub fn new(rig: &Rig, camera: Camera, parts: &[Mesh], rig_dir: &Path) -> Result<Self, DatasetError> {
+    /// `full_masks`: also render each part's occlusion-free silhouette (BOP's `mask`).
+    pub fn new(
+        rig: &Rig,
+        camera: Camera,
+        parts: &[Mesh],
+        rig_dir: &Path,
+        full_masks: bool,
+    ) -> Result<Self, DatasetError> {
         let renderer = Renderer::new()?;
         let uploaded = parts
             .iter()
@@ -86,7 +93,7 @@ impl RigRenderer {
             msaa: rig.render.msaa,
             supersample: rig.render.supersample as f64,
             shadows: rig.render.shadows && rig.lights.key_direction.is_some(),
-            instance_masks: true,
+            instance_masks: full_masks,
             normals: false,
             sensor: rig.sensor,
             ..RenderOptions::default()

@@ -141,7 +141,8 @@ pub struct Label {
     pub bbox_obj: [i64; 4],
     /// Box of the visible pixels, [x, y, w, h] px ([-1, -1, 0, 0] if none).
     pub bbox_visib: [i64; 4],
-    /// Pixels of the full silhouette inside the image.
+    /// Pixels of the full silhouette inside the image (datasets without masks: the visible
+    /// pixels, since the stage is below the part).
     pub px_count_all: u64,
     /// Visible pixels.
     pub px_count_visib: u64,

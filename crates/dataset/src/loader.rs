@@ -1,0 +1,178 @@
+//! Feeding a network: images decoded once, resized (antialiased) to the network's input,
+//! cached in memory as bytes, with normalised labels; and an on-the-fly source that renders
+//! fresh samples while a network trains (feature `gpu`).
+//!
+//! Tensors here are plain `f32` buffers, channel-major (C x H x W), values in [0, 1], so this
+//! crate needs no libtorch; `photopose-net` wraps them.
+
+use std::path::Path;
+
+use photopose_render::Camera;
+use rayon::prelude::*;
+
+use crate::DatasetError;
+use crate::store::{Label, Manifest, Split, Store};
+
+/// The network's input.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct InputSpec {
+    /// Width, px.
+    pub width: u32,
+    /// Height, px.
+    pub height: u32,
+    /// 1 (grey) or 3 (RGB).
+    pub channels: u32,
+}
+
+impl InputSpec {
+    /// Values per image.
+    pub fn len(&self) -> usize {
+        (self.width * self.height * self.channels) as usize
+    }
+    /// Whether the spec is empty (never, for a valid spec).
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// Resize an image to the input (Catmull-Rom, which low-passes when shrinking) and lay it
+/// out as C x H x W bytes.
+pub fn to_input_bytes(img: &image::DynamicImage, spec: &InputSpec) -> Vec<u8> {
+    let resized = img.resize_exact(spec.width, spec.height, image::imageops::FilterType::CatmullRom);
+    let (w, h) = (spec.width as usize, spec.height as usize);
+    if spec.channels == 1 {
+        resized.to_luma8().into_raw()
+    } else {
+        let rgb = resized.to_rgb8();
+        let mut out = vec![0u8; 3 * w * h];
+        for (i, p) in rgb.pixels().enumerate() {
+            for c in 0..3 {
+                out[c * w * h + i] = p[c];
+            }
+        }
+        out
+    }
+}
+
+/// A dataset in memory at the network's input size.
+pub struct CachedDataset {
+    /// The manifest.
+    pub manifest: Manifest,
+    /// The input layout.
+    pub spec: InputSpec,
+    /// The camera of the resized images (intrinsics scaled with the resize).
+    pub camera: Camera,
+    /// Labels, in id order.
+    pub labels: Vec<Label>,
+    images: Vec<Vec<u8>>,
+}
+
+impl CachedDataset {
+    /// Decode and resize every image of a complete dataset once (in parallel).
+    pub fn load(dir: &Path, spec: InputSpec) -> Result<Self, DatasetError> {
+        if spec.channels != 1 && spec.channels != 3 || spec.width == 0 || spec.height == 0 {
+            return Err(DatasetError::Config {
+                path: dir.to_path_buf(),
+                message: format!("input {}x{}x{}: channels must be 1 or 3", spec.width, spec.height, spec.channels),
+            });
+        }
+        let store = Store::new(dir);
+        let manifest = store.manifest()?;
+        if !manifest.complete {
+            return Err(DatasetError::Config {
+                path: store.manifest_path(),
+                message: "the dataset is not complete".into(),
+            });
+        }
+        let labels = store.labels()?;
+        let images = labels
+            .par_iter()
+            .map(|l| {
+                let p = dir.join(&l.image);
+                let img = image::open(&p).map_err(|e| DatasetError::Io { path: p.clone(), message: e.to_string() })?;
+                Ok(to_input_bytes(&img, &spec))
+            })
+            .collect::<Result<Vec<_>, DatasetError>>()?;
+        let camera = manifest
+            .camera
+            .clone()
+            .into_camera()
+            .and_then(|c| c.scaled(spec.width, spec.height))
+            .map_err(|e| DatasetError::Config { path: store.manifest_path(), message: e.to_string() })?;
+        Ok(Self { manifest, spec, camera, labels, images })
+    }
+
+    /// Indices (into [`Self::labels`]) of a split.
+    pub fn split(&self, split: Split) -> Vec<usize> {
+        (0..self.labels.len()).filter(|&i| self.labels[i].split == split).collect()
+    }
+
+    /// Image `i` as C x H x W floats in [0, 1] appended to `out`.
+    pub fn image_into(&self, i: usize, out: &mut Vec<f32>) {
+        out.extend(self.images[i].iter().map(|&b| b as f32 / 255.0));
+    }
+
+    /// Image `i` as cached bytes.
+    pub fn image_bytes(&self, i: usize) -> &[u8] {
+        &self.images[i]
+    }
+
+    /// Normalised label of sample `i`.
+    pub fn target(&self, i: usize) -> [f32; 6] {
+        self.labels[i].normalised.map(|v| v as f32)
+    }
+
+    /// Mean normalised label of a split (the "predict the mean" baseline).
+    pub fn mean_target(&self, idx: &[usize]) -> [f64; 6] {
+        let mut m = [0.0; 6];
+        for &i in idx {
+            for (k, v) in self.labels[i].normalised.iter().enumerate() {
+                m[k] += v / idx.len() as f64;
+            }
+        }
+        m
+    }
+}
+
+/// Renders fresh labelled samples on demand (ids from `start` upwards under `seed`), for
+/// training on data never seen twice.
+#[cfg(feature = "gpu")]
+pub struct OnTheFly {
+    rr: crate::scene::RigRenderer,
+    rig: crate::rig::Rig,
+    normalisation: crate::sample::Normalisation,
+    seed: u64,
+    next: u64,
+    parts: usize,
+    spec: InputSpec,
+}
+
+#[cfg(feature = "gpu")]
+impl OnTheFly {
+    /// A source for `parts` on `rig`, normalised like `normalisation` (use the training
+    /// dataset's, so the targets mean the same).
+    pub fn new(
+        rig: &crate::rig::Rig,
+        camera: Camera,
+        parts: &[photopose_render::mesh::Mesh],
+        rig_dir: &Path,
+        normalisation: crate::sample::Normalisation,
+        seed: u64,
+        start: u64,
+        spec: InputSpec,
+    ) -> Result<Self, DatasetError> {
+        let rr = crate::scene::RigRenderer::new(rig, camera, parts, rig_dir, false)?;
+        Ok(Self { rr, rig: rig.clone(), normalisation, seed, next: start, parts: parts.len(), spec })
+    }
+
+    /// The next sample: (C x H x W bytes, normalised six values, cam_from_model).
+    pub fn next_sample(&mut self) -> Result<(Vec<u8>, [f32; 6], photopose_render::pose::Isometry3), DatasetError> {
+        let id = self.next;
+        self.next += 1;
+        let s = crate::sample::draw(&self.rig, self.seed, id);
+        let (frame, poses) = self.rr.render((id % self.parts as u64) as usize, &s)?;
+        let six = crate::sample::SixDof::from_pose(&poses.cam_from_model, self.rig.cam_from_world_rotation());
+        let t = self.normalisation.apply(&six).map(|v| v as f32);
+        Ok((to_input_bytes(&frame.color, &self.spec), t, poses.cam_from_model))
+    }
+}

@@ -339,3 +339,50 @@ fn loader_and_on_the_fly_source() {
     let stored = image::open(d.join(&ds.labels[0].image)).unwrap();
     assert_eq!(img, to_input_bytes(&stored, &spec));
 }
+
+/// With `resting = "stable"` parts land on stable faces of their hull: labels carry tilted
+/// poses, every pose rests on the stage (lowest point at z = 0), and the dataset verifies.
+#[test]
+fn stable_resting_poses() {
+    let dir = tempfile::tempdir().unwrap();
+    let rig = small_rig(dir.path());
+    let text = std::fs::read_to_string(&rig)
+        .unwrap()
+        .replace("yaw_deg = [0.0, 0.0]", "yaw_deg = [0.0, 0.0]\nresting = \"stable\"");
+    std::fs::write(&rig, text).unwrap();
+    let d = dir.path().join("d");
+    let out = photopose_json(&[
+        "dataset",
+        "generate",
+        "--rig",
+        rig.to_str().unwrap(),
+        "--artefact",
+        "pyramid",
+        "--count",
+        "12",
+        "--json",
+        "--out",
+        d.to_str().unwrap(),
+    ]);
+    assert_eq!(out["complete"].as_bool(), Some(true));
+    let store = photopose_dataset::store::Store::new(&d);
+    let m = store.manifest().unwrap();
+    let rests = &m.artefacts[0].resting;
+    assert!(rests.len() >= 3, "{rests:?}");
+    let labels = store.labels().unwrap();
+    let tilted = labels.iter().filter(|l| l.six.pitch.abs() > 1.0 || l.six.roll.abs() > 1.0).count();
+    assert!(tilted > 0 && tilted < labels.len(), "{tilted} of {} tilted", labels.len());
+    let (_, mesh) = photopose_dataset::artefacts::all().remove(0);
+    for l in &labels {
+        let world_from_cam = m.rig.cam_from_world(l.stage.travel_mm).inverse();
+        let low = mesh
+            .positions
+            .iter()
+            .map(|p| (world_from_cam * l.cam_from_model).transform_point(p.as_dvec3()).z)
+            .fold(f64::INFINITY, f64::min);
+        assert!(low.abs() < 1e-6, "sample {}: lowest point at z = {low}", l.id);
+        assert!(l.rest < rests.len());
+    }
+    let v = photopose_json(&["dataset", "verify", d.to_str().unwrap(), "--json"]);
+    assert!(v["problems"].as_array().unwrap().is_empty(), "{v}");
+}

@@ -26,22 +26,25 @@ fn bench(c: &mut Criterion) {
     });
     drop(rr);
     g.bench_function("generate 8 samples (render, encode, write)", |b| {
-        b.iter_with_setup(|| tempfile::tempdir().unwrap(), |dir| {
-            let spec = GenerateSpec {
-                rig: rig.clone(),
-                rig_dir: ".".into(),
-                camera,
-                artefacts: bundled_sources(&["pyramid"]).unwrap(),
-                count: 8,
-                seed: 1,
-                outputs: Outputs { depth: false, masks: false },
-                val_percent: 10,
-                out: dir.path().join("d"),
-                shard: (0, 1),
-                limit: None,
-            };
-            generate(&spec, &|_, _| {}).unwrap()
-        })
+        b.iter_with_setup(
+            || tempfile::tempdir().unwrap(),
+            |dir| {
+                let spec = GenerateSpec {
+                    rig: rig.clone(),
+                    rig_dir: ".".into(),
+                    camera,
+                    artefacts: bundled_sources(&["pyramid"]).unwrap(),
+                    count: 8,
+                    seed: 1,
+                    outputs: Outputs { depth: false, masks: false },
+                    val_percent: 10,
+                    out: dir.path().join("d"),
+                    shard: (0, 1),
+                    limit: None,
+                };
+                generate(&spec, &|_, _| {}).unwrap()
+            },
+        )
     });
     g.finish();
 }

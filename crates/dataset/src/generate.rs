@@ -140,9 +140,10 @@ pub fn generate(spec: &GenerateSpec, progress: &dyn Fn(u64, u64)) -> Result<Gene
             file: format!("artefacts/{}.{}", a.info.name, a.ext),
             sha256: sha256_hex(&a.bytes),
             diameter_mm: a.mesh.properties().diameter,
+            resting: crate::sample::resting_poses(&spec.rig, &a.mesh)?,
         });
     }
-    let rests: Vec<_> = spec.artefacts.iter().map(|a| crate::sample::rest_on_plane(&a.mesh)).collect();
+    let rests: Vec<_> = artefacts.iter().flat_map(|a| a.resting.iter().map(|r| r.world_from_model)).collect();
     let manifest = Manifest {
         format: FORMAT.into(),
         photopose_version: env!("CARGO_PKG_VERSION").into(),
@@ -248,6 +249,7 @@ pub fn generate(spec: &GenerateSpec, progress: &dyn Fn(u64, u64)) -> Result<Gene
                 six,
                 normalised: manifest.normalisation.apply(&six),
                 stage: s,
+                rest: poses.rest,
                 bbox_obj,
                 bbox_visib,
                 px_count_all: px_all,

@@ -9,8 +9,9 @@
 //! +z, rolled by `roll_deg` about the optical axis.
 //!
 //! **Placement.** `world_from_model = Rz(stage angle) * T(offset) * Rz(part yaw) * rest`,
-//! where `rest` is the resting pose (the model as drawn, lifted so its lowest point touches
-//! z = 0) and the offset is uniform in a disc of `offset_radius_mm`.
+//! where `rest` is the resting pose (as modelled, or a stable face of the convex hull, lifted
+//! so the lowest point touches z = 0; see [`crate::resting`]) and the offset is uniform in a
+//! disc of `offset_radius_mm`.
 
 use std::path::{Path, PathBuf};
 
@@ -128,6 +129,17 @@ pub struct Placement {
     pub offset_radius_mm: f64,
     /// The part's own rotation on the stage, degrees, sampled uniformly.
     pub yaw_deg: [f64; 2],
+    /// `as_modelled` (upright, +z up) or `stable` (any statically stable face of the convex
+    /// hull, drawn by its quasi-static probability).
+    #[serde(default)]
+    pub resting: crate::resting::Resting,
+    /// With `stable`: ignore poses less likely than this.
+    #[serde(default = "default_min_resting")]
+    pub min_resting_probability: f64,
+}
+
+fn default_min_resting() -> f64 {
+    0.02
 }
 
 /// Lights: a ring light around the lens, ambient, and optional extra lights.

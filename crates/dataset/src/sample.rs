@@ -27,6 +27,8 @@ pub struct StageSample {
     pub ring_phase_deg: f64,
     /// Seed of the sensor noise.
     pub noise_seed: u32,
+    /// Uniform draw choosing the resting pose by probability.
+    pub rest_u: f64,
 }
 
 /// The generator of sample `index` under `seed` (ChaCha8 keyed by both).
@@ -52,7 +54,9 @@ pub fn draw(rig: &Rig, seed: u64, index: u64) -> StageSample {
     let light_gain = uniform([1.0 - j, 1.0 + j]) as f32;
     let ring_phase_deg = uniform([0.0, 360.0 / rig.lights.ring_lamps as f64]);
     let noise_seed = (uniform([0.0, 1.0]) * u32::MAX as f64) as u32;
+    let rest_u = uniform([0.0, 1.0]);
     StageSample {
+        rest_u,
         travel_mm,
         stage_angle_deg,
         offset_mm: [rad * phi.cos(), rad * phi.sin()],
@@ -74,6 +78,8 @@ pub struct SamplePoses {
     pub cam_from_model: Isometry3,
     /// Stage disc pose (rotated with the stage).
     pub world_from_stage: Isometry3,
+    /// Index of the resting pose used.
+    pub rest: usize,
 }
 
 /// Poses of a sample for a part whose resting pose is `rest` (world_from_model at zero
@@ -89,6 +95,7 @@ pub fn poses(rig: &Rig, rest: &Isometry3, s: &StageSample) -> SamplePoses {
         world_from_model,
         cam_from_model: cam_from_world * world_from_model,
         world_from_stage: stage,
+        rest: 0,
     }
 }
 
@@ -206,10 +213,15 @@ impl Normalisation {
     }
 }
 
-/// The resting pose of a mesh placed as modelled: lifted so its lowest point is on z = 0.
-pub fn rest_on_plane(mesh: &photopose_render::mesh::Mesh) -> Isometry3 {
-    let (lo, _) = mesh.bbox();
-    Isometry3::from_translation(DVec3::new(0.0, 0.0, -lo.z))
+/// The resting poses a rig allows for a mesh.
+pub fn resting_poses(
+    rig: &Rig,
+    mesh: &photopose_render::mesh::Mesh,
+) -> Result<Vec<crate::resting::RestingPose>, crate::DatasetError> {
+    match rig.placement.resting {
+        crate::resting::Resting::AsModelled => Ok(vec![crate::resting::as_modelled(mesh)]),
+        crate::resting::Resting::Stable => crate::resting::stable_poses(mesh, rig.placement.min_resting_probability),
+    }
 }
 
 #[cfg(test)]

@@ -16,8 +16,9 @@ use photopose_texture::maps::{MapParams, load_maps, maps_from_height};
 use photopose_texture::pbf::{PbfParams, Skin, synthesize_pbf};
 
 use crate::DatasetError;
+use crate::resting::{RestingPose, pick};
 use crate::rig::Rig;
-use crate::sample::{SamplePoses, StageSample, poses, rest_on_plane};
+use crate::sample::{SamplePoses, StageSample, poses, resting_poses};
 
 /// Object id of the part in the id buffer (the disc is 2).
 pub const PART_ID: u32 = 1;
@@ -47,7 +48,7 @@ pub struct RigRenderer {
     renderer: Renderer,
     rig: Rig,
     camera: Camera,
-    parts: Vec<(GpuMesh, Isometry3)>,
+    parts: Vec<(GpuMesh, Vec<RestingPose>)>,
     disc: GpuMesh,
     disc_mat: GpuMaterial,
     part_mat: GpuMaterial,
@@ -68,7 +69,7 @@ impl RigRenderer {
         let renderer = Renderer::new()?;
         let uploaded = parts
             .iter()
-            .map(|m| Ok((renderer.upload(m)?, rest_on_plane(m))))
+            .map(|m| Ok((renderer.upload(m)?, resting_poses(rig, m)?)))
             .collect::<Result<Vec<_>, DatasetError>>()?;
         let rs = &rig.rotation_stage;
         let disc = renderer.upload(&crate::artefacts::stage_disc(rs.disc_radius_mm, rs.disc_height_mm))?;
@@ -106,15 +107,16 @@ impl RigRenderer {
         &self.camera
     }
 
-    /// Resting poses of the parts.
-    pub fn rests(&self) -> Vec<Isometry3> {
-        self.parts.iter().map(|p| p.1).collect()
+    /// Resting poses of each part.
+    pub fn rests(&self) -> Vec<Vec<RestingPose>> {
+        self.parts.iter().map(|p| p.1.clone()).collect()
     }
 
-    /// Render part `part` at sample `s`.
+    /// Render part `part` at sample `s` (its resting pose picked by `s.rest_u`).
     pub fn render(&mut self, part: usize, s: &StageSample) -> Result<(Frame, SamplePoses), DatasetError> {
-        let (mesh, rest) = &self.parts[part];
-        let p = poses(&self.rig, rest, s);
+        let (mesh, rests) = &self.parts[part];
+        let rest = pick(rests, s.rest_u);
+        let p = SamplePoses { rest, ..poses(&self.rig, &rests[rest].world_from_model, s) };
         let l = &self.rig.lights;
         let world_from_cam = p.cam_from_world.inverse();
         let mut lights = Vec::new();

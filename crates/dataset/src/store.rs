@@ -40,6 +40,8 @@ pub struct ArtefactEntry {
     pub sha256: String,
     /// BOP diameter, mm.
     pub diameter_mm: f64,
+    /// Its resting poses on the stage (labels refer to them by index).
+    pub resting: Vec<crate::resting::RestingPose>,
 }
 
 /// What each sample writes besides colour.
@@ -137,6 +139,8 @@ pub struct Label {
     pub normalised: [f64; 6],
     /// The stage settings that produced it.
     pub stage: StageSample,
+    /// Index of the resting pose (into the manifest's artefact entry).
+    pub rest: usize,
     /// Box of the projected model, [x, y, w, h] px (may extend past the image).
     pub bbox_obj: [i64; 4],
     /// Box of the visible pixels, [x, y, w, h] px ([-1, -1, 0, 0] if none).

@@ -1,8 +1,20 @@
 //! photopose-net: pose-regression networks on libtorch (through tch).
 //!
+//! - [`model`]: the paper's CNN family (simple/residual blocks, 1-2 dense layers), LogCosh.
+//! - [`bundle`]: the self-describing model bundle; targets per head.
+//! - [`train`]: training with early stopping, logs, checkpoints, resume.
+//! - [`predict`]: the embeddable [`Predictor`].
+//! - [`plot`]: training curves.
 //! - [`runtime`]: what libtorch this process runs on (version, threads, devices).
 
+pub mod bundle;
+pub mod model;
+pub mod plot;
+pub mod predict;
 pub mod runtime;
+pub mod train;
+
+pub use predict::{Prediction, Predictor};
 
 pub use runtime::{LibtorchInfo, libtorch_info};
 
@@ -12,7 +24,22 @@ pub enum NetError {
     /// An error from libtorch.
     #[error("libtorch: {0}")]
     Torch(#[from] tch::TchError),
-    /// A file that could not be read or written.
+    /// A file that could not be read or written, or holds something wrong.
     #[error("{path}: {message}")]
-    File { path: String, message: String },
+    File {
+        /// The file.
+        path: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// A dataset problem.
+    #[error(transparent)]
+    Dataset(#[from] photopose_dataset::DatasetError),
+}
+
+impl NetError {
+    /// A file error.
+    pub fn file(path: impl AsRef<std::path::Path>, message: impl Into<String>) -> Self {
+        Self::File { path: path.as_ref().display().to_string(), message: message.into() }
+    }
 }

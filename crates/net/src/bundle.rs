@@ -1,0 +1,92 @@
+//! The self-describing model bundle: a folder with `weights.safetensors` and `bundle.json`
+//! (model config, label normalisation, camera at the input size, the rig's camera
+//! orientation, the dataset's hash, the training config and how far it got).
+
+use std::path::Path;
+
+use glam::DQuat;
+use photopose_dataset::sample::{Normalisation, SixDof};
+use photopose_render::camera::CameraFile;
+use photopose_render::pose::{rotation_from_6d, rotation_to_6d};
+use serde::{Deserialize, Serialize};
+
+use crate::NetError;
+use crate::model::{Head, ModelConfig};
+use crate::train::TrainConfig;
+
+/// Format tag of `bundle.json`.
+pub const FORMAT: &str = "photopose-model/1";
+
+/// `bundle.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BundleMeta {
+    /// [`FORMAT`].
+    pub format: String,
+    /// photopose version that wrote it.
+    pub photopose_version: String,
+    /// The network.
+    pub model: ModelConfig,
+    /// Normalisation of the six values.
+    pub normalisation: Normalisation,
+    /// The rig's fixed cam_from_world rotation (x, y, z, w), which turns stage-frame angles
+    /// into cam_from_model.
+    pub cam_from_world_rotation: [f64; 4],
+    /// The camera at the network's input size.
+    pub camera: CameraFile,
+    /// SHA-256 of the training dataset's manifest.
+    pub dataset_sha256: String,
+    /// Artefacts the network knows (names, in label order).
+    pub artefacts: Vec<String>,
+    /// How it was trained.
+    pub train: TrainConfig,
+    /// Epoch of these weights (1-based).
+    pub epoch: usize,
+    /// Validation loss at that epoch.
+    pub val_loss: f64,
+}
+
+impl BundleMeta {
+    /// The rig's camera rotation.
+    pub fn cam_rotation(&self) -> DQuat {
+        let [x, y, z, w] = self.cam_from_world_rotation;
+        DQuat::from_xyzw(x, y, z, w)
+    }
+    /// Read a bundle's metadata.
+    pub fn load(dir: &Path) -> Result<Self, NetError> {
+        let p = dir.join("bundle.json");
+        let text = std::fs::read_to_string(&p).map_err(|e| NetError::file(&p, format!("cannot read: {e}")))?;
+        let m: BundleMeta = serde_json::from_str(&text).map_err(|e| NetError::file(&p, format!("not a photopose model bundle: {e}")))?;
+        if m.format != FORMAT {
+            return Err(NetError::file(&p, format!("format `{}`, expected `{FORMAT}`", m.format)));
+        }
+        m.model.validate().map_err(|e| NetError::file(&p, e))?;
+        Ok(m)
+    }
+}
+
+/// The regression target of a label for a head.
+pub fn target(head: Head, normalised: &[f64; 6], six: &SixDof) -> Vec<f32> {
+    match head {
+        Head::Euler => normalised.iter().map(|&v| v as f32).collect(),
+        Head::SixD => {
+            let rel = photopose_render::pose::EulerAngles::from_degrees(six.pitch, six.roll, six.yaw).to_quat();
+            let r6 = rotation_to_6d(rel);
+            normalised[..3].iter().map(|&v| v as f32).chain(r6.iter().map(|&v| v as f32)).collect()
+        }
+    }
+}
+
+/// The six values a network output row means.
+pub fn decode(head: Head, out: &[f32], norm: &Normalisation) -> SixDof {
+    match head {
+        Head::Euler => norm.invert(&std::array::from_fn(|k| out[k] as f64)),
+        Head::SixD => {
+            let t = norm.invert(&[out[0] as f64, out[1] as f64, out[2] as f64, 0.0, 0.0, 0.0]);
+            let r6: [f64; 6] = std::array::from_fn(|k| out[3 + k] as f64);
+            let q = rotation_from_6d(&r6).unwrap_or(DQuat::IDENTITY);
+            let [pitch, roll, yaw] = photopose_render::pose::EulerAngles::from_quat(q).to_degrees();
+            SixDof { pitch, roll, yaw, ..t }
+        }
+    }
+}

@@ -1,0 +1,96 @@
+//! The embeddable predictor: load a bundle, give it photographs, get poses. Thread-safe
+//! (one network behind a mutex), batch API, no Vulkan needed.
+
+use std::path::Path;
+use std::sync::Mutex;
+
+use photopose_dataset::loader::to_input_bytes;
+use photopose_dataset::sample::SixDof;
+use photopose_render::pose::Isometry3;
+use serde::Serialize;
+use tch::nn::{self, ModuleT};
+use tch::{Device, Kind, Tensor};
+
+use crate::NetError;
+use crate::bundle::{BundleMeta, decode};
+use crate::model::PoseNet;
+
+/// One prediction.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Prediction {
+    /// Model mm to the OpenCV camera frame of the rig's camera.
+    pub cam_from_model: Isometry3,
+    /// The six values (mm; degrees in the stage frame, see [`SixDof`]).
+    pub six: SixDof,
+    /// The six values normalised as in training.
+    pub normalised: [f64; 6],
+    /// Seconds spent on this image (a batch's time divided by its size).
+    pub seconds: f64,
+}
+
+/// A loaded model.
+pub struct Predictor {
+    net: Mutex<(nn::VarStore, PoseNet)>,
+    meta: BundleMeta,
+}
+
+impl Predictor {
+    /// Load a bundle folder (`bundle.json` + `weights.safetensors`).
+    pub fn load(dir: &Path) -> Result<Self, NetError> {
+        let meta = BundleMeta::load(dir)?;
+        let mut vs = nn::VarStore::new(Device::Cpu);
+        let net = PoseNet::new(&vs.root(), &meta.model);
+        let w = dir.join("weights.safetensors");
+        vs.load(&w).map_err(|e| NetError::file(&w, format!("weights do not fit the model config: {e}")))?;
+        vs.freeze();
+        Ok(Self { net: Mutex::new((vs, net)), meta })
+    }
+
+    /// The bundle's metadata.
+    pub fn meta(&self) -> &BundleMeta {
+        &self.meta
+    }
+
+    /// Predict the pose in one image (any size: it is resized to the network's input; the
+    /// image should come from the rig's camera at the training image's aspect).
+    pub fn predict(&self, image: &image::DynamicImage) -> Result<Prediction, NetError> {
+        Ok(self.predict_batch(std::slice::from_ref(image))?.remove(0))
+    }
+
+    /// Predict the poses in a batch of images.
+    pub fn predict_batch(&self, images: &[image::DynamicImage]) -> Result<Vec<Prediction>, NetError> {
+        if images.is_empty() {
+            return Ok(vec![]);
+        }
+        let t0 = std::time::Instant::now();
+        let spec = self.meta.model.input;
+        let mut bytes = Vec::with_capacity(images.len() * spec.len());
+        for img in images {
+            bytes.extend(to_input_bytes(img, &spec));
+        }
+        let x = Tensor::from_slice(&bytes)
+            .view([images.len() as i64, spec.channels as i64, spec.height as i64, spec.width as i64])
+            .to_kind(Kind::Float)
+            / 255.0;
+        let out = {
+            let guard = self.net.lock().map_err(|_| NetError::file(Path::new("predictor"), "a previous prediction panicked"))?;
+            tch::no_grad(|| guard.1.forward_t(&x, false))
+        };
+        let rows: Vec<f32> = Vec::try_from(out.flatten(0, -1))?;
+        let k = self.meta.model.head.outputs() as usize;
+        let secs = t0.elapsed().as_secs_f64() / images.len() as f64;
+        let rot = self.meta.cam_rotation();
+        Ok(rows
+            .chunks_exact(k)
+            .map(|o| {
+                let six = decode(self.meta.model.head, o, &self.meta.normalisation);
+                Prediction {
+                    cam_from_model: six.to_pose(rot),
+                    six,
+                    normalised: self.meta.normalisation.apply(&six),
+                    seconds: secs,
+                }
+            })
+            .collect())
+    }
+}

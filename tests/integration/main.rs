@@ -9,5 +9,6 @@ mod common;
 mod datasets;
 mod gpu;
 mod meshes;
+mod net;
 mod render;
 mod surfaces;

@@ -6,6 +6,7 @@ mod camera_cmd;
 mod dataset_cmd;
 mod doctor;
 mod mesh_cmd;
+mod net_cmd;
 mod pose_arg;
 mod render_cmd;
 mod texture_cmd;
@@ -51,6 +52,14 @@ enum Command {
     /// Datasets: generate labelled images on the rig, verify, export to BOP, preview.
     #[command(subcommand)]
     Dataset(dataset_cmd::Command),
+    /// Train a pose network on a dataset (resumable; early stopping; logs and curves).
+    Train(net_cmd::TrainArgs),
+    /// Evaluate a model on a dataset: MAE, rotation/translation errors, ADD(-S), recalls.
+    Eval(net_cmd::EvalArgs),
+    /// Predict poses in photographs, optionally drawing overlays.
+    Predict(net_cmd::PredictArgs),
+    /// Train the ten networks of the paper's Table 1 and tabulate them.
+    Sweep(net_cmd::SweepArgs),
     /// Print shell completions.
     ///
     /// Example: photopose completions bash > /etc/bash_completion.d/photopose
@@ -87,6 +96,10 @@ fn main() -> ExitCode {
         Command::Render(a) => render_cmd::run(a),
         Command::Texture(c) => texture_cmd::run(c),
         Command::Dataset(c) => dataset_cmd::run(c),
+        Command::Train(a) => net_cmd::run_train(a),
+        Command::Eval(a) => net_cmd::run_eval(a),
+        Command::Predict(a) => net_cmd::run_predict(a),
+        Command::Sweep(a) => net_cmd::run_sweep(a),
         Command::Completions { shell } => {
             clap_complete::generate(shell, &mut Cli::command(), "photopose", &mut std::io::stdout());
             Ok(())

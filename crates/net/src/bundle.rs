@@ -38,6 +38,8 @@ pub struct BundleMeta {
     pub dataset_sha256: String,
     /// Artefacts the network knows (names, in label order).
     pub artefacts: Vec<String>,
+    /// Their meshes, copied into the bundle (paths relative to it), for overlays and ADD.
+    pub artefact_files: Vec<String>,
     /// How it was trained.
     pub train: TrainConfig,
     /// Epoch of these weights (1-based).
@@ -56,7 +58,8 @@ impl BundleMeta {
     pub fn load(dir: &Path) -> Result<Self, NetError> {
         let p = dir.join("bundle.json");
         let text = std::fs::read_to_string(&p).map_err(|e| NetError::file(&p, format!("cannot read: {e}")))?;
-        let m: BundleMeta = serde_json::from_str(&text).map_err(|e| NetError::file(&p, format!("not a photopose model bundle: {e}")))?;
+        let m: BundleMeta = serde_json::from_str(&text)
+            .map_err(|e| NetError::file(&p, format!("not a photopose model bundle: {e}")))?;
         if m.format != FORMAT {
             return Err(NetError::file(&p, format!("format `{}`, expected `{FORMAT}`", m.format)));
         }

@@ -8,7 +8,9 @@
 //! - [`runtime`]: what libtorch this process runs on (version, threads, devices).
 
 pub mod bundle;
+pub mod eval;
 pub mod model;
+pub mod overlay;
 pub mod plot;
 pub mod predict;
 pub mod runtime;

@@ -6,8 +6,8 @@
 //! regressing the pose.
 
 use serde::{Deserialize, Serialize};
-use tch::nn::{self, ModuleT};
 use tch::Tensor;
+use tch::nn::{self, ModuleT};
 
 use photopose_dataset::loader::InputSpec;
 

@@ -68,17 +68,37 @@ impl Predictor {
         for img in images {
             bytes.extend(to_input_bytes(img, &spec));
         }
-        let x = Tensor::from_slice(&bytes)
-            .view([images.len() as i64, spec.channels as i64, spec.height as i64, spec.width as i64])
+        let mut out = self.predict_inputs(&bytes, images.len())?;
+        let secs = t0.elapsed().as_secs_f64() / images.len() as f64;
+        out.iter_mut().for_each(|p| p.seconds = secs);
+        Ok(out)
+    }
+
+    /// Predict from images already at the input size: `n` images of C x H x W bytes
+    /// concatenated (as [`photopose_dataset::loader`] caches them).
+    pub fn predict_inputs(&self, bytes: &[u8], n: usize) -> Result<Vec<Prediction>, NetError> {
+        let t0 = std::time::Instant::now();
+        let spec = self.meta.model.input;
+        if bytes.len() != n * spec.len() {
+            return Err(NetError::file(
+                Path::new("predictor"),
+                format!("{} bytes for {n} inputs of {}", bytes.len(), spec.len()),
+            ));
+        }
+        let x = Tensor::from_slice(bytes)
+            .view([n as i64, spec.channels as i64, spec.height as i64, spec.width as i64])
             .to_kind(Kind::Float)
             / 255.0;
         let out = {
-            let guard = self.net.lock().map_err(|_| NetError::file(Path::new("predictor"), "a previous prediction panicked"))?;
+            let guard = self
+                .net
+                .lock()
+                .map_err(|_| NetError::file(Path::new("predictor"), "a previous prediction panicked"))?;
             tch::no_grad(|| guard.1.forward_t(&x, false))
         };
         let rows: Vec<f32> = Vec::try_from(out.flatten(0, -1))?;
         let k = self.meta.model.head.outputs() as usize;
-        let secs = t0.elapsed().as_secs_f64() / images.len() as f64;
+        let secs = t0.elapsed().as_secs_f64() / n.max(1) as f64;
         let rot = self.meta.cam_rotation();
         Ok(rows
             .chunks_exact(k)

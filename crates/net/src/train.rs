@@ -215,7 +215,11 @@ pub fn evaluate(
                 for d in 0..6 {
                     mae[d] += (p[d] - g[d]).abs();
                     let e = pp[d] - gp[d];
-                    phys[d] += if d >= 3 { photopose_render::pose::wrap_pi(e.to_radians()).to_degrees().abs() } else { e.abs() };
+                    phys[d] += if d >= 3 {
+                        photopose_render::pose::wrap_pi(e.to_radians()).to_degrees().abs()
+                    } else {
+                        e.abs()
+                    };
                 }
                 n += 1.0;
             }
@@ -238,6 +242,7 @@ pub fn save_bundle(vs: &nn::VarStore, meta: &BundleMeta, dir: &Path) -> Result<(
 /// Train `model` on `data` into `out`, resuming a run found there with the same settings.
 pub fn train(
     data: &CachedDataset,
+    dataset_dir: &Path,
     dataset_sha256: &str,
     model: &ModelConfig,
     cfg: &TrainConfig,
@@ -274,19 +279,23 @@ pub fn train(
     };
     if let Ok(text) = std::fs::read_to_string(&state_path) {
         let old: State = serde_json::from_str(&text).map_err(|e| NetError::file(&state_path, e.to_string()))?;
-        if old.model != state.model || old.train != state.train || old.dataset_sha256 != state.dataset_sha256 {
+        // Everything but the epoch budget must agree (a resumed run may be given more epochs).
+        let same_train = TrainConfig { max_epochs: 0, ..old.train.clone() } == TrainConfig { max_epochs: 0, ..cfg.clone() };
+        if old.model != state.model || !same_train || old.dataset_sha256 != state.dataset_sha256 {
             return Err(NetError::file(
                 &state_path,
                 "a run with other settings or another dataset is here; choose another --out or delete it",
             ));
         }
         vs.load(out.join("last/weights.safetensors"))?;
-        state = old;
+        state = State { train: cfg.clone(), ..old };
     }
     let resumed_from = state.epochs.len();
     let mut opt = match cfg.optimiser {
         Optimiser::Adam => nn::Adam { wd: cfg.weight_decay, ..Default::default() }.build(&vs, cfg.lr)?,
-        Optimiser::Sgd => nn::Sgd { momentum: cfg.momentum, wd: cfg.weight_decay, ..Default::default() }.build(&vs, cfg.lr)?,
+        Optimiser::Sgd => {
+            nn::Sgd { momentum: cfg.momentum, wd: cfg.weight_decay, ..Default::default() }.build(&vs, cfg.lr)?
+        }
     };
     let camera = photopose_render::camera::CameraFile::from(&data.camera);
     let q = data.manifest.rig.cam_from_world_rotation();
@@ -299,6 +308,7 @@ pub fn train(
         camera: camera.clone(),
         dataset_sha256: dataset_sha256.into(),
         artefacts: data.manifest.artefacts.iter().map(|a| a.info.name.clone()).collect(),
+        artefact_files: data.manifest.artefacts.iter().map(|a| a.file.clone()).collect(),
         train: cfg.clone(),
         epoch,
         val_loss,
@@ -329,7 +339,10 @@ pub fn train(
                 opt.backward_step(&loss);
                 let l = loss.double_value(&[]);
                 if !l.is_finite() {
-                    return Err(NetError::file(out, format!("epoch {epoch}: the loss is {l} (lower the learning rate)")));
+                    return Err(NetError::file(
+                        out,
+                        format!("epoch {epoch}: the loss is {l} (lower the learning rate)"),
+                    ));
                 }
                 sum += l * ids.len() as f64;
                 seen += ids.len();
@@ -355,6 +368,14 @@ pub fn train(
             state.best_val = val_loss;
             state.best_epoch = epoch;
             save_bundle(&vs, &meta(epoch, val_loss), &out.join("bundle"))?;
+            for a in &data.manifest.artefacts {
+                let dst = out.join("bundle").join(&a.file);
+                if !dst.is_file() {
+                    let bytes = std::fs::read(dataset_dir.join(&a.file))
+                        .map_err(|e| NetError::file(dataset_dir.join(&a.file), e.to_string()))?;
+                    write_atomic(&dst, &bytes).map_err(|e| NetError::file(&dst, e.to_string()))?;
+                }
+            }
         }
         // The latest weights and the state, for resuming (state last: it names the epoch).
         std::fs::create_dir_all(out.join("last")).map_err(|e| NetError::file(out, e.to_string()))?;
@@ -369,7 +390,8 @@ pub fn train(
     if state.epochs.len() - state.best_epoch >= cfg.patience {
         early_stopped = true;
     }
-    crate::plot::curves(&out.join("curves.png"), &state.epochs).map_err(|e| NetError::file(out.join("curves.png"), e))?;
+    crate::plot::curves(&out.join("curves.png"), &state.epochs)
+        .map_err(|e| NetError::file(out.join("curves.png"), e))?;
     Ok(TrainReport {
         parameters,
         epochs: state.epochs.len(),

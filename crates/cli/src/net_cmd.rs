@@ -1,0 +1,445 @@
+//! `photopose train | eval | predict | sweep`: the networks.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use photopose_dataset::loader::CachedDataset;
+use photopose_dataset::store::{Split, sha256_hex};
+use photopose_net::Predictor;
+use photopose_net::model::{Block, Head, ModelConfig};
+use photopose_net::train::{Optimiser, Progress, TrainConfig, train};
+use serde::{Deserialize, Serialize};
+
+/// A training config file: `[model]` and `[train]` tables.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RunConfig {
+    /// The network.
+    pub model: ModelConfig,
+    /// The training.
+    pub train: TrainConfig,
+}
+
+/// Flags shared by train and sweep that override the config.
+#[derive(clap::Args, Clone, Default)]
+pub struct Overrides {
+    /// Network input, WIDTHxHEIGHT.
+    #[arg(long)]
+    input: Option<String>,
+    /// Grey input (one channel).
+    #[arg(long)]
+    grey: bool,
+    /// Rotation head: euler (the paper's) or sixd.
+    #[arg(long)]
+    head: Option<String>,
+    /// At most this many epochs.
+    #[arg(long)]
+    epochs: Option<usize>,
+    /// Early-stopping patience, epochs.
+    #[arg(long)]
+    patience: Option<usize>,
+    /// Seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Learning rate.
+    #[arg(long)]
+    lr: Option<f64>,
+    /// Batch size.
+    #[arg(long)]
+    batch: Option<usize>,
+    /// libtorch threads.
+    #[arg(long)]
+    threads: Option<i32>,
+}
+
+fn parse_size(s: &str) -> anyhow::Result<(u32, u32)> {
+    let (w, h) = s.split_once('x').with_context(|| format!("`{s}`: expected WIDTHxHEIGHT, e.g. 128x128"))?;
+    Ok((w.parse()?, h.parse()?))
+}
+
+impl Overrides {
+    fn apply(&self, c: &mut RunConfig) -> anyhow::Result<()> {
+        if let Some(s) = &self.input {
+            let (w, h) = parse_size(s)?;
+            c.model.input.width = w;
+            c.model.input.height = h;
+        }
+        if self.grey {
+            c.model.input.channels = 1;
+        }
+        if let Some(h) = &self.head {
+            c.model.head = match h.as_str() {
+                "euler" => Head::Euler,
+                "sixd" => Head::SixD,
+                _ => bail!("--head `{h}`: euler or sixd"),
+            };
+        }
+        if let Some(e) = self.epochs {
+            c.train.max_epochs = e;
+        }
+        if let Some(p) = self.patience {
+            c.train.patience = p;
+        }
+        if let Some(s) = self.seed {
+            c.train.seed = s;
+        }
+        if let Some(l) = self.lr {
+            c.train.lr = l;
+        }
+        if let Some(b) = self.batch {
+            c.train.batch = b;
+        }
+        if let Some(t) = self.threads {
+            c.train.threads = t;
+        }
+        Ok(())
+    }
+}
+
+fn load_config(path: Option<&PathBuf>) -> anyhow::Result<RunConfig> {
+    match path {
+        None => Ok(RunConfig::default()),
+        Some(p) => {
+            let t = std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
+            let c: RunConfig = toml::from_str(&t).with_context(|| format!("{}: not a training config", p.display()))?;
+            c.model.validate().map_err(|e| anyhow::anyhow!("{}: [model] {e}", p.display()))?;
+            Ok(c)
+        }
+    }
+}
+
+fn dataset_hash(dir: &Path) -> anyhow::Result<String> {
+    let p = dir.join("manifest.json");
+    Ok(sha256_hex(&std::fs::read(&p).with_context(|| format!("{}: cannot read", p.display()))?))
+}
+
+/// Train one configuration with a progress bar; returns the report.
+pub fn train_one(
+    data_dir: &Path,
+    data: &CachedDataset,
+    cfg: &RunConfig,
+    out: &Path,
+    quiet: bool,
+) -> anyhow::Result<photopose_net::train::TrainReport> {
+    let bar = indicatif::ProgressBar::new(0);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{spinner} epoch {msg} {bar:30} {pos}/{len} batches, {per_sec}, ETA {eta}",
+        )
+        .expect("template"),
+    );
+    if quiet {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    let hash = dataset_hash(data_dir)?;
+    let r = train(data, data_dir, &hash, &cfg.model, &cfg.train, out, &mut |p| match p {
+        Progress::Batch { epoch, batch, batches, loss } => {
+            bar.set_length(batches as u64);
+            bar.set_position(batch as u64);
+            bar.set_message(format!("{epoch} loss {loss:.4}"));
+        }
+        Progress::Epoch(e) => {
+            if !quiet {
+                bar.suspend(|| {
+                    eprintln!(
+                        "epoch {:3}  train {:.5}  val {:.5}  MAE {:.4}  ({:.1} s, {:.1} img/s)",
+                        e.epoch, e.train_loss, e.val_loss, e.mae_norm_mean, e.seconds, e.train_images_per_s
+                    )
+                });
+            }
+        }
+    })?;
+    bar.finish_and_clear();
+    Ok(r)
+}
+
+/// Arguments of `photopose train`.
+#[derive(clap::Args)]
+#[command(after_help = "\
+Example:
+  photopose train --data data/pyramid --out runs/net3 --input 128x128
+  photopose train --print-defaults > net.toml   # edit, then --config net.toml")]
+pub struct TrainArgs {
+    /// Dataset folder (from `photopose dataset generate`).
+    #[arg(long, required_unless_present = "print_defaults")]
+    data: Option<PathBuf>,
+    /// Output folder (bundle/, last/, log.jsonl, log.csv, curves.png); rerun to resume.
+    #[arg(long, required_unless_present = "print_defaults")]
+    out: Option<PathBuf>,
+    /// Training config (TOML with [model] and [train]).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Print the default config and exit.
+    #[arg(long)]
+    print_defaults: bool,
+    #[command(flatten)]
+    overrides: Overrides,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run_train(a: TrainArgs) -> anyhow::Result<()> {
+    if a.print_defaults {
+        print!("{}", toml::to_string_pretty(&RunConfig::default())?);
+        return Ok(());
+    }
+    let (data_dir, out) = (a.data.expect("clap"), a.out.expect("clap"));
+    let mut cfg = load_config(a.config.as_ref())?;
+    a.overrides.apply(&mut cfg)?;
+    cfg.model.validate().map_err(anyhow::Error::msg)?;
+    let data = CachedDataset::load(&data_dir, cfg.model.input)?;
+    let r = train_one(&data_dir, &data, &cfg, &out, a.json)?;
+    if a.json {
+        return crate::print_json(&r);
+    }
+    println!(
+        "{}: {} parameters, {} epochs{}, best epoch {}: val loss {:.5}, MAE {:.4} (normalised); {:.2} mm, {:.2} deg yaw",
+        out.display(),
+        r.parameters,
+        r.epochs,
+        if r.early_stopped { " (early stop)" } else { "" },
+        r.best_epoch,
+        r.best.val_loss,
+        r.best.mae_norm_mean,
+        r.best.mae_phys[..3].iter().sum::<f64>() / 3.0,
+        r.best.mae_phys[5]
+    );
+    Ok(())
+}
+
+/// Arguments of `photopose eval`.
+#[derive(clap::Args)]
+#[command(after_help = "Example:\n  photopose eval --model runs/net3/bundle --data data/pyramid --out runs/net3/eval")]
+pub struct EvalArgs {
+    /// Model bundle folder.
+    #[arg(long)]
+    model: PathBuf,
+    /// Dataset folder.
+    #[arg(long)]
+    data: PathBuf,
+    /// Which samples: val (the dataset's validation split) or all (a held-out dataset).
+    #[arg(long, default_value = "val")]
+    split: String,
+    /// Folder for report.json, report.md and results.csv (BOP).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run_eval(a: EvalArgs) -> anyhow::Result<()> {
+    let p = Predictor::load(&a.model)?;
+    let split = match a.split.as_str() {
+        "val" => Some(Split::Val),
+        "all" => None,
+        s => bail!("--split `{s}`: val or all"),
+    };
+    let data = CachedDataset::load(&a.data, p.meta().model.input)?;
+    let (r, preds) = photopose_net::eval::evaluate(&p, &data, &a.data, split, None)?;
+    if let Some(out) = &a.out {
+        std::fs::create_dir_all(out)?;
+        let w = |name: &str, b: &[u8]| photopose_dataset::store::write_atomic(&out.join(name), b);
+        w("report.json", &serde_json::to_vec_pretty(&r)?)?;
+        w("report.md", photopose_net::eval::markdown(&r, &format!("Evaluation of {}", a.model.display())).as_bytes())?;
+        w("results.csv", photopose_net::eval::bop_csv(&data, &preds).as_bytes())?;
+    }
+    if a.json {
+        return crate::print_json(&r);
+    }
+    print!(
+        "{}",
+        photopose_net::eval::markdown(&r, &format!("Evaluation of {} on {}", a.model.display(), a.data.display()))
+    );
+    Ok(())
+}
+
+/// Arguments of `photopose predict`.
+#[derive(clap::Args)]
+#[command(after_help = "\
+Prints one JSON object per image: cam_from_model (R row-major, t mm), the six values and
+the time. The image should come from the rig's camera (it is resized to the network input).
+
+Example:
+  photopose predict --model runs/net3/bundle photo.png --overlay photo_pose.png")]
+pub struct PredictArgs {
+    /// Model bundle folder.
+    #[arg(long)]
+    model: PathBuf,
+    /// Images.
+    #[arg(required = true)]
+    images: Vec<PathBuf>,
+    /// Draw the CAD outline at the predicted pose, the centre of mass and the axes (one
+    /// image: this file; several: a folder).
+    #[arg(long)]
+    overlay: Option<PathBuf>,
+    /// A dataset label (labels/ID.json) of the image: the true pose is drawn too.
+    #[arg(long)]
+    label: Option<PathBuf>,
+    /// Which of the bundle's artefacts the image shows (default: the first).
+    #[arg(long)]
+    artefact: Option<String>,
+}
+
+#[derive(Serialize)]
+struct PredictOut {
+    image: String,
+    cam_from_model: photopose_render::pose::Isometry3,
+    six: photopose_dataset::sample::SixDof,
+    normalised: [f64; 6],
+    ms: f64,
+}
+
+pub fn run_predict(a: PredictArgs) -> anyhow::Result<()> {
+    let p = Predictor::load(&a.model)?;
+    let meta = p.meta().clone();
+    let truth = match &a.label {
+        Some(l) => {
+            let t = std::fs::read_to_string(l).with_context(|| format!("{}: cannot read", l.display()))?;
+            let lab: photopose_dataset::store::Label =
+                serde_json::from_str(&t).with_context(|| format!("{}: not a photopose label", l.display()))?;
+            Some(lab.cam_from_model)
+        }
+        None => None,
+    };
+    let art = match &a.artefact {
+        Some(n) => meta
+            .artefacts
+            .iter()
+            .position(|x| x == n)
+            .with_context(|| format!("--artefact `{n}`: the bundle knows {:?}", meta.artefacts))?,
+        None => 0,
+    };
+    for (k, path) in a.images.iter().enumerate() {
+        let img = image::open(path).with_context(|| format!("{}: cannot read the image", path.display()))?;
+        let pr = p.predict(&img)?;
+        println!(
+            "{}",
+            serde_json::to_string(&PredictOut {
+                image: path.display().to_string(),
+                cam_from_model: pr.cam_from_model,
+                six: pr.six,
+                normalised: pr.normalised,
+                ms: pr.seconds * 1000.0,
+            })?
+        );
+        if let Some(o) = &a.overlay {
+            let out = if a.images.len() == 1 {
+                o.clone()
+            } else {
+                o.join(format!("{}_pose.png", path.file_stem().map(|s| s.to_string_lossy()).unwrap_or_default()))
+            };
+            let mesh_path = a.model.join(&meta.artefact_files[art]);
+            let (mesh, _) = photopose_render::mesh::load_mesh(&mesh_path, &Default::default())?;
+            let props = mesh.properties();
+            let com = glam::DVec3::from(props.center_of_mass.unwrap_or([0.0; 3]));
+            let cam = meta.camera.clone().into_camera()?.scaled(img.width(), img.height())?;
+            let edges = photopose_net::overlay::feature_edges(&mesh, 30.0);
+            photopose_net::overlay::draw_overlay(
+                &img,
+                &cam,
+                &edges,
+                com,
+                0.3 * props.diameter,
+                &pr.cam_from_model,
+                truth.as_ref().filter(|_| k == 0),
+                &out,
+            )
+            .map_err(|e| anyhow::anyhow!("{}: {e}", out.display()))?;
+        }
+    }
+    Ok(())
+}
+
+/// The ten networks of the paper's Table 1: (dense layers, learning rate, optimiser, block,
+/// batch size).
+pub const TABLE1: [(u32, f64, Optimiser, Block, usize); 10] = [
+    (1, 1e-4, Optimiser::Adam, Block::Simple, 64),
+    (2, 1e-4, Optimiser::Adam, Block::Simple, 64),
+    (1, 1e-5, Optimiser::Adam, Block::Simple, 64),
+    (2, 1e-5, Optimiser::Adam, Block::Simple, 64),
+    (1, 1e-4, Optimiser::Adam, Block::Residual, 64),
+    (2, 1e-4, Optimiser::Adam, Block::Residual, 64),
+    (2, 1e-4, Optimiser::Sgd, Block::Simple, 64),
+    (2, 1e-5, Optimiser::Sgd, Block::Simple, 64),
+    (1, 1e-4, Optimiser::Sgd, Block::Residual, 64),
+    (2, 1e-4, Optimiser::Sgd, Block::Simple, 32),
+];
+
+/// Arguments of `photopose sweep`.
+#[derive(clap::Args)]
+#[command(after_help = "\
+Trains the ten configurations of the paper's Table 1 on one dataset and writes sweep.md and
+sweep.csv (dense layers, learning rate, optimiser, block, batch, model loss, prediction MAE,
+epochs, seconds per epoch). Each network trains into OUT/netN and resumes if rerun.
+
+Example:
+  photopose sweep --data data/pyramid --out runs/sweep --input 96x96 --epochs 12")]
+pub struct SweepArgs {
+    /// Dataset folder.
+    #[arg(long)]
+    data: PathBuf,
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
+    /// Base config (TOML); the table's columns override it.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    #[command(flatten)]
+    overrides: Overrides,
+    /// Only these networks (1-10, comma separated).
+    #[arg(long)]
+    only: Option<String>,
+}
+
+pub fn run_sweep(a: SweepArgs) -> anyhow::Result<()> {
+    let mut base = load_config(a.config.as_ref())?;
+    a.overrides.apply(&mut base)?;
+    let only: Vec<usize> = match &a.only {
+        Some(s) => s.split(',').map(|x| x.trim().parse()).collect::<Result<_, _>>().context("--only: numbers 1-10")?,
+        None => (1..=10).collect(),
+    };
+    let data = CachedDataset::load(&a.data, base.model.input)?;
+    let mut md = String::from(
+        "| Network | Dense layers | Learning rate (1e-4) | Optimiser | Block | Batch | Model loss | Prediction MAE | Epochs | s/epoch |\n|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    let mut csv = String::from(
+        "network,dense_layers,learning_rate,optimiser,block,batch,model_loss,prediction_mae,epochs,seconds_per_epoch\n",
+    );
+    for n in only {
+        anyhow::ensure!((1..=10).contains(&n), "--only: network {n} is not in 1-10");
+        let (dense, lr, opt, block, batch) = TABLE1[n - 1];
+        let mut c = base.clone();
+        c.model.dense_layers = dense;
+        c.model.block = block;
+        c.train.lr = lr;
+        c.train.optimiser = opt;
+        c.train.batch = batch;
+        eprintln!("network {n}: {dense} dense, lr {lr}, {opt:?}, {block:?}, batch {batch}");
+        let r = train_one(&a.data, &data, &c, &a.out.join(format!("net{n}")), false)?;
+        let log = std::fs::read_to_string(a.out.join(format!("net{n}/log.jsonl")))?;
+        let secs: Vec<f64> = log
+            .lines()
+            .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok()?["seconds"].as_f64())
+            .collect();
+        let spe = secs.iter().sum::<f64>() / secs.len().max(1) as f64;
+        let (o, b) = (format!("{opt:?}"), format!("{block:?}"));
+        md += &format!(
+            "| {n} | {dense} | {} | {o} | {b} | {batch} | {:.4} | {:.3} | {} | {:.0} |\n",
+            lr / 1e-4,
+            r.best.val_loss,
+            r.best.mae_norm_mean,
+            r.epochs,
+            spe
+        );
+        csv += &format!(
+            "{n},{dense},{lr},{o},{b},{batch},{},{},{},{spe}\n",
+            r.best.val_loss, r.best.mae_norm_mean, r.epochs
+        );
+        photopose_dataset::store::write_atomic(&a.out.join("sweep.md"), md.as_bytes())?;
+        photopose_dataset::store::write_atomic(&a.out.join("sweep.csv"), csv.as_bytes())?;
+    }
+    print!("{md}");
+    Ok(())
+}

@@ -1,0 +1,154 @@
+//! The networks end to end at a tiny size: training writes logs, curves and a bundle, beats
+//! predicting the mean, resumes; the Predictor reproduces the evaluation from any thread;
+//! eval writes its reports; predict prints poses and draws overlays; bad bundles are errors.
+
+use std::path::Path;
+
+use crate::common::{photopose, photopose_json};
+
+fn small_dataset(dir: &Path) -> std::path::PathBuf {
+    let rig = photopose_dataset::rig::DEFAULT_RIG
+        .replace("image_size = [640, 480]", "image_size = [128, 96]")
+        .replace("size = 1024", "size = 256");
+    std::fs::write(dir.join("rig.toml"), rig).unwrap();
+    let d = dir.join("d");
+    photopose_json(&[
+        "dataset",
+        "generate",
+        "--rig",
+        dir.join("rig.toml").to_str().unwrap(),
+        "--artefact",
+        "pyramid",
+        "--count",
+        "120",
+        "--seed",
+        "4",
+        "--json",
+        "--out",
+        d.to_str().unwrap(),
+    ]);
+    d
+}
+
+#[test]
+fn train_resume_predict_eval() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = small_dataset(dir.path());
+    let run = dir.path().join("run");
+    let args = |epochs: &str| {
+        vec![
+            "train".to_string(),
+            "--data".into(),
+            d.display().to_string(),
+            "--out".into(),
+            run.display().to_string(),
+            "--input".into(),
+            "64x64".into(),
+            "--lr".into(),
+            "1e-3".into(),
+            "--batch".into(),
+            "16".into(),
+            "--epochs".into(),
+            epochs.into(),
+            "--json".into(),
+        ]
+    };
+    let a: Vec<String> = args("6");
+    let r = photopose_json(&a.iter().map(|s| s.as_str()).collect::<Vec<_>>());
+    assert_eq!(r["epochs"].as_u64(), Some(6));
+    // Resume: the same settings with more epochs continue from epoch 6.
+    let a: Vec<String> = args("30");
+    let r = photopose_json(&a.iter().map(|s| s.as_str()).collect::<Vec<_>>());
+    // Resumed at 6; it runs to 30 epochs or stops early after 10 without improvement.
+    let epochs = r["epochs"].as_u64().unwrap() as usize;
+    assert_eq!(r["resumed_from"].as_u64(), Some(6));
+    assert!(epochs > 6 && epochs <= 30);
+    if epochs < 30 {
+        assert_eq!(r["early_stopped"].as_bool(), Some(true));
+        assert_eq!(epochs - r["best_epoch"].as_u64().unwrap() as usize, 10);
+    }
+    let log = std::fs::read_to_string(run.join("log.jsonl")).unwrap();
+    assert_eq!(log.lines().count(), epochs);
+    let csv = std::fs::read_to_string(run.join("log.csv")).unwrap();
+    assert!(csv.starts_with("epoch,train_loss,val_loss,mae_norm_mean,mae_norm_x") && csv.lines().count() == epochs + 1);
+    let curves = image::open(run.join("curves.png")).unwrap();
+    assert_eq!((curves.width(), curves.height()), (1200, 450));
+    let first: serde_json::Value = serde_json::from_str(log.lines().next().unwrap()).unwrap();
+    let best = r["best"]["val_loss"].as_f64().unwrap();
+    assert!(best < 0.5 * first["val_loss"].as_f64().unwrap(), "loss {best} vs first {}", first["val_loss"]);
+
+    // Evaluation beats predicting the mean; the Predictor gives the same from two threads.
+    let bundle = run.join("bundle");
+    let p = photopose_net::Predictor::load(&bundle).unwrap();
+    let data = photopose_dataset::loader::CachedDataset::load(&d, p.meta().model.input).unwrap();
+    let (rep, preds) =
+        photopose_net::eval::evaluate(&p, &data, &d, Some(photopose_dataset::store::Split::Val), None).unwrap();
+    assert_eq!(rep.images, 12);
+    assert!(
+        rep.mae_norm_mean < 0.8 * rep.baseline_mae_norm_mean,
+        "MAE {} vs mean {}",
+        rep.mae_norm_mean,
+        rep.baseline_mae_norm_mean
+    );
+    assert!(rep.mae_norm_mean.is_finite() && rep.add[0].is_finite() && rep.rotation_error_deg[0].is_finite());
+    let (i, first_pred) = preds[0];
+    let img = image::open(d.join(&data.labels[i].image)).unwrap();
+    let threads: Vec<_> = (0..2)
+        .map(|_| {
+            let (p, img) = (&p, img.clone());
+            std::thread::scope(|s| s.spawn(move || p.predict(&img).unwrap()).join().unwrap())
+        })
+        .collect();
+    for t in &threads {
+        assert!(
+            t.normalised.iter().zip(first_pred.normalised).all(|(a, b)| (a - b).abs() < 1e-4),
+            "{t:?} vs {first_pred:?}"
+        );
+    }
+
+    // CLI eval and predict with an overlay.
+    let ev = dir.path().join("eval");
+    let v = photopose_json(&[
+        "eval",
+        "--model",
+        bundle.to_str().unwrap(),
+        "--data",
+        d.to_str().unwrap(),
+        "--out",
+        ev.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(v["images"].as_u64(), Some(12));
+    let csv = std::fs::read_to_string(ev.join("results.csv")).unwrap();
+    assert!(csv.starts_with("scene_id,im_id,obj_id,score,R,t,time") && csv.lines().count() == 13);
+    assert!(std::fs::read_to_string(ev.join("report.md")).unwrap().contains("ADD-S"));
+    let ov = dir.path().join("overlay.png");
+    let label = d.join(format!("labels/{:06}.json", data.labels[i].id));
+    let out = photopose(&[
+        "predict",
+        "--model",
+        bundle.to_str().unwrap(),
+        d.join(&data.labels[i].image).to_str().unwrap(),
+        "--overlay",
+        ov.to_str().unwrap(),
+        "--label",
+        label.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(j["cam_from_model"]["t"][2].as_f64().unwrap() > 200.0);
+    let (a, b) = (image::open(&ov).unwrap().to_rgb8(), img.to_rgb8());
+    assert_eq!(a.dimensions(), b.dimensions());
+    let changed = a.pixels().zip(b.pixels()).filter(|(x, y)| x != y).count();
+    assert!(changed > 200, "the overlay changed only {changed} pixels");
+    // Orange prediction outline and green truth both present.
+    assert!(a.pixels().any(|p| p[0] > 240 && (120..160).contains(&p[1]) && p[2] < 30));
+    assert!(a.pixels().any(|p| p[0] < 80 && p[1] > 200 && p[2] < 80));
+
+    // A broken bundle is a named error.
+    std::fs::write(bundle.join("weights.safetensors"), b"not weights").unwrap();
+    let out =
+        photopose(&["predict", "--model", bundle.to_str().unwrap(), d.join(&data.labels[i].image).to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("weights"), "{}", String::from_utf8_lossy(&out.stderr));
+}

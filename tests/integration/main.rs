@@ -7,6 +7,7 @@ mod cameras;
 mod cli;
 mod common;
 mod datasets;
+mod e2e;
 mod gpu;
 mod meshes;
 mod net;

@@ -4,6 +4,7 @@
 
 mod camera_cmd;
 mod dataset_cmd;
+mod demo;
 mod doctor;
 mod mesh_cmd;
 mod net_cmd;
@@ -52,6 +53,8 @@ enum Command {
     /// Datasets: generate labelled images on the rig, verify, export to BOP, preview.
     #[command(subcommand)]
     Dataset(dataset_cmd::Command),
+    /// The whole pipeline on bundled defaults: dataset, training, evaluation, report.
+    Demo(demo::Args),
     /// Train a pose network on a dataset (resumable; early stopping; logs and curves).
     Train(net_cmd::TrainArgs),
     /// Evaluate a model on a dataset: MAE, rotation/translation errors, ADD(-S), recalls.
@@ -96,6 +99,7 @@ fn main() -> ExitCode {
         Command::Render(a) => render_cmd::run(a),
         Command::Texture(c) => texture_cmd::run(c),
         Command::Dataset(c) => dataset_cmd::run(c),
+        Command::Demo(a) => demo::run(a),
         Command::Train(a) => net_cmd::run_train(a),
         Command::Eval(a) => net_cmd::run_eval(a),
         Command::Predict(a) => net_cmd::run_predict(a),

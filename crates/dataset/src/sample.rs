@@ -169,7 +169,8 @@ pub struct Normalisation {
 impl Normalisation {
     /// The ranges the rig can produce for parts with these resting poses: the extremes of
     /// 8192 draws of a fixed seed (padded by 1% of the range; angle ranges of a full turn
-    /// are exactly [-180, 180]; a DOF that never varies maps its value +-1 to [0, 1]).
+    /// are exactly [-180, 180], and so is an angle that never varies; a constant translation
+    /// maps its value +-1 mm to [0, 1]).
     pub fn from_rig(rig: &Rig, rests: &[Isometry3]) -> Self {
         let rot = rig.cam_from_world_rotation();
         let (mut lo, mut hi) = ([f64::INFINITY; 6], [f64::NEG_INFINITY; 6]);
@@ -185,7 +186,11 @@ impl Normalisation {
         }
         for k in 0..6 {
             let span = hi[k] - lo[k];
-            if span < 1e-6 {
+            if span < 1e-6 && k >= 3 {
+                // An angle the rig never varies: normalised over the full turn, so an error
+                // in it still counts in proportion (a 3.6 degree error is 0.01).
+                (lo[k], hi[k]) = (-180.0, 180.0);
+            } else if span < 1e-6 {
                 (lo[k], hi[k]) = (lo[k] - 1.0, hi[k] + 1.0);
             } else if k >= 3 && span > 350.0 {
                 (lo[k], hi[k]) = (-180.0, 180.0);

@@ -127,6 +127,7 @@ pub struct PoseNet {
     blocks: Vec<ConvBlock>,
     dense: Vec<nn::Linear>,
     dropout: f64,
+    device: tch::Device,
 }
 
 impl PoseNet {
@@ -149,7 +150,14 @@ impl PoseNet {
         } else {
             vec![nn::linear(p / "dense0", flat, out, Default::default())]
         };
-        Self { blocks, dense, dropout: cfg.dropout }
+        Self { blocks, dense, dropout: cfg.dropout, device: p.device() }
+    }
+}
+
+impl PoseNet {
+    /// The device the weights live on.
+    pub fn device(&self) -> tch::Device {
+        self.device
     }
 }
 

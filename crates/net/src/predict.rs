@@ -38,7 +38,7 @@ impl Predictor {
     /// Load a bundle folder (`bundle.json` + `weights.safetensors`).
     pub fn load(dir: &Path) -> Result<Self, NetError> {
         let meta = BundleMeta::load(dir)?;
-        let mut vs = nn::VarStore::new(Device::Cpu);
+        let mut vs = nn::VarStore::new(Device::cuda_if_available());
         let net = PoseNet::new(&vs.root(), &meta.model);
         let w = dir.join("weights.safetensors");
         vs.load(&w).map_err(|e| NetError::file(&w, format!("weights do not fit the model config: {e}")))?;
@@ -94,7 +94,7 @@ impl Predictor {
                 .net
                 .lock()
                 .map_err(|_| NetError::file(Path::new("predictor"), "a previous prediction panicked"))?;
-            tch::no_grad(|| guard.1.forward_t(&x, false))
+            tch::no_grad(|| guard.1.forward_t(&x.to_device(guard.1.device()), false)).to_device(Device::Cpu)
         };
         let rows: Vec<f32> = Vec::try_from(out.flatten(0, -1))?;
         let k = self.meta.model.head.outputs() as usize;

@@ -184,7 +184,7 @@ fn batches<'a>(
 
 fn augment(x: &Tensor, a: &Augment) -> Tensor {
     let n = x.size()[0];
-    let opts = (Kind::Float, Device::Cpu);
+    let opts = (Kind::Float, x.device());
     let b = Tensor::rand([n, 1, 1, 1], opts) * (2.0 * a.brightness) + (1.0 - a.brightness);
     let c = Tensor::rand([n, 1, 1, 1], opts) * (2.0 * a.contrast) + (1.0 - a.contrast);
     let mean = x.mean_dim(Some([1i64, 2, 3].as_slice()), true, Kind::Float);
@@ -204,8 +204,10 @@ pub fn evaluate(
     let (mut loss, mut n, mut mae, mut phys) = (0.0, 0.0, [0.0; 6], [0.0; 6]);
     std::thread::scope(|scope| -> Result<(), NetError> {
         for (x, y, ids) in batches(scope, data, idx.to_vec(), 64, model.head) {
-            let out = tch::no_grad(|| net.forward_t(&x, false));
-            loss += log_cosh(&out, &y).double_value(&[]) * ids.len() as f64;
+            let dev = net.device();
+            let out = tch::no_grad(|| net.forward_t(&x.to_device(dev), false));
+            loss += log_cosh(&out, &y.to_device(dev)).double_value(&[]) * ids.len() as f64;
+            let out = out.to_device(Device::Cpu);
             let rows: Vec<f32> = Vec::try_from(out.flatten(0, -1))?;
             for (k, &i) in ids.iter().enumerate() {
                 let o = &rows[k * model.head.outputs() as usize..(k + 1) * model.head.outputs() as usize];
@@ -265,7 +267,9 @@ pub fn train(
         return Err(NetError::file(out, "the dataset needs training and validation samples"));
     }
     tch::manual_seed(cfg.seed as i64);
-    let mut vs = nn::VarStore::new(Device::Cpu);
+    // CUDA when the linked libtorch has it and a GPU is present, else the CPU.
+    let device = Device::cuda_if_available();
+    let mut vs = nn::VarStore::new(device);
     let net = PoseNet::new(&vs.root(), model);
     let parameters = parameter_count(&vs);
     let state_path = out.join("last/state.json");
@@ -280,7 +284,8 @@ pub fn train(
     if let Ok(text) = std::fs::read_to_string(&state_path) {
         let old: State = serde_json::from_str(&text).map_err(|e| NetError::file(&state_path, e.to_string()))?;
         // Everything but the epoch budget must agree (a resumed run may be given more epochs).
-        let same_train = TrainConfig { max_epochs: 0, ..old.train.clone() } == TrainConfig { max_epochs: 0, ..cfg.clone() };
+        let same_train =
+            TrainConfig { max_epochs: 0, ..old.train.clone() } == TrainConfig { max_epochs: 0, ..cfg.clone() };
         if old.model != state.model || !same_train || old.dataset_sha256 != state.dataset_sha256 {
             return Err(NetError::file(
                 &state_path,
@@ -333,6 +338,7 @@ pub fn train(
         let (mut sum, mut seen) = (0.0, 0usize);
         std::thread::scope(|scope| -> Result<(), NetError> {
             for (b, (x, y, ids)) in batches(scope, data, order.clone(), cfg.batch, model.head).into_iter().enumerate() {
+                let (x, y) = (x.to_device(device), y.to_device(device));
                 let x = augment(&x, &cfg.augment);
                 let pred = net.forward_t(&x, true);
                 let loss = log_cosh(&pred, &y);

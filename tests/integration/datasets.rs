@@ -348,7 +348,7 @@ fn stable_resting_poses() {
     let rig = small_rig(dir.path());
     let text = std::fs::read_to_string(&rig)
         .unwrap()
-        .replace("yaw_deg = [0.0, 0.0]", "yaw_deg = [0.0, 0.0]\nresting = \"stable\"");
+        .replace("resting = \"as_modelled\"", "resting = \"stable\"");
     std::fs::write(&rig, text).unwrap();
     let d = dir.path().join("d");
     let out = photopose_json(&[

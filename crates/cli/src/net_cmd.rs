@@ -373,6 +373,8 @@ pub const TABLE1: [(u32, f64, Optimiser, Block, usize); 10] = [
 Trains the ten configurations of the paper's Table 1 on one dataset and writes sweep.md and
 sweep.csv (dense layers, learning rate, optimiser, block, batch, model loss, prediction MAE,
 epochs, seconds per epoch). Each network trains into OUT/netN and resumes if rerun.
+Without --config the input is 96x96 and at most 20 epochs per network (about 40 minutes
+for 2,250 images here); the table's columns override the rest.
 
 Example:
   photopose sweep --data data/pyramid --out runs/sweep --input 96x96 --epochs 12")]
@@ -395,6 +397,12 @@ pub struct SweepArgs {
 
 pub fn run_sweep(a: SweepArgs) -> anyhow::Result<()> {
     let mut base = load_config(a.config.as_ref())?;
+    if a.config.is_none() {
+        // Sized so that the ten networks on 2,250 images finish within an hour on 2 cores.
+        base.model.input.width = 96;
+        base.model.input.height = 96;
+        base.train.max_epochs = 20;
+    }
     a.overrides.apply(&mut base)?;
     let only: Vec<usize> = match &a.only {
         Some(s) => s.split(',').map(|x| x.trim().parse()).collect::<Result<_, _>>().context("--only: numbers 1-10")?,

@@ -346,9 +346,7 @@ fn loader_and_on_the_fly_source() {
 fn stable_resting_poses() {
     let dir = tempfile::tempdir().unwrap();
     let rig = small_rig(dir.path());
-    let text = std::fs::read_to_string(&rig)
-        .unwrap()
-        .replace("resting = \"as_modelled\"", "resting = \"stable\"");
+    let text = std::fs::read_to_string(&rig).unwrap().replace("resting = \"as_modelled\"", "resting = \"stable\"");
     std::fs::write(&rig, text).unwrap();
     let d = dir.path().join("d");
     let out = photopose_json(&[

@@ -106,6 +106,16 @@ fn train_resume_predict_eval() {
         );
     }
 
+    // bf16 inference stays close to f32 (and is not bit-identical, so it really ran bf16).
+    let pb = photopose_net::Predictor::load_with(
+        &bundle,
+        photopose_net::PredictorOptions { precision: photopose_net::Precision::Bf16 },
+    )
+    .unwrap();
+    let b = pb.predict(&img).unwrap();
+    let worst = b.normalised.iter().zip(first_pred.normalised).map(|(a, c)| (a - c).abs()).fold(0.0, f64::max);
+    assert!(worst < 2e-2 && worst > 0.0, "bf16 vs f32: {worst}");
+
     // CLI eval and predict with an overlay.
     let ev = dir.path().join("eval");
     let v = photopose_json(&[

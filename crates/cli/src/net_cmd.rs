@@ -280,6 +280,17 @@ pub struct PredictArgs {
     /// Which of the bundle's artefacts the image shows (default: the first).
     #[arg(long)]
     artefact: Option<String>,
+    /// Arithmetic: f32 (as trained) or bf16 (faster on CPUs with AMX/AVX-512-BF16, outputs
+    /// within about 1e-3 normalised).
+    #[arg(long, value_enum, default_value = "f32")]
+    precision: PrecisionArg,
+}
+
+/// `--precision` values.
+#[derive(Clone, Copy, clap::ValueEnum)]
+pub enum PrecisionArg {
+    F32,
+    Bf16,
 }
 
 #[derive(Serialize)]
@@ -292,7 +303,11 @@ struct PredictOut {
 }
 
 pub fn run_predict(a: PredictArgs) -> anyhow::Result<()> {
-    let p = Predictor::load(&a.model)?;
+    let precision = match a.precision {
+        PrecisionArg::F32 => photopose_net::Precision::F32,
+        PrecisionArg::Bf16 => photopose_net::Precision::Bf16,
+    };
+    let p = Predictor::load_with(&a.model, photopose_net::PredictorOptions { precision })?;
     let meta = p.meta().clone();
     let truth = match &a.label {
         Some(l) => {

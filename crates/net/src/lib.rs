@@ -16,7 +16,7 @@ pub mod predict;
 pub mod runtime;
 pub mod train;
 
-pub use predict::{Prediction, Predictor};
+pub use predict::{Precision, Prediction, Predictor, PredictorOptions};
 
 pub use runtime::{LibtorchInfo, libtorch_info};
 

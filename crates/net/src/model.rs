@@ -6,8 +6,8 @@
 //! regressing the pose.
 
 use serde::{Deserialize, Serialize};
-use tch::Tensor;
 use tch::nn::{self, ModuleT};
+use tch::{Kind, Tensor};
 
 use photopose_dataset::loader::InputSpec;
 
@@ -117,8 +117,64 @@ impl ConvBlock {
         if let Some((c, b)) = &self.skip {
             y += x.apply(c).apply_t(b, train);
         }
-        y.relu().max_pool2d([2, 2], [2, 2], [0, 0], [1, 1], false)
+        // Max-pooling and ReLU commute; pooling first runs the ReLU on a quarter of the data.
+        y.max_pool2d([2, 2], [2, 2], [0, 0], [1, 1], false).relu()
     }
+
+    /// The block as one convolution with bias: BatchNorm (eval statistics) folded into the
+    /// 3x3 weights, and a residual block's 1x1 skip (folded too) added to their centre tap,
+    /// which is exact because both convolutions see the same input and are summed.
+    fn fused(&self) -> (Tensor, Tensor) {
+        let (mut w, mut b) = fold_bn(&self.conv.ws, &self.bn);
+        if let Some((c, bn)) = &self.skip {
+            let (ws, bs) = fold_bn(&c.ws, bn);
+            w = w + ws.constant_pad_nd([1, 1, 1, 1]);
+            b += bs;
+        }
+        (w, b)
+    }
+}
+
+/// BatchNorm epsilon (tch's default, used by every block).
+const BN_EPS: f64 = 1e-5;
+
+/// Fold an eval-mode BatchNorm into the bias-free convolution weights before it.
+fn fold_bn(w: &Tensor, bn: &nn::BatchNorm) -> (Tensor, Tensor) {
+    let scale = match &bn.ws {
+        Some(g) => g / (&bn.running_var + BN_EPS).sqrt(),
+        None => (&bn.running_var + BN_EPS).sqrt().reciprocal(),
+    };
+    let shift = match &bn.bs {
+        Some(beta) => beta - &bn.running_mean * &scale,
+        None => -(&bn.running_mean * &scale),
+    };
+    (w * scale.view([-1, 1, 1, 1]), shift)
+}
+
+/// Give a 4-D tensor channels-last (NHWC) strides, keeping its NCHW shape: libtorch's
+/// oneDNN convolutions then run without layout conversions, as PyTorch's
+/// `memory_format=torch.channels_last` does.
+pub fn channels_last(x: &Tensor) -> Tensor {
+    if x.dim() == 4 { x.permute([0, 2, 3, 1]).contiguous().permute([0, 3, 1, 2]) } else { x.shallow_clone() }
+}
+
+/// Whether a 4-D tensor has channels-last strides.
+pub fn is_channels_last(x: &Tensor) -> bool {
+    let (s, z) = (x.stride(), x.size());
+    x.dim() == 4 && s[1] == 1 && s[3] == z[1] && s[2] == z[1] * z[3]
+}
+
+/// Re-lay every 4-D variable (the convolution weights) of a store channels-last, in place:
+/// gradients and optimiser state then follow that layout.
+pub fn vars_to_channels_last(vs: &nn::VarStore) {
+    tch::no_grad(|| {
+        for (_, mut v) in vs.variables() {
+            if v.dim() == 4 {
+                let cl = channels_last(&v);
+                v.set_data(&cl);
+            }
+        }
+    });
 }
 
 /// The network.
@@ -181,6 +237,64 @@ impl ModuleT for PoseNet {
     }
 }
 
+impl PoseNet {
+    /// An inference-only copy with BatchNorm folded into the convolutions (see
+    /// [`FusedPoseNet`]). The running statistics are read now: fuse after loading weights.
+    pub fn fused(&self) -> FusedPoseNet {
+        tch::no_grad(|| FusedPoseNet {
+            convs: self
+                .blocks
+                .iter()
+                .map(|b| {
+                    let (w, bias) = b.fused();
+                    (channels_last(&w), bias)
+                })
+                .collect(),
+            dense: self.dense.iter().map(|d| (d.ws.copy(), d.bs.as_ref().map(|b| b.copy()))).collect(),
+        })
+    }
+}
+
+/// The network for inference: six (conv with bias, 2x max-pool, ReLU) steps with
+/// channels-last weights, then the dense layers. Equal to [`PoseNet`] in eval mode up to
+/// float rounding, and about a third less work.
+#[derive(Debug)]
+pub struct FusedPoseNet {
+    convs: Vec<(Tensor, Tensor)>,
+    dense: Vec<(Tensor, Option<Tensor>)>,
+}
+
+impl FusedPoseNet {
+    /// Forward pass (no autograd is recorded when called under `tch::no_grad`).
+    pub fn forward(&self, xs: &Tensor) -> Tensor {
+        let mut x = channels_last(xs);
+        for (w, b) in &self.convs {
+            x = x
+                .conv2d(w, Some(b), [1, 1], [1, 1], [1, 1], 1)
+                .max_pool2d([2, 2], [2, 2], [0, 0], [1, 1], false)
+                .relu_();
+        }
+        // Flatten in NCHW order, as the dense weights were trained.
+        let mut x = x.contiguous().flatten(1, -1);
+        for (i, (w, b)) in self.dense.iter().enumerate() {
+            x = x.linear(w, b.as_ref());
+            if i + 1 < self.dense.len() {
+                x = x.relu_();
+            }
+        }
+        x
+    }
+
+    /// The same network with weights cast to `kind` (inputs must then be of that kind):
+    /// `Kind::BFloat16` runs on the AMX/AVX-512-BF16 units of CPUs that have them.
+    pub fn to_kind(&self, kind: Kind) -> Self {
+        Self {
+            convs: self.convs.iter().map(|(w, b)| (channels_last(&w.to_kind(kind)), b.to_kind(kind))).collect(),
+            dense: self.dense.iter().map(|(w, b)| (w.to_kind(kind), b.as_ref().map(|b| b.to_kind(kind)))).collect(),
+        }
+    }
+}
+
 /// Number of trainable parameters of a variable store.
 pub fn parameter_count(vs: &nn::VarStore) -> i64 {
     vs.trainable_variables().iter().map(|t| t.numel() as i64).sum()
@@ -206,6 +320,49 @@ mod tests {
             + (100.0 - std::f64::consts::LN_2)
             + (1000.0 - std::f64::consts::LN_2);
         assert!((got - want / 5.0).abs() < 1e-4, "{got} vs {}", want / 5.0);
+    }
+
+    /// The fused network equals the eval-mode network, for both block types, once the
+    /// BatchNorm statistics are far from their initial values.
+    #[test]
+    fn fused_network_matches_eval_mode() {
+        tch::manual_seed(3);
+        for block in [Block::Simple, Block::Residual] {
+            let cfg = ModelConfig { block, dense_layers: 2, ..ModelConfig::default() };
+            let vs = nn::VarStore::new(Device::Cpu);
+            let net = PoseNet::new(&vs.root(), &cfg);
+            // Train-mode passes on shifted, scaled data move the running statistics.
+            for _ in 0..5 {
+                let x = Tensor::rand([4, 3, 128, 128], (Kind::Float, Device::Cpu)) * 3.0 + 0.5;
+                let _ = net.forward_t(&x, true);
+            }
+            let x = Tensor::rand([3, 3, 128, 128], (Kind::Float, Device::Cpu)) * 3.0 + 0.5;
+            let want = tch::no_grad(|| net.forward_t(&x, false));
+            let got = tch::no_grad(|| net.fused().forward(&x));
+            let scale = want.abs().max().double_value(&[]).max(1e-3);
+            let err = (&got - &want).abs().max().double_value(&[]) / scale;
+            assert!(err < 1e-4, "{block:?}: relative error {err}");
+            // And a fused net of a different block type would not match (the test can fail).
+            let plain = PoseNet::new(&nn::VarStore::new(Device::Cpu).root(), &cfg);
+            let other = tch::no_grad(|| plain.fused().forward(&x));
+            assert!((&other - &want).abs().max().double_value(&[]) / scale > 1e-2);
+        }
+    }
+
+    #[test]
+    fn channels_last_keeps_values_and_changes_strides() {
+        let x = Tensor::rand([2, 3, 5, 7], (Kind::Float, Device::Cpu));
+        let y = channels_last(&x);
+        assert!(!is_channels_last(&x) && is_channels_last(&y));
+        assert_eq!(y.size(), x.size());
+        assert_eq!((&y - &x).abs().max().double_value(&[]), 0.0);
+        let vs = nn::VarStore::new(Device::Cpu);
+        let net = PoseNet::new(&vs.root(), &ModelConfig::default());
+        let before = tch::no_grad(|| net.forward_t(&Tensor::ones([1, 3, 128, 128], (Kind::Float, Device::Cpu)), false));
+        vars_to_channels_last(&vs);
+        assert!(vs.variables().values().filter(|v| v.dim() == 4).all(is_channels_last));
+        let after = tch::no_grad(|| net.forward_t(&Tensor::ones([1, 3, 128, 128], (Kind::Float, Device::Cpu)), false));
+        assert!((&after - &before).abs().max().double_value(&[]) < 1e-5);
     }
 
     #[test]

@@ -1,5 +1,6 @@
 //! The embeddable predictor: load a bundle, give it photographs, get poses. Thread-safe
-//! (one network behind a mutex), batch API, no Vulkan needed.
+//! (one network behind a mutex), batch API, no Vulkan needed. The network runs with
+//! BatchNorm folded into its convolutions and channels-last activations.
 
 use std::path::Path;
 use std::sync::Mutex;
@@ -8,12 +9,12 @@ use photopose_dataset::loader::to_input_bytes;
 use photopose_dataset::sample::SixDof;
 use photopose_render::pose::Isometry3;
 use serde::Serialize;
-use tch::nn::{self, ModuleT};
+use tch::nn;
 use tch::{Device, Kind, Tensor};
 
 use crate::NetError;
 use crate::bundle::{BundleMeta, decode};
-use crate::model::PoseNet;
+use crate::model::{FusedPoseNet, PoseNet};
 
 /// One prediction.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -28,22 +29,55 @@ pub struct Prediction {
     pub seconds: f64,
 }
 
+/// Arithmetic the predictor runs in.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Precision {
+    /// 32-bit floats, as trained.
+    #[default]
+    F32,
+    /// bfloat16 weights and activations: faster on CPUs with AMX or AVX-512-BF16 (about
+    /// 0.7x the f32 latency here), outputs within about 1e-3 of f32 in normalised units.
+    /// Elsewhere it still runs, but emulated and slower.
+    Bf16,
+}
+
+/// How to load a [`Predictor`].
+#[derive(Debug, Clone, Copy, Default)]
+pub struct PredictorOptions {
+    /// Arithmetic.
+    pub precision: Precision,
+}
+
 /// A loaded model.
 pub struct Predictor {
-    net: Mutex<(nn::VarStore, PoseNet)>,
+    net: Mutex<FusedPoseNet>,
+    device: Device,
+    kind: Kind,
     meta: BundleMeta,
 }
 
 impl Predictor {
-    /// Load a bundle folder (`bundle.json` + `weights.safetensors`).
+    /// Load a bundle folder (`bundle.json` + `weights.safetensors`), f32.
     pub fn load(dir: &Path) -> Result<Self, NetError> {
+        Self::load_with(dir, PredictorOptions::default())
+    }
+
+    /// Load a bundle folder with options.
+    pub fn load_with(dir: &Path, opts: PredictorOptions) -> Result<Self, NetError> {
         let meta = BundleMeta::load(dir)?;
         let mut vs = nn::VarStore::new(Device::cuda_if_available());
         let net = PoseNet::new(&vs.root(), &meta.model);
         let w = dir.join("weights.safetensors");
         vs.load(&w).map_err(|e| NetError::file(&w, format!("weights do not fit the model config: {e}")))?;
         vs.freeze();
-        Ok(Self { net: Mutex::new((vs, net)), meta })
+        let device = vs.device();
+        let kind = match opts.precision {
+            Precision::F32 => Kind::Float,
+            Precision::Bf16 => Kind::BFloat16,
+        };
+        let fused = if kind == Kind::Float { net.fused() } else { net.fused().to_kind(kind) };
+        Ok(Self { net: Mutex::new(fused), device, kind, meta })
     }
 
     /// The bundle's metadata.
@@ -89,12 +123,13 @@ impl Predictor {
             .view([n as i64, spec.channels as i64, spec.height as i64, spec.width as i64])
             .to_kind(Kind::Float)
             / 255.0;
+        let x = if self.kind == Kind::Float { x } else { x.to_kind(self.kind) };
         let out = {
             let guard = self
                 .net
                 .lock()
                 .map_err(|_| NetError::file(Path::new("predictor"), "a previous prediction panicked"))?;
-            tch::no_grad(|| guard.1.forward_t(&x.to_device(guard.1.device()), false)).to_device(Device::Cpu)
+            tch::no_grad(|| guard.forward(&x.to_device(self.device))).to_device(Device::Cpu).to_kind(Kind::Float)
         };
         let rows: Vec<f32> = Vec::try_from(out.flatten(0, -1))?;
         let k = self.meta.model.head.outputs() as usize;

@@ -172,7 +172,13 @@ fn batches<'a>(
                 let l = &data.labels[i];
                 t.extend(target(head, &l.normalised, &l.six));
             }
-            let x = to_tensor(&bytes, chunk.len(), s.channels as i64, s.height as i64, s.width as i64);
+            let x = crate::model::channels_last(&to_tensor(
+                &bytes,
+                chunk.len(),
+                s.channels as i64,
+                s.height as i64,
+                s.width as i64,
+            ));
             let y = Tensor::from_slice(&t).view([chunk.len() as i64, head.outputs()]);
             if tx.send((x, y, chunk.to_vec())).is_err() {
                 return;
@@ -231,11 +237,19 @@ pub fn evaluate(
     Ok((loss / n, mae.map(|v| v / n), phys.map(|v| v / n)))
 }
 
+/// Write every variable of `vs` to a safetensors file, in standard (NCHW) layout whatever
+/// the layout the variables have in memory.
+pub fn save_weights(vs: &nn::VarStore, path: &Path) -> Result<(), NetError> {
+    let named: Vec<(String, Tensor)> = vs.variables().into_iter().map(|(k, v)| (k, v.contiguous())).collect();
+    Tensor::write_safetensors(&named, path)?;
+    Ok(())
+}
+
 /// Write a bundle of `vs` at `dir` (weights first, then the metadata, each atomically).
 pub fn save_bundle(vs: &nn::VarStore, meta: &BundleMeta, dir: &Path) -> Result<(), NetError> {
     std::fs::create_dir_all(dir).map_err(|e| NetError::file(dir, e.to_string()))?;
     let tmp = dir.join(".weights.tmp.safetensors");
-    vs.save(&tmp)?;
+    save_weights(vs, &tmp)?;
     std::fs::rename(&tmp, dir.join("weights.safetensors")).map_err(|e| NetError::file(dir, e.to_string()))?;
     write_atomic(&dir.join("bundle.json"), &serde_json::to_vec_pretty(meta).expect("serialisable"))
         .map_err(|e| NetError::file(dir, e.to_string()))
@@ -271,6 +285,9 @@ pub fn train(
     let device = Device::cuda_if_available();
     let mut vs = nn::VarStore::new(device);
     let net = PoseNet::new(&vs.root(), model);
+    // Channels-last weights and batches: libtorch's oneDNN convolutions run without
+    // layout conversions (loading a checkpoint copies into this layout).
+    crate::model::vars_to_channels_last(&vs);
     let parameters = parameter_count(&vs);
     let state_path = out.join("last/state.json");
     let mut state = State {
@@ -386,7 +403,7 @@ pub fn train(
         // The latest weights and the state, for resuming (state last: it names the epoch).
         std::fs::create_dir_all(out.join("last")).map_err(|e| NetError::file(out, e.to_string()))?;
         let tmp = out.join("last/.weights.tmp.safetensors");
-        vs.save(&tmp)?;
+        save_weights(&vs, &tmp)?;
         std::fs::rename(&tmp, out.join("last/weights.safetensors")).map_err(|e| NetError::file(out, e.to_string()))?;
         write_atomic(&state_path, &serde_json::to_vec_pretty(&state).expect("serialisable"))
             .map_err(|e| NetError::file(&state_path, e.to_string()))?;

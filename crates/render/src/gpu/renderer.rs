@@ -31,6 +31,12 @@ const NORMAL_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba32Float;
 const OUT_COLOR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba16Uint;
 const LUT_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rg32Float;
 const ZBUF_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
+
+/// Targets of the label outputs: camera-z depth (mm), object id, normal, face normal.
+fn label_targets() -> [Option<wgpu::ColorTargetState>; 4] {
+    [DEPTH_MM_FORMAT, ID_FORMAT, VIEW_NORMAL_FORMAT, VIEW_NORMAL_FORMAT]
+        .map(|format| Some(wgpu::ColorTargetState { format, blend: None, write_mask: wgpu::ColorWrites::ALL }))
+}
 const MAX_LIGHTS: usize = 32;
 /// Near and far clip planes, mm. f32 depth keeps ordering well below 0.01 mm at rig
 /// distances; the depth *values* come from the camera-z target, not the depth buffer.
@@ -317,7 +323,9 @@ pub struct Renderer {
     bg_module: wgpu::ShaderModule,
     scene_layout: wgpu::PipelineLayout,
     /// Colour pipelines by (sample count, shadows): [material kind][double-sided, culled].
-    color_pipelines: Vec<((u32, bool), Vec<[wgpu::RenderPipeline; 2]>)>,
+    /// Colour pipelines by (samples, shadows, with label outputs): per material kind,
+    /// [double-sided, culled].
+    color_pipelines: Vec<((u32, bool, bool), Vec<[wgpu::RenderPipeline; 2]>)>,
     bg_pipelines: Vec<(u32, wgpu::RenderPipeline)>,
     labels_pipeline: [wgpu::RenderPipeline; 2],
     id_pipeline: [wgpu::RenderPipeline; 2],
@@ -515,8 +523,7 @@ impl Renderer {
             immediate_size: 0,
         });
         let target = |format| Some(wgpu::ColorTargetState { format, blend: None, write_mask: wgpu::ColorWrites::ALL });
-        let label_targets =
-            [target(DEPTH_MM_FORMAT), target(ID_FORMAT), target(VIEW_NORMAL_FORMAT), target(VIEW_NORMAL_FORMAT)];
+        let label_targets = label_targets();
         let labels_pipeline = [false, true].map(|cull| {
             Self::scene_pipeline(d, &scene_layout, &scene_module, "fs_labels", &label_targets, 1, cull, &[])
         });
@@ -683,7 +690,7 @@ impl Renderer {
             targets: None,
             background: None,
         };
-        r.color_pipeline(1, false);
+        r.color_pipeline(1, false, true);
         Ok(r)
     }
 
@@ -743,12 +750,21 @@ impl Renderer {
 
     /// The colour pipelines (every material kind) for a sample count and shadow setting, and
     /// the background pipeline for the sample count, created once.
-    fn color_pipeline(&mut self, samples: u32, shadows: bool) {
-        if self.color_pipelines.iter().any(|(k, _)| *k == (samples, shadows)) {
+    /// Build (once) the colour pipelines for `samples` and `shadows`; `labels`: the variant
+    /// that also writes the label targets (single-sampled only).
+    fn color_pipeline(&mut self, samples: u32, shadows: bool, labels: bool) {
+        if self.color_pipelines.iter().any(|(k, _)| *k == (samples, shadows, labels)) {
             return;
         }
         let target =
             Some(wgpu::ColorTargetState { format: HDR_FORMAT, blend: None, write_mask: wgpu::ColorWrites::ALL });
+        let mut targets = vec![target.clone()];
+        let (entry, merged) = if labels {
+            targets.extend(label_targets());
+            ("fs_color_labels", true)
+        } else {
+            ("fs_color", false)
+        };
         let kinds = (0..4)
             .map(|kind: usize| {
                 let constants = [
@@ -762,8 +778,8 @@ impl Renderer {
                         d,
                         &self.scene_layout,
                         &self.scene_module,
-                        "fs_color",
-                        &[target.clone()],
+                        entry,
+                        &targets,
                         samples,
                         cull,
                         &constants,
@@ -771,8 +787,9 @@ impl Renderer {
                 })
             })
             .collect();
-        self.color_pipelines.push(((samples, shadows), kinds));
-        if self.bg_pipelines.iter().any(|(s, _)| *s == samples) {
+        self.color_pipelines.push(((samples, shadows, labels), kinds));
+        // The merged pass is only used with colour backgrounds (no background pipeline).
+        if merged || self.bg_pipelines.iter().any(|(s, _)| *s == samples) {
             return;
         }
         let layout = self.ctx.device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
@@ -1300,7 +1317,10 @@ impl Renderer {
         scene.camera.validate().map_err(|e| GpuError::Operation(e.to_string()))?;
         self.ensure_targets(&scene.camera, opts)?;
         let msaa = self.targets.as_ref().expect("targets").msaa;
-        self.color_pipeline(msaa, opts.shadows);
+        // Single-sampled colour over a plain background: colour and labels in one geometry
+        // pass (same depth buffer, same pixel centres), which saves a pass over the meshes.
+        let merged = msaa == 1 && matches!(scene.background, Background::Color(_));
+        self.color_pipeline(msaa, opts.shadows, merged);
         if opts.shadows && self.shadow.size != opts.shadow_map_size {
             self.shadow = Self::make_shadow(&self.ctx.device, opts.shadow_map_size);
             self.frame_bg = Self::frame_bind_group(
@@ -1438,14 +1458,25 @@ impl Renderer {
             pass.set_bind_group(0, &self.frame_bg_shadow, &[]);
             draw_objects(&mut pass, None, None, None);
         }
+        let zero = wgpu::Color::TRANSPARENT;
+        let label_atts = [
+            color_att(&t.depth_view, None, zero),
+            color_att(&t.ids_view, None, zero),
+            color_att(&t.normals_view, None, zero),
+            color_att(&t.face_normals_view, None, zero),
+        ];
         {
             let (view, resolve) = match &t.hdr_ms_view {
                 Some(ms) => (ms, Some(&t.hdr_view)),
                 None => (&t.hdr_view, None),
             };
+            let mut atts = vec![color_att(view, resolve, bg_color)];
+            if merged {
+                atts.extend(label_atts.iter().cloned());
+            }
             let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("colour"),
-                color_attachments: &[color_att(view, resolve, bg_color)],
+                label: Some(if merged { "colour and labels" } else { "colour" }),
+                color_attachments: &atts,
                 depth_stencil_attachment: depth_att(if msaa > 1 { &t.zbuf_ms_view } else { &t.zbuf_view }),
                 ..Default::default()
             });
@@ -1455,7 +1486,8 @@ impl Renderer {
                 pass.set_bind_group(0, bg, &[]);
                 pass.draw(0..3, 0..1);
             }
-            let kinds = &self.color_pipelines.iter().find(|(k, _)| *k == (msaa, opts.shadows)).expect("pipeline").1;
+            let kinds =
+                &self.color_pipelines.iter().find(|(k, _)| *k == (msaa, opts.shadows, merged)).expect("pipeline").1;
             pass.set_bind_group(0, &self.frame_bg, &[]);
             draw_objects(&mut pass, None, Some(kinds), None);
         }
@@ -1471,16 +1503,10 @@ impl Renderer {
                 pass.draw(0..3, 0..1);
             }
         }
-        {
-            let zero = wgpu::Color::TRANSPARENT;
+        if !merged {
             let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("labels"),
-                color_attachments: &[
-                    color_att(&t.depth_view, None, zero),
-                    color_att(&t.ids_view, None, zero),
-                    color_att(&t.normals_view, None, zero),
-                    color_att(&t.face_normals_view, None, zero),
-                ],
+                color_attachments: &label_atts,
                 depth_stencil_attachment: depth_att(&t.zbuf_view),
                 ..Default::default()
             });

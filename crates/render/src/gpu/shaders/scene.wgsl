@@ -190,6 +190,10 @@ fn shadow_factor(p_cam: vec3<f32>, n_cam: vec3<f32>, l: vec3<f32>) -> f32 {
 
 @fragment
 fn fs_color(i: VsOut, @builtin(front_facing) front: bool) -> @location(0) vec4<f32> {
+    return shade(i, front);
+}
+
+fn shade(i: VsOut, front: bool) -> vec4<f32> {
     var n_model = normalize(i.n_model);
     var n_geo = normalize(i.n_cam);
     if (!front) { n_model = -n_model; n_geo = -n_geo; }
@@ -247,9 +251,16 @@ struct LabelsOut {
     @location(3) face_normal: vec4<f32>,
 };
 
-@fragment
-fn fs_labels(i: VsOut, @builtin(front_facing) front: bool) -> LabelsOut {
-    var o: LabelsOut;
+// The label values of a fragment (derivatives inside: call in uniform control flow).
+struct Labels {
+    depth_mm: f32,
+    id: u32,
+    normal: vec4<f32>,
+    face_normal: vec4<f32>,
+};
+
+fn labels(i: VsOut, front: bool) -> Labels {
+    var o: Labels;
     o.depth_mm = i.p_cam.z;
     o.id = object.id.x;
     var n = normalize(i.n_cam);
@@ -258,6 +269,39 @@ fn fs_labels(i: VsOut, @builtin(front_facing) front: bool) -> LabelsOut {
     var fnrm = normalize(cross(dpdx(i.p_cam), dpdy(i.p_cam)));
     if (dot(fnrm, i.p_cam) > 0.0) { fnrm = -fnrm; }
     o.face_normal = vec4<f32>(fnrm, 0.0);
+    return o;
+}
+
+@fragment
+fn fs_labels(i: VsOut, @builtin(front_facing) front: bool) -> LabelsOut {
+    let l = labels(i, front);
+    var o: LabelsOut;
+    o.depth_mm = l.depth_mm;
+    o.id = l.id;
+    o.normal = l.normal;
+    o.face_normal = l.face_normal;
+    return o;
+}
+
+struct ColorLabelsOut {
+    @location(0) color: vec4<f32>,
+    @location(1) depth_mm: f32,
+    @location(2) id: u32,
+    @location(3) normal: vec4<f32>,
+    @location(4) face_normal: vec4<f32>,
+};
+
+// Colour and labels in one geometry pass (single-sampled targets only: the labels must be
+// exact pixel-centre values, never multisampled).
+@fragment
+fn fs_color_labels(i: VsOut, @builtin(front_facing) front: bool) -> ColorLabelsOut {
+    let l = labels(i, front);
+    var o: ColorLabelsOut;
+    o.depth_mm = l.depth_mm;
+    o.id = l.id;
+    o.normal = l.normal;
+    o.face_normal = l.face_normal;
+    o.color = shade(i, front);
     return o;
 }
 

@@ -12,9 +12,20 @@ use photopose_net::model::{ModelConfig, PoseNet, channels_last, log_cosh, vars_t
 use tch::nn::{self, ModuleT, OptimizerConfig};
 use tch::{Device, Kind, Tensor};
 
-fn median(mut v: Vec<f64>) -> f64 {
+/// Median milliseconds of `iters` timed calls of `f` after `warmup` untimed ones.
+fn median_ms(warmup: usize, iters: usize, f: impl Fn() -> Tensor) -> f64 {
+    for _ in 0..warmup {
+        let _ = f();
+    }
+    let mut v: Vec<f64> = (0..iters)
+        .map(|_| {
+            let t = Instant::now();
+            let _ = f();
+            t.elapsed().as_secs_f64()
+        })
+        .collect();
     v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
+    1e3 * v[v.len() / 2]
 }
 
 fn main() {
@@ -56,17 +67,7 @@ fn main() {
                 }
             })
         };
-        for _ in 0..warmup {
-            let _ = call();
-        }
-        let times: Vec<f64> = (0..iters)
-            .map(|_| {
-                let t = Instant::now();
-                let _ = call();
-                t.elapsed().as_secs_f64()
-            })
-            .collect();
-        let latency_ms = 1e3 * median(times);
+        let latency_ms = median_ms(warmup, iters, call);
         let mut opt = nn::Adam::default().build(&vs, 1e-4).unwrap();
         let xb = layout(Tensor::rand([batch as i64, 3, size as i64, size as i64], (Kind::Float, Device::Cpu)));
         let yb = Tensor::rand([batch as i64, 6], (Kind::Float, Device::Cpu));
@@ -103,23 +104,14 @@ fn main() {
                     fb.forward(&x.to_kind(Kind::BFloat16)).to_kind(Kind::Float)
                 })
             };
-            for _ in 0..warmup {
-                let _ = call();
-            }
-            let times: Vec<f64> = (0..iters)
-                .map(|_| {
-                    let t = Instant::now();
-                    let _ = call();
-                    t.elapsed().as_secs_f64()
-                })
-                .collect();
+            let bf16_ms = median_ms(warmup, iters, call);
             println!(
                 "{}",
                 serde_json::json!({
                     "impl": "photopose",
                     "threads": tch::get_num_threads(),
                     "variant": "fused+channels_last+bf16",
-                    "latency_ms": 1e3 * median(times),
+                    "latency_ms": bf16_ms,
                     "train_images_per_s": null,
                 })
             );

@@ -128,7 +128,7 @@ impl ConvBlock {
         let (mut w, mut b) = fold_bn(&self.conv.ws, &self.bn);
         if let Some((c, bn)) = &self.skip {
             let (ws, bs) = fold_bn(&c.ws, bn);
-            w = w + ws.constant_pad_nd([1, 1, 1, 1]);
+            w += ws.constant_pad_nd([1, 1, 1, 1]);
             b += bs;
         }
         (w, b)

@@ -32,6 +32,9 @@ const OUT_COLOR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba16Uint;
 const LUT_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rg32Float;
 const ZBUF_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 
+/// Key of a colour pipeline set: (samples, shadows, with label outputs).
+type ColorKey = (u32, bool, bool);
+
 /// Targets of the label outputs: camera-z depth (mm), object id, normal, face normal.
 fn label_targets() -> [Option<wgpu::ColorTargetState>; 4] {
     [DEPTH_MM_FORMAT, ID_FORMAT, VIEW_NORMAL_FORMAT, VIEW_NORMAL_FORMAT]
@@ -325,7 +328,7 @@ pub struct Renderer {
     /// Colour pipelines by (sample count, shadows): [material kind][double-sided, culled].
     /// Colour pipelines by (samples, shadows, with label outputs): per material kind,
     /// [double-sided, culled].
-    color_pipelines: Vec<((u32, bool, bool), Vec<[wgpu::RenderPipeline; 2]>)>,
+    color_pipelines: Vec<(ColorKey, Vec<[wgpu::RenderPipeline; 2]>)>,
     bg_pipelines: Vec<(u32, wgpu::RenderPipeline)>,
     labels_pipeline: [wgpu::RenderPipeline; 2],
     id_pipeline: [wgpu::RenderPipeline; 2],

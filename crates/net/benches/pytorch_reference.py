@@ -6,9 +6,10 @@ as crates/net/examples/bench_net.rs:
   - batch-1 latency in eval mode under torch.inference_mode (median of timed calls),
   - training throughput at batch 64 (Adam, LogCosh), images per second,
   - and, channels-last, the batch-1 latency of the network cast to bfloat16.
-Prints one JSON object per memory format on stdout.
+Prints one JSON object per variant on stdout.
 """
 import argparse
+import copy
 import json
 import math
 import time
@@ -51,36 +52,28 @@ def median(xs):
     return xs[len(xs) // 2]
 
 
+def latency_ms(net, x, args):
+    """Median milliseconds of a batch-1 eval call (outputs as float32) after a warm-up."""
+    net.eval()
+    with torch.inference_mode():
+        for _ in range(args.warmup):
+            net(x).float()
+        times = []
+        for _ in range(args.iters):
+            t = time.perf_counter()
+            net(x).float()
+            times.append(time.perf_counter() - t)
+    return 1e3 * median(times)
+
+
 def run(channels_last, args):
     torch.manual_seed(0)
     fmt = torch.channels_last if channels_last else torch.contiguous_format
     net = PoseNet(args.size).to(memory_format=fmt)
     x1 = torch.rand(1, 3, args.size, args.size).contiguous(memory_format=fmt)
-    net.eval()
-    with torch.inference_mode():
-        for _ in range(args.warmup):
-            net(x1)
-        times = []
-        for _ in range(args.iters):
-            t = time.perf_counter()
-            net(x1)
-            times.append(time.perf_counter() - t)
-    latency_ms = 1e3 * median(times)
-    bf16_ms = None
-    if channels_last:
-        # The same eval network in bfloat16 (latency only).
-        import copy
-        nb = copy.deepcopy(net).to(torch.bfloat16)
-        xb1 = x1.to(torch.bfloat16)
-        with torch.inference_mode():
-            for _ in range(args.warmup):
-                nb(xb1)
-            tb = []
-            for _ in range(args.iters):
-                t = time.perf_counter()
-                nb(xb1).float()
-                tb.append(time.perf_counter() - t)
-        bf16_ms = 1e3 * median(tb)
+    f32_ms = latency_ms(net, x1, args)
+    # The same eval network in bfloat16 (latency only), channels-last.
+    bf16_ms = latency_ms(copy.deepcopy(net).to(torch.bfloat16), x1.to(torch.bfloat16), args) if channels_last else None
     net.train()
     opt = torch.optim.Adam(net.parameters(), lr=1e-4)
     xb = torch.rand(args.batch, 3, args.size, args.size).contiguous(memory_format=fmt)
@@ -108,7 +101,7 @@ def run(channels_last, args):
         "torch": torch.__version__,
         "threads": torch.get_num_threads(),
         "memory_format": "channels_last" if channels_last else "contiguous",
-        "latency_ms": latency_ms,
+        "latency_ms": f32_ms,
         "train_images_per_s": train_ips,
     }]
 

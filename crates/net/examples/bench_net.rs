@@ -8,7 +8,7 @@
 use std::time::Instant;
 
 use photopose_dataset::loader::InputSpec;
-use photopose_net::model::{ModelConfig, PoseNet, channels_last, log_cosh, vars_to_channels_last};
+use photopose_net::model::{ModelConfig, PoseNet, channels_last, input_tensor, log_cosh, vars_to_channels_last};
 use tch::nn::{self, ModuleT, OptimizerConfig};
 use tch::{Device, Kind, Tensor};
 
@@ -50,21 +50,15 @@ fn main() {
         if optimised {
             vars_to_channels_last(&vs);
         }
-        let layout = |x: Tensor| if optimised { channels_last(&x) } else { x };
-        // Latency: the optimised variant is what `Predictor` runs (BatchNorm folded,
-        // channels-last) and includes its u8 -> float conversion of the input.
+        let layout = |x: Tensor| if optimised { channels_last(&x) } else { x.contiguous() };
+        // Latency, both variants from the u8 input: the optimised one is what `Predictor`
+        // runs (BatchNorm folded, channels-last), the plain one the unfused NCHW network.
         let bytes: Vec<u8> = (0..3 * size * size).map(|i| (i * 7 % 251) as u8).collect();
         let fused = net.fused();
-        let x1 = Tensor::rand([1, 3, size as i64, size as i64], (Kind::Float, Device::Cpu));
         let call = || {
             tch::no_grad(|| {
-                if optimised {
-                    let x =
-                        Tensor::from_slice(&bytes).view([1, 3, size as i64, size as i64]).to_kind(Kind::Float) / 255.0;
-                    fused.forward(&x)
-                } else {
-                    net.forward_t(&x1, false)
-                }
+                let x = input_tensor(&bytes, 1, &cfg.input);
+                if optimised { fused.forward(&x) } else { net.forward_t(&x.contiguous(), false) }
             })
         };
         let latency_ms = median_ms(warmup, iters, call);
@@ -99,9 +93,7 @@ fn main() {
             let fb = fused.to_kind(Kind::BFloat16);
             let call = || {
                 tch::no_grad(|| {
-                    let x =
-                        Tensor::from_slice(&bytes).view([1, 3, size as i64, size as i64]).to_kind(Kind::Float) / 255.0;
-                    fb.forward(&x.to_kind(Kind::BFloat16)).to_kind(Kind::Float)
+                    fb.forward(&input_tensor(&bytes, 1, &cfg.input).to_kind(Kind::BFloat16)).to_kind(Kind::Float)
                 })
             };
             let bf16_ms = median_ms(warmup, iters, call);

@@ -158,6 +158,13 @@ pub fn channels_last(x: &Tensor) -> Tensor {
     if x.dim() == 4 { x.permute([0, 2, 3, 1]).contiguous().permute([0, 3, 1, 2]) } else { x.shallow_clone() }
 }
 
+/// `n` cached images (C x H x W bytes each, as [`photopose_dataset::loader`] keeps them) as
+/// the network's input: floats in [0, 1], channels-last.
+pub fn input_tensor(bytes: &[u8], n: usize, spec: &InputSpec) -> Tensor {
+    let shape = [n as i64, spec.channels as i64, spec.height as i64, spec.width as i64];
+    channels_last(&(Tensor::from_slice(bytes).view(shape).to_kind(Kind::Float) / 255.0))
+}
+
 /// Whether a 4-D tensor has channels-last strides.
 pub fn is_channels_last(x: &Tensor) -> bool {
     let (s, z) = (x.stride(), x.size());
@@ -257,7 +264,7 @@ impl PoseNet {
 
 /// The network for inference: six (conv with bias, 2x max-pool, ReLU) steps with
 /// channels-last weights, then the dense layers. Equal to [`PoseNet`] in eval mode up to
-/// float rounding, and about a third less work.
+/// float rounding, without the BatchNorm (and residual skip) work.
 #[derive(Debug)]
 pub struct FusedPoseNet {
     convs: Vec<(Tensor, Tensor)>,
@@ -286,10 +293,11 @@ impl FusedPoseNet {
     }
 
     /// The same network with weights cast to `kind` (inputs must then be of that kind):
-    /// `Kind::BFloat16` runs on the AMX/AVX-512-BF16 units of CPUs that have them.
+    /// `Kind::BFloat16` runs on the AMX/AVX-512-BF16 units of CPUs that have them. The
+    /// cast keeps the channels-last layout.
     pub fn to_kind(&self, kind: Kind) -> Self {
         Self {
-            convs: self.convs.iter().map(|(w, b)| (channels_last(&w.to_kind(kind)), b.to_kind(kind))).collect(),
+            convs: self.convs.iter().map(|(w, b)| (w.to_kind(kind), b.to_kind(kind))).collect(),
             dense: self.dense.iter().map(|(w, b)| (w.to_kind(kind), b.as_ref().map(|b| b.to_kind(kind)))).collect(),
         }
     }

@@ -10,11 +10,11 @@ use photopose_dataset::sample::SixDof;
 use photopose_render::pose::Isometry3;
 use serde::Serialize;
 use tch::nn;
-use tch::{Device, Kind, Tensor};
+use tch::{Device, Kind};
 
 use crate::NetError;
 use crate::bundle::{BundleMeta, decode};
-use crate::model::{FusedPoseNet, PoseNet};
+use crate::model::{FusedPoseNet, PoseNet, input_tensor};
 
 /// One prediction.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -76,8 +76,7 @@ impl Predictor {
             Precision::F32 => Kind::Float,
             Precision::Bf16 => Kind::BFloat16,
         };
-        let fused = if kind == Kind::Float { net.fused() } else { net.fused().to_kind(kind) };
-        Ok(Self { net: Mutex::new(fused), device, kind, meta })
+        Ok(Self { net: Mutex::new(net.fused().to_kind(kind)), device, kind, meta })
     }
 
     /// The bundle's metadata.
@@ -119,11 +118,7 @@ impl Predictor {
                 format!("{} bytes for {n} inputs of {}", bytes.len(), spec.len()),
             ));
         }
-        let x = Tensor::from_slice(bytes)
-            .view([n as i64, spec.channels as i64, spec.height as i64, spec.width as i64])
-            .to_kind(Kind::Float)
-            / 255.0;
-        let x = if self.kind == Kind::Float { x } else { x.to_kind(self.kind) };
+        let x = input_tensor(bytes, n, &spec).to_kind(self.kind);
         let out = {
             let guard = self
                 .net

@@ -148,10 +148,6 @@ pub enum Progress<'a> {
     Epoch(&'a EpochLog),
 }
 
-fn to_tensor(bytes: &[u8], n: usize, c: i64, h: i64, w: i64) -> Tensor {
-    Tensor::from_slice(bytes).view([n as i64, c, h, w]).to_kind(Kind::Float) / 255.0
-}
-
 /// Batches of (images, targets) for `idx` in order, built on a helper thread (so decoding
 /// and augmentation-free conversion never stall a step) and handed over a small queue.
 fn batches<'a>(
@@ -172,13 +168,7 @@ fn batches<'a>(
                 let l = &data.labels[i];
                 t.extend(target(head, &l.normalised, &l.six));
             }
-            let x = crate::model::channels_last(&to_tensor(
-                &bytes,
-                chunk.len(),
-                s.channels as i64,
-                s.height as i64,
-                s.width as i64,
-            ));
+            let x = crate::model::input_tensor(&bytes, chunk.len(), &s);
             let y = Tensor::from_slice(&t).view([chunk.len() as i64, head.outputs()]);
             if tx.send((x, y, chunk.to_vec())).is_err() {
                 return;

@@ -252,15 +252,8 @@ struct LabelsOut {
 };
 
 // The label values of a fragment (derivatives inside: call in uniform control flow).
-struct Labels {
-    depth_mm: f32,
-    id: u32,
-    normal: vec4<f32>,
-    face_normal: vec4<f32>,
-};
-
-fn labels(i: VsOut, front: bool) -> Labels {
-    var o: Labels;
+fn labels(i: VsOut, front: bool) -> LabelsOut {
+    var o: LabelsOut;
     o.depth_mm = i.p_cam.z;
     o.id = object.id.x;
     var n = normalize(i.n_cam);
@@ -274,13 +267,7 @@ fn labels(i: VsOut, front: bool) -> Labels {
 
 @fragment
 fn fs_labels(i: VsOut, @builtin(front_facing) front: bool) -> LabelsOut {
-    let l = labels(i, front);
-    var o: LabelsOut;
-    o.depth_mm = l.depth_mm;
-    o.id = l.id;
-    o.normal = l.normal;
-    o.face_normal = l.face_normal;
-    return o;
+    return labels(i, front);
 }
 
 struct ColorLabelsOut {

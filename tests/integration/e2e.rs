@@ -30,9 +30,9 @@ fn demo_quick_path_end_to_end() {
     // Overlay k is drawn on test image k (the test set is evaluated in id order).
     let store = photopose_dataset::store::Store::new(out.join("test"));
     let labels = store.labels().unwrap();
-    for k in 0..6 {
+    for (k, label) in labels.iter().enumerate().take(6) {
         let ov = image::open(out.join(format!("overlays/test_{k}.png"))).unwrap().to_rgb8();
-        let img = image::open(out.join("test").join(&labels[k].image)).unwrap().to_rgb8();
+        let img = image::open(out.join("test").join(&label.image)).unwrap().to_rgb8();
         assert_eq!(img.dimensions(), ov.dimensions());
         let changed = ov.pixels().zip(img.pixels()).filter(|(a, b)| a != b).count();
         assert!(changed > 100, "overlay {k} changed {changed} pixels");

@@ -41,8 +41,8 @@ fn every_real_mesh_matches_the_reference() {
             if let Some(v) = r["volume"].as_f64() {
                 assert!(close(p.volume.unwrap(), v, 1e-6), "{file} volume {:?} vs {v}", p.volume);
                 let com = r["center_mass"].as_array().unwrap();
-                for k in 0..3 {
-                    let c = com[k].as_f64().unwrap();
+                for (k, c) in com.iter().enumerate().take(3) {
+                    let c = c.as_f64().unwrap();
                     assert!((p.center_of_mass.unwrap()[k] - c).abs() < 1e-6 * p.diameter, "{file} com");
                 }
             }

@@ -704,3 +704,109 @@ fn pbf_maps_on_the_nist_artefact() {
             .unwrap();
     }
 }
+
+/// Frames in flight are independent: submitting four frames before collecting any gives the
+/// same images and labels as rendering each alone, and dropping a ticket unread is harmless.
+#[test]
+fn frames_in_flight_match_frames_rendered_one_at_a_time() {
+    use photopose_render::sensor::SensorModel;
+    let cam = Camera::pinhole(160, 120, 350.0, 350.0, 79.5, 59.5).unwrap();
+    let mut r = Renderer::new().unwrap();
+    let g = r.upload(&nist()).unwrap();
+    let mat = r.upload_material(&MaterialDesc::ti64()).unwrap();
+    let scenes: Vec<Scene> = (0..4)
+        .map(|k| {
+            let pose = Isometry3::new(
+                EulerAngles::from_degrees(10.0 * k as f64, -140.0 + 15.0 * k as f64, 20.0).to_quat(),
+                DVec3::new(0.0, 0.0, 400.0 + 20.0 * k as f64),
+            );
+            one_object(cam, &g, &mat, pose, 1.2e6)
+        })
+        .collect();
+    let opts = |k: u32| RenderOptions {
+        instance_masks: true,
+        sensor: SensorModel { noise: true, seed: k, ..SensorModel::default() },
+        ..RenderOptions::default()
+    };
+    let alone: Vec<Frame> = scenes.iter().zip(0..).map(|(s, k)| r.render(s, &opts(k)).unwrap()).collect();
+    let mut tickets: Vec<_> = scenes.iter().zip(0..).map(|(s, k)| Some(r.submit(s, &opts(k)).unwrap())).collect();
+    drop(tickets[1].take());
+    for (k, t) in tickets.into_iter().enumerate() {
+        let Some(t) = t else { continue };
+        let f = r.collect(t).unwrap();
+        let a = &alone[k];
+        assert_eq!(f.color.as_bytes(), a.color.as_bytes(), "frame {k}: colour");
+        assert_eq!(f.depth_mm, a.depth_mm, "frame {k}: depth");
+        assert_eq!(f.ids, a.ids, "frame {k}: ids");
+        assert_eq!(f.instance_masks, a.instance_masks, "frame {k}: instance masks");
+        assert!(f.ids.iter().filter(|&&i| i == 1).count() > 1000, "frame {k} shows the part");
+    }
+    // Different poses and seeds give different frames (the comparison above can fail).
+    assert_ne!(alone[0].color.as_bytes(), alone[2].color.as_bytes());
+}
+
+/// Thin-lens defocus: an edge between a dark and a bright plane at depth z spreads into the
+/// edge profile of a disc whose radius is the circle of confusion predicted from the focal
+/// length, f-number and focused distance; in focus it stays sharp; the labels never blur.
+#[test]
+fn thin_lens_defocus_spreads_an_edge_by_the_circle_of_confusion() {
+    use photopose_render::sensor::SensorModel;
+    let (fx, pitch_um, n) = (2000.0, 3.45, 1.4);
+    let cam = Camera::pinhole(160, 40, fx, fx, 79.5, 19.5).unwrap();
+    let z = 400.0;
+    let x0 = (80.0 - cam.cx) * z / cam.fx;
+    let plane = |a: f64, b: f64| {
+        quad([DVec3::new(a, -100.0, z), DVec3::new(b, -100.0, z), DVec3::new(b, 100.0, z), DVec3::new(a, 100.0, z)])
+    };
+    let mut r = Renderer::new().unwrap();
+    let (dark, bright) = (r.upload(&plane(-100.0, x0)).unwrap(), r.upload(&plane(x0, 100.0)).unwrap());
+    let dark_mat = r.upload_material(&MaterialDesc::matte([0.1; 3], 0.5)).unwrap();
+    let bright_mat = r.upload_material(&MaterialDesc::matte([1.0; 3], 0.5)).unwrap();
+    let scene = Scene {
+        camera: cam,
+        cam_from_world: Isometry3::IDENTITY,
+        objects: vec![
+            DrawObject { mesh: &dark, world_from_model: Isometry3::IDENTITY, material: Some(&dark_mat), id: 1 },
+            DrawObject { mesh: &bright, world_from_model: Isometry3::IDENTITY, material: Some(&bright_mat), id: 2 },
+        ],
+        lights: vec![],
+        ambient: [0.5; 3],
+        background: Background::Color([0.0; 3]),
+    };
+    // The edge profile along the middle row, 0 (dark) to 1 (bright).
+    let mut profile = |f_number: f32, focus_mm: f32| {
+        let sensor = SensorModel {
+            srgb: false,
+            bit_depth: 16,
+            f_number,
+            focus_mm,
+            pixel_pitch_um: pitch_um as f32,
+            ..SensorModel::default()
+        };
+        let f = r.render(&scene, &RenderOptions { sensor, ..RenderOptions::default() }).unwrap();
+        assert!(f.depth_mm.iter().all(|&d| (d - z as f32).abs() < 1e-3), "depth stays exact");
+        assert!((0..160).all(|x| f.ids[20 * 160 + x] == if x < 80 { 1 } else { 2 }), "ids stay exact");
+        let img = f.color.to_luma16();
+        let row: Vec<f64> = (0..160).map(|x| img.get_pixel(x, 20)[0] as f64).collect();
+        let (lo, hi) = (row[5], row[154]);
+        row.iter().map(|v| (v - lo) / (hi - lo)).collect::<Vec<f64>>()
+    };
+    // A disc of radius rho over an edge at u = 79.5: the bright fraction at pixel u.
+    let disc_edge = |u: f64, rho: f64| {
+        let x = ((u - 79.5) / rho).clamp(-1.0, 1.0);
+        0.5 + (x * (1.0 - x * x).sqrt() + x.asin()) / std::f64::consts::PI
+    };
+    let fit = |row: &[f64]| {
+        let err = |rho: f64| (60..100).map(|u| (row[u] - disc_edge(u as f64, rho)).powi(2)).sum::<f64>();
+        (1..=160).map(|k| k as f64 * 0.05).min_by(|a, b| err(*a).total_cmp(&err(*b))).unwrap()
+    };
+    let f_mm = fx * pitch_um * 1e-3;
+    let focus = 300.0;
+    let expected = 0.5 * f_mm * f_mm / (n * (focus - f_mm)) * (z - focus).abs() / z / (pitch_um * 1e-3);
+    assert!((3.5..5.0).contains(&expected), "test set-up: CoC radius {expected}");
+    let defocused = fit(&profile(n as f32, focus as f32));
+    let in_focus = fit(&profile(n as f32, z as f32));
+    let sharp = fit(&profile(0.0, 0.0));
+    assert!((defocused - expected).abs() < 0.15 * expected, "CoC radius {defocused} px, expected {expected}");
+    assert!(in_focus < 1.0 && sharp < 1.0, "in focus {in_focus} px, pinhole {sharp} px");
+}

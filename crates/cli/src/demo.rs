@@ -247,7 +247,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
          td,th{border:1px solid #ccc;padding:3px 8px}img{max-width:100%}.ov{display:inline-block;width:32%;margin:0.5%}\
          </style></head><body>",
     );
-    html += &markdown_to_html(&md.split("\n![dataset]").next().unwrap_or(""));
+    html += &markdown_to_html(md.split("\n![dataset]").next().unwrap_or(""));
     html += &format!("<h2>Dataset</h2><img src=\"{}\">", b64_png(&out.join("dataset_preview.png"))?);
     html += &format!("<h2>Training</h2><img src=\"{}\">", b64_png(&out.join("loss_curves.png"))?);
     html += "<h2>Predictions on held-out images</h2><p>Orange: predicted outline, centre of mass and axes; green: true outline.</p>";

@@ -71,7 +71,7 @@ pub struct Args {
     /// Total ring-light intensity (default: scaled to the part's distance).
     #[arg(long)]
     intensity: Option<f32>,
-    /// MSAA samples for colour (1 or 4).
+    /// Anti-aliasing samples per pixel for colour (1 or 4; 4 = 2x2 supersampling).
     #[arg(long, default_value_t = 4)]
     msaa: u32,
     /// Turn off the shadow map.
@@ -89,6 +89,15 @@ pub struct Args {
     /// Optical blur: Gaussian sigma in pixels (0: sharp).
     #[arg(long, default_value_t = 0.0)]
     blur: f32,
+    /// Thin-lens defocus: the lens's f-number (0: everything sharp).
+    #[arg(long, default_value_t = 0.0)]
+    f_number: f32,
+    /// Distance in focus, mm along the optical axis (default: the part's distance).
+    #[arg(long)]
+    focus: Option<f32>,
+    /// Pixel pitch of the sensor, µm (gives the focal length in mm for the defocus).
+    #[arg(long, default_value_t = 3.45)]
+    pixel_pitch: f32,
     /// Bits per channel of the colour image (8 or 16).
     #[arg(long, default_value_t = 8)]
     bit_depth: u8,
@@ -147,6 +156,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         seed: a.seed,
         vignetting: a.vignetting,
         blur_sigma: a.blur,
+        f_number: a.f_number,
+        focus_mm: a.focus.unwrap_or(cam_from_model.translation.z as f32),
+        pixel_pitch_um: a.pixel_pitch,
         bit_depth: a.bit_depth,
         grey: a.grey,
         ..SensorModel::default()

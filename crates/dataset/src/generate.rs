@@ -203,11 +203,34 @@ pub fn generate(spec: &GenerateSpec, progress: &dyn Fn(u64, u64)) -> Result<Gene
             Ok(())
         });
         let mut result = Ok(());
-        for &id in &todo {
-            let (ai, _) = manifest.locate(id);
-            let s = draw(&spec.rig, spec.seed, id);
-            let (frame, poses) = match rr.render(ai, &s) {
-                Ok(x) => x,
+        // One frame in flight: the renderer draws sample i + 1 while sample i is read back,
+        // labelled and queued for writing.
+        let mut in_flight = None;
+        let mut ids_left = todo.iter().copied();
+        loop {
+            let next = ids_left.next();
+            let submitted = match next {
+                Some(id) => {
+                    let (ai, _) = manifest.locate(id);
+                    let s = draw(&spec.rig, spec.seed, id);
+                    match rr.submit(ai, &s) {
+                        Ok((ticket, poses)) => Some((id, ai, s, ticket, poses)),
+                        Err(e) => {
+                            result = Err(e);
+                            break;
+                        }
+                    }
+                }
+                None => None,
+            };
+            let Some((id, ai, s, ticket, poses)) = std::mem::replace(&mut in_flight, submitted) else {
+                if next.is_none() {
+                    break;
+                }
+                continue;
+            };
+            let frame = match rr.collect(ticket) {
+                Ok(f) => f,
                 Err(e) => {
                     result = Err(e);
                     break;

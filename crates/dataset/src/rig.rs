@@ -213,11 +213,11 @@ impl Default for TextureConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RenderConfig {
-    /// MSAA samples for colour (1 or 4).
+    /// Anti-aliasing samples per pixel for colour (1 or 4; 4 = 2x2 supersampling).
     pub msaa: u32,
     /// Shadow map for the key light.
     pub shadows: bool,
-    /// Supersampling of the undistorted view for distorted cameras.
+    /// View pixels per output pixel for distorted cameras (at least 2 with `msaa` 4).
     pub supersample: u32,
 }
 

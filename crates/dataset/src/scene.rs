@@ -7,8 +7,8 @@ use std::sync::Arc;
 use glam::{DQuat, DVec3};
 use photopose_render::Camera;
 use photopose_render::gpu::{
-    Background, DrawObject, Frame, GpuMaterial, GpuMesh, Light, MaterialDesc, RenderOptions, Renderer, Scene,
-    SurfaceMaps,
+    Background, DrawObject, Frame, FrameTicket, GpuMaterial, GpuMesh, Light, MaterialDesc, RenderOptions, Renderer,
+    Scene, SurfaceMaps,
 };
 use photopose_render::mesh::Mesh;
 use photopose_render::pose::Isometry3;
@@ -114,6 +114,18 @@ impl RigRenderer {
 
     /// Render part `part` at sample `s` (its resting pose picked by `s.rest_u`).
     pub fn render(&mut self, part: usize, s: &StageSample) -> Result<(Frame, SamplePoses), DatasetError> {
+        let (ticket, poses) = self.submit(part, s)?;
+        Ok((self.collect(ticket)?, poses))
+    }
+
+    /// Read back a frame started by [`RigRenderer::submit`].
+    pub fn collect(&mut self, ticket: FrameTicket) -> Result<Frame, DatasetError> {
+        Ok(self.renderer.collect(ticket)?)
+    }
+
+    /// Start rendering part `part` at sample `s`; the frame renders while the caller works
+    /// (see [`Renderer::submit`]).
+    pub fn submit(&mut self, part: usize, s: &StageSample) -> Result<(FrameTicket, SamplePoses), DatasetError> {
         let (mesh, rests) = &self.parts[part];
         let rest = pick(rests, s.rest_u);
         let p = SamplePoses { rest, ..poses(&self.rig, &rests[rest].world_from_model, s) };
@@ -152,6 +164,6 @@ impl RigRenderer {
             sensor: photopose_render::sensor::SensorModel { seed: s.noise_seed, ..self.opts.sensor },
             ..self.opts
         };
-        Ok((self.renderer.render(&scene, &opts)?, p))
+        Ok((self.renderer.submit(&scene, &opts)?, p))
     }
 }

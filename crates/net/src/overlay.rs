@@ -13,8 +13,10 @@ use plotters::prelude::*;
 /// Edges where the surface folds by more than `crease_deg` (or open edges).
 pub fn feature_edges(mesh: &Mesh, crease_deg: f64) -> Vec<(DVec3, DVec3)> {
     use std::collections::HashMap;
-    let key = |p: glam::Vec3| (p.x.to_bits(), p.y.to_bits(), p.z.to_bits());
-    let mut edges: HashMap<((u32, u32, u32), (u32, u32, u32)), (DVec3, DVec3, Vec<DVec3>)> = HashMap::new();
+    type Key = (u32, u32, u32);
+    let key = |p: glam::Vec3| -> Key { (p.x.to_bits(), p.y.to_bits(), p.z.to_bits()) };
+    // Per undirected edge: its ends and the normals of the faces that share it.
+    let mut edges: HashMap<(Key, Key), (DVec3, DVec3, Vec<DVec3>)> = HashMap::new();
     for t in &mesh.triangles {
         let v = t.map(|i| mesh.positions[i as usize]);
         let n = (v[1] - v[0]).cross(v[2] - v[0]).as_dvec3().normalize_or_zero();

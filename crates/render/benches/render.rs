@@ -1,119 +1,37 @@
-//! Frame time of the renderer on this machine's adapter (lavapipe here).
-//!
-//! Scene: a closed, bumpy 100,000-triangle part at 400 mm. "full": Ti-64 PBR with
-//! triplanar surface maps, 8-lamp ring light plus a shadow-casting key light, MSAA 4x,
-//! strong Brown-Conrady distortion, sensor noise and vignetting. "bare": the same mesh
-//! UV-textured, one light, pinhole, no MSAA, no shadow, ideal sensor: a plain textured
-//! raster pass with readback. Run: cargo bench -p photopose-render --bench render
-use std::sync::Arc;
+//! Frame time of the renderer on this machine's adapter (lavapipe here), full and bare
+//! (see `support/scene.rs`) at 640 x 480 and 2448 x 2048, in the same run, and the full
+//! frame's throughput with the next frame submitted before this one is read back.
+//! Run: cargo bench -p photopose-render --bench render
+#[path = "support/scene.rs"]
+mod scene;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use glam::{DVec3, Vec2, Vec3};
-use photopose_render::camera::{Camera, Distortion};
-use photopose_render::gpu::{
-    Background, DrawObject, Light, MaterialDesc, RenderOptions, Renderer, Scene, SurfaceLayer, SurfaceMaps,
-};
-use photopose_render::mesh::{Group, Material, Mesh};
-use photopose_render::pose::{EulerAngles, Isometry3};
-use photopose_render::sensor::SensorModel;
-
-/// A closed bumpy sphere of radius ~50 mm with exactly `2 * slices * (stacks - 1)` triangles.
-fn bumpy_sphere(slices: u32, stacks: u32) -> Mesh {
-    let mut positions = vec![Vec3::new(0.0, 0.0, 50.0)];
-    let mut uvs = vec![Vec2::new(0.5, 0.0)];
-    for i in 1..stacks {
-        let th = std::f32::consts::PI * i as f32 / stacks as f32;
-        for j in 0..slices {
-            let ph = std::f32::consts::TAU * j as f32 / slices as f32;
-            let r = 50.0 + 1.5 * (7.0 * th).sin() * (9.0 * ph).cos();
-            positions.push(Vec3::new(r * th.sin() * ph.cos(), r * th.sin() * ph.sin(), r * th.cos()));
-            uvs.push(Vec2::new(j as f32 / slices as f32, i as f32 / stacks as f32));
-        }
-    }
-    positions.push(Vec3::new(0.0, 0.0, -50.0));
-    uvs.push(Vec2::new(0.5, 1.0));
-    let last = positions.len() as u32 - 1;
-    let ring = |i: u32, j: u32| 1 + (i - 1) * slices + j % slices;
-    let mut tri = Vec::new();
-    for j in 0..slices {
-        tri.push([0, ring(1, j), ring(1, j + 1)]);
-        tri.push([last, ring(stacks - 1, j + 1), ring(stacks - 1, j)]);
-    }
-    for i in 1..stacks - 1 {
-        for j in 0..slices {
-            let (a, b, c, d) = (ring(i, j), ring(i, j + 1), ring(i + 1, j), ring(i + 1, j + 1));
-            tri.push([a, c, b]);
-            tri.push([b, c, d]);
-        }
-    }
-    let count = tri.len() as u32;
-    let tex = image::RgbaImage::from_fn(256, 256, |x, y| image::Rgba([(x ^ y) as u8, 128, 200, 255]));
-    Mesh {
-        positions,
-        uvs: Some(uvs),
-        triangles: tri,
-        groups: vec![Group { start: 0, count, material: 0 }],
-        materials: vec![Material { base_color_texture: Some(Arc::new(tex)), ..Material::default() }],
-        ..Default::default()
-    }
-}
-
-fn maps() -> SurfaceMaps {
-    let n = 256;
-    let h = |x: u32, y: u32| ((x as f32 * 0.31).sin() * (y as f32 * 0.17).cos() * 0.5 + 0.5) * 255.0;
-    let layer = SurfaceLayer {
-        albedo: image::RgbaImage::from_fn(n, n, |x, y| {
-            let v = (200.0 + h(x, y) * 0.2) as u8;
-            image::Rgba([v, v, v, 255])
-        }),
-        roughness: image::GrayImage::from_fn(n, n, |x, y| image::Luma([(150.0 + h(y, x) * 0.4) as u8])),
-        normal: image::RgbaImage::from_fn(n, n, |x, y| {
-            image::Rgba([(128.0 + (h(x, y) - 128.0) * 0.2) as u8, 128, 250, 255])
-        }),
-    };
-    SurfaceMaps { layers: vec![layer.clone(), layer.clone(), layer], mm_per_texel: 0.02, normal_strength: 1.0 }
-}
+use photopose_render::gpu::{MaterialDesc, RenderOptions, Renderer};
 
 fn bench(c: &mut Criterion) {
     let mut r = Renderer::new().expect("a Vulkan adapter");
-    let mesh = bumpy_sphere(250, 201);
+    let mesh = scene::bumpy_sphere(250, 201);
     assert_eq!(mesh.triangles.len(), 100_000);
     let g = r.upload(&mesh).unwrap();
-    let ti = r.upload_material(&MaterialDesc { maps: Some(maps()), ..MaterialDesc::ti64() }).unwrap();
-    let pose = Isometry3::new(EulerAngles::from_degrees(20.0, -130.0, 10.0).to_quat(), DVec3::new(0.0, 0.0, 400.0));
+    let ti = r.upload_material(&MaterialDesc { maps: Some(scene::maps()), ..MaterialDesc::ti64() }).unwrap();
     let mut group = c.benchmark_group("frame");
     group.sample_size(10);
     for (w, h) in [(640u32, 480u32), (2448, 2048)] {
-        let s = w as f64 / 640.0;
-        let f = 1400.0 * s;
-        let pinhole = Camera::pinhole(w, h, f, f, (w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0).unwrap();
-        let distorted =
-            Camera { distortion: Distortion::brown_conrady(-0.266, -0.0386, 0.00178, -0.00028, 0.238), ..pinhole };
-        let mut lights = vec![Light::Point { position: DVec3::new(-200.0, -150.0, 100.0), intensity: [3.0e5; 3] }];
-        lights.extend(Light::ring(&Isometry3::IDENTITY, 8, 40.0, 0.0, [1.2e6; 3]));
-        let full = Scene {
-            camera: distorted,
-            cam_from_world: Isometry3::IDENTITY,
-            objects: vec![DrawObject { mesh: &g, world_from_model: pose, material: Some(&ti), id: 1 }],
-            lights,
-            ambient: [0.02; 3],
-            background: Background::Color([0.01; 3]),
-        };
-        let full_opts = RenderOptions {
-            sensor: SensorModel { noise: true, vignetting: 0.5, seed: 1, ..SensorModel::default() },
-            ..RenderOptions::default()
-        };
-        let bare = Scene {
-            camera: pinhole,
-            objects: vec![DrawObject { mesh: &g, world_from_model: pose, material: None, id: 1 }],
-            lights: vec![Light::Point { position: DVec3::ZERO, intensity: [1.2e6; 3] }],
-            ..full.clone()
-        };
+        let s = scene::Scenes::new(w, h, &g, &ti);
         // Warm up: JIT of every pipeline variant, the lens table, targets.
-        r.render(&full, &full_opts).unwrap();
-        r.render(&bare, &RenderOptions::bare()).unwrap();
-        group.bench_function(format!("full_{w}x{h}"), |b| b.iter(|| r.render(&full, &full_opts).unwrap()));
-        group.bench_function(format!("bare_{w}x{h}"), |b| b.iter(|| r.render(&bare, &RenderOptions::bare()).unwrap()));
+        r.render(&s.full, &s.full_opts).unwrap();
+        r.render(&s.bare, &RenderOptions::bare()).unwrap();
+        group.bench_function(format!("full_{w}x{h}"), |b| b.iter(|| r.render(&s.full, &s.full_opts).unwrap()));
+        group
+            .bench_function(format!("bare_{w}x{h}"), |b| b.iter(|| r.render(&s.bare, &RenderOptions::bare()).unwrap()));
+        // Throughput with one frame in flight: frame i + 1 draws while frame i is read back.
+        group.bench_function(format!("full_{w}x{h}_pipelined"), |b| {
+            let mut prev = Some(r.submit(&s.full, &s.full_opts).unwrap());
+            b.iter(|| {
+                let next = r.submit(&s.full, &s.full_opts).unwrap();
+                r.collect(prev.replace(next).unwrap()).unwrap()
+            })
+        });
     }
     group.finish();
 }

@@ -17,10 +17,31 @@ pub struct UndistortedView {
 impl UndistortedView {
     /// Plan the view for `out`: covers the rays of every output pixel (so no output pixel is
     /// left void), at `supersample` times the output's focal lengths, shrunk if needed to
-    /// fit `max_dim` pixels per side. A distortion-free camera is its own view.
+    /// fit `max_dim` pixels per side.
+    ///
+    /// A distortion-free camera is its own view at `supersample` 1; otherwise its view is
+    /// supersampled by the integer `k = round(supersample)` with a view texel centred on
+    /// every output pixel centre (output pixel `u` is view pixel `k u + k`), so that labels
+    /// read at the nearest texel are exact.
     pub fn plan(out: &Camera, supersample: f64, max_dim: u32) -> Result<Self, CameraError> {
         if out.distortion.is_identity() {
-            return Ok(Self { camera: *out, supersample: 1.0 });
+            let mut k = supersample.round().max(1.0) as u32;
+            while k > 1 && (k * (out.width + 1) + 1 > max_dim || k * (out.height + 1) + 1 > max_dim) {
+                k -= 1;
+            }
+            if k == 1 {
+                return Ok(Self { camera: *out, supersample: 1.0 });
+            }
+            let kf = k as f64;
+            let camera = Camera::pinhole(
+                k * (out.width + 1) + 1,
+                k * (out.height + 1) + 1,
+                out.fx * kf,
+                out.fy * kf,
+                out.cx * kf + kf,
+                out.cy * kf + kf,
+            )?;
+            return Ok(Self { camera, supersample: kf });
         }
         let (lo, hi) = out.undistorted_bounds()?;
         let mut s = supersample.max(0.25);
@@ -63,11 +84,29 @@ mod tests {
     #[test]
     fn identity_for_pinhole() {
         let c = Camera::pinhole(100, 80, 90.0, 91.0, 49.0, 40.0).unwrap();
-        let v = UndistortedView::plan(&c, 2.0, 8192).unwrap();
+        let v = UndistortedView::plan(&c, 1.0, 8192).unwrap();
         assert_eq!(v.camera, c);
         let t = v.remap_table(&c);
         assert_eq!(t[5], Some(DVec2::new(5.0, 0.0)));
         assert_eq!(t[(3 * 100 + 7) as usize], Some(DVec2::new(7.0, 3.0)));
+    }
+
+    #[test]
+    fn supersampled_pinhole_puts_a_texel_on_every_pixel_centre() {
+        let c = Camera::pinhole(100, 80, 90.0, 91.0, 49.3, 40.2).unwrap();
+        let v = UndistortedView::plan(&c, 2.0, 8192).unwrap();
+        assert_eq!((v.camera.width, v.camera.height, v.supersample), (203, 163, 2.0));
+        let t = v.remap_table(&c);
+        for (x, y) in [(0u32, 0u32), (5, 0), (7, 3), (99, 79)] {
+            let q = t[(y * 100 + x) as usize].unwrap();
+            assert!((q - DVec2::new(2.0 * x as f64 + 2.0, 2.0 * y as f64 + 2.0)).length() < 1e-9, "{q}");
+        }
+        // A point projects to k u + k in the view.
+        let p = DVec3::new(12.0, -7.0, 300.0);
+        let (a, b) = (c.project(p).unwrap(), v.camera.project(p).unwrap());
+        assert!((b - (a * 2.0 + DVec2::splat(2.0))).length() < 1e-9);
+        // Too large for the limit: falls back to the camera itself.
+        assert_eq!(UndistortedView::plan(&c, 2.0, 150).unwrap().camera, c);
     }
 
     #[test]

@@ -6,7 +6,8 @@ use serde::{Deserialize, Serialize};
 
 /// Sensor parameters. Signal chain per pixel and channel:
 ///
-/// 0. optical blur: a Gaussian of `blur_sigma` output pixels on the radiance (0: none)
+/// 0. optics: thin-lens defocus (when `f_number` > 0), then a Gaussian blur of
+///    `blur_sigma` output pixels (0: none), both on the radiance
 /// 1. `radiance *= mix(1, cos^4(theta), vignetting)` (theta: the pixel ray's angle to the axis)
 /// 2. electrons `e = radiance / exposure * full_well` (radiance `exposure` fills the well)
 /// 3. noise (when `noise`): `e += sqrt(e) * N(0,1)` (shot noise, the Gaussian limit of
@@ -30,6 +31,15 @@ pub struct SensorModel {
     pub vignetting: f32,
     /// Optical blur: Gaussian standard deviation in output pixels (0: sharp; at most 16).
     pub blur_sigma: f32,
+    /// Thin-lens defocus: the lens's f-number N (0: pinhole, everything sharp). A surface at
+    /// camera depth z is spread over its circle of confusion, of diameter
+    /// `f^2 / (N (focus_mm - f)) |z - focus_mm| / z` on the sensor (f = fx times the pixel
+    /// pitch), up to 32 output pixels; the background counts as infinitely far.
+    pub f_number: f32,
+    /// Distance in focus, mm along the optical axis (used when `f_number` > 0).
+    pub focus_mm: f32,
+    /// Pixel pitch, µm: gives the physical focal length fx * pitch (used when `f_number` > 0).
+    pub pixel_pitch_um: f32,
     /// Whether to add shot and read noise.
     pub noise: bool,
     /// Output bits per channel: 8 or 16.
@@ -51,6 +61,9 @@ impl Default for SensorModel {
             read_noise: 5.0,
             vignetting: 0.0,
             blur_sigma: 0.0,
+            f_number: 0.0,
+            focus_mm: 400.0,
+            pixel_pitch_um: 3.45,
             noise: false,
             bit_depth: 8,
             grey: false,
@@ -79,6 +92,12 @@ impl SensorModel {
         }
         if !(0.0..=16.0).contains(&self.blur_sigma) {
             return Err(format!("sensor.blur_sigma must be in [0, 16] px, got {}", self.blur_sigma));
+        }
+        if !(self.f_number >= 0.0 && self.f_number.is_finite()) {
+            return Err(format!("sensor.f_number must be 0 (no defocus) or positive, got {}", self.f_number));
+        }
+        if self.f_number > 0.0 && !(self.focus_mm > 0.0 && self.pixel_pitch_um > 0.0) {
+            return Err("sensor.focus_mm and sensor.pixel_pitch_um must be positive with sensor.f_number".into());
         }
         if self.bit_depth != 8 && self.bit_depth != 16 {
             return Err(format!("sensor.bit_depth must be 8 or 16, got {}", self.bit_depth));

@@ -9,5 +9,7 @@ mod scene;
 
 pub use context::{AdapterReport, GpuContext, GpuError};
 pub use readback::{Readback, padded_bytes_per_row};
-pub use renderer::{Frame, GpuMaterial, GpuMesh, MaterialDesc, Renderer, SurfaceLayer, SurfaceMaps, clip_from_cam};
+pub use renderer::{
+    Frame, FrameTicket, GpuMaterial, GpuMesh, MaterialDesc, Renderer, SurfaceLayer, SurfaceMaps, clip_from_cam,
+};
 pub use scene::{Background, DrawObject, Light, RenderOptions, Scene};

@@ -1,12 +1,21 @@
 //! The renderer: owns the device, the pipelines and the targets frames reuse.
 //!
-//! A frame is drawn in the undistorted pinhole view of the camera ([`UndistortedView`]):
-//! an optional shadow pass for light 0, the colour pass (PBR, MSAA 1x or 4x, resolved to
-//! linear HDR), the label pass (exact 1x camera-z depth, object ids, normals), and per
-//! object an id-only pass for full-silhouette masks. The post pass then resamples every
-//! image into the distorted output through the exact lens table (bilinear for colour,
-//! nearest for labels) and applies the sensor model. Meshes, materials and the lens table
-//! are uploaded once; per frame only the uniforms are written.
+//! A frame is drawn in the undistorted pinhole view of the camera ([`UndistortedView`]),
+//! supersampled 2x2 for anti-aliased colour. Passes, all in one submission: an optional
+//! shadow pass for light 0; the background (a colour or an image); one geometry pass that
+//! writes the G-buffer at every pixel centre (camera-z depth, object id, smooth and face
+//! normals, draw slot, UV) and a stencil of the material; deferred PBR shading in a
+//! full-screen pass per material, kept to its pixels by the stencil (so its cost is per
+//! pixel, not per triangle: CAD meshes put many triangles in a pixel); optional
+//! optical blur; per object an id-only pass for full-silhouette masks; and the post pass,
+//! which resamples everything into the distorted output through the exact lens table
+//! (tent-filtered bilinear colour, nearest labels) and applies the sensor model, writing
+//! tightly packed buffers that one copy moves into the frame's staging buffer.
+//!
+//! Meshes, materials and the lens table are uploaded once; per frame only uniforms and the
+//! draw table are written. [`Renderer::submit`] returns a [`FrameTicket`] that owns the
+//! frame's staging buffer, so the next frame can be drawn while this one is read back
+//! ([`Renderer::collect`]); [`Renderer::render`] does both.
 
 use std::sync::Arc;
 
@@ -15,29 +24,33 @@ use glam::{DMat3, DMat4, DQuat, DVec3};
 use wgpu::util::DeviceExt;
 
 use super::scene::{Background, Light, RenderOptions, Scene};
-use super::{GpuContext, GpuError, Readback};
+use super::{GpuContext, GpuError};
 use crate::camera::Camera;
 use crate::lens::UndistortedView;
 use crate::mesh::{Material, Mesh};
 use crate::pose::Isometry3;
 
 const HDR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba16Float;
-const DEPTH_MM_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R32Float;
-const ID_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R32Uint;
-/// Normals in the undistorted view (half floats keep the label pass within 32 bytes/sample).
+/// Per view pixel: camera-z depth (f32 bits, mm), object id, draw slot; one fetch reads all.
+const DIS_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba32Uint;
+/// Normals in the view (half floats: ample for unit vectors).
 const VIEW_NORMAL_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba16Float;
-/// Normals in the output (read back as f32).
-const NORMAL_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba32Float;
-const OUT_COLOR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba16Uint;
+/// UVs as f32: half floats cannot address single texels of large textures.
+const UV_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rg32Float;
 const LUT_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rg32Float;
-const ZBUF_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
+/// The shadow map.
+const SHADOW_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
+/// The view's depth buffer, with the stencil that holds each pixel's material (1 + index).
+const ZBUF_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth24PlusStencil8;
+/// Placeholder target of the post passes (their outputs are storage buffers).
+const POST_TARGET_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R8Uint;
+/// At most this many materials in one frame (the stencil is 8 bits).
+const MAX_MATERIALS: usize = 255;
 
-/// Key of a colour pipeline set: (samples, shadows, with label outputs).
-type ColorKey = (u32, bool, bool);
-
-/// Targets of the label outputs: camera-z depth (mm), object id, normal, face normal.
-fn label_targets() -> [Option<wgpu::ColorTargetState>; 4] {
-    [DEPTH_MM_FORMAT, ID_FORMAT, VIEW_NORMAL_FORMAT, VIEW_NORMAL_FORMAT]
+/// The G-buffer targets, in `fs_gbuffer`'s location order: depth-id-slot, normal, face
+/// normal, UV.
+fn gbuffer_targets() -> [Option<wgpu::ColorTargetState>; 4] {
+    [DIS_FORMAT, VIEW_NORMAL_FORMAT, VIEW_NORMAL_FORMAT, UV_FORMAT]
         .map(|format| Some(wgpu::ColorTargetState { format, blend: None, write_mask: wgpu::ColorWrites::ALL }))
 }
 const MAX_LIGHTS: usize = 32;
@@ -250,6 +263,23 @@ struct MaterialU {
     flags: [u32; 4],
 }
 
+/// One draw (an object's group) of a frame, as the shading pass reads it.
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct DrawU {
+    cam_from_model: [[f32; 4]; 4],
+    model_from_cam: [[f32; 4]; 4],
+    material: [u32; 4],
+}
+
+/// The shading passes' view intrinsics and size.
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct PassU {
+    intr: [f32; 4],
+    sizes: [u32; 4],
+}
+
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
 struct PostU {
@@ -258,6 +288,7 @@ struct PostU {
     sensor: [f32; 4],
     sensor2: [f32; 4],
     flags: [u32; 4],
+    flags2: [u32; 4],
 }
 
 #[repr(C)]
@@ -268,46 +299,89 @@ struct Vertex {
     uv: [f32; 2],
 }
 
-/// Textures and readbacks for one (camera, msaa) configuration.
+/// Textures and output buffers for one (camera, anti-aliasing) configuration.
 struct Targets {
     camera: Camera,
-    /// The MSAA the options asked for, and the one used (1 when the view is supersampled).
-    requested_msaa: u32,
-    msaa: u32,
+    /// The options these targets were made for (msaa, supersample).
+    key: (u32, f64),
     view: UndistortedView,
-    hdr_ms_view: Option<wgpu::TextureView>,
     hdr_view: wgpu::TextureView,
-    zbuf_ms_view: wgpu::TextureView,
     zbuf_view: wgpu::TextureView,
-    depth_view: wgpu::TextureView,
-    ids_view: wgpu::TextureView,
+    dis_view: wgpu::TextureView,
     normals_view: wgpu::TextureView,
     face_normals_view: wgpu::TextureView,
+    uvs_view: wgpu::TextureView,
     inst_view: wgpu::TextureView,
-    out_color: wgpu::Texture,
-    out_depth: wgpu::Texture,
-    out_ids: wgpu::Texture,
-    out_normals: wgpu::Texture,
-    out_inst: wgpu::Texture,
-    /// Views of the five output textures, in that order (created once, not per frame).
-    out_views: [wgpu::TextureView; 5],
+    /// The post pass's outputs: colour (two words per pixel at most), depth, ids, normals,
+    /// and one object's full-silhouette ids.
+    out: [wgpu::Buffer; 5],
     post_buf: wgpu::Buffer,
+    post_target: wgpu::TextureView,
     post_bg: wgpu::BindGroup,
     post_blur_bg: wgpu::BindGroup,
+    post_dof_bg: wgpu::BindGroup,
+    /// Defocused radiance, and the defocus pass's inputs.
+    dof_view: wgpu::TextureView,
+    dof_bg: wgpu::BindGroup,
+    /// The blur's first pass reading the defocused radiance.
+    blur_dof_bg: wgpu::BindGroup,
     post_inst_bg: wgpu::BindGroup,
     blur_tmp_view: wgpu::TextureView,
     blurred_view: wgpu::TextureView,
     blur_bgs: [wgpu::BindGroup; 2],
-    rb_color: Readback,
-    rb_depth: Readback,
-    rb_ids: Readback,
-    rb_normals: Readback,
-    rb_inst: Readback,
 }
 
 struct Shadow {
     size: u32,
     view: wgpu::TextureView,
+}
+
+/// A frame submitted by [`Renderer::submit`], read back by [`Renderer::collect`]. It owns
+/// its staging buffer, so several frames can be in flight; dropping it discards the frame.
+pub struct FrameTicket {
+    staging: wgpu::Buffer,
+    submission: wgpu::SubmissionIndex,
+    mapped: std::sync::mpsc::Receiver<Result<(), wgpu::BufferAsyncError>>,
+    width: u32,
+    height: u32,
+    grey: bool,
+    bit_depth: u8,
+    normals: bool,
+    instance_ids: Vec<u32>,
+}
+
+/// The post pass's compile-time switches (post.wgsl's overrides).
+#[derive(Clone, Copy, PartialEq, Eq, Debug, Default)]
+struct PostKey {
+    table: bool,
+    tent: bool,
+    noise: bool,
+    grey: bool,
+    srgb: bool,
+    wide: bool,
+    normals: bool,
+}
+
+/// Where each output lies in a frame's staging buffer (bytes).
+struct StagingLayout {
+    color: (u64, u64),
+    depth: (u64, u64),
+    ids: (u64, u64),
+    normals: (u64, u64),
+    instances: u64,
+    size: u64,
+}
+
+impl StagingLayout {
+    fn new(w: u32, h: u32, bit_depth: u8, normals: bool, objects: usize) -> Self {
+        let n = w as u64 * h as u64;
+        let color = (0, n * if bit_depth > 8 { 8 } else { 4 });
+        let depth = (color.1, n * 4);
+        let ids = (depth.0 + depth.1, n * 4);
+        let normals = (ids.0 + ids.1, if normals { n * 16 } else { 0 });
+        let instances = normals.0 + normals.1;
+        Self { color, depth, ids, normals, instances, size: instances + objects as u64 * n * 4 }
+    }
 }
 
 /// Owns the device, pipelines and reusable GPU resources.
@@ -316,37 +390,44 @@ pub struct Renderer {
     frame_bgl: wgpu::BindGroupLayout,
     object_bgl: wgpu::BindGroupLayout,
     material_bgl: wgpu::BindGroupLayout,
+    shade_bgl: wgpu::BindGroupLayout,
     post_bgl: wgpu::BindGroupLayout,
     bg_bgl: wgpu::BindGroupLayout,
     blur_bgl: wgpu::BindGroupLayout,
     blur_pipeline: wgpu::RenderPipeline,
+    dof_bgl: wgpu::BindGroupLayout,
+    dof_pipeline: wgpu::RenderPipeline,
+    /// Defocus uniforms.
+    dof_buf: wgpu::Buffer,
     /// Blur uniforms for the x and the y pass.
     blur_bufs: [wgpu::Buffer; 2],
-    scene_module: wgpu::ShaderModule,
-    bg_module: wgpu::ShaderModule,
-    scene_layout: wgpu::PipelineLayout,
-    /// Colour pipelines by (sample count, shadows): [material kind][double-sided, culled].
-    /// Colour pipelines by (samples, shadows, with label outputs): per material kind,
-    /// [double-sided, culled].
-    color_pipelines: Vec<(ColorKey, Vec<[wgpu::RenderPipeline; 2]>)>,
-    bg_pipelines: Vec<(u32, wgpu::RenderPipeline)>,
-    labels_pipeline: [wgpu::RenderPipeline; 2],
+    shade_module: wgpu::ShaderModule,
+    shade_layout: wgpu::PipelineLayout,
+    /// Shading pipelines by (material kind, shadows, stochastic triplanar), built on first use.
+    shade_pipelines: Vec<((usize, bool, bool), wgpu::RenderPipeline)>,
+    bg_pipeline: wgpu::RenderPipeline,
+    /// G-buffer, id-only and shadow pipelines: [double-sided, culled].
+    gbuffer_pipeline: [wgpu::RenderPipeline; 2],
     id_pipeline: [wgpu::RenderPipeline; 2],
-    shadow_pipeline: wgpu::RenderPipeline,
-    post_color: wgpu::RenderPipeline,
-    post_labels: wgpu::RenderPipeline,
-    post_ids: wgpu::RenderPipeline,
+    shadow_pipeline: [wgpu::RenderPipeline; 2],
+    post_module: wgpu::ShaderModule,
+    post_layout: wgpu::PipelineLayout,
+    /// Post pipelines by (entry point, switches: see [`PostKey`]), built on first use.
+    post_pipelines: Vec<((&'static str, PostKey), wgpu::RenderPipeline)>,
     frame_buf: wgpu::Buffer,
     object_buf: wgpu::Buffer,
     object_bg: wgpu::BindGroup,
     object_stride: u64,
     object_capacity: usize,
+    /// The frame's draw table (storage) and the shading passes' uniforms.
+    draws_buf: wgpu::Buffer,
+    draws_capacity: usize,
+    pass_buf: wgpu::Buffer,
     linear_sampler: wgpu::Sampler,
     repeat_sampler: wgpu::Sampler,
     shadow_sampler: wgpu::Sampler,
     dummy_2d: wgpu::TextureView,
     dummy_albedo: wgpu::TextureView,
-    dummy_rough: wgpu::TextureView,
     dummy_normal: wgpu::TextureView,
     shadow: Shadow,
     frame_bg: wgpu::BindGroup,
@@ -354,15 +435,33 @@ pub struct Renderer {
     frame_bg_shadow: wgpu::BindGroup,
     targets: Option<Targets>,
     background: Option<(Arc<image::RgbaImage>, wgpu::BindGroup)>,
+    /// Staging buffers of collected frames, for reuse.
+    staging_pool: Vec<wgpu::Buffer>,
 }
+
+const ALL_STAGES: wgpu::ShaderStages = wgpu::ShaderStages::VERTEX_FRAGMENT;
+const SAMPLING_STAGES: wgpu::ShaderStages = wgpu::ShaderStages::FRAGMENT;
 
 fn uniform_entry(binding: u32, dynamic: bool) -> wgpu::BindGroupLayoutEntry {
     wgpu::BindGroupLayoutEntry {
         binding,
-        visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
+        visibility: ALL_STAGES,
         ty: wgpu::BindingType::Buffer {
             ty: wgpu::BufferBindingType::Uniform,
             has_dynamic_offset: dynamic,
+            min_binding_size: None,
+        },
+        count: None,
+    }
+}
+
+fn storage_entry(binding: u32, read_only: bool) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::FRAGMENT,
+        ty: wgpu::BindingType::Buffer {
+            ty: wgpu::BufferBindingType::Storage { read_only },
+            has_dynamic_offset: false,
             min_binding_size: None,
         },
         count: None,
@@ -376,45 +475,58 @@ fn texture_entry(
 ) -> wgpu::BindGroupLayoutEntry {
     wgpu::BindGroupLayoutEntry {
         binding,
-        visibility: wgpu::ShaderStages::FRAGMENT,
+        visibility: SAMPLING_STAGES,
         ty: wgpu::BindingType::Texture { sample_type, view_dimension: dim, multisampled: false },
         count: None,
     }
 }
 
 fn sampler_entry(binding: u32, ty: wgpu::SamplerBindingType) -> wgpu::BindGroupLayoutEntry {
-    wgpu::BindGroupLayoutEntry {
-        binding,
-        visibility: wgpu::ShaderStages::FRAGMENT,
-        ty: wgpu::BindingType::Sampler(ty),
-        count: None,
-    }
+    wgpu::BindGroupLayoutEntry { binding, visibility: SAMPLING_STAGES, ty: wgpu::BindingType::Sampler(ty), count: None }
 }
 
-fn color_att<'a>(
-    view: &'a wgpu::TextureView,
-    resolve: Option<&'a wgpu::TextureView>,
-    clear: wgpu::Color,
-) -> Option<wgpu::RenderPassColorAttachment<'a>> {
+fn color_att(view: &wgpu::TextureView, clear: wgpu::Color) -> Option<wgpu::RenderPassColorAttachment<'_>> {
     Some(wgpu::RenderPassColorAttachment {
         view,
-        resolve_target: resolve,
+        resolve_target: None,
         depth_slice: None,
-        ops: wgpu::Operations {
-            load: wgpu::LoadOp::Clear(clear),
-            store: if resolve.is_some() { wgpu::StoreOp::Discard } else { wgpu::StoreOp::Store },
-        },
+        ops: wgpu::Operations { load: wgpu::LoadOp::Clear(clear), store: wgpu::StoreOp::Store },
     })
 }
 
-fn depth_att(view: &wgpu::TextureView) -> Option<wgpu::RenderPassDepthStencilAttachment<'_>> {
+/// The view's depth buffer, cleared; its stencil cleared and kept when `stencil`.
+fn depth_att(view: &wgpu::TextureView, stencil: bool) -> Option<wgpu::RenderPassDepthStencilAttachment<'_>> {
     Some(wgpu::RenderPassDepthStencilAttachment {
         view,
         depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Clear(1.0), store: wgpu::StoreOp::Discard }),
-        stencil_ops: None,
+        stencil_ops: stencil.then_some(wgpu::Operations { load: wgpu::LoadOp::Clear(0), store: wgpu::StoreOp::Store }),
     })
 }
 
+fn res_view(v: &wgpu::TextureView) -> wgpu::BindingResource<'_> {
+    wgpu::BindingResource::TextureView(v)
+}
+
+/// Depth test and write; the stencil is written with the draw's reference when `stencil`.
+fn depth_state(format: wgpu::TextureFormat, stencil: bool) -> wgpu::DepthStencilState {
+    let face = wgpu::StencilFaceState {
+        compare: wgpu::CompareFunction::Always,
+        fail_op: wgpu::StencilOperation::Keep,
+        depth_fail_op: wgpu::StencilOperation::Keep,
+        pass_op: wgpu::StencilOperation::Replace,
+    };
+    wgpu::DepthStencilState {
+        format,
+        depth_write_enabled: Some(true),
+        depth_compare: Some(wgpu::CompareFunction::Less),
+        stencil: if stencil {
+            wgpu::StencilState { front: face, back: face, read_mask: 0xff, write_mask: 0xff }
+        } else {
+            Default::default()
+        },
+        bias: Default::default(),
+    }
+}
 impl Renderer {
     /// Create the device and every pipeline.
     pub fn new() -> Result<Self, GpuError> {
@@ -423,89 +535,109 @@ impl Renderer {
         let float = |filterable| wgpu::TextureSampleType::Float { filterable };
         let d2 = wgpu::TextureViewDimension::D2;
         let arr = wgpu::TextureViewDimension::D2Array;
-        let frame_bgl = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("frame"),
-            entries: &[
+        let uint = wgpu::TextureSampleType::Uint;
+        let bgl = |label, entries: &[wgpu::BindGroupLayoutEntry]| {
+            d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: Some(label), entries })
+        };
+        let frame_bgl = bgl(
+            "frame",
+            &[
                 uniform_entry(0, false),
                 texture_entry(1, wgpu::TextureSampleType::Depth, d2),
                 sampler_entry(2, wgpu::SamplerBindingType::Comparison),
             ],
-        });
-        let object_bgl = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("object"),
-            entries: &[uniform_entry(0, true)],
-        });
-        let material_bgl = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("material"),
-            entries: &[
+        );
+        let object_bgl = bgl("object", &[uniform_entry(0, true)]);
+        let material_bgl = bgl(
+            "material",
+            &[
                 uniform_entry(0, false),
                 texture_entry(1, float(true), d2),
                 texture_entry(2, float(true), arr),
                 texture_entry(3, float(true), arr),
-                texture_entry(4, float(true), arr),
-                sampler_entry(5, wgpu::SamplerBindingType::Filtering),
+                sampler_entry(4, wgpu::SamplerBindingType::Filtering),
             ],
-        });
-        let post_bgl = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("post"),
-            entries: &[
+        );
+        let shade_bgl = bgl(
+            "shade",
+            &[
+                uniform_entry(0, false),
+                texture_entry(2, float(false), d2),
+                texture_entry(3, float(false), d2),
+                texture_entry(4, uint, d2),
+                texture_entry(5, float(false), d2),
+                storage_entry(6, true),
+            ],
+        );
+        let post_bgl = bgl(
+            "post",
+            &[
                 uniform_entry(0, false),
                 texture_entry(1, float(false), d2),
                 texture_entry(2, float(true), d2),
-                texture_entry(3, float(false), d2),
-                texture_entry(4, wgpu::TextureSampleType::Uint, d2),
+                texture_entry(4, uint, d2),
                 sampler_entry(5, wgpu::SamplerBindingType::Filtering),
                 texture_entry(6, float(false), d2),
                 texture_entry(7, float(false), d2),
+                storage_entry(8, false),
+                storage_entry(9, false),
+                storage_entry(10, false),
+                storage_entry(11, false),
             ],
-        });
-        let bg_bgl = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("background"),
-            entries: &[texture_entry(0, float(true), d2), sampler_entry(1, wgpu::SamplerBindingType::Filtering)],
-        });
-        let blur_bgl = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("blur"),
-            entries: &[uniform_entry(0, false), texture_entry(1, float(false), d2)],
-        });
+        );
+        let bg_bgl = bgl(
+            "background",
+            &[texture_entry(0, float(true), d2), sampler_entry(1, wgpu::SamplerBindingType::Filtering)],
+        );
+        let blur_bgl = bgl("blur", &[uniform_entry(0, false), texture_entry(1, float(false), d2)]);
+        let dof_bgl =
+            bgl("defocus", &[uniform_entry(0, false), texture_entry(1, float(false), d2), texture_entry(2, uint, d2)]);
+        // Without naga's injected checks (per access bounds checks, loop counters): llvmpipe
+        // runs them per lane, and the device's robust buffer and image access (which wgpu
+        // enables on Vulkan) already bounds every access. Our shaders index only within the
+        // draw table, the targets and fixed-size arrays.
         let module = |label, src: &str| {
-            d.create_shader_module(wgpu::ShaderModuleDescriptor {
-                label: Some(label),
-                source: wgpu::ShaderSource::Wgsl(src.into()),
-            })
+            let desc =
+                wgpu::ShaderModuleDescriptor { label: Some(label), source: wgpu::ShaderSource::Wgsl(src.into()) };
+            // SAFETY: see above; the WGSL is still validated by naga.
+            unsafe { d.create_shader_module_trusted(desc, wgpu::ShaderRuntimeChecks::unchecked()) }
         };
         let scene_module = module("scene", include_str!("shaders/scene.wgsl"));
+        let shade_module = module("shade", include_str!("shaders/shade.wgsl"));
         let post_module = module("post", include_str!("shaders/post.wgsl"));
         let bg_module = module("background", include_str!("shaders/background.wgsl"));
         let blur_module = module("blur", include_str!("shaders/blur.wgsl"));
-        let blur_layout = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("blur"),
-            bind_group_layouts: &[Some(&blur_bgl)],
-            immediate_size: 0,
-        });
-        let blur_pipeline = d.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-            label: Some("blur"),
-            layout: Some(&blur_layout),
-            vertex: wgpu::VertexState {
-                module: &blur_module,
-                entry_point: Some("vs_full"),
-                compilation_options: Default::default(),
-                buffers: &[],
-            },
-            primitive: wgpu::PrimitiveState::default(),
-            depth_stencil: None,
-            multisample: wgpu::MultisampleState::default(),
-            fragment: Some(wgpu::FragmentState {
-                module: &blur_module,
-                entry_point: Some("fs_blur"),
-                compilation_options: Default::default(),
-                targets: &[Some(wgpu::ColorTargetState {
-                    format: HDR_FORMAT,
-                    blend: None,
-                    write_mask: wgpu::ColorWrites::ALL,
-                })],
-            }),
-            multiview_mask: None,
-            cache: None,
+        let dof_module = module("defocus", include_str!("shaders/defocus.wgsl"));
+        let layout = |label, groups: &[&wgpu::BindGroupLayout]| {
+            let groups: Vec<Option<&wgpu::BindGroupLayout>> = groups.iter().map(|g| Some(*g)).collect();
+            d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: Some(label),
+                bind_group_layouts: &groups,
+                immediate_size: 0,
+            })
+        };
+        let target = |format| Some(wgpu::ColorTargetState { format, blend: None, write_mask: wgpu::ColorWrites::ALL });
+        // A full-screen pass: `vs_full`/`vs_background` and one fragment entry.
+        let screen_pipeline =
+            |label, layout: &wgpu::PipelineLayout, module: &wgpu::ShaderModule, vs: &str, fs: &str| {
+                Self::screen_pipeline(d, label, layout, module, vs, fs, HDR_FORMAT, None, &[])
+            };
+        let post_layout = layout("post", &[&post_bgl]);
+        let blur_pipeline = screen_pipeline("blur", &layout("blur", &[&blur_bgl]), &blur_module, "vs_full", "fs_blur");
+        let bg_pipeline = screen_pipeline(
+            "background",
+            &layout("background", &[&bg_bgl]),
+            &bg_module,
+            "vs_background",
+            "fs_background",
+        );
+        let dof_pipeline =
+            screen_pipeline("defocus", &layout("defocus", &[&dof_bgl]), &dof_module, "vs_full", "fs_defocus");
+        let dof_buf = d.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("defocus"),
+            size: 16,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
         });
         let blur_bufs = [0, 1].map(|_| {
             d.create_buffer(&wgpu::BufferDescriptor {
@@ -515,83 +647,16 @@ impl Renderer {
                 mapped_at_creation: false,
             })
         });
-        let scene_layout = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("scene"),
-            bind_group_layouts: &[Some(&frame_bgl), Some(&object_bgl), Some(&material_bgl)],
-            immediate_size: 0,
-        });
-        let post_layout = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("post"),
-            bind_group_layouts: &[Some(&post_bgl)],
-            immediate_size: 0,
-        });
-        let target = |format| Some(wgpu::ColorTargetState { format, blend: None, write_mask: wgpu::ColorWrites::ALL });
-        let label_targets = label_targets();
-        let labels_pipeline = [false, true].map(|cull| {
-            Self::scene_pipeline(d, &scene_layout, &scene_module, "fs_labels", &label_targets, 1, cull, &[])
-        });
-        let id_pipeline = [false, true].map(|cull| {
-            Self::scene_pipeline(d, &scene_layout, &scene_module, "fs_id_only", &[target(ID_FORMAT)], 1, cull, &[])
-        });
-        let shadow_pipeline = {
-            let attrs = Self::vertex_attrs();
-            d.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-                label: Some("shadow"),
-                layout: Some(&scene_layout),
-                vertex: wgpu::VertexState {
-                    module: &scene_module,
-                    entry_point: Some("vs_shadow"),
-                    compilation_options: Default::default(),
-                    buffers: &[Some(wgpu::VertexBufferLayout {
-                        array_stride: std::mem::size_of::<Vertex>() as u64,
-                        step_mode: wgpu::VertexStepMode::Vertex,
-                        attributes: &attrs,
-                    })],
-                },
-                primitive: wgpu::PrimitiveState {
-                    topology: wgpu::PrimitiveTopology::TriangleList,
-                    ..Default::default()
-                },
-                depth_stencil: Some(wgpu::DepthStencilState {
-                    format: ZBUF_FORMAT,
-                    depth_write_enabled: Some(true),
-                    depth_compare: Some(wgpu::CompareFunction::Less),
-                    stencil: Default::default(),
-                    bias: Default::default(),
-                }),
-                multisample: wgpu::MultisampleState::default(),
-                fragment: None,
-                multiview_mask: None,
-                cache: None,
-            })
+        let scene_layout = layout("scene", &[&frame_bgl, &object_bgl]);
+        let shade_layout = layout("shade", &[&frame_bgl, &shade_bgl, &material_bgl]);
+        let gbuffer_targets = gbuffer_targets();
+        let scene = |fs, targets: &[Option<wgpu::ColorTargetState>], depth: wgpu::DepthStencilState| {
+            [false, true]
+                .map(|cull| Self::scene_pipeline(d, &scene_layout, &scene_module, fs, targets, depth.clone(), cull))
         };
-        let post_pipeline = |entry: &str, targets: &[Option<wgpu::ColorTargetState>]| {
-            d.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-                label: Some(entry),
-                layout: Some(&post_layout),
-                vertex: wgpu::VertexState {
-                    module: &post_module,
-                    entry_point: Some("vs_full"),
-                    compilation_options: Default::default(),
-                    buffers: &[],
-                },
-                primitive: wgpu::PrimitiveState::default(),
-                depth_stencil: None,
-                multisample: wgpu::MultisampleState::default(),
-                fragment: Some(wgpu::FragmentState {
-                    module: &post_module,
-                    entry_point: Some(entry),
-                    compilation_options: Default::default(),
-                    targets,
-                }),
-                multiview_mask: None,
-                cache: None,
-            })
-        };
-        let post_color = post_pipeline("fs_color", &[target(OUT_COLOR_FORMAT)]);
-        let post_labels =
-            post_pipeline("fs_labels", &[target(DEPTH_MM_FORMAT), target(ID_FORMAT), target(NORMAL_FORMAT)]);
-        let post_ids = post_pipeline("fs_ids", &[target(ID_FORMAT)]);
+        let gbuffer_pipeline = scene(Some("fs_gbuffer"), &gbuffer_targets, depth_state(ZBUF_FORMAT, true));
+        let id_pipeline = scene(Some("fs_id_only"), &[target(DIS_FORMAT)], depth_state(ZBUF_FORMAT, false));
+        let shadow_pipeline = scene(None, &[], depth_state(SHADOW_FORMAT, false));
 
         let frame_buf = d.create_buffer(&wgpu::BufferDescriptor {
             label: Some("frame"),
@@ -602,6 +667,13 @@ impl Renderer {
         let align = d.limits().min_uniform_buffer_offset_alignment as u64;
         let object_stride = (std::mem::size_of::<ObjectU>() as u64).div_ceil(align) * align;
         let (object_buf, object_bg) = Self::object_buffer(d, &object_bgl, object_stride, 16);
+        let draws_buf = Self::draws_buffer(d, 16);
+        let pass_buf = d.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("shading pass"),
+            size: std::mem::size_of::<PassU>() as u64,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
         let sampler = |address: wgpu::AddressMode, mip: wgpu::MipmapFilterMode| {
             d.create_sampler(&wgpu::SamplerDescriptor {
                 address_mode_u: address,
@@ -616,7 +688,7 @@ impl Renderer {
             })
         };
         let linear_sampler = sampler(wgpu::AddressMode::ClampToEdge, wgpu::MipmapFilterMode::Nearest);
-        let repeat_sampler = sampler(wgpu::AddressMode::Repeat, wgpu::MipmapFilterMode::Linear);
+        let repeat_sampler = sampler(wgpu::AddressMode::Repeat, wgpu::MipmapFilterMode::Nearest);
         let shadow_sampler = d.create_sampler(&wgpu::SamplerDescriptor {
             mag_filter: wgpu::FilterMode::Linear,
             min_filter: wgpu::FilterMode::Linear,
@@ -648,52 +720,60 @@ impl Renderer {
         };
         let dummy_2d = one("white", wgpu::TextureFormat::Rgba8UnormSrgb, 1, &[255; 4]).create_view(&Default::default());
         let dummy_albedo = arr_view(one("white arr", wgpu::TextureFormat::Rgba8UnormSrgb, 1, &[255; 4]));
-        let dummy_rough = arr_view(one("rough arr", wgpu::TextureFormat::R8Unorm, 1, &[255]));
         let dummy_normal = arr_view(one("normal arr", wgpu::TextureFormat::Rgba8Unorm, 1, &[128, 128, 255, 255]));
         let shadow = Self::make_shadow(d, 1);
         let frame_bg = Self::frame_bind_group(d, &frame_bgl, &frame_buf, &shadow.view, &shadow_sampler);
         let frame_bg_shadow =
             Self::frame_bind_group(d, &frame_bgl, &frame_buf, &Self::make_shadow(d, 1).view, &shadow_sampler);
         let mut r = Self {
-            color_pipelines: Vec::new(),
-            bg_pipelines: Vec::new(),
+            shade_pipelines: Vec::new(),
             ctx,
             frame_bgl,
             object_bgl,
             material_bgl,
+            shade_bgl,
             post_bgl,
             bg_bgl,
             blur_bgl,
             blur_pipeline,
+            dof_bgl,
+            dof_pipeline,
+            dof_buf,
             blur_bufs,
-            scene_module,
-            bg_module,
-            scene_layout,
-            labels_pipeline,
+            shade_module,
+            shade_layout,
+            bg_pipeline,
+            gbuffer_pipeline,
             id_pipeline,
             shadow_pipeline,
-            post_color,
-            post_labels,
-            post_ids,
+            post_module,
+            post_layout,
+            post_pipelines: Vec::new(),
             frame_buf,
             object_buf,
             object_bg,
             object_stride,
             object_capacity: 16,
+            draws_buf,
+            draws_capacity: 16,
+            pass_buf,
             linear_sampler,
             repeat_sampler,
             shadow_sampler,
             dummy_2d,
             dummy_albedo,
-            dummy_rough,
             dummy_normal,
             shadow,
             frame_bg,
             frame_bg_shadow,
             targets: None,
             background: None,
+            staging_pool: Vec::new(),
         };
-        r.color_pipeline(1, false, true);
+        // The common cases, so that a first frame does not pay for their compilation.
+        for kind in [0, 2] {
+            r.shade_pipeline(kind, true, true);
+        }
         Ok(r)
     }
 
@@ -701,49 +781,44 @@ impl Renderer {
         wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32x2]
     }
 
+    /// A pipeline over the scene's meshes: `fs` None is the depth-only shadow pass.
     fn scene_pipeline(
         d: &wgpu::Device,
         layout: &wgpu::PipelineLayout,
         module: &wgpu::ShaderModule,
-        fs: &str,
+        fs: Option<&str>,
         targets: &[Option<wgpu::ColorTargetState>],
-        samples: u32,
+        depth: wgpu::DepthStencilState,
         cull: bool,
-        constants: &[(&str, f64)],
     ) -> wgpu::RenderPipeline {
         let attrs = Self::vertex_attrs();
+        let shadow = fs.is_none();
         d.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-            label: Some(fs),
+            label: Some(fs.unwrap_or("shadow")),
             layout: Some(layout),
             vertex: wgpu::VertexState {
                 module,
-                entry_point: Some("vs_main"),
+                entry_point: Some(if shadow { "vs_shadow" } else { "vs_main" }),
                 compilation_options: Default::default(),
                 buffers: &[Some(wgpu::VertexBufferLayout {
                     array_stride: std::mem::size_of::<Vertex>() as u64,
                     step_mode: wgpu::VertexStepMode::Vertex,
-                    attributes: &attrs,
+                    attributes: if shadow { &attrs[..1] } else { &attrs },
                 })],
             },
-            // Closed meshes cull back faces (also dodging an llvmpipe MSAA stall on hidden
-            // back faces); open meshes are drawn double-sided so their inside shows.
+            // Closed meshes cull back faces; open meshes are drawn double-sided so their
+            // inside shows (and casts shadows).
             primitive: wgpu::PrimitiveState {
                 topology: wgpu::PrimitiveTopology::TriangleList,
                 cull_mode: cull.then_some(wgpu::Face::Back),
                 ..Default::default()
             },
-            depth_stencil: Some(wgpu::DepthStencilState {
-                format: ZBUF_FORMAT,
-                depth_write_enabled: Some(true),
-                depth_compare: Some(wgpu::CompareFunction::Less),
-                stencil: Default::default(),
-                bias: Default::default(),
-            }),
-            multisample: wgpu::MultisampleState { count: samples, mask: !0, alpha_to_coverage_enabled: false },
-            fragment: Some(wgpu::FragmentState {
+            depth_stencil: Some(depth),
+            multisample: wgpu::MultisampleState::default(),
+            fragment: fs.map(|fs| wgpu::FragmentState {
                 module,
                 entry_point: Some(fs),
-                compilation_options: wgpu::PipelineCompilationOptions { constants, ..Default::default() },
+                compilation_options: Default::default(),
                 targets,
             }),
             multiview_mask: None,
@@ -751,83 +826,46 @@ impl Renderer {
         })
     }
 
-    /// The colour pipelines (every material kind) for a sample count and shadow setting, and
-    /// the background pipeline for the sample count, created once.
-    /// Build (once) the colour pipelines for `samples` and `shadows`; `labels`: the variant
-    /// that also writes the label targets (single-sampled only).
-    fn color_pipeline(&mut self, samples: u32, shadows: bool, labels: bool) {
-        if self.color_pipelines.iter().any(|(k, _)| *k == (samples, shadows, labels)) {
-            return;
+    /// The shading pipeline of a material kind (bit 0: UV texture, bit 1: triplanar maps),
+    /// built once. `stochastic`: one triplanar plane and layer per pixel (supersampled views).
+    fn shade_pipeline(&mut self, kind: usize, shadows: bool, stochastic: bool) -> usize {
+        let key = (kind, shadows, stochastic);
+        if let Some(i) = self.shade_pipelines.iter().position(|(k, _)| *k == key) {
+            return i;
         }
-        let target =
-            Some(wgpu::ColorTargetState { format: HDR_FORMAT, blend: None, write_mask: wgpu::ColorWrites::ALL });
-        let mut targets = vec![target.clone()];
-        let (entry, merged) = if labels {
-            targets.extend(label_targets());
-            ("fs_color_labels", true)
-        } else {
-            ("fs_color", false)
+        let constants = [
+            ("UV_TEXTURE", (kind & 1) as f64),
+            ("TRIPLANAR", (kind >> 1 & 1) as f64),
+            ("SHADOWS", shadows as u32 as f64),
+            ("STOCHASTIC", stochastic as u32 as f64),
+        ];
+        // Only the pixels whose stencil holds the pass's reference (1 + the material).
+        let face = wgpu::StencilFaceState {
+            compare: wgpu::CompareFunction::Equal,
+            fail_op: wgpu::StencilOperation::Keep,
+            depth_fail_op: wgpu::StencilOperation::Keep,
+            pass_op: wgpu::StencilOperation::Keep,
         };
-        let kinds = (0..4)
-            .map(|kind: usize| {
-                let constants = [
-                    ("UV_TEXTURE", (kind & 1) as f64),
-                    ("TRIPLANAR", (kind >> 1 & 1) as f64),
-                    ("SHADOWS", shadows as u32 as f64),
-                ];
-                [false, true].map(|cull| {
-                    let d = &self.ctx.device;
-                    Self::scene_pipeline(
-                        d,
-                        &self.scene_layout,
-                        &self.scene_module,
-                        entry,
-                        &targets,
-                        samples,
-                        cull,
-                        &constants,
-                    )
-                })
-            })
-            .collect();
-        self.color_pipelines.push(((samples, shadows, labels), kinds));
-        // The merged pass is only used with colour backgrounds (no background pipeline).
-        if merged || self.bg_pipelines.iter().any(|(s, _)| *s == samples) {
-            return;
-        }
-        let layout = self.ctx.device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("background"),
-            bind_group_layouts: &[Some(&self.bg_bgl)],
-            immediate_size: 0,
-        });
-        let bg = self.ctx.device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-            label: Some("background"),
-            layout: Some(&layout),
-            vertex: wgpu::VertexState {
-                module: &self.bg_module,
-                entry_point: Some("vs_background"),
-                compilation_options: Default::default(),
-                buffers: &[],
-            },
-            primitive: wgpu::PrimitiveState::default(),
-            depth_stencil: Some(wgpu::DepthStencilState {
-                format: ZBUF_FORMAT,
-                depth_write_enabled: Some(false),
-                depth_compare: Some(wgpu::CompareFunction::Always),
-                stencil: Default::default(),
-                bias: Default::default(),
-            }),
-            multisample: wgpu::MultisampleState { count: samples, mask: !0, alpha_to_coverage_enabled: false },
-            fragment: Some(wgpu::FragmentState {
-                module: &self.bg_module,
-                entry_point: Some("fs_background"),
-                compilation_options: Default::default(),
-                targets: &[target],
-            }),
-            multiview_mask: None,
-            cache: None,
-        });
-        self.bg_pipelines.push((samples, bg));
+        let depth = wgpu::DepthStencilState {
+            format: ZBUF_FORMAT,
+            depth_write_enabled: Some(false),
+            depth_compare: Some(wgpu::CompareFunction::Always),
+            stencil: wgpu::StencilState { front: face, back: face, read_mask: 0xff, write_mask: 0 },
+            bias: Default::default(),
+        };
+        let p = Self::screen_pipeline(
+            &self.ctx.device,
+            "shade",
+            &self.shade_layout,
+            &self.shade_module,
+            "vs_full",
+            "fs_shade",
+            HDR_FORMAT,
+            Some(depth),
+            &constants,
+        );
+        self.shade_pipelines.push((key, p));
+        self.shade_pipelines.len() - 1
     }
 
     fn object_buffer(
@@ -857,6 +895,81 @@ impl Renderer {
         (buf, bg)
     }
 
+    fn draws_buffer(d: &wgpu::Device, capacity: usize) -> wgpu::Buffer {
+        d.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("draws"),
+            size: (std::mem::size_of::<DrawU>() * capacity) as u64,
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        })
+    }
+
+    /// The post pipeline for `entry` ("fs_post" or "fs_ids") and the frame's switches.
+    fn post_pipeline(&mut self, entry: &'static str, key: PostKey) -> usize {
+        if let Some(i) = self.post_pipelines.iter().position(|(k, _)| *k == (entry, key)) {
+            return i;
+        }
+        let b = |x: bool| x as u32 as f64;
+        let constants = [
+            ("TABLE", b(key.table)),
+            ("TENT", b(key.tent)),
+            ("NOISE", b(key.noise)),
+            ("GREY", b(key.grey)),
+            ("SRGB", b(key.srgb)),
+            ("WIDE", b(key.wide)),
+            ("NORMALS", b(key.normals)),
+        ];
+        let p = Self::screen_pipeline(
+            &self.ctx.device,
+            entry,
+            &self.post_layout,
+            &self.post_module,
+            "vs_full",
+            entry,
+            POST_TARGET_FORMAT,
+            None,
+            &constants,
+        );
+        self.post_pipelines.push(((entry, key), p));
+        self.post_pipelines.len() - 1
+    }
+
+    /// A full-screen pass (one triangle from `vs`) with one colour target.
+    #[allow(clippy::too_many_arguments)]
+    fn screen_pipeline(
+        d: &wgpu::Device,
+        label: &str,
+        layout: &wgpu::PipelineLayout,
+        module: &wgpu::ShaderModule,
+        vs: &str,
+        fs: &str,
+        format: wgpu::TextureFormat,
+        depth: Option<wgpu::DepthStencilState>,
+        constants: &[(&str, f64)],
+    ) -> wgpu::RenderPipeline {
+        d.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some(label),
+            layout: Some(layout),
+            vertex: wgpu::VertexState {
+                module,
+                entry_point: Some(vs),
+                compilation_options: Default::default(),
+                buffers: &[],
+            },
+            primitive: wgpu::PrimitiveState::default(),
+            depth_stencil: depth,
+            multisample: wgpu::MultisampleState::default(),
+            fragment: Some(wgpu::FragmentState {
+                module,
+                entry_point: Some(fs),
+                compilation_options: wgpu::PipelineCompilationOptions { constants, ..Default::default() },
+                targets: &[Some(wgpu::ColorTargetState { format, blend: None, write_mask: wgpu::ColorWrites::ALL })],
+            }),
+            multiview_mask: None,
+            cache: None,
+        })
+    }
+
     fn make_shadow(d: &wgpu::Device, size: u32) -> Shadow {
         let tex = d.create_texture(&wgpu::TextureDescriptor {
             label: Some("shadow map"),
@@ -864,7 +977,7 @@ impl Renderer {
             mip_level_count: 1,
             sample_count: 1,
             dimension: wgpu::TextureDimension::D2,
-            format: ZBUF_FORMAT,
+            format: SHADOW_FORMAT,
             usage: wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::TEXTURE_BINDING,
             view_formats: &[],
         });
@@ -883,7 +996,7 @@ impl Renderer {
             layout: bgl,
             entries: &[
                 wgpu::BindGroupEntry { binding: 0, resource: buf.as_entire_binding() },
-                wgpu::BindGroupEntry { binding: 1, resource: wgpu::BindingResource::TextureView(shadow) },
+                wgpu::BindGroupEntry { binding: 1, resource: res_view(shadow) },
                 wgpu::BindGroupEntry { binding: 2, resource: wgpu::BindingResource::Sampler(sampler) },
             ],
         })
@@ -993,12 +1106,22 @@ impl Renderer {
                 }
                 tile_mm = (m.mm_per_texel * w as f64) as f32;
                 layer_count = m.layers.len() as u32;
-                let albedo: Vec<&[u8]> = m.layers.iter().map(|l| l.albedo.as_raw().as_slice()).collect();
-                let rough: Vec<&[u8]> = m.layers.iter().map(|l| l.roughness.as_raw().as_slice()).collect();
+                // Albedo (sRGB) and roughness (linear alpha) in one texture: one fetch for both.
+                let surface: Vec<Vec<u8>> = m
+                    .layers
+                    .iter()
+                    .map(|l| {
+                        l.albedo
+                            .pixels()
+                            .zip(l.roughness.pixels())
+                            .flat_map(|(a, r)| [a.0[0], a.0[1], a.0[2], r.0[0]])
+                            .collect()
+                    })
+                    .collect();
+                let surface: Vec<&[u8]> = surface.iter().map(|v| v.as_slice()).collect();
                 let normal: Vec<&[u8]> = m.layers.iter().map(|l| l.normal.as_raw().as_slice()).collect();
                 Some((
-                    self.upload_layers("albedo maps", wgpu::TextureFormat::Rgba8UnormSrgb, &albedo, w, h, 4, true),
-                    self.upload_layers("roughness maps", wgpu::TextureFormat::R8Unorm, &rough, w, h, 1, true),
+                    self.upload_layers("surface maps", wgpu::TextureFormat::Rgba8UnormSrgb, &surface, w, h, 4, true),
                     self.upload_layers("normal maps", wgpu::TextureFormat::Rgba8Unorm, &normal, w, h, 4, true),
                     m.normal_strength,
                 ))
@@ -1007,7 +1130,7 @@ impl Renderer {
         };
         let u = MaterialU {
             base_color: [desc.base_color[0], desc.base_color[1], desc.base_color[2], 1.0],
-            params: [desc.metallic, desc.roughness, tile_mm, maps.as_ref().map_or(1.0, |m| m.3)],
+            params: [desc.metallic, desc.roughness, tile_mm, maps.as_ref().map_or(1.0, |m| m.2)],
             flags: [base_view.is_some() as u32, maps.is_some() as u32, layer_count, 0],
         };
         let buf = self.ctx.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
@@ -1015,23 +1138,19 @@ impl Renderer {
             contents: bytemuck::bytes_of(&u),
             usage: wgpu::BufferUsages::UNIFORM,
         });
-        let (a, r, n) = match &maps {
-            Some((a, r, n, _)) => (a, r, n),
-            None => (&self.dummy_albedo, &self.dummy_rough, &self.dummy_normal),
+        let (a, n) = match &maps {
+            Some((a, n, _)) => (a, n),
+            None => (&self.dummy_albedo, &self.dummy_normal),
         };
         let bind_group = self.ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("material"),
             layout: &self.material_bgl,
             entries: &[
                 wgpu::BindGroupEntry { binding: 0, resource: buf.as_entire_binding() },
-                wgpu::BindGroupEntry {
-                    binding: 1,
-                    resource: wgpu::BindingResource::TextureView(base_view.as_ref().unwrap_or(&self.dummy_2d)),
-                },
-                wgpu::BindGroupEntry { binding: 2, resource: wgpu::BindingResource::TextureView(a) },
-                wgpu::BindGroupEntry { binding: 3, resource: wgpu::BindingResource::TextureView(r) },
-                wgpu::BindGroupEntry { binding: 4, resource: wgpu::BindingResource::TextureView(n) },
-                wgpu::BindGroupEntry { binding: 5, resource: wgpu::BindingResource::Sampler(&self.repeat_sampler) },
+                wgpu::BindGroupEntry { binding: 1, resource: res_view(base_view.as_ref().unwrap_or(&self.dummy_2d)) },
+                wgpu::BindGroupEntry { binding: 2, resource: res_view(a) },
+                wgpu::BindGroupEntry { binding: 3, resource: res_view(n) },
+                wgpu::BindGroupEntry { binding: 4, resource: wgpu::BindingResource::Sampler(&self.repeat_sampler) },
             ],
         });
         Ok(GpuMaterial { bind_group, kind: base_view.is_some() as usize | (maps.is_some() as usize) << 1 })
@@ -1087,26 +1206,34 @@ impl Renderer {
         })
     }
 
+    /// The view a camera is drawn in: supersampled 2x2 (or `supersample` for a distorting
+    /// camera) when anti-aliasing is asked for.
+    fn plan_view(&self, camera: &Camera, opts: &RenderOptions) -> Result<UndistortedView, GpuError> {
+        let s = match (camera.distortion.is_identity(), opts.msaa == 4) {
+            (true, true) => 2.0,
+            (true, false) => 1.0,
+            (false, true) => opts.supersample.max(2.0),
+            (false, false) => opts.supersample,
+        };
+        let max_dim = self.ctx.device.limits().max_texture_dimension_2d;
+        UndistortedView::plan(camera, s, max_dim).map_err(|e| GpuError::Operation(e.to_string()))
+    }
+
     fn ensure_targets(&mut self, camera: &Camera, opts: &RenderOptions) -> Result<(), GpuError> {
-        if self.targets.as_ref().is_some_and(|t| {
-            t.camera == *camera
-                && t.requested_msaa == opts.msaa
-                && (t.view.supersample == opts.supersample || camera.distortion.is_identity())
-        }) {
+        let key = (opts.msaa, if camera.distortion.is_identity() { 0.0 } else { opts.supersample });
+        if self.targets.as_ref().is_some_and(|t| t.camera == *camera && t.key == key) {
             return Ok(());
         }
-        let max_dim = self.ctx.device.limits().max_texture_dimension_2d;
-        let view =
-            UndistortedView::plan(camera, opts.supersample, max_dim).map_err(|e| GpuError::Operation(e.to_string()))?;
+        let view = self.plan_view(camera, opts)?;
         let d = &self.ctx.device;
         let (vw, vh) = (view.camera.width, view.camera.height);
         let (ow, oh) = (camera.width, camera.height);
-        let tex = |label, format, w, h, samples, usage| {
+        let tex = |label, format, w, h, usage| {
             d.create_texture(&wgpu::TextureDescriptor {
                 label: Some(label),
                 size: wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
                 mip_level_count: 1,
-                sample_count: samples,
+                sample_count: 1,
                 dimension: wgpu::TextureDimension::D2,
                 format,
                 usage,
@@ -1115,20 +1242,14 @@ impl Renderer {
         };
         use wgpu::TextureUsages as U;
         let rt = U::RENDER_ATTACHMENT | U::TEXTURE_BINDING;
-        let out = U::RENDER_ATTACHMENT | U::COPY_SRC;
         let v = |t: wgpu::Texture| t.create_view(&Default::default());
-        // A view supersampled 2x or more already gives every output pixel at least four
-        // colour samples through the bilinear lens resampling: MSAA on top would only cost.
-        let msaa = if view.supersample >= 2.0 { 1 } else { opts.msaa };
-        let hdr_ms_view = (msaa > 1).then(|| v(tex("hdr ms", HDR_FORMAT, vw, vh, msaa, U::RENDER_ATTACHMENT)));
-        let hdr_view = v(tex("hdr", HDR_FORMAT, vw, vh, 1, rt));
-        let zbuf_ms_view = v(tex("zbuf ms", ZBUF_FORMAT, vw, vh, msaa, U::RENDER_ATTACHMENT));
-        let zbuf_view = v(tex("zbuf", ZBUF_FORMAT, vw, vh, 1, U::RENDER_ATTACHMENT));
-        let depth_view = v(tex("depth", DEPTH_MM_FORMAT, vw, vh, 1, rt));
-        let ids_view = v(tex("ids", ID_FORMAT, vw, vh, 1, rt));
-        let normals_view = v(tex("normals", VIEW_NORMAL_FORMAT, vw, vh, 1, rt));
-        let inst_view = v(tex("instance ids", ID_FORMAT, vw, vh, 1, rt));
-        let face_normals_view = v(tex("face normals", VIEW_NORMAL_FORMAT, vw, vh, 1, rt));
+        let hdr_view = v(tex("hdr", HDR_FORMAT, vw, vh, rt | U::STORAGE_BINDING));
+        let zbuf_view = v(tex("zbuf", ZBUF_FORMAT, vw, vh, U::RENDER_ATTACHMENT));
+        let dis_view = v(tex("depth, ids, slots", DIS_FORMAT, vw, vh, rt));
+        let normals_view = v(tex("normals", VIEW_NORMAL_FORMAT, vw, vh, rt));
+        let face_normals_view = v(tex("face normals", VIEW_NORMAL_FORMAT, vw, vh, rt));
+        let uvs_view = v(tex("uvs", UV_FORMAT, vw, vh, rt));
+        let inst_view = v(tex("instance ids", DIS_FORMAT, vw, vh, rt));
         // The lens table, computed once per camera through Camera::undistort.
         let table = view.remap_table(camera);
         let lut: Vec<f32> = table
@@ -1154,86 +1275,95 @@ impl Renderer {
             bytemuck::cast_slice(&lut),
         );
         let lut_view = v(lut_tex);
+        let post_target = v(tex("post target", POST_TARGET_FORMAT, ow, oh, U::RENDER_ATTACHMENT));
         let post_buf = d.create_buffer(&wgpu::BufferDescriptor {
             label: Some("post"),
             size: std::mem::size_of::<PostU>() as u64,
             usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        let post_group = |ids: &wgpu::TextureView, hdr: &wgpu::TextureView| {
+        let n = ow as u64 * oh as u64;
+        let out = [8, 4, 4, 16, 4].map(|bpp| {
+            d.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("post output"),
+                size: n * bpp,
+                usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+                mapped_at_creation: false,
+            })
+        });
+        let post_group = |ids: &wgpu::TextureView, hdr: &wgpu::TextureView, ids_out: &wgpu::Buffer| {
+            let e = |binding, resource| wgpu::BindGroupEntry { binding, resource };
             d.create_bind_group(&wgpu::BindGroupDescriptor {
                 label: Some("post"),
                 layout: &self.post_bgl,
                 entries: &[
-                    wgpu::BindGroupEntry { binding: 0, resource: post_buf.as_entire_binding() },
-                    wgpu::BindGroupEntry { binding: 1, resource: wgpu::BindingResource::TextureView(&lut_view) },
-                    wgpu::BindGroupEntry { binding: 2, resource: wgpu::BindingResource::TextureView(hdr) },
-                    wgpu::BindGroupEntry { binding: 3, resource: wgpu::BindingResource::TextureView(&depth_view) },
-                    wgpu::BindGroupEntry { binding: 4, resource: wgpu::BindingResource::TextureView(ids) },
-                    wgpu::BindGroupEntry { binding: 5, resource: wgpu::BindingResource::Sampler(&self.linear_sampler) },
-                    wgpu::BindGroupEntry { binding: 6, resource: wgpu::BindingResource::TextureView(&normals_view) },
-                    wgpu::BindGroupEntry {
-                        binding: 7,
-                        resource: wgpu::BindingResource::TextureView(&face_normals_view),
-                    },
+                    e(0, post_buf.as_entire_binding()),
+                    e(1, res_view(&lut_view)),
+                    e(2, res_view(hdr)),
+                    e(4, res_view(ids)),
+                    e(5, wgpu::BindingResource::Sampler(&self.linear_sampler)),
+                    e(6, res_view(&normals_view)),
+                    e(7, res_view(&face_normals_view)),
+                    e(8, out[0].as_entire_binding()),
+                    e(9, out[1].as_entire_binding()),
+                    e(10, ids_out.as_entire_binding()),
+                    e(11, out[3].as_entire_binding()),
                 ],
             })
         };
         // Optical blur: hdr -> (along x) tmp -> (along y) blurred, read by the post pass.
-        let blur_tmp_view = v(tex("blur tmp", HDR_FORMAT, vw, vh, 1, rt));
-        let blurred_view = v(tex("blurred", HDR_FORMAT, vw, vh, 1, rt));
+        let blur_tmp_view = v(tex("blur tmp", HDR_FORMAT, vw, vh, rt));
+        let blurred_view = v(tex("blurred", HDR_FORMAT, vw, vh, rt));
+        let dof_view = v(tex("defocused", HDR_FORMAT, vw, vh, rt));
+        let dof_bg = d.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("defocus"),
+            layout: &self.dof_bgl,
+            entries: &[
+                wgpu::BindGroupEntry { binding: 0, resource: self.dof_buf.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 1, resource: res_view(&hdr_view) },
+                wgpu::BindGroupEntry { binding: 2, resource: res_view(&dis_view) },
+            ],
+        });
         let blur_group = |buf: &wgpu::Buffer, src: &wgpu::TextureView| {
             d.create_bind_group(&wgpu::BindGroupDescriptor {
                 label: Some("blur"),
                 layout: &self.blur_bgl,
                 entries: &[
                     wgpu::BindGroupEntry { binding: 0, resource: buf.as_entire_binding() },
-                    wgpu::BindGroupEntry { binding: 1, resource: wgpu::BindingResource::TextureView(src) },
+                    wgpu::BindGroupEntry { binding: 1, resource: res_view(src) },
                 ],
             })
         };
         let blur_bgs = [blur_group(&self.blur_bufs[0], &hdr_view), blur_group(&self.blur_bufs[1], &blur_tmp_view)];
-        let post_bg = post_group(&ids_view, &hdr_view);
-        let post_blur_bg = post_group(&ids_view, &blurred_view);
-        let post_inst_bg = post_group(&inst_view, &hdr_view);
-        let out_color = tex("out colour", OUT_COLOR_FORMAT, ow, oh, 1, out);
-        let out_depth = tex("out depth", DEPTH_MM_FORMAT, ow, oh, 1, out);
-        let out_ids = tex("out ids", ID_FORMAT, ow, oh, 1, out);
-        let out_normals = tex("out normals", NORMAL_FORMAT, ow, oh, 1, out);
-        let out_inst = tex("out instance", ID_FORMAT, ow, oh, 1, out);
+        let post_bg = post_group(&dis_view, &hdr_view, &out[2]);
+        let post_blur_bg = post_group(&dis_view, &blurred_view, &out[2]);
+        let post_dof_bg = post_group(&dis_view, &dof_view, &out[2]);
+        let blur_dof_bg = blur_group(&self.blur_bufs[0], &dof_view);
+        let post_inst_bg = post_group(&inst_view, &hdr_view, &out[4]);
         self.targets = Some(Targets {
             camera: *camera,
-            requested_msaa: opts.msaa,
-            msaa,
+            key,
             view,
-            hdr_ms_view,
             hdr_view,
-            zbuf_ms_view,
             zbuf_view,
-            depth_view,
-            ids_view,
+            dis_view,
             normals_view,
             face_normals_view,
+            uvs_view,
             inst_view,
-            out_views: [&out_color, &out_depth, &out_ids, &out_normals, &out_inst]
-                .map(|t| t.create_view(&Default::default())),
-            out_color,
-            out_depth,
-            out_ids,
-            out_normals,
-            out_inst,
+            out,
             post_buf,
+            post_target,
             post_bg,
             post_blur_bg,
+            post_dof_bg,
+            dof_view,
+            dof_bg,
+            blur_dof_bg,
             post_inst_bg,
             blur_tmp_view,
             blurred_view,
             blur_bgs,
-            rb_color: Readback::new(&self.ctx, ow, oh, 8),
-            rb_depth: Readback::new(&self.ctx, ow, oh, 4),
-            rb_ids: Readback::new(&self.ctx, ow, oh, 4),
-            rb_normals: Readback::new(&self.ctx, ow, oh, 16),
-            rb_inst: Readback::new(&self.ctx, ow, oh, 4),
         });
         Ok(())
     }
@@ -1310,6 +1440,14 @@ impl Renderer {
 
     /// Draw a frame and read every output back.
     pub fn render(&mut self, scene: &Scene, opts: &RenderOptions) -> Result<Frame, GpuError> {
+        let ticket = self.submit(scene, opts)?;
+        self.collect(ticket)
+    }
+
+    /// Record and submit every pass of a frame, and start its readback. The GPU works on it
+    /// while the caller prepares (or submits) the next frame; [`Renderer::collect`] waits
+    /// for it and returns the outputs. Frames are executed in submission order.
+    pub fn submit(&mut self, scene: &Scene, opts: &RenderOptions) -> Result<FrameTicket, GpuError> {
         opts.sensor.validate().map_err(GpuError::Operation)?;
         if opts.msaa != 1 && opts.msaa != 4 {
             return Err(GpuError::Operation(format!("msaa must be 1 or 4, got {}", opts.msaa)));
@@ -1319,11 +1457,6 @@ impl Renderer {
         }
         scene.camera.validate().map_err(|e| GpuError::Operation(e.to_string()))?;
         self.ensure_targets(&scene.camera, opts)?;
-        let msaa = self.targets.as_ref().expect("targets").msaa;
-        // Single-sampled colour over a plain background: colour and labels in one geometry
-        // pass (same depth buffer, same pixel centres), which saves a pass over the meshes.
-        let merged = msaa == 1 && matches!(scene.background, Background::Color(_));
-        self.color_pipeline(msaa, opts.shadows, merged);
         if opts.shadows && self.shadow.size != opts.shadow_map_size {
             self.shadow = Self::make_shadow(&self.ctx.device, opts.shadow_map_size);
             self.frame_bg = Self::frame_bind_group(
@@ -1337,11 +1470,67 @@ impl Renderer {
         if let Background::Image(img) = &scene.background {
             self.set_background(img);
         }
-        let t = self.targets.as_ref().expect("targets");
-        let view_cam = t.view.camera;
         let shadow = if opts.shadows { self.shadow_projection(scene) } else { None };
 
+        // The draw table: one slot per (object, group), and the frame's distinct materials.
+        let mut materials: Vec<&GpuMaterial> = Vec::new();
+        let mut draws: Vec<DrawU> = Vec::new();
+        for o in &scene.objects {
+            let cam_from_model = (scene.cam_from_world * o.world_from_model).to_mat4();
+            for (_, mat) in &o.mesh.groups {
+                let m = o.material.unwrap_or(&o.mesh.materials[*mat]);
+                let index = match materials.iter().position(|x| std::ptr::eq(*x, m)) {
+                    Some(i) => i,
+                    None => {
+                        materials.push(m);
+                        materials.len() - 1
+                    }
+                };
+                draws.push(DrawU {
+                    cam_from_model: cam_from_model.as_mat4().to_cols_array_2d(),
+                    model_from_cam: cam_from_model.inverse().as_mat4().to_cols_array_2d(),
+                    material: [index as u32, 0, 0, 0],
+                });
+            }
+        }
+        let view_s = self.targets.as_ref().expect("targets").view.supersample;
+        let stochastic = view_s >= 1.5;
+        let table = !scene.camera.distortion.is_identity();
+        let post_key = PostKey {
+            table,
+            tent: view_s >= 1.5,
+            noise: opts.sensor.noise,
+            grey: opts.sensor.grey,
+            srgb: opts.sensor.srgb,
+            wide: opts.sensor.bit_depth > 8,
+            normals: opts.normals,
+        };
+        let post_main = self.post_pipeline("fs_post", post_key);
+        let post_ids = self.post_pipeline("fs_ids", PostKey { table, tent: false, ..PostKey::default() });
+        let shade: Vec<usize> =
+            materials.iter().map(|m| self.shade_pipeline(m.kind, opts.shadows, stochastic)).collect();
+        let d = &self.ctx.device;
+        if draws.len() > self.draws_capacity {
+            self.draws_capacity = draws.len().next_power_of_two();
+            self.draws_buf = Self::draws_buffer(d, self.draws_capacity);
+        }
+        if materials.len() > MAX_MATERIALS {
+            return Err(GpuError::Operation(format!(
+                "{} materials in one frame; at most {MAX_MATERIALS}",
+                materials.len()
+            )));
+        }
+        let n = scene.objects.len();
+        if n > self.object_capacity {
+            self.object_capacity = n.next_power_of_two();
+            (self.object_buf, self.object_bg) =
+                Self::object_buffer(d, &self.object_bgl, self.object_stride, self.object_capacity);
+        }
+
         // Uniforms.
+        let t = self.targets.as_ref().expect("targets");
+        let view_cam = t.view.camera;
+        let q = &self.ctx.queue;
         let mut fu = FrameU {
             clip_from_cam: clip_from_cam(&view_cam, NEAR_MM, FAR_MM).as_mat4().to_cols_array_2d(),
             light_clip_from_cam: shadow.map_or(DMat4::IDENTITY, |s| s.0).as_mat4().to_cols_array_2d(),
@@ -1350,58 +1539,60 @@ impl Renderer {
             shadow: [shadow.map_or(0.0, |s| s.1), 1.0 / self.shadow.size as f32, 0.0, 0.0],
             lights: [LightU::zeroed(); MAX_LIGHTS],
         };
-        for (dst, l) in fu.lights.iter_mut().zip(&scene.lights) {
-            let cw = &scene.cam_from_world;
-            let f4 = |v: DVec3, w: f32| {
-                let v = v.as_vec3();
-                [v.x, v.y, v.z, w]
-            };
-            *dst = match *l {
-                Light::Point { position, intensity } => LightU {
-                    position: f4(cw.transform_point(position), 1.0),
-                    color: [intensity[0], intensity[1], intensity[2], 0.0],
-                    spot: [0.0, 0.0, 0.0, -2.0],
-                    spot2: [0.0; 4],
-                },
-                Light::Spot { position, direction, inner_deg, outer_deg, intensity } => LightU {
-                    position: f4(cw.transform_point(position), 1.0),
-                    color: [intensity[0], intensity[1], intensity[2], 0.0],
-                    spot: f4(cw.transform_vector(direction).normalize(), outer_deg.to_radians().cos() as f32),
-                    spot2: [inner_deg.to_radians().cos() as f32, 0.0, 0.0, 0.0],
-                },
-                Light::Directional { direction, irradiance } => LightU {
-                    position: f4(-cw.transform_vector(direction).normalize(), 0.0),
-                    color: [irradiance[0], irradiance[1], irradiance[2], 0.0],
-                    spot: [0.0, 0.0, 0.0, -2.0],
-                    spot2: [0.0; 4],
-                },
-            };
+        // Light 0 first (it casts the shadow), then the others by kind: points, spots,
+        // directional lights (the shader has one loop per kind).
+        let kind = |l: &Light| match l {
+            Light::Point { .. } => 0,
+            Light::Spot { .. } => 1,
+            Light::Directional { .. } => 2,
+        };
+        let mut order: Vec<&Light> = scene.lights.iter().skip(1).collect();
+        order.sort_by_key(|l| kind(l));
+        let first = scene.lights.first();
+        for (dst, l) in fu.lights.iter_mut().zip(first.into_iter().chain(order.iter().copied())) {
+            *dst = Self::light_uniform(&scene.cam_from_world, l);
         }
-        self.ctx.queue.write_buffer(&self.frame_buf, 0, bytemuck::bytes_of(&fu));
+        let points = order.iter().filter(|l| kind(l) == 0).count() as u32;
+        let spots = order.iter().filter(|l| kind(l) == 1).count() as u32;
+        fu.counts[2] = 1 + points;
+        fu.counts[3] = 1 + points + spots;
+        q.write_buffer(&self.frame_buf, 0, bytemuck::bytes_of(&fu));
         let s = &opts.sensor;
+        // A pinhole's view is aligned (output u is view k u + k, or u itself): no table.
+        let pinhole_offset = if t.view.supersample > 1.0 { t.view.supersample as f32 } else { 0.0 };
         let pu = PostU {
             sizes: [scene.camera.width, scene.camera.height, view_cam.width, view_cam.height],
             intr: [view_cam.fx as f32, view_cam.fy as f32, view_cam.cx as f32, view_cam.cy as f32],
             sensor: [s.exposure, s.gain, s.full_well, s.read_noise],
-            sensor2: [s.vignetting, s.noise as u32 as f32, 0.0, 0.0],
+            sensor2: [s.vignetting, s.noise as u32 as f32, t.view.supersample as f32, pinhole_offset],
             flags: [s.seed, s.grey as u32, s.max_dn(), s.srgb as u32],
+            flags2: [opts.normals as u32, !scene.camera.distortion.is_identity() as u32, 0, 0],
         };
-        self.ctx.queue.write_buffer(&t.post_buf, 0, bytemuck::bytes_of(&pu));
+        q.write_buffer(&t.post_buf, 0, bytemuck::bytes_of(&pu));
         let blur = s.blur_sigma > 0.0;
+        let defocus = s.f_number > 0.0;
+        if defocus {
+            // Circle of confusion (diameter, sensor plane) of depth z: A f / (S - f) |z - S| / z
+            // with aperture A = f / N; in view pixels, halved for the radius.
+            let f_mm = (scene.camera.fx * s.pixel_pitch_um as f64 * 1e-3) as f32;
+            if s.focus_mm <= f_mm * 1.01 {
+                return Err(GpuError::Operation(format!(
+                    "sensor.focus_mm {} must be beyond the focal length ({f_mm:.2} mm = fx times the pixel pitch)",
+                    s.focus_mm
+                )));
+            }
+            let k = 0.5 * f_mm * f_mm / (s.f_number * (s.focus_mm - f_mm)) / (s.pixel_pitch_um * 1e-3)
+                * t.view.supersample as f32;
+            let max_r = 16.0 * t.view.supersample as f32;
+            q.write_buffer(&self.dof_buf, 0, bytemuck::bytes_of(&[k, s.focus_mm, max_r, 0.0]));
+        }
         if blur {
             // Sigma in view pixels: output pixels times the view's supersampling.
             let sigma = s.blur_sigma * t.view.supersample as f32;
             for (k, buf) in self.blur_bufs.iter().enumerate() {
-                self.ctx.queue.write_buffer(buf, 0, bytemuck::bytes_of(&[sigma, k as f32, 0.0, 0.0]));
+                q.write_buffer(buf, 0, bytemuck::bytes_of(&[sigma, k as f32, 0.0, 0.0]));
             }
         }
-        let n = scene.objects.len();
-        if n > self.object_capacity {
-            self.object_capacity = n.next_power_of_two();
-            (self.object_buf, self.object_bg) =
-                Self::object_buffer(&self.ctx.device, &self.object_bgl, self.object_stride, self.object_capacity);
-        }
-        let t = self.targets.as_ref().expect("targets");
         let mut staging = vec![0u8; self.object_stride as usize * n];
         for (i, o) in scene.objects.iter().enumerate() {
             let cam_from_model = scene.cam_from_world * o.world_from_model;
@@ -1411,41 +1602,51 @@ impl Renderer {
             staging[at..at + std::mem::size_of::<ObjectU>()].copy_from_slice(bytemuck::bytes_of(&u));
         }
         if n > 0 {
-            self.ctx.queue.write_buffer(&self.object_buf, 0, &staging);
+            q.write_buffer(&self.object_buf, 0, &staging);
+            q.write_buffer(&self.draws_buf, 0, bytemuck::cast_slice(&draws));
         }
+        let intr = [view_cam.fx as f32, view_cam.fy as f32, view_cam.cx as f32, view_cam.cy as f32];
+        q.write_buffer(
+            &self.pass_buf,
+            0,
+            bytemuck::bytes_of(&PassU { intr, sizes: [view_cam.width, view_cam.height, 0, 0] }),
+        );
+        let shade_bg = d.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("shade"),
+            layout: &self.shade_bgl,
+            entries: &[
+                wgpu::BindGroupEntry { binding: 0, resource: self.pass_buf.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 2, resource: res_view(&t.normals_view) },
+                wgpu::BindGroupEntry { binding: 3, resource: res_view(&t.face_normals_view) },
+                wgpu::BindGroupEntry { binding: 4, resource: res_view(&t.dis_view) },
+                wgpu::BindGroupEntry { binding: 5, resource: res_view(&t.uvs_view) },
+                wgpu::BindGroupEntry { binding: 6, resource: self.draws_buf.as_entire_binding() },
+            ],
+        });
 
-        // Draw the objects. `colour`: pipelines by material kind (per group); otherwise
-        // `pipelines` ([double-sided, culled]) or, when `None`, the pipeline already set.
-        let draw_objects = |pass: &mut wgpu::RenderPass,
-                            only: Option<usize>,
-                            colour: Option<&[[wgpu::RenderPipeline; 2]]>,
-                            pipelines: Option<&[wgpu::RenderPipeline; 2]>| {
+        // Draw the objects with `pipelines` ([double-sided, culled]); `only`: one object.
+        // Each group is instance `slot` (1 + its index in the draw table), with the stencil
+        // reference 1 + its material.
+        let draw_objects = |pass: &mut wgpu::RenderPass, only: Option<usize>, pipelines: &[wgpu::RenderPipeline; 2]| {
+            let mut slot = 1u32;
             for (i, o) in scene.objects.iter().enumerate() {
+                let groups = o.mesh.groups.len() as u32;
                 if only.is_some_and(|k| k != i) {
+                    slot += groups;
                     continue;
                 }
-                let cull = o.mesh.closed as usize;
-                if let Some(p) = pipelines {
-                    pass.set_pipeline(&p[cull]);
-                }
+                pass.set_pipeline(&pipelines[o.mesh.closed as usize]);
                 pass.set_bind_group(1, &self.object_bg, &[(i as u64 * self.object_stride) as u32]);
                 pass.set_vertex_buffer(0, o.mesh.vertices.slice(..));
                 pass.set_index_buffer(o.mesh.indices.slice(..), wgpu::IndexFormat::Uint32);
-                for (range, mat) in &o.mesh.groups {
-                    let m = o.material.unwrap_or(&o.mesh.materials[*mat]);
-                    if let Some(kinds) = colour {
-                        pass.set_pipeline(&kinds[m.kind][cull]);
-                    }
-                    pass.set_bind_group(2, &m.bind_group, &[]);
-                    pass.draw_indexed(range.clone(), 0, 0..1);
+                for (range, _) in &o.mesh.groups {
+                    pass.set_stencil_reference(draws[slot as usize - 1].material[0] + 1);
+                    pass.draw_indexed(range.clone(), 0, slot..slot + 1);
+                    slot += 1;
                 }
             }
         };
-        let bg_color = match &scene.background {
-            Background::Color(c) => wgpu::Color { r: c[0] as f64, g: c[1] as f64, b: c[2] as f64, a: 1.0 },
-            Background::Image(_) => wgpu::Color::BLACK,
-        };
-        let mut enc = self.ctx.device.create_command_encoder(&Default::default());
+        let mut enc = d.create_command_encoder(&Default::default());
         if shadow.is_some() {
             let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("shadow"),
@@ -1457,171 +1658,262 @@ impl Renderer {
                 }),
                 ..Default::default()
             });
-            pass.set_pipeline(&self.shadow_pipeline);
             pass.set_bind_group(0, &self.frame_bg_shadow, &[]);
-            draw_objects(&mut pass, None, None, None);
+            draw_objects(&mut pass, None, &self.shadow_pipeline);
         }
-        let zero = wgpu::Color::TRANSPARENT;
-        let label_atts = [
-            color_att(&t.depth_view, None, zero),
-            color_att(&t.ids_view, None, zero),
-            color_att(&t.normals_view, None, zero),
-            color_att(&t.face_normals_view, None, zero),
-        ];
         {
-            let (view, resolve) = match &t.hdr_ms_view {
-                Some(ms) => (ms, Some(&t.hdr_view)),
-                None => (&t.hdr_view, None),
+            let bg_color = match &scene.background {
+                Background::Color(c) => wgpu::Color { r: c[0] as f64, g: c[1] as f64, b: c[2] as f64, a: 1.0 },
+                Background::Image(_) => wgpu::Color::BLACK,
             };
-            let mut atts = vec![color_att(view, resolve, bg_color)];
-            if merged {
-                atts.extend(label_atts.iter().cloned());
-            }
             let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some(if merged { "colour and labels" } else { "colour" }),
-                color_attachments: &atts,
-                depth_stencil_attachment: depth_att(if msaa > 1 { &t.zbuf_ms_view } else { &t.zbuf_view }),
+                label: Some("background"),
+                color_attachments: &[color_att(&t.hdr_view, bg_color)],
                 ..Default::default()
             });
             if let (Background::Image(_), Some((_, bg))) = (&scene.background, &self.background) {
-                let p = &self.bg_pipelines.iter().find(|(s, _)| *s == msaa).expect("pipeline").1;
-                pass.set_pipeline(p);
+                pass.set_pipeline(&self.bg_pipeline);
                 pass.set_bind_group(0, bg, &[]);
                 pass.draw(0..3, 0..1);
             }
-            let kinds =
-                &self.color_pipelines.iter().find(|(k, _)| *k == (msaa, opts.shadows, merged)).expect("pipeline").1;
+        }
+        {
+            // Depth, ids and slots are cleared (0: nothing); the normals and UVs are only
+            // read where an object is, so they keep whatever they held (no clearing cost).
+            let zero = wgpu::Color::TRANSPARENT;
+            let keep = |view| {
+                Some(wgpu::RenderPassColorAttachment {
+                    view,
+                    resolve_target: None,
+                    depth_slice: None,
+                    ops: wgpu::Operations { load: wgpu::LoadOp::Load, store: wgpu::StoreOp::Store },
+                })
+            };
+            let atts =
+                [color_att(&t.dis_view, zero), keep(&t.normals_view), keep(&t.face_normals_view), keep(&t.uvs_view)];
+            let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("g-buffer"),
+                color_attachments: &atts,
+                depth_stencil_attachment: depth_att(&t.zbuf_view, true),
+                ..Default::default()
+            });
             pass.set_bind_group(0, &self.frame_bg, &[]);
-            draw_objects(&mut pass, None, Some(kinds), None);
+            draw_objects(&mut pass, None, &self.gbuffer_pipeline);
+        }
+        if !materials.is_empty() {
+            let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("shade"),
+                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                    view: &t.hdr_view,
+                    resolve_target: None,
+                    depth_slice: None,
+                    ops: wgpu::Operations { load: wgpu::LoadOp::Load, store: wgpu::StoreOp::Store },
+                })],
+                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                    view: &t.zbuf_view,
+                    depth_ops: None,
+                    stencil_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Load, store: wgpu::StoreOp::Discard }),
+                }),
+                ..Default::default()
+            });
+            pass.set_bind_group(0, &self.frame_bg, &[]);
+            pass.set_bind_group(1, &shade_bg, &[]);
+            for (k, m) in materials.iter().enumerate() {
+                pass.set_pipeline(&self.shade_pipelines[shade[k]].1);
+                pass.set_bind_group(2, &m.bind_group, &[]);
+                pass.set_stencil_reference(k as u32 + 1);
+                pass.draw(0..3, 0..1);
+            }
+        }
+        if defocus {
+            let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("defocus"),
+                color_attachments: &[color_att(&t.dof_view, wgpu::Color::TRANSPARENT)],
+                ..Default::default()
+            });
+            pass.set_pipeline(&self.dof_pipeline);
+            pass.set_bind_group(0, &t.dof_bg, &[]);
+            pass.draw(0..3, 0..1);
         }
         if blur {
             for (k, dst) in [&t.blur_tmp_view, &t.blurred_view].into_iter().enumerate() {
                 let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
                     label: Some("blur"),
-                    color_attachments: &[color_att(dst, None, wgpu::Color::TRANSPARENT)],
+                    color_attachments: &[color_att(dst, wgpu::Color::TRANSPARENT)],
                     ..Default::default()
                 });
                 pass.set_pipeline(&self.blur_pipeline);
-                pass.set_bind_group(0, &t.blur_bgs[k], &[]);
+                pass.set_bind_group(0, if k == 0 && defocus { &t.blur_dof_bg } else { &t.blur_bgs[k] }, &[]);
                 pass.draw(0..3, 0..1);
             }
         }
-        if !merged {
+        let (w, h) = (scene.camera.width, scene.camera.height);
+        let post_pass = |enc: &mut wgpu::CommandEncoder, pipeline: &wgpu::RenderPipeline, bg: &wgpu::BindGroup| {
             let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("labels"),
-                color_attachments: &label_atts,
-                depth_stencil_attachment: depth_att(&t.zbuf_view),
+                label: Some("post"),
+                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                    view: &t.post_target,
+                    resolve_target: None,
+                    depth_slice: None,
+                    ops: wgpu::Operations { load: wgpu::LoadOp::Load, store: wgpu::StoreOp::Discard },
+                })],
                 ..Default::default()
             });
-            pass.set_bind_group(0, &self.frame_bg, &[]);
-            draw_objects(&mut pass, None, None, Some(&self.labels_pipeline));
+            pass.set_pipeline(pipeline);
+            pass.set_bind_group(0, bg, &[]);
+            pass.draw(0..3, 0..1);
+        };
+        let radiance = match (blur, defocus) {
+            (true, _) => &t.post_blur_bg,
+            (false, true) => &t.post_dof_bg,
+            (false, false) => &t.post_bg,
+        };
+        post_pass(&mut enc, &self.post_pipelines[post_main].1, radiance);
+        let instance_ids: Vec<u32> =
+            if opts.instance_masks { scene.objects.iter().map(|o| o.id).collect() } else { Vec::new() };
+        let layout = StagingLayout::new(w, h, s.bit_depth, opts.normals, instance_ids.len());
+        let staging = match self.staging_pool.iter().position(|b| b.size() == layout.size) {
+            Some(i) => self.staging_pool.swap_remove(i),
+            None => d.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("frame staging"),
+                size: layout.size,
+                usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
+                mapped_at_creation: false,
+            }),
+        };
+        for (buf, (at, len)) in t.out.iter().zip([layout.color, layout.depth, layout.ids, layout.normals]) {
+            if len > 0 {
+                enc.copy_buffer_to_buffer(buf, 0, &staging, at, len);
+            }
         }
-        {
-            let out_views = &t.out_views;
-            let zero = wgpu::Color::TRANSPARENT;
+        // Full silhouettes, one object at a time.
+        let plane = w as u64 * h as u64 * 4;
+        for k in 0..instance_ids.len() {
             {
                 let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
-                    label: Some("post colour"),
-                    color_attachments: &[color_att(&out_views[0], None, zero)],
+                    label: Some("instance"),
+                    color_attachments: &[color_att(&t.inst_view, wgpu::Color::TRANSPARENT)],
+                    depth_stencil_attachment: depth_att(&t.zbuf_view, false),
                     ..Default::default()
                 });
-                pass.set_pipeline(&self.post_color);
-                pass.set_bind_group(0, if blur { &t.post_blur_bg } else { &t.post_bg }, &[]);
-                pass.draw(0..3, 0..1);
+                pass.set_bind_group(0, &self.frame_bg, &[]);
+                draw_objects(&mut pass, Some(k), &self.id_pipeline);
             }
-            let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("post labels"),
-                color_attachments: &[
-                    color_att(&out_views[1], None, zero),
-                    color_att(&out_views[2], None, zero),
-                    color_att(&out_views[3], None, zero),
-                ],
-                ..Default::default()
+            post_pass(&mut enc, &self.post_pipelines[post_ids].1, &t.post_inst_bg);
+            enc.copy_buffer_to_buffer(&t.out[4], 0, &staging, layout.instances + k as u64 * plane, plane);
+        }
+        let submission = self.ctx.queue.submit([enc.finish()]);
+        let (tx, rx) = std::sync::mpsc::channel();
+        staging.slice(..).map_async(wgpu::MapMode::Read, move |r| {
+            let _ = tx.send(r);
+        });
+        Ok(FrameTicket {
+            staging,
+            submission,
+            mapped: rx,
+            width: w,
+            height: h,
+            grey: s.grey,
+            bit_depth: s.bit_depth,
+            normals: opts.normals,
+            instance_ids,
+        })
+    }
+
+    /// Wait for a submitted frame and return its outputs.
+    pub fn collect(&mut self, ticket: FrameTicket) -> Result<Frame, GpuError> {
+        let op = |e: String| GpuError::Operation(e);
+        self.ctx
+            .device
+            .poll(wgpu::PollType::Wait { submission_index: Some(ticket.submission.clone()), timeout: None })
+            .map_err(|e| op(e.to_string()))?;
+        ticket.mapped.recv().map_err(|e| op(e.to_string()))?.map_err(|e| op(e.to_string()))?;
+        let (w, h) = (ticket.width, ticket.height);
+        let n = w as usize * h as usize;
+        let layout = StagingLayout::new(w, h, ticket.bit_depth, ticket.normals, ticket.instance_ids.len());
+        let frame = {
+            let data = ticket.staging.slice(..).get_mapped_range().map_err(|e| op(e.to_string()))?;
+            let section = |(at, len): (u64, u64)| &data[at as usize..(at + len) as usize];
+            let words = section(layout.color);
+            let color = match (ticket.grey, ticket.bit_depth) {
+                (false, 8) => image::DynamicImage::ImageRgb8(
+                    image::RgbImage::from_raw(w, h, words.chunks_exact(4).flat_map(|c| [c[0], c[1], c[2]]).collect())
+                        .expect("size"),
+                ),
+                (true, 8) => image::DynamicImage::ImageLuma8(
+                    image::GrayImage::from_raw(w, h, words.chunks_exact(4).map(|c| c[0]).collect()).expect("size"),
+                ),
+                (grey, _) => {
+                    let dn: Vec<u16> = words.chunks_exact(2).map(|c| u16::from_le_bytes([c[0], c[1]])).collect();
+                    if grey {
+                        image::DynamicImage::ImageLuma16(
+                            image::ImageBuffer::from_raw(w, h, dn.chunks_exact(4).map(|c| c[0]).collect())
+                                .expect("size"),
+                        )
+                    } else {
+                        image::DynamicImage::ImageRgb16(
+                            image::ImageBuffer::from_raw(
+                                w,
+                                h,
+                                dn.chunks_exact(4).flat_map(|c| [c[0], c[1], c[2]]).collect(),
+                            )
+                            .expect("size"),
+                        )
+                    }
+                }
+            };
+            let depth_mm: Vec<f32> = bytemuck::pod_collect_to_vec(section(layout.depth));
+            let ids: Vec<u32> = bytemuck::pod_collect_to_vec(section(layout.ids));
+            let normals = ticket.normals.then(|| {
+                let f: Vec<f32> = bytemuck::pod_collect_to_vec(section(layout.normals));
+                f.chunks_exact(4).map(|c| [c[0], c[1], c[2]]).collect()
             });
-            pass.set_pipeline(&self.post_labels);
-            pass.set_bind_group(0, &t.post_bg, &[]);
-            pass.draw(0..3, 0..1);
-        }
-        t.rb_color.record(&mut enc, &t.out_color, wgpu::TextureAspect::All);
-        t.rb_depth.record(&mut enc, &t.out_depth, wgpu::TextureAspect::All);
-        t.rb_ids.record(&mut enc, &t.out_ids, wgpu::TextureAspect::All);
-        if opts.normals {
-            t.rb_normals.record(&mut enc, &t.out_normals, wgpu::TextureAspect::All);
-        }
-        self.ctx.queue.submit([enc.finish()]);
-
-        let (w, h) = (scene.camera.width, scene.camera.height);
-        // Map every readback, wait for the GPU once, then collect.
-        let pending = [&t.rb_color, &t.rb_depth, &t.rb_ids].map(|rb| rb.map());
-        let pending_normals = opts.normals.then(|| t.rb_normals.map());
-        self.ctx.wait()?;
-        let [p_color, p_depth, p_ids] = pending;
-        let raw = t.rb_color.take(p_color)?;
-        let dn: &[u16] = bytemuck::cast_slice(&raw);
-        let color = match (s.grey, s.bit_depth) {
-            (false, 8) => image::DynamicImage::ImageRgb8(
-                image::RgbImage::from_raw(
-                    w,
-                    h,
-                    dn.chunks_exact(4).flat_map(|c| [c[0] as u8, c[1] as u8, c[2] as u8]).collect(),
-                )
-                .expect("size"),
-            ),
-            (true, 8) => image::DynamicImage::ImageLuma8(
-                image::GrayImage::from_raw(w, h, dn.chunks_exact(4).map(|c| c[0] as u8).collect()).expect("size"),
-            ),
-            (false, _) => image::DynamicImage::ImageRgb16(
-                image::ImageBuffer::from_raw(w, h, dn.chunks_exact(4).flat_map(|c| [c[0], c[1], c[2]]).collect())
-                    .expect("size"),
-            ),
-            (true, _) => image::DynamicImage::ImageLuma16(
-                image::ImageBuffer::from_raw(w, h, dn.chunks_exact(4).map(|c| c[0]).collect()).expect("size"),
-            ),
+            let instance_masks = ticket
+                .instance_ids
+                .iter()
+                .enumerate()
+                .map(|(k, &id)| {
+                    let at = layout.instances + (k * n * 4) as u64;
+                    let v: Vec<u32> = bytemuck::pod_collect_to_vec(section((at, n as u64 * 4)));
+                    (id, v.iter().map(|&x| x == id).collect())
+                })
+                .collect();
+            Frame { width: w, height: h, color, depth_mm, ids, instance_masks, normals }
         };
-        let depth_mm = bytemuck::cast_slice(&t.rb_depth.take(p_depth)?).to_vec();
-        let ids: Vec<u32> = bytemuck::cast_slice(&t.rb_ids.take(p_ids)?).to_vec();
-        let normals = if let Some(p) = pending_normals {
-            let raw = t.rb_normals.take(p)?;
-            let f: &[f32] = bytemuck::cast_slice(&raw);
-            Some(f.chunks_exact(4).map(|c| [c[0], c[1], c[2]]).collect())
-        } else {
-            None
-        };
-
-        // Full silhouettes, one object at a time.
-        let mut instance_masks = Vec::new();
-        if opts.instance_masks {
-            for (k, o) in scene.objects.iter().enumerate() {
-                let mut enc = self.ctx.device.create_command_encoder(&Default::default());
-                {
-                    let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
-                        label: Some("instance"),
-                        color_attachments: &[color_att(&t.inst_view, None, wgpu::Color::TRANSPARENT)],
-                        depth_stencil_attachment: depth_att(&t.zbuf_view),
-                        ..Default::default()
-                    });
-                    pass.set_bind_group(0, &self.frame_bg, &[]);
-                    draw_objects(&mut pass, Some(k), None, Some(&self.id_pipeline));
-                }
-                {
-                    let view = &t.out_views[4];
-                    let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
-                        label: Some("post instance"),
-                        color_attachments: &[color_att(view, None, wgpu::Color::TRANSPARENT)],
-                        ..Default::default()
-                    });
-                    pass.set_pipeline(&self.post_ids);
-                    pass.set_bind_group(0, &t.post_inst_bg, &[]);
-                    pass.draw(0..3, 0..1);
-                }
-                t.rb_inst.record(&mut enc, &t.out_inst, wgpu::TextureAspect::All);
-                self.ctx.queue.submit([enc.finish()]);
-                let raw = t.rb_inst.read(&self.ctx)?;
-                let v: &[u32] = bytemuck::cast_slice(&raw);
-                instance_masks.push((o.id, v.iter().map(|&x| x == o.id).collect()));
-            }
+        ticket.staging.unmap();
+        // Keep a few staging buffers for the next frames.
+        if self.staging_pool.len() < 4 {
+            self.staging_pool.push(ticket.staging);
         }
-        Ok(Frame { width: w, height: h, color, depth_mm, ids, instance_masks, normals })
+        Ok(frame)
+    }
+
+    fn light_uniform(cam_from_world: &Isometry3, l: &Light) -> LightU {
+        let cw = cam_from_world;
+        let f4 = |v: DVec3, w: f32| {
+            let v = v.as_vec3();
+            [v.x, v.y, v.z, w]
+        };
+        match *l {
+            Light::Point { position, intensity } => LightU {
+                position: f4(cw.transform_point(position), 1.0),
+                color: [intensity[0], intensity[1], intensity[2], 0.0],
+                spot: [0.0, 0.0, 0.0, -2.0],
+                spot2: [0.0; 4],
+            },
+            Light::Spot { position, direction, inner_deg, outer_deg, intensity } => LightU {
+                position: f4(cw.transform_point(position), 1.0),
+                color: [intensity[0], intensity[1], intensity[2], 0.0],
+                spot: f4(cw.transform_vector(direction).normalize(), outer_deg.to_radians().cos() as f32),
+                spot2: [inner_deg.to_radians().cos() as f32, 0.0, 0.0, 0.0],
+            },
+            Light::Directional { direction, irradiance } => LightU {
+                position: f4(-cw.transform_vector(direction).normalize(), 0.0),
+                color: [irradiance[0], irradiance[1], irradiance[2], 0.0],
+                spot: [0.0, 0.0, 0.0, -2.0],
+                spot2: [0.0; 4],
+            },
+        }
     }
 }
 

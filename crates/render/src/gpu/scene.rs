@@ -103,13 +103,15 @@ pub enum Background {
 /// Per-frame rendering options.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RenderOptions {
-    /// MSAA samples for colour: 1 or 4. Depth, ids and masks are always exact 1x. A
-    /// distorting camera's view is supersampled (`supersample` >= 2 gives each output pixel
-    /// at least four colour samples through the bilinear lens resampling), so MSAA is not
-    /// added on top there.
+    /// Colour anti-aliasing samples per output pixel: 1 or 4. With 4 the view is drawn at
+    /// (at least) twice the resolution in each axis and every sample is shaded, then
+    /// resolved by a tent filter (supersampling: on a CPU rasteriser it costs less than
+    /// hardware-style MSAA and also smooths texture and specular aliasing). Depth, ids and
+    /// masks are never blended: a pinhole view puts a sample on every output pixel centre,
+    /// so they are exact there; through a distorting lens they are the nearest sample's.
     pub msaa: u32,
-    /// Undistorted-view pixels per output pixel when the camera distorts (see
-    /// [`crate::lens::UndistortedView`]).
+    /// View pixels per output pixel when the camera distorts (see
+    /// [`crate::lens::UndistortedView`]); at least 2 when `msaa` is 4.
     pub supersample: f64,
     /// Shadow map for light 0.
     pub shadows: bool,
@@ -138,7 +140,7 @@ impl Default for RenderOptions {
 }
 
 impl RenderOptions {
-    /// The bare raster pass: no MSAA, no shadows, no extra outputs, ideal sensor.
+    /// The bare raster pass: no anti-aliasing, no shadows, no extra outputs, ideal sensor.
     pub fn bare() -> Self {
         Self {
             msaa: 1,

@@ -1,35 +1,49 @@
-// photopose post pass: resample the undistorted render through the lens mapping (bilinear
-// for colour, nearest for depth and ids) and apply the sensor model (vignetting, exposure,
-// Poisson-Gaussian noise, gain, sRGB or linear encoding, 8 or 16 bit quantisation).
+// photopose post pass (a full-screen fragment pass over the output): resample the undistorted
+// view through the lens table (colour: a tent filter of four bilinear taps when the view is
+// supersampled, one tap otherwise; labels: the nearest texel, never blended) and apply the
+// sensor model (vignetting, exposure, Poisson-Gaussian noise, gain, sRGB or linear
+// encoding, 8 or 16 bit quantisation). Writes tightly packed buffers for readback.
+
+// Pipeline-overridable switches (llvmpipe runs untaken branches, so the code of options a
+// frame does not use is compiled out): lens table (distorting camera), tent filter
+// (supersampled view), sensor noise, grey, sRGB encoding, 16-bit output, normals output.
+override TABLE: bool = false;
+override TENT: bool = false;
+override NOISE: bool = false;
+override GREY: bool = false;
+override SRGB: bool = false;
+override WIDE: bool = false;
+override NORMALS: bool = false;
 
 struct Post {
-    // x, y: output size; z, w: undistorted (input) size
+    // x, y: output size; z, w: view (input) size
     sizes: vec4<u32>,
-    // fx_u, fy_u, cx_u, cy_u of the undistorted render camera
+    // fx_u, fy_u, cx_u, cy_u of the view camera
     intr: vec4<f32>,
     // x: exposure (radiance that fills the well), y: gain, z: full well (e-), w: read noise (e-)
     sensor: vec4<f32>,
-    // x: vignetting strength (0 none, 1 full cos^4), y: noise on (1) / off (0)
+    // x: vignetting strength (0 none, 1 full cos^4), y: noise on (1) / off (0),
+    // z: view pixels per output pixel (tent filter when >= 1.5), w: pinhole offset (below)
     sensor2: vec4<f32>,
     // x: seed, y: grey (1) / rgb (0), z: max DN (255 or 65535), w: sRGB encode (1) / linear (0)
     flags: vec4<u32>,
+    // x: write normals (1/0), y: the lens table lands off texel centres (1/0)
+    flags2: vec4<u32>,
 };
 
 @group(0) @binding(0) var<uniform> post: Post;
 @group(0) @binding(1) var lut: texture_2d<f32>;
 @group(0) @binding(2) var hdr: texture_2d<f32>;
-@group(0) @binding(3) var depth_in: texture_2d<f32>;
-@group(0) @binding(4) var ids_in: texture_2d<u32>;
+// x: depth (f32 bits, mm), y: object id (G-buffer or instance pass)
+@group(0) @binding(4) var dis_in: texture_2d<u32>;
 @group(0) @binding(5) var lin: sampler;
 @group(0) @binding(6) var normals_in: texture_2d<f32>;
 @group(0) @binding(7) var face_normals_in: texture_2d<f32>;
-
-@vertex
-fn vs_full(@builtin(vertex_index) i: u32) -> @builtin(position) vec4<f32> {
-    let x = f32((i << 1u) & 2u);
-    let y = f32(i & 2u);
-    return vec4<f32>(x * 2.0 - 1.0, 1.0 - y * 2.0, 0.0, 1.0);
-}
+// 8 bit: one RGBA8 word per pixel; 16 bit: two words (RG, BA).
+@group(0) @binding(8) var<storage, read_write> out_color: array<u32>;
+@group(0) @binding(9) var<storage, read_write> out_depth: array<f32>;
+@group(0) @binding(10) var<storage, read_write> out_ids: array<u32>;
+@group(0) @binding(11) var<storage, read_write> out_normals: array<vec4<f32>>;
 
 // PCG-based 3D hash (Jarzynski & Olano 2020).
 fn pcg3d(v_in: vec3<u32>) -> vec3<u32> {
@@ -58,96 +72,144 @@ struct Sample {
 };
 
 fn lookup(p: vec2<u32>) -> Sample {
-    let m = textureLoad(lut, vec2<i32>(p), 0).xy;
     var s: Sample;
+    if (!TABLE) {
+        // Pinhole: the view is aligned, output u is view k u + offset (k = 1: u itself).
+        s.valid = true;
+        s.uv_px = vec2<f32>(p) * post.sensor2.z + vec2<f32>(post.sensor2.w);
+        return s;
+    }
+    let m = textureLoad(lut, vec2<i32>(p), 0).xy;
     s.valid = m.x > -1.0e8;
     s.uv_px = m;
     return s;
 }
 
-struct LabelsOut {
-    @location(0) depth_mm: f32,
-    @location(1) id: u32,
-    @location(2) normal: vec4<f32>,
-};
-
-// Depth and ids: nearest texel of the undistorted render, never blended.
-@fragment
-fn fs_labels(@builtin(position) frag: vec4<f32>) -> LabelsOut {
-    var o: LabelsOut;
-    o.depth_mm = 0.0;
-    o.id = 0u;
-    o.normal = vec4<f32>(0.0);
-    let s = lookup(vec2<u32>(frag.xy));
-    if (!s.valid) { return o; }
+// The nearest view texel of a valid lookup, or (-1, -1) outside the view.
+fn nearest(s: Sample) -> vec2<i32> {
     let t = vec2<i32>(round(s.uv_px));
-    if (t.x < 0 || t.y < 0 || t.x >= i32(post.sizes.z) || t.y >= i32(post.sizes.w)) { return o; }
-    let d = textureLoad(depth_in, t, 0).x;
-    o.id = textureLoad(ids_in, t, 0).x;
-    o.normal = textureLoad(normals_in, t, 0);
-    // Exact depth on the facet: intersect this pixel's ray with the tangent plane of the
-    // surface seen at the nearest texel (z along a ray r = (x, y, 1) is n.p / n.r).
-    let n = textureLoad(face_normals_in, t, 0).xyz;
-    let r_t = vec3<f32>((vec2<f32>(t) - post.intr.zw) / post.intr.xy, 1.0);
-    let r_o = vec3<f32>((s.uv_px - post.intr.zw) / post.intr.xy, 1.0);
-    let denom = dot(n, r_o);
-    o.depth_mm = d;
-    if (d > 0.0 && abs(denom) > 1e-4) {
-        let z = d * dot(n, r_t) / denom;
-        // Keep the facet estimate only where it is a small correction (not across edges).
-        if (abs(z - d) < 0.05 * d) { o.depth_mm = z; }
+    if (!s.valid || t.x < 0 || t.y < 0 || t.x >= i32(post.sizes.z) || t.y >= i32(post.sizes.w)) {
+        return vec2<i32>(-1);
     }
-    return o;
+    return t;
+}
+
+fn labels(p: vec2<u32>, s: Sample, i: u32) {
+    var depth = 0.0;
+    var id = 0u;
+    var normal = vec4<f32>(0.0);
+    let t = nearest(s);
+    if (t.x >= 0) {
+        let dis = textureLoad(dis_in, t, 0);
+        let d = bitcast<f32>(dis.x);
+        id = dis.y;
+        if (NORMALS && id != 0u) { normal = textureLoad(normals_in, t, 0); }
+        depth = d;
+        // Exact depth on the facet: intersect this pixel's ray with the tangent plane of
+        // the surface seen at the nearest texel (z along a ray r = (x, y, 1) is n.p / n.r).
+        // Not needed where the lens table lands on texel centres (pinhole views).
+        if (TABLE && d > 0.0) {
+            let n = textureLoad(face_normals_in, t, 0).xyz;
+            let r_t = vec3<f32>((vec2<f32>(t) - post.intr.zw) / post.intr.xy, 1.0);
+            let r_o = vec3<f32>((s.uv_px - post.intr.zw) / post.intr.xy, 1.0);
+            let denom = dot(n, r_o);
+            if (abs(denom) > 1e-4) {
+                let z = d * dot(n, r_t) / denom;
+                // Keep the facet estimate only where it is a small correction (not across edges).
+                if (abs(z - d) < 0.05 * d) { depth = z; }
+            }
+        }
+    }
+    out_depth[i] = depth;
+    out_ids[i] = id;
+    if (NORMALS) { out_normals[i] = normal; }
+}
+
+fn radiance(s: Sample) -> vec3<f32> {
+    let inv = 1.0 / vec2<f32>(post.sizes.zw);
+    let c = s.uv_px + vec2<f32>(0.5);
+    if (!TENT) {
+        return textureSampleLevel(hdr, lin, c * inv, 0.0).rgb;
+    }
+    // Tent filter over the output pixel: four bilinear taps a quarter pixel off centre.
+    let o = 0.25 * post.sensor2.z;
+    var acc = textureSampleLevel(hdr, lin, (c + vec2<f32>(-o, -o)) * inv, 0.0).rgb;
+    acc = acc + textureSampleLevel(hdr, lin, (c + vec2<f32>(o, -o)) * inv, 0.0).rgb;
+    acc = acc + textureSampleLevel(hdr, lin, (c + vec2<f32>(-o, o)) * inv, 0.0).rgb;
+    acc = acc + textureSampleLevel(hdr, lin, (c + vec2<f32>(o, o)) * inv, 0.0).rgb;
+    return 0.25 * acc;
+}
+
+fn color(p: vec2<u32>, s: Sample, i: u32) {
+    let max_dn = post.flags.z;
+    var q = vec3<u32>(0u);
+    if (s.valid) {
+        var rad = radiance(s);
+        // Natural vignetting: cos^4 of the ray angle, blended by strength.
+        let n = (s.uv_px - post.intr.zw) / post.intr.xy;
+        let c2 = 1.0 / (1.0 + dot(n, n));
+        rad = rad * mix(1.0, c2 * c2, post.sensor2.x);
+        if (GREY) {
+            rad = vec3<f32>(dot(rad, vec3<f32>(0.2126, 0.7152, 0.0722)));
+        }
+        let full_well = post.sensor.z;
+        var e = max(rad, vec3<f32>(0.0)) * (full_well / post.sensor.x);
+        if (NOISE) {
+            let h1 = pcg3d(vec3<u32>(p.x, p.y, post.flags.x));
+            let h2 = pcg3d(h1 ^ vec3<u32>(0x9e3779b9u));
+            let h3 = pcg3d(h2 ^ vec3<u32>(0x85ebca6bu));
+            let g1 = gauss2(h1);
+            let g2 = gauss2(h2);
+            let g3 = gauss2(h3);
+            // Six independent normals: shot noise per channel, then read noise per channel.
+            var shot = vec3<f32>(g1.x, g1.y, g2.x);
+            var read = vec3<f32>(g2.y, g3.x, g3.y);
+            if (GREY) {
+                shot = vec3<f32>(g1.x);
+                read = vec3<f32>(g1.y);
+            }
+            // Shot noise (Gaussian approximation of Poisson, sd sqrt(e)) plus read noise.
+            e = e + sqrt(e) * shot + post.sensor.w * read;
+        }
+        var dn = clamp(e / full_well * post.sensor.y, vec3<f32>(0.0), vec3<f32>(1.0));
+        if (SRGB) {
+            dn = vec3<f32>(srgb_encode(dn.x), srgb_encode(dn.y), srgb_encode(dn.z));
+        }
+        q = vec3<u32>(round(dn * f32(max_dn)));
+    }
+    if (!WIDE) {
+        out_color[i] = q.x | (q.y << 8u) | (q.z << 16u) | (max_dn << 24u);
+    } else {
+        out_color[2u * i] = q.x | (q.y << 16u);
+        out_color[2u * i + 1u] = q.z | (max_dn << 16u);
+    }
+}
+
+@vertex
+fn vs_full(@builtin(vertex_index) i: u32) -> @builtin(position) vec4<f32> {
+    let x = f32((i << 1u) & 2u);
+    let y = f32(i & 2u);
+    return vec4<f32>(x * 2.0 - 1.0, 1.0 - y * 2.0, 0.0, 1.0);
+}
+
+// The outputs go to the storage buffers; the render target is a placeholder.
+@fragment
+fn fs_post(@builtin(position) frag: vec4<f32>) -> @location(0) u32 {
+    let p = vec2<u32>(frag.xy);
+    let i = p.y * post.sizes.x + p.x;
+    let s = lookup(p);
+    color(p, s, i);
+    labels(p, s, i);
+    return 0u;
 }
 
 // Instance masks: the id image only.
 @fragment
 fn fs_ids(@builtin(position) frag: vec4<f32>) -> @location(0) u32 {
-    let s = lookup(vec2<u32>(frag.xy));
-    if (!s.valid) { return 0u; }
-    let t = vec2<i32>(round(s.uv_px));
-    if (t.x < 0 || t.y < 0 || t.x >= i32(post.sizes.z) || t.y >= i32(post.sizes.w)) { return 0u; }
-    return textureLoad(ids_in, t, 0).x;
-}
-
-@fragment
-fn fs_color(@builtin(position) frag: vec4<f32>) -> @location(0) vec4<u32> {
     let p = vec2<u32>(frag.xy);
-    let s = lookup(p);
-    if (!s.valid) { return vec4<u32>(0u, 0u, 0u, post.flags.z); }
-    let uv = (s.uv_px + vec2<f32>(0.5)) / vec2<f32>(post.sizes.zw);
-    var rad = textureSampleLevel(hdr, lin, uv, 0.0).rgb;
-    // Natural vignetting: cos^4 of the ray angle, blended by strength.
-    let n = (s.uv_px - post.intr.zw) / post.intr.xy;
-    let c2 = 1.0 / (1.0 + dot(n, n));
-    rad = rad * mix(1.0, c2 * c2, post.sensor2.x);
-    if (post.flags.y == 1u) {
-        rad = vec3<f32>(dot(rad, vec3<f32>(0.2126, 0.7152, 0.0722)));
-    }
-    let full_well = post.sensor.z;
-    var e = max(rad, vec3<f32>(0.0)) * (full_well / post.sensor.x);
-    if (post.sensor2.y > 0.5) {
-        let h1 = pcg3d(vec3<u32>(p.x, p.y, post.flags.x));
-        let h2 = pcg3d(h1 ^ vec3<u32>(0x9e3779b9u));
-        let h3 = pcg3d(h2 ^ vec3<u32>(0x85ebca6bu));
-        let g1 = gauss2(h1);
-        let g2 = gauss2(h2);
-        let g3 = gauss2(h3);
-        // Six independent normals: shot noise per channel, then read noise per channel.
-        var shot = vec3<f32>(g1.x, g1.y, g2.x);
-        var read = vec3<f32>(g2.y, g3.x, g3.y);
-        if (post.flags.y == 1u) {
-            shot = vec3<f32>(g1.x);
-            read = vec3<f32>(g1.y);
-        }
-        // Shot noise (Gaussian approximation of Poisson, sd sqrt(e)) plus read noise.
-        e = e + sqrt(e) * shot + post.sensor.w * read;
-    }
-    var dn = clamp(e / full_well * post.sensor.y, vec3<f32>(0.0), vec3<f32>(1.0));
-    if (post.flags.w == 1u) {
-        dn = vec3<f32>(srgb_encode(dn.x), srgb_encode(dn.y), srgb_encode(dn.z));
-    }
-    let q = vec3<u32>(round(dn * f32(post.flags.z)));
-    return vec4<u32>(q, post.flags.z);
+    let t = nearest(lookup(p));
+    var id = 0u;
+    if (t.x >= 0) { id = textureLoad(dis_in, t, 0).y; }
+    out_ids[p.y * post.sizes.x + p.x] = id;
+    return 0u;
 }
-

@@ -1,0 +1,56 @@
+// photopose thin-lens defocus: each pixel of the view gathers the radiance of the pixels on
+// its circle of confusion. The CoC radius of a surface at camera depth z (mm) is
+// r(z) = k |1 - S / z| view pixels (S: the focused distance; k from the focal length,
+// f-number and pixel pitch, see `SensorModel`); background pixels (no surface) are at
+// infinity, r = k. A sample q contributes to p when its own circle covers p, so sharp
+// surfaces do not smear onto their surroundings.
+
+struct Defocus {
+    // x: k (view pixels), y: focused distance S (mm), z: largest radius (view pixels)
+    params: vec4<f32>,
+};
+
+@group(0) @binding(0) var<uniform> dof: Defocus;
+@group(0) @binding(1) var src: texture_2d<f32>;
+// x: depth (f32 bits, mm)
+@group(0) @binding(2) var dis_in: texture_2d<u32>;
+
+const SAMPLES: u32 = 48u;
+const GOLDEN_ANGLE: f32 = 2.39996323;
+
+@vertex
+fn vs_full(@builtin(vertex_index) i: u32) -> @builtin(position) vec4<f32> {
+    let x = f32((i << 1u) & 2u);
+    let y = f32(i & 2u);
+    return vec4<f32>(x * 2.0 - 1.0, 1.0 - y * 2.0, 0.0, 1.0);
+}
+
+fn coc(q: vec2<i32>) -> f32 {
+    let z = bitcast<f32>(textureLoad(dis_in, q, 0).x);
+    var r = dof.params.x;
+    if (z > 0.0) { r = dof.params.x * abs(1.0 - dof.params.y / z); }
+    return min(r, dof.params.z);
+}
+
+@fragment
+fn fs_defocus(@builtin(position) frag: vec4<f32>) -> @location(0) vec4<f32> {
+    let size = vec2<i32>(textureDimensions(src));
+    let p = vec2<i32>(frag.xy);
+    let own = textureLoad(src, p, 0);
+    let r = coc(p);
+    if (r < 0.5) { return own; }
+    // Vogel's spiral: SAMPLES points spread evenly over the disc of radius r.
+    var acc = own.rgb;
+    var wsum = 1.0;
+    for (var k = 0u; k < SAMPLES; k = k + 1u) {
+        let t = (f32(k) + 0.5) / f32(SAMPLES);
+        let a = f32(k) * GOLDEN_ANGLE;
+        let d = r * sqrt(t) * vec2<f32>(cos(a), sin(a));
+        let q = clamp(p + vec2<i32>(round(d)), vec2<i32>(0), size - vec2<i32>(1));
+        // The sample counts where its own circle reaches this pixel (half a pixel of slack).
+        let w = select(0.0, 1.0, coc(q) + 0.5 >= length(d));
+        acc = acc + w * textureLoad(src, q, 0).rgb;
+        wsum = wsum + w;
+    }
+    return vec4<f32>(acc / wsum, 1.0);
+}

@@ -1,0 +1,372 @@
+// photopose deferred shading: a full-screen pass per material (the stencil, written by the
+// G-buffer pass, keeps each pass to its material's pixels). Metallic-roughness PBR (GGX distribution,
+// Smith-Schlick geometry, Schlick Fresnel) of every G-buffer pixel drawn with one material,
+// in the OpenCV camera frame. Materials use the mesh's UVs for a base-colour texture, or
+// triplanar projection in model millimetres for surface maps (albedo, roughness, normal),
+// blended between up-skin, wall and down-skin layers by the model-frame normal against the
+// build direction (+z). Point, spot and directional lights; a shadow map for light 0.
+// Texture footprints are exact for the pixel's facet (ray differentials on the face plane),
+// so mip selection needs no screen-space derivatives.
+
+const PI: f32 = 3.14159265358979;
+
+// Pipeline-overridable switches: each material kind gets its own pipeline, so the code of
+// features a material does not use is compiled out (llvmpipe runs untaken branches).
+override UV_TEXTURE: bool = false;
+override TRIPLANAR: bool = false;
+override SHADOWS: bool = false;
+// Supersampled views pick one projection plane and one layer per pixel at random, in
+// proportion to their blend weights (the resolve filter averages the choices), instead of
+// sampling and blending all of them.
+override STOCHASTIC: bool = false;
+const MAX_LIGHTS: u32 = 32u;
+
+struct Light {
+    // xyz: position (camera frame, mm), or direction towards the light when w == 0
+    position: vec4<f32>,
+    // rgb: intensity (point/spot: per steradian, falls off with d^2; directional: irradiance)
+    color: vec4<f32>,
+    // xyz: spot axis (camera frame, unit); w: cos of the outer cone angle (-2: not a spot)
+    spot: vec4<f32>,
+    // x: cos of the inner cone angle
+    spot2: vec4<f32>,
+};
+
+struct Frame {
+    clip_from_cam: mat4x4<f32>,
+    light_clip_from_cam: mat4x4<f32>,
+    ambient: vec4<f32>,
+    // x: light count, y: shadow on light 0 (1/0); lights 1.. are sorted by kind: points up
+    // to z, spots up to w, then directional lights
+    counts: vec4<u32>,
+    // x: depth bias, y: shadow-map texel size
+    shadow: vec4<f32>,
+    lights: array<Light, MAX_LIGHTS>,
+};
+
+struct Material {
+    base_color: vec4<f32>,
+    // x: metallic, y: roughness, z: tile size in mm (triplanar), w: normal strength
+    params: vec4<f32>,
+    // x: has UV base-colour texture, y: has triplanar maps, z: layer count (1 or 3)
+    flags: vec4<u32>,
+};
+
+struct Draw {
+    cam_from_model: mat4x4<f32>,
+    model_from_cam: mat4x4<f32>,
+    // x: index of the draw's material in this frame
+    material: vec4<u32>,
+};
+
+struct Pass {
+    // fx, fy, cx, cy of the view
+    intr: vec4<f32>,
+    // x, y: view size
+    sizes: vec4<u32>,
+};
+
+@group(0) @binding(0) var<uniform> frame: Frame;
+@group(0) @binding(1) var shadow_map: texture_depth_2d;
+@group(0) @binding(2) var shadow_sampler: sampler_comparison;
+@group(1) @binding(0) var<uniform> pass_: Pass;
+@group(1) @binding(2) var normals_in: texture_2d<f32>;
+@group(1) @binding(3) var face_normals_in: texture_2d<f32>;
+// x: depth (f32 bits, mm), y: object id, z: draw slot
+@group(1) @binding(4) var dis_in: texture_2d<u32>;
+@group(1) @binding(5) var uvs_in: texture_2d<f32>;
+@group(1) @binding(6) var<storage, read> draws: array<Draw>;
+@group(2) @binding(0) var<uniform> material: Material;
+@group(2) @binding(1) var base_tex: texture_2d<f32>;
+// rgb: albedo (sRGB texture), a: roughness factor (linear)
+@group(2) @binding(2) var surface_maps: texture_2d_array<f32>;
+@group(2) @binding(3) var normal_maps: texture_2d_array<f32>;
+@group(2) @binding(4) var tex_sampler: sampler;
+
+fn d_ggx(nh: f32, a: f32) -> f32 {
+    let a2 = a * a;
+    let d = nh * nh * (a2 - 1.0) + 1.0;
+    return a2 / (PI * d * d);
+}
+
+fn g_schlick(x: f32, k: f32) -> f32 {
+    return x / (x * (1.0 - k) + k);
+}
+
+struct Surface {
+    albedo: vec3<f32>,
+    roughness: f32,
+    n_model: vec3<f32>,
+};
+
+// Two uniform numbers in [0, 1) from a pixel (PCG-style integer hash).
+fn hash2(p: vec2<u32>) -> vec2<f32> {
+    var v = p * 1664525u + 1013904223u;
+    v.x += v.y * 1664525u;
+    v.y += v.x * 1664525u;
+    v = v ^ (v >> vec2<u32>(16u));
+    v.x += v.y * 1664525u;
+    v.y += v.x * 1664525u;
+    v = v ^ (v >> vec2<u32>(16u));
+    return vec2<f32>(v >> vec2<u32>(8u)) / 16777216.0;
+}
+
+fn layer_weights(nz: f32, layers: u32) -> vec3<f32> {
+    if (layers < 3u) { return vec3<f32>(1.0, 0.0, 0.0); }
+    let up = smoothstep(0.35, 0.65, nz);
+    let down = smoothstep(0.35, 0.65, -nz);
+    return vec3<f32>(up, max(1.0 - up - down, 0.0), down);
+}
+
+// Sample one projection plane of every layer, blended by the layer weights. `gx`, `gy`:
+// the texture-coordinate footprint of the pixel along the view's x and y.
+fn sample_plane(uv: vec2<f32>, gx: vec2<f32>, gy: vec2<f32>, lw: vec3<f32>, layers: u32) -> array<vec4<f32>, 2> {
+    var surf = vec4<f32>(0.0);
+    var normal = vec4<f32>(0.0);
+    for (var l = 0u; l < max(min(layers, 3u), 1u); l = l + 1u) {
+        let w = lw[l];
+        if (w <= 0.0) { continue; }
+        surf = surf + w * textureSampleGrad(surface_maps, tex_sampler, uv, l, gx, gy);
+        normal = normal + w * textureSampleGrad(normal_maps, tex_sampler, uv, l, gx, gy);
+    }
+    return array<vec4<f32>, 2>(surf, normal);
+}
+
+struct Pixel {
+    // view pixel
+    pixel: vec2<i32>,
+    p_cam: vec3<f32>,
+    // smooth normal (camera frame), towards the camera
+    n_cam: vec3<f32>,
+    p_model: vec3<f32>,
+    n_model: vec3<f32>,
+    // model-frame footprint of the pixel on its facet along view x and y
+    dpx_model: vec3<f32>,
+    dpy_model: vec3<f32>,
+    uv: vec2<f32>,
+    duvx: vec2<f32>,
+    duvy: vec2<f32>,
+};
+
+fn surface(i: Pixel) -> Surface {
+    var s: Surface;
+    s.albedo = material.base_color.rgb;
+    s.roughness = material.params.y;
+    s.n_model = i.n_model;
+    if (UV_TEXTURE) {
+        s.albedo = s.albedo * textureSampleGrad(base_tex, tex_sampler, i.uv, i.duvx, i.duvy).rgb;
+    }
+    if (TRIPLANAR) {
+        let n = i.n_model;
+        // Blend weights, sharpened (|n|^8) and with small ones cut to zero so that most
+        // pixels sample one plane and only a narrow band around the 45-degree lines two.
+        let n2 = n * n;
+        let n4 = n2 * n2;
+        var bw = n4 * n4;
+        bw = bw / max(bw.x + bw.y + bw.z, 1e-6);
+        bw = max(bw - vec3<f32>(0.1), vec3<f32>(0.0));
+        bw = bw / max(bw.x + bw.y + bw.z, 1e-6);
+        let lw = layer_weights(n.z, material.flags.z);
+        let k_tile = 1.0 / material.params.z;
+        let p = i.p_model * k_tile;
+        let gx = i.dpx_model * k_tile;
+        let gy = i.dpy_model * k_tile;
+        // Projection planes: x uses (z, y), y uses (x, z), z uses (x, y).
+        var sx = array<vec4<f32>, 2>(vec4<f32>(0.0), vec4<f32>(0.5, 0.5, 1.0, 0.0));
+        var sy = sx;
+        var sz = sx;
+        let layers = material.flags.z;
+        if (STOCHASTIC) {
+            // One plane and one layer, chosen by a per-pixel hash against the weights;
+            // branch-free, so exactly two texture fetches run.
+            let u = hash2(vec2<u32>(i.pixel));
+            let layer = select(select(2u, 1u, u.y < lw.x + lw.y), 0u, u.y < lw.x);
+            let on_x = u.x < bw.x;
+            let on_y = !on_x && u.x < bw.x + bw.y;
+            let uv = select(select(p.xy, p.xz, on_y), p.zy, on_x);
+            let g1 = select(select(gx.xy, gx.xz, on_y), gx.zy, on_x);
+            let g2 = select(select(gy.xy, gy.xz, on_y), gy.zy, on_x);
+            let surf = textureSampleGrad(surface_maps, tex_sampler, uv, layer, g1, g2);
+            let nm = textureSampleGrad(normal_maps, tex_sampler, uv, layer, g1, g2);
+            s.albedo = s.albedo * surf.rgb;
+            s.roughness = s.roughness * surf.a;
+            // Whiteout blend onto the chosen projection axis.
+            let k = material.params.w;
+            let t = (nm.xyz * 2.0 - 1.0) * vec3<f32>(k, k, 1.0);
+            let n_in = select(select(n.xy, n.xz, on_y), n.zy, on_x);
+            let n_ax = select(select(n.z, n.y, on_y), n.x, on_x);
+            let w = vec3<f32>(t.xy + n_in, abs(t.z) * n_ax);
+            s.n_model = normalize(select(select(w, w.xzy, on_y), w.zyx, on_x));
+            return s;
+        } else {
+            if (bw.x > 0.0) { sx = sample_plane(p.zy, gx.zy, gy.zy, lw, layers); }
+            if (bw.y > 0.0) { sy = sample_plane(p.xz, gx.xz, gy.xz, lw, layers); }
+            if (bw.z > 0.0) { sz = sample_plane(p.xy, gx.xy, gy.xy, lw, layers); }
+        }
+        let albedo = sx[0].rgb * bw.x + sy[0].rgb * bw.y + sz[0].rgb * bw.z;
+        let rough = sx[0].a * bw.x + sy[0].a * bw.y + sz[0].a * bw.z;
+        s.albedo = s.albedo * albedo;
+        s.roughness = s.roughness * rough;
+        // Whiteout blend of tangent-space normals onto each projection axis.
+        let k = material.params.w;
+        var tx = (sx[1].xyz * 2.0 - 1.0) * vec3<f32>(k, k, 1.0);
+        var ty = (sy[1].xyz * 2.0 - 1.0) * vec3<f32>(k, k, 1.0);
+        var tz = (sz[1].xyz * 2.0 - 1.0) * vec3<f32>(k, k, 1.0);
+        tx = vec3<f32>(tx.xy + n.zy, abs(tx.z) * n.x);
+        ty = vec3<f32>(ty.xy + n.xz, abs(ty.z) * n.y);
+        tz = vec3<f32>(tz.xy + n.xy, abs(tz.z) * n.z);
+        s.n_model = normalize(tx.zyx * bw.x + ty.xzy * bw.y + tz.xyz * bw.z);
+    }
+    return s;
+}
+
+fn shadow_factor(p_cam: vec3<f32>, n_cam: vec3<f32>, l: vec3<f32>) -> f32 {
+    if (!SHADOWS || frame.counts.y == 0u) { return 1.0; }
+    let c = frame.light_clip_from_cam * vec4<f32>(p_cam, 1.0);
+    if (c.w <= 0.0) { return 1.0; }
+    let ndc = c.xyz / c.w;
+    let uv = vec2<f32>(ndc.x * 0.5 + 0.5, 0.5 - ndc.y * 0.5);
+    if (any(uv < vec2<f32>(0.0)) || any(uv > vec2<f32>(1.0))) { return 1.0; }
+    let slope = 1.0 - max(dot(n_cam, l), 0.0);
+    let ref_depth = ndc.z - frame.shadow.x * (1.0 + 4.0 * slope);
+    // One bilinear comparison tap: 2x2 percentage-closer filtering in hardware.
+    return textureSampleCompareLevel(shadow_map, shadow_sampler, uv, ref_depth);
+}
+
+struct Brdf {
+    n: vec3<f32>,
+    n_geo: vec3<f32>,
+    v: vec3<f32>,
+    albedo: vec3<f32>,
+    f0: vec3<f32>,
+    metallic: f32,
+    a: f32,
+    kk: f32,
+    nv: f32,
+};
+
+// Reflected radiance from light arriving along `l` with `radiance` (irradiance at normal
+// incidence).
+fn reflect_light(b: Brdf, l: vec3<f32>, radiance: vec3<f32>) -> vec3<f32> {
+    let nl = dot(b.n, l);
+    if (nl <= 0.0 || dot(b.n_geo, l) <= 0.0) { return vec3<f32>(0.0); }
+    let h = normalize(l + b.v);
+    let nh = max(dot(b.n, h), 0.0);
+    let vh = max(dot(b.v, h), 0.0);
+    let m = 1.0 - vh;
+    let m2 = m * m;
+    let f = b.f0 + (vec3<f32>(1.0) - b.f0) * (m2 * m2 * m);
+    let g = g_schlick(b.nv, b.kk) * g_schlick(nl, b.kk);
+    let spec = d_ggx(nh, b.a) * g * f / (4.0 * b.nv * nl + 1e-6);
+    let diffuse = (vec3<f32>(1.0) - f) * (1.0 - b.metallic) * b.albedo / PI;
+    return (diffuse + spec) * radiance * nl;
+}
+
+fn shade(i: Pixel, draw: Draw) -> vec3<f32> {
+    let s = surface(i);
+    var b: Brdf;
+    b.n = normalize((draw.cam_from_model * vec4<f32>(s.n_model, 0.0)).xyz);
+    b.n_geo = i.n_cam;
+    b.v = normalize(-i.p_cam);
+    b.metallic = material.params.x;
+    let rough = clamp(s.roughness, 0.03, 1.0);
+    b.a = rough * rough;
+    b.albedo = s.albedo;
+    b.f0 = mix(vec3<f32>(0.04), s.albedo, b.metallic);
+    b.nv = max(dot(b.n, b.v), 1e-4);
+    b.kk = (rough + 1.0) * (rough + 1.0) / 8.0;
+    var lo = frame.ambient.rgb * mix(s.albedo, b.f0, b.metallic);
+    let count = min(frame.counts.x, MAX_LIGHTS);
+    // Light 0, of any kind, casts the shadow. llvmpipe runs every branch, so the other
+    // lights come sorted by kind, each kind in its own loop without branches on the kind.
+    if (count > 0u) {
+        let light = frame.lights[0];
+        var l = normalize(light.position.xyz);
+        var radiance = light.color.rgb;
+        if (light.position.w != 0.0) {
+            let lp = light.position.xyz - i.p_cam;
+            let dist2 = max(dot(lp, lp), 1e-6);
+            l = lp * inverseSqrt(dist2);
+            radiance = radiance / dist2;
+            if (light.spot.w > -1.5) {
+                radiance = radiance * smoothstep(light.spot.w, light.spot2.x, dot(-l, light.spot.xyz));
+            }
+        }
+        lo = lo + reflect_light(b, l, radiance * shadow_factor(i.p_cam, b.n_geo, l));
+    }
+    let points_end = min(frame.counts.z, count);
+    let spots_end = min(frame.counts.w, count);
+    for (var k = 1u; k < points_end; k = k + 1u) {
+        let light = frame.lights[k];
+        let lp = light.position.xyz - i.p_cam;
+        let inv_d2 = 1.0 / max(dot(lp, lp), 1e-6);
+        lo = lo + reflect_light(b, lp * sqrt(inv_d2), light.color.rgb * inv_d2);
+    }
+    for (var k = max(points_end, 1u); k < spots_end; k = k + 1u) {
+        let light = frame.lights[k];
+        let lp = light.position.xyz - i.p_cam;
+        let inv_d2 = 1.0 / max(dot(lp, lp), 1e-6);
+        let l = lp * sqrt(inv_d2);
+        let cone = smoothstep(light.spot.w, light.spot2.x, dot(-l, light.spot.xyz));
+        lo = lo + reflect_light(b, l, light.color.rgb * (inv_d2 * cone));
+    }
+    for (var k = max(spots_end, 1u); k < count; k = k + 1u) {
+        let light = frame.lights[k];
+        lo = lo + reflect_light(b, normalize(light.position.xyz), light.color.rgb);
+    }
+    return lo;
+}
+
+fn inside(q: vec2<i32>) -> bool {
+    return q.x >= 0 && q.y >= 0 && q.x < i32(pass_.sizes.x) && q.y < i32(pass_.sizes.y);
+}
+
+// UV change to the neighbour along `d` (one-sided where only one neighbour is the same draw).
+fn uv_step(p: vec2<i32>, d: vec2<i32>, slot: u32, uv: vec2<f32>) -> vec2<f32> {
+    if (inside(p + d) && textureLoad(dis_in, p + d, 0).z == slot) {
+        return textureLoad(uvs_in, p + d, 0).xy - uv;
+    }
+    if (inside(p - d) && textureLoad(dis_in, p - d, 0).z == slot) {
+        return uv - textureLoad(uvs_in, p - d, 0).xy;
+    }
+    return vec2<f32>(0.0);
+}
+
+@vertex
+fn vs_full(@builtin(vertex_index) i: u32) -> @builtin(position) vec4<f32> {
+    let x = f32((i << 1u) & 2u);
+    let y = f32(i & 2u);
+    return vec4<f32>(x * 2.0 - 1.0, 1.0 - y * 2.0, 0.0, 1.0);
+}
+
+@fragment
+fn fs_shade(@builtin(position) frag: vec4<f32>) -> @location(0) vec4<f32> {
+    let p = vec2<i32>(frag.xy);
+    let dis = textureLoad(dis_in, p, 0);
+    let slot = dis.z;
+    let draw = draws[max(slot, 1u) - 1u];
+    let intr = pass_.intr;
+    let z = bitcast<f32>(dis.x);
+    // The pixel centre's ray (OpenCV: pixel (u, v) is at integer coordinates).
+    let r = vec3<f32>((vec2<f32>(p) - intr.zw) / intr.xy, 1.0);
+    var px: Pixel;
+    px.pixel = p;
+    px.p_cam = z * r;
+    px.n_cam = normalize(textureLoad(normals_in, p, 0).xyz);
+    px.p_model = (draw.model_from_cam * vec4<f32>(px.p_cam, 1.0)).xyz;
+    px.n_model = normalize((draw.model_from_cam * vec4<f32>(px.n_cam, 0.0)).xyz);
+    // Ray differentials on the facet plane n.p = n.p0: dp/du = z/fx (e_x - r n_x / n.r).
+    let nf = textureLoad(face_normals_in, p, 0).xyz;
+    let nr = dot(nf, r);
+    let inv = select(0.0, 1.0 / nr, abs(nr) > 0.05);
+    let dpx = z / intr.x * (vec3<f32>(1.0, 0.0, 0.0) - r * (nf.x * inv));
+    let dpy = z / intr.y * (vec3<f32>(0.0, 1.0, 0.0) - r * (nf.y * inv));
+    px.dpx_model = (draw.model_from_cam * vec4<f32>(dpx, 0.0)).xyz;
+    px.dpy_model = (draw.model_from_cam * vec4<f32>(dpy, 0.0)).xyz;
+    if (UV_TEXTURE) {
+        px.uv = textureLoad(uvs_in, p, 0).xy;
+        px.duvx = uv_step(p, vec2<i32>(1, 0), slot, px.uv);
+        px.duvy = uv_step(p, vec2<i32>(0, 1), slot, px.uv);
+    }
+    return vec4<f32>(shade(px, draw), 1.0);
+}

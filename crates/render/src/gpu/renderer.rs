@@ -33,7 +33,8 @@ use crate::pose::Isometry3;
 const HDR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba16Float;
 /// Per view pixel: camera-z depth (f32 bits, mm), object id, draw slot; one fetch reads all.
 const DIS_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba32Uint;
-/// Normals in the view (half floats: ample for unit vectors).
+/// The smooth and the face normal of a view pixel, octahedral-encoded (half floats: about
+/// 1e-3 rad).
 const VIEW_NORMAL_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba16Float;
 /// UVs as f32: half floats cannot address single texels of large textures.
 const UV_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rg32Float;
@@ -47,13 +48,18 @@ const POST_TARGET_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R8Uint;
 /// At most this many materials in one frame (the stencil is 8 bits).
 const MAX_MATERIALS: usize = 255;
 
-/// The G-buffer targets, in `fs_gbuffer`'s location order: depth-id-slot, normal, face
-/// normal, UV.
-fn gbuffer_targets() -> [Option<wgpu::ColorTargetState>; 4] {
-    [DIS_FORMAT, VIEW_NORMAL_FORMAT, VIEW_NORMAL_FORMAT, UV_FORMAT]
+/// The G-buffer targets, in `fs_gbuffer_uv`'s location order: depth-id-slot, normals, UV
+/// (`fs_gbuffer` writes the first two).
+fn gbuffer_targets() -> [Option<wgpu::ColorTargetState>; 3] {
+    [DIS_FORMAT, VIEW_NORMAL_FORMAT, UV_FORMAT]
         .map(|format| Some(wgpu::ColorTargetState { format, blend: None, write_mask: wgpu::ColorWrites::ALL }))
 }
 const MAX_LIGHTS: usize = 32;
+/// Meshes with more triangles cast their shadow from a copy simplified to about this many.
+const SHADOW_PROXY_TRIANGLES: usize = 16_384;
+/// The shadow proxy stays within this fraction of the mesh's diameter (0.05%:
+/// 0.05 mm on a 100 mm part, below a shadow-map texel of the fitted frustum).
+const SHADOW_PROXY_ERROR: f64 = 5e-4;
 /// Near and far clip planes, mm. f32 depth keeps ordering well below 0.01 mm at rig
 /// distances; the depth *values* come from the camera-z target, not the depth buffer.
 const NEAR_MM: f64 = 1.0;
@@ -194,12 +200,21 @@ pub struct GpuMesh {
     triangles: usize,
     /// Closed meshes are drawn with back faces culled.
     closed: bool,
+    /// What the shadow pass draws for large meshes: a simplified copy (vertices, indices,
+    /// index count); `None` draws the mesh itself.
+    shadow_proxy: Option<(wgpu::Buffer, wgpu::Buffer, u32)>,
 }
 
 impl GpuMesh {
     /// Number of triangles.
     pub fn triangles(&self) -> usize {
         self.triangles
+    }
+
+    /// Number of triangles the shadow pass draws (fewer than [`GpuMesh::triangles`] when a
+    /// large mesh casts its shadow from a simplified copy).
+    pub fn shadow_triangles(&self) -> usize {
+        self.shadow_proxy.as_ref().map_or(self.triangles, |p| p.2 as usize / 3)
     }
 }
 
@@ -267,8 +282,9 @@ struct MaterialU {
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
 struct DrawU {
-    cam_from_model: [[f32; 4]; 4],
-    model_from_cam: [[f32; 4]; 4],
+    /// cam_from_model's rotation columns and translation.
+    rotation: [[f32; 4]; 3],
+    translation: [f32; 4],
     material: [u32; 4],
 }
 
@@ -309,7 +325,6 @@ struct Targets {
     zbuf_view: wgpu::TextureView,
     dis_view: wgpu::TextureView,
     normals_view: wgpu::TextureView,
-    face_normals_view: wgpu::TextureView,
     uvs_view: wgpu::TextureView,
     inst_view: wgpu::TextureView,
     /// The post pass's outputs: colour (two words per pixel at most), depth, ids, normals,
@@ -406,8 +421,8 @@ pub struct Renderer {
     /// Shading pipelines by (material kind, shadows, stochastic triplanar), built on first use.
     shade_pipelines: Vec<((usize, bool, bool), wgpu::RenderPipeline)>,
     bg_pipeline: wgpu::RenderPipeline,
-    /// G-buffer, id-only and shadow pipelines: [double-sided, culled].
-    gbuffer_pipeline: [wgpu::RenderPipeline; 2],
+    /// G-buffer ([without, with UVs]), id-only and shadow pipelines: [double-sided, culled].
+    gbuffer_pipeline: [[wgpu::RenderPipeline; 2]; 2],
     id_pipeline: [wgpu::RenderPipeline; 2],
     shadow_pipeline: [wgpu::RenderPipeline; 2],
     post_module: wgpu::ShaderModule,
@@ -563,7 +578,6 @@ impl Renderer {
             &[
                 uniform_entry(0, false),
                 texture_entry(2, float(false), d2),
-                texture_entry(3, float(false), d2),
                 texture_entry(4, uint, d2),
                 texture_entry(5, float(false), d2),
                 storage_entry(6, true),
@@ -578,7 +592,6 @@ impl Renderer {
                 texture_entry(4, uint, d2),
                 sampler_entry(5, wgpu::SamplerBindingType::Filtering),
                 texture_entry(6, float(false), d2),
-                texture_entry(7, float(false), d2),
                 storage_entry(8, false),
                 storage_entry(9, false),
                 storage_entry(10, false),
@@ -654,7 +667,10 @@ impl Renderer {
             [false, true]
                 .map(|cull| Self::scene_pipeline(d, &scene_layout, &scene_module, fs, targets, depth.clone(), cull))
         };
-        let gbuffer_pipeline = scene(Some("fs_gbuffer"), &gbuffer_targets, depth_state(ZBUF_FORMAT, true));
+        let gbuffer_pipeline = [
+            scene(Some("fs_gbuffer"), &gbuffer_targets[..2], depth_state(ZBUF_FORMAT, true)),
+            scene(Some("fs_gbuffer_uv"), &gbuffer_targets, depth_state(ZBUF_FORMAT, true)),
+        ];
         let id_pipeline = scene(Some("fs_id_only"), &[target(DIS_FORMAT)], depth_state(ZBUF_FORMAT, false));
         let shadow_pipeline = scene(None, &[], depth_state(SHADOW_FORMAT, false));
 
@@ -1184,6 +1200,20 @@ impl Renderer {
             .map(|m| self.upload_material(&MaterialDesc::from_mesh_material(m, mesh.uvs.is_some())))
             .collect::<Result<Vec<_>, _>>()?;
         let groups = mesh.groups.iter().map(|g| (g.start * 3..(g.start + g.count) * 3, g.material)).collect();
+        let shadow_proxy = Self::shadow_proxy(mesh).map(|(v, i)| {
+            let n = i.len() as u32;
+            let vb = d.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("shadow proxy vertices"),
+                contents: bytemuck::cast_slice(&v),
+                usage: wgpu::BufferUsages::VERTEX,
+            });
+            let ib = d.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("shadow proxy indices"),
+                contents: bytemuck::cast_slice(&i),
+                usage: wgpu::BufferUsages::INDEX,
+            });
+            (vb, ib, n)
+        });
         let (lo, hi) = mesh.bbox();
         let centre = (lo + hi) * 0.5;
         let radius = mesh.positions.iter().map(|p| (p.as_dvec3() - centre).length()).fold(0.0, f64::max);
@@ -1203,7 +1233,32 @@ impl Renderer {
             sphere: (centre, radius),
             triangles: mesh.triangles.len(),
             closed: mesh.is_closed(),
+            shadow_proxy,
         })
+    }
+
+    /// A large mesh simplified for the shadow pass (meshoptimizer's edge collapse on the
+    /// welded positions, within [`SHADOW_PROXY_ERROR`] of the diameter); `None` when the
+    /// mesh is small or does not simplify.
+    fn shadow_proxy(mesh: &Mesh) -> Option<(Vec<Vertex>, Vec<u32>)> {
+        if mesh.triangles.len() <= SHADOW_PROXY_TRIANGLES {
+            return None;
+        }
+        let (positions, ids) = mesh.weld();
+        let indices: Vec<u32> = mesh.triangles.iter().flatten().map(|&i| ids[i as usize]).collect();
+        let flat: Vec<f32> = positions.iter().flat_map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect();
+        let adapter = meshopt::VertexDataAdapter::new(bytemuck::cast_slice(&flat), 12, 0).ok()?;
+        let error = (mesh.diameter() * SHADOW_PROXY_ERROR) as f32;
+        let opts = meshopt::SimplifyOptions::ErrorAbsolute;
+        let out = meshopt::simplify(&indices, &adapter, SHADOW_PROXY_TRIANGLES * 3, error, opts, None);
+        if out.is_empty() || out.len() * 10 > indices.len() * 9 {
+            return None;
+        }
+        let vertices = positions
+            .iter()
+            .map(|p| Vertex { position: p.as_vec3().to_array(), normal: [0.0; 3], uv: [0.0; 2] })
+            .collect();
+        Some((vertices, out))
     }
 
     /// The view a camera is drawn in: supersampled 2x2 (or `supersample` for a distorting
@@ -1247,7 +1302,6 @@ impl Renderer {
         let zbuf_view = v(tex("zbuf", ZBUF_FORMAT, vw, vh, U::RENDER_ATTACHMENT));
         let dis_view = v(tex("depth, ids, slots", DIS_FORMAT, vw, vh, rt));
         let normals_view = v(tex("normals", VIEW_NORMAL_FORMAT, vw, vh, rt));
-        let face_normals_view = v(tex("face normals", VIEW_NORMAL_FORMAT, vw, vh, rt));
         let uvs_view = v(tex("uvs", UV_FORMAT, vw, vh, rt));
         let inst_view = v(tex("instance ids", DIS_FORMAT, vw, vh, rt));
         // The lens table, computed once per camera through Camera::undistort.
@@ -1303,7 +1357,6 @@ impl Renderer {
                     e(4, res_view(ids)),
                     e(5, wgpu::BindingResource::Sampler(&self.linear_sampler)),
                     e(6, res_view(&normals_view)),
-                    e(7, res_view(&face_normals_view)),
                     e(8, out[0].as_entire_binding()),
                     e(9, out[1].as_entire_binding()),
                     e(10, ids_out.as_entire_binding()),
@@ -1348,7 +1401,6 @@ impl Renderer {
             zbuf_view,
             dis_view,
             normals_view,
-            face_normals_view,
             uvs_view,
             inst_view,
             out,
@@ -1476,7 +1528,7 @@ impl Renderer {
         let mut materials: Vec<&GpuMaterial> = Vec::new();
         let mut draws: Vec<DrawU> = Vec::new();
         for o in &scene.objects {
-            let cam_from_model = (scene.cam_from_world * o.world_from_model).to_mat4();
+            let cam_from_model = (scene.cam_from_world * o.world_from_model).to_mat4().as_mat4();
             for (_, mat) in &o.mesh.groups {
                 let m = o.material.unwrap_or(&o.mesh.materials[*mat]);
                 let index = match materials.iter().position(|x| std::ptr::eq(*x, m)) {
@@ -1486,9 +1538,10 @@ impl Renderer {
                         materials.len() - 1
                     }
                 };
+                let c = cam_from_model.to_cols_array_2d();
                 draws.push(DrawU {
-                    cam_from_model: cam_from_model.as_mat4().to_cols_array_2d(),
-                    model_from_cam: cam_from_model.inverse().as_mat4().to_cols_array_2d(),
+                    rotation: [c[0], c[1], c[2]],
+                    translation: c[3],
                     material: [index as u32, 0, 0, 0],
                 });
             }
@@ -1507,6 +1560,7 @@ impl Renderer {
         };
         let post_main = self.post_pipeline("fs_post", post_key);
         let post_ids = self.post_pipeline("fs_ids", PostKey { table, tent: false, ..PostKey::default() });
+        let uvs = materials.iter().any(|m| m.kind & 1 == 1);
         let shade: Vec<usize> =
             materials.iter().map(|m| self.shade_pipeline(m.kind, opts.shadows, stochastic)).collect();
         let d = &self.ctx.device;
@@ -1617,7 +1671,6 @@ impl Renderer {
             entries: &[
                 wgpu::BindGroupEntry { binding: 0, resource: self.pass_buf.as_entire_binding() },
                 wgpu::BindGroupEntry { binding: 2, resource: res_view(&t.normals_view) },
-                wgpu::BindGroupEntry { binding: 3, resource: res_view(&t.face_normals_view) },
                 wgpu::BindGroupEntry { binding: 4, resource: res_view(&t.dis_view) },
                 wgpu::BindGroupEntry { binding: 5, resource: res_view(&t.uvs_view) },
                 wgpu::BindGroupEntry { binding: 6, resource: self.draws_buf.as_entire_binding() },
@@ -1659,7 +1712,22 @@ impl Renderer {
                 ..Default::default()
             });
             pass.set_bind_group(0, &self.frame_bg_shadow, &[]);
-            draw_objects(&mut pass, None, &self.shadow_pipeline);
+            for (i, o) in scene.objects.iter().enumerate() {
+                pass.set_pipeline(&self.shadow_pipeline[o.mesh.closed as usize]);
+                pass.set_bind_group(1, &self.object_bg, &[(i as u64 * self.object_stride) as u32]);
+                match &o.mesh.shadow_proxy {
+                    Some((v, idx, n)) => {
+                        pass.set_vertex_buffer(0, v.slice(..));
+                        pass.set_index_buffer(idx.slice(..), wgpu::IndexFormat::Uint32);
+                        pass.draw_indexed(0..*n, 0, 0..1);
+                    }
+                    None => {
+                        pass.set_vertex_buffer(0, o.mesh.vertices.slice(..));
+                        pass.set_index_buffer(o.mesh.indices.slice(..), wgpu::IndexFormat::Uint32);
+                        pass.draw_indexed(0..o.mesh.triangles as u32 * 3, 0, 0..1);
+                    }
+                }
+            }
         }
         {
             let bg_color = match &scene.background {
@@ -1689,16 +1757,16 @@ impl Renderer {
                     ops: wgpu::Operations { load: wgpu::LoadOp::Load, store: wgpu::StoreOp::Store },
                 })
             };
-            let atts =
-                [color_att(&t.dis_view, zero), keep(&t.normals_view), keep(&t.face_normals_view), keep(&t.uvs_view)];
+            let atts = [color_att(&t.dis_view, zero), keep(&t.normals_view), keep(&t.uvs_view)];
+            let atts = if uvs { &atts[..] } else { &atts[..2] };
             let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("g-buffer"),
-                color_attachments: &atts,
+                color_attachments: atts,
                 depth_stencil_attachment: depth_att(&t.zbuf_view, true),
                 ..Default::default()
             });
             pass.set_bind_group(0, &self.frame_bg, &[]);
-            draw_objects(&mut pass, None, &self.gbuffer_pipeline);
+            draw_objects(&mut pass, None, &self.gbuffer_pipeline[uvs as usize]);
         }
         if !materials.is_empty() {
             let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {

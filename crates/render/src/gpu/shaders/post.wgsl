@@ -37,8 +37,16 @@ struct Post {
 // x: depth (f32 bits, mm), y: object id (G-buffer or instance pass)
 @group(0) @binding(4) var dis_in: texture_2d<u32>;
 @group(0) @binding(5) var lin: sampler;
+// xy: smooth normal, zw: face normal (octahedral, camera frame)
 @group(0) @binding(6) var normals_in: texture_2d<f32>;
-@group(0) @binding(7) var face_normals_in: texture_2d<f32>;
+
+fn oct_decode(e: vec2<f32>) -> vec3<f32> {
+    var n = vec3<f32>(e, 1.0 - abs(e.x) - abs(e.y));
+    let t = max(-n.z, 0.0);
+    n.x = n.x + select(t, -t, n.x >= 0.0);
+    n.y = n.y + select(t, -t, n.y >= 0.0);
+    return normalize(n);
+}
 // 8 bit: one RGBA8 word per pixel; 16 bit: two words (RG, BA).
 @group(0) @binding(8) var<storage, read_write> out_color: array<u32>;
 @group(0) @binding(9) var<storage, read_write> out_depth: array<f32>;
@@ -103,13 +111,13 @@ fn labels(p: vec2<u32>, s: Sample, i: u32) {
         let dis = textureLoad(dis_in, t, 0);
         let d = bitcast<f32>(dis.x);
         id = dis.y;
-        if (NORMALS && id != 0u) { normal = textureLoad(normals_in, t, 0); }
+        if (NORMALS && id != 0u) { normal = vec4<f32>(oct_decode(textureLoad(normals_in, t, 0).xy), 0.0); }
         depth = d;
         // Exact depth on the facet: intersect this pixel's ray with the tangent plane of
         // the surface seen at the nearest texel (z along a ray r = (x, y, 1) is n.p / n.r).
         // Not needed where the lens table lands on texel centres (pinhole views).
         if (TABLE && d > 0.0) {
-            let n = textureLoad(face_normals_in, t, 0).xyz;
+            let n = oct_decode(textureLoad(normals_in, t, 0).zw);
             let r_t = vec3<f32>((vec2<f32>(t) - post.intr.zw) / post.intr.xy, 1.0);
             let r_o = vec3<f32>((s.uv_px - post.intr.zw) / post.intr.xy, 1.0);
             let denom = dot(n, r_o);

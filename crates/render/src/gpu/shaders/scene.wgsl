@@ -1,7 +1,7 @@
 // photopose geometry passes, in the OpenCV camera frame of the (undistorted) view.
 // `fs_gbuffer` writes what shading and the labels need at each pixel centre: camera-z depth
-// (mm), the object id and the draw slot (one target), the smooth camera-frame normal, the
-// flat face normal and the UV. Shading happens afterwards, once per pixel (shade.wgsl), so its cost does not
+// (mm), the object id and the draw slot (one target), the smooth camera-frame normal and the
+// flat face normal (one target), and the UV where a material needs it. Shading happens afterwards, once per pixel (shade.wgsl), so its cost does not
 // depend on how many triangles cover a pixel. `vs_shadow` is the depth-only pass from
 // light 0; `fs_id_only` draws the full-silhouette (instance) masks.
 
@@ -52,27 +52,51 @@ fn vs_shadow(@location(0) position: vec3<f32>) -> @builtin(position) vec4<f32> {
     return frame.light_clip_from_cam * p;
 }
 
+// Octahedral encoding of a unit vector in [-1, 1]^2.
+fn oct_encode(n: vec3<f32>) -> vec2<f32> {
+    let p = n.xy / (abs(n.x) + abs(n.y) + abs(n.z));
+    let folded = (1.0 - abs(p.yx)) * select(vec2<f32>(-1.0), vec2<f32>(1.0), p >= vec2<f32>(0.0));
+    return select(folded, p, n.z >= 0.0);
+}
+
 struct GbufOut {
     // x: camera-z depth (f32 bits, mm), y: object id, z: draw slot
     @location(0) dis: vec4<u32>,
-    // Smooth camera-frame normal, turned towards the camera on back faces.
-    @location(1) normal: vec4<f32>,
-    // The flat face normal (from screen-space derivatives): exact depth resampling and
-    // texture footprints.
-    @location(2) face_normal: vec4<f32>,
-    @location(3) uv: vec2<f32>,
+    // xy: the smooth camera-frame normal (turned towards the camera on back faces), zw: the
+    // flat face normal (from screen-space derivatives; for exact depth resampling and
+    // texture footprints), both octahedral-encoded.
+    @location(1) normals: vec4<f32>,
 };
 
-@fragment
-fn fs_gbuffer(i: VsOut, @builtin(front_facing) front: bool) -> GbufOut {
+struct GbufUvOut {
+    @location(0) dis: vec4<u32>,
+    @location(1) normals: vec4<f32>,
+    @location(2) uv: vec2<f32>,
+};
+
+fn gbuffer(i: VsOut, front: bool) -> GbufOut {
     var o: GbufOut;
     o.dis = vec4<u32>(bitcast<u32>(i.p_cam.z), object.id.x, i.slot, 0u);
     var n = normalize(i.n_cam);
     if (!front) { n = -n; }
-    o.normal = vec4<f32>(n, 0.0);
     var fnrm = normalize(cross(dpdx(i.p_cam), dpdy(i.p_cam)));
     if (dot(fnrm, i.p_cam) > 0.0) { fnrm = -fnrm; }
-    o.face_normal = vec4<f32>(fnrm, 0.0);
+    o.normals = vec4<f32>(oct_encode(n), oct_encode(fnrm));
+    return o;
+}
+
+@fragment
+fn fs_gbuffer(i: VsOut, @builtin(front_facing) front: bool) -> GbufOut {
+    return gbuffer(i, front);
+}
+
+// With UVs, for frames with a UV-textured material.
+@fragment
+fn fs_gbuffer_uv(i: VsOut, @builtin(front_facing) front: bool) -> GbufUvOut {
+    let g = gbuffer(i, front);
+    var o: GbufUvOut;
+    o.dis = g.dis;
+    o.normals = g.normals;
     o.uv = i.uv;
     return o;
 }

@@ -53,11 +53,30 @@ struct Material {
 };
 
 struct Draw {
-    cam_from_model: mat4x4<f32>,
-    model_from_cam: mat4x4<f32>,
+    // cam_from_model = [r | t] (rigid: model_from_cam = [r^T | -r^T t])
+    r0: vec4<f32>,
+    r1: vec4<f32>,
+    r2: vec4<f32>,
+    t: vec4<f32>,
     // x: index of the draw's material in this frame
     material: vec4<u32>,
 };
+
+fn cam_from_model_dir(d: Draw, v: vec3<f32>) -> vec3<f32> {
+    return d.r0.xyz * v.x + d.r1.xyz * v.y + d.r2.xyz * v.z;
+}
+
+fn model_from_cam_dir(d: Draw, v: vec3<f32>) -> vec3<f32> {
+    return vec3<f32>(dot(d.r0.xyz, v), dot(d.r1.xyz, v), dot(d.r2.xyz, v));
+}
+
+fn oct_decode(e: vec2<f32>) -> vec3<f32> {
+    var n = vec3<f32>(e, 1.0 - abs(e.x) - abs(e.y));
+    let t = max(-n.z, 0.0);
+    n.x = n.x + select(t, -t, n.x >= 0.0);
+    n.y = n.y + select(t, -t, n.y >= 0.0);
+    return normalize(n);
+}
 
 struct Pass {
     // fx, fy, cx, cy of the view
@@ -70,8 +89,8 @@ struct Pass {
 @group(0) @binding(1) var shadow_map: texture_depth_2d;
 @group(0) @binding(2) var shadow_sampler: sampler_comparison;
 @group(1) @binding(0) var<uniform> pass_: Pass;
+// xy: smooth normal, zw: face normal (octahedral, camera frame)
 @group(1) @binding(2) var normals_in: texture_2d<f32>;
-@group(1) @binding(3) var face_normals_in: texture_2d<f32>;
 // x: depth (f32 bits, mm), y: object id, z: draw slot
 @group(1) @binding(4) var dis_in: texture_2d<u32>;
 @group(1) @binding(5) var uvs_in: texture_2d<f32>;
@@ -265,7 +284,7 @@ fn reflect_light(b: Brdf, l: vec3<f32>, radiance: vec3<f32>) -> vec3<f32> {
 fn shade(i: Pixel, draw: Draw) -> vec3<f32> {
     let s = surface(i);
     var b: Brdf;
-    b.n = normalize((draw.cam_from_model * vec4<f32>(s.n_model, 0.0)).xyz);
+    b.n = normalize(cam_from_model_dir(draw, s.n_model));
     b.n_geo = i.n_cam;
     b.v = normalize(-i.p_cam);
     b.metallic = material.params.x;
@@ -352,17 +371,18 @@ fn fs_shade(@builtin(position) frag: vec4<f32>) -> @location(0) vec4<f32> {
     var px: Pixel;
     px.pixel = p;
     px.p_cam = z * r;
-    px.n_cam = normalize(textureLoad(normals_in, p, 0).xyz);
-    px.p_model = (draw.model_from_cam * vec4<f32>(px.p_cam, 1.0)).xyz;
-    px.n_model = normalize((draw.model_from_cam * vec4<f32>(px.n_cam, 0.0)).xyz);
+    let normals = textureLoad(normals_in, p, 0);
+    px.n_cam = oct_decode(normals.xy);
+    px.p_model = model_from_cam_dir(draw, px.p_cam - draw.t.xyz);
+    px.n_model = normalize(model_from_cam_dir(draw, px.n_cam));
     // Ray differentials on the facet plane n.p = n.p0: dp/du = z/fx (e_x - r n_x / n.r).
-    let nf = textureLoad(face_normals_in, p, 0).xyz;
+    let nf = oct_decode(normals.zw);
     let nr = dot(nf, r);
     let inv = select(0.0, 1.0 / nr, abs(nr) > 0.05);
     let dpx = z / intr.x * (vec3<f32>(1.0, 0.0, 0.0) - r * (nf.x * inv));
     let dpy = z / intr.y * (vec3<f32>(0.0, 1.0, 0.0) - r * (nf.y * inv));
-    px.dpx_model = (draw.model_from_cam * vec4<f32>(dpx, 0.0)).xyz;
-    px.dpy_model = (draw.model_from_cam * vec4<f32>(dpy, 0.0)).xyz;
+    px.dpx_model = model_from_cam_dir(draw, dpx);
+    px.dpy_model = model_from_cam_dir(draw, dpy);
     if (UV_TEXTURE) {
         px.uv = textureLoad(uvs_in, p, 0).xy;
         px.duvx = uv_step(p, vec2<i32>(1, 0), slot, px.uv);

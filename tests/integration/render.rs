@@ -83,9 +83,13 @@ fn tilted_plane_depth(cam: Camera) {
     let mut r = Renderer::new().unwrap();
     let g = r.upload(&plane).unwrap();
     let mat = r.upload_material(&MaterialDesc::ti64()).unwrap();
-    let f = r.render(&one_object(cam, &g, &mat, cam_from_model, 4.0e5), &RenderOptions::default()).unwrap();
+    let opts = RenderOptions { normals: true, ..RenderOptions::default() };
+    let f = r.render(&one_object(cam, &g, &mat, cam_from_model, 4.0e5), &opts).unwrap();
     let n = cam_from_model.transform_vector(DVec3::Z);
     let d = n.dot(cam_from_model.translation);
+    // The normal read back is the plane's, turned towards the camera.
+    let towards = if d > 0.0 { -n } else { n };
+    let normals = f.normals.as_ref().expect("normals asked for");
     let mut covered = 0;
     for v in 0..cam.height {
         for u in 0..cam.width {
@@ -97,8 +101,11 @@ fn tilted_plane_depth(cam: Camera) {
             let ray = cam.undistort(DVec2::new(u as f64, v as f64)).unwrap();
             let z = d / n.dot(DVec3::new(ray.x, ray.y, 1.0)); // the ray z * (x, y, 1) meets n.p = d
             assert!((f.depth_mm[i] as f64 - z).abs() < 0.01, "({u}, {v}): {} vs {z}", f.depth_mm[i]);
+            let m = DVec3::from(normals[i].map(|x| x as f64));
+            assert!((m - towards).length() < 3e-3, "({u}, {v}): normal {m} vs {towards}");
         }
     }
+    assert!(normals.iter().zip(&f.ids).all(|(m, &id)| id != 0 || *m == [0.0; 3]), "no normal off the plane");
     assert!(covered > 5000, "{covered}");
 }
 

@@ -102,16 +102,6 @@ struct Pass {
 @group(2) @binding(3) var normal_maps: texture_2d_array<f32>;
 @group(2) @binding(4) var tex_sampler: sampler;
 
-fn d_ggx(nh: f32, a: f32) -> f32 {
-    let a2 = a * a;
-    let d = nh * nh * (a2 - 1.0) + 1.0;
-    return a2 / (PI * d * d);
-}
-
-fn g_schlick(x: f32, k: f32) -> f32 {
-    return x / (x * (1.0 - k) + k);
-}
-
 struct Surface {
     albedo: vec3<f32>,
     roughness: f32,
@@ -259,9 +249,11 @@ struct Brdf {
     albedo: vec3<f32>,
     f0: vec3<f32>,
     metallic: f32,
-    a: f32,
+    // GGX alpha squared, the Schlick-Smith k, and the view's Schlick-Smith denominator
+    // nv (1 - k) + k
+    a2: f32,
     kk: f32,
-    nv: f32,
+    gv: f32,
 };
 
 // Reflected radiance from light arriving along `l` with `radiance` (irradiance at normal
@@ -275,10 +267,12 @@ fn reflect_light(b: Brdf, l: vec3<f32>, radiance: vec3<f32>) -> vec3<f32> {
     let m = 1.0 - vh;
     let m2 = m * m;
     let f = b.f0 + (vec3<f32>(1.0) - b.f0) * (m2 * m2 * m);
-    let g = g_schlick(b.nv, b.kk) * g_schlick(nl, b.kk);
-    let spec = d_ggx(nh, b.a) * g * f / (4.0 * b.nv * nl + 1e-6);
+    // GGX D times Schlick-Smith G over 4 nv nl, in one division:
+    // G / (4 nv nl) = 1 / (4 (nl (1 - k) + k) (nv (1 - k) + k)).
+    let d = nh * nh * (b.a2 - 1.0) + 1.0;
+    let spec = b.a2 / (4.0 * PI * d * d * (nl * (1.0 - b.kk) + b.kk) * b.gv);
     let diffuse = (vec3<f32>(1.0) - f) * (1.0 - b.metallic) * b.albedo / PI;
-    return (diffuse + spec) * radiance * nl;
+    return (diffuse + f * spec) * radiance * nl;
 }
 
 fn shade(i: Pixel, draw: Draw) -> vec3<f32> {
@@ -289,11 +283,13 @@ fn shade(i: Pixel, draw: Draw) -> vec3<f32> {
     b.v = normalize(-i.p_cam);
     b.metallic = material.params.x;
     let rough = clamp(s.roughness, 0.03, 1.0);
-    b.a = rough * rough;
+    let a = rough * rough;
+    b.a2 = a * a;
     b.albedo = s.albedo;
     b.f0 = mix(vec3<f32>(0.04), s.albedo, b.metallic);
-    b.nv = max(dot(b.n, b.v), 1e-4);
+    let nv = max(dot(b.n, b.v), 1e-4);
     b.kk = (rough + 1.0) * (rough + 1.0) / 8.0;
+    b.gv = nv * (1.0 - b.kk) + b.kk;
     var lo = frame.ambient.rgb * mix(s.albedo, b.f0, b.metallic);
     let count = min(frame.counts.x, MAX_LIGHTS);
     // Light 0, of any kind, casts the shadow. llvmpipe runs every branch, so the other

@@ -333,16 +333,14 @@ struct Targets {
     post_buf: wgpu::Buffer,
     post_target: wgpu::TextureView,
     post_bg: wgpu::BindGroup,
-    post_blur_bg: wgpu::BindGroup,
     post_dof_bg: wgpu::BindGroup,
     /// Defocused radiance, and the defocus pass's inputs.
     dof_view: wgpu::TextureView,
     dof_bg: wgpu::BindGroup,
-    /// The blur's first pass reading the defocused radiance.
-    blur_dof_bg: wgpu::BindGroup,
     post_inst_bg: wgpu::BindGroup,
-    blur_tmp_view: wgpu::TextureView,
-    blurred_view: wgpu::TextureView,
+    /// Optical blur at output resolution: the resampled radiance, along x, along y (read
+    /// by the post pass as its binding 3), and the two blur passes' inputs.
+    out_radiance: [wgpu::TextureView; 3],
     blur_bgs: [wgpu::BindGroup; 2],
 }
 
@@ -375,6 +373,8 @@ struct PostKey {
     srgb: bool,
     wide: bool,
     normals: bool,
+    /// The radiance comes blurred at output resolution (binding 3), not from the view.
+    blurred: bool,
 }
 
 /// Where each output lies in a frame's staging buffer (bytes).
@@ -429,6 +429,8 @@ pub struct Renderer {
     post_layout: wgpu::PipelineLayout,
     /// Post pipelines by (entry point, switches: see [`PostKey`]), built on first use.
     post_pipelines: Vec<((&'static str, PostKey), wgpu::RenderPipeline)>,
+    /// The radiance resampling into output pixels (for the optical blur), by switches.
+    resample_pipelines: Vec<(PostKey, wgpu::RenderPipeline)>,
     frame_buf: wgpu::Buffer,
     object_buf: wgpu::Buffer,
     object_bg: wgpu::BindGroup,
@@ -589,6 +591,7 @@ impl Renderer {
                 uniform_entry(0, false),
                 texture_entry(1, float(false), d2),
                 texture_entry(2, float(true), d2),
+                texture_entry(3, float(false), d2),
                 texture_entry(4, uint, d2),
                 sampler_entry(5, wgpu::SamplerBindingType::Filtering),
                 texture_entry(6, float(false), d2),
@@ -765,6 +768,7 @@ impl Renderer {
             post_module,
             post_layout,
             post_pipelines: Vec::new(),
+            resample_pipelines: Vec::new(),
             frame_buf,
             object_buf,
             object_bg,
@@ -934,6 +938,7 @@ impl Renderer {
             ("SRGB", b(key.srgb)),
             ("WIDE", b(key.wide)),
             ("NORMALS", b(key.normals)),
+            ("BLURRED", b(key.blurred)),
         ];
         let p = Self::screen_pipeline(
             &self.ctx.device,
@@ -948,6 +953,28 @@ impl Renderer {
         );
         self.post_pipelines.push(((entry, key), p));
         self.post_pipelines.len() - 1
+    }
+
+    /// The pipeline resampling the view's radiance into output pixels (HDR target).
+    fn resample_pipeline(&mut self, key: PostKey) -> usize {
+        if let Some(i) = self.resample_pipelines.iter().position(|(k, _)| *k == key) {
+            return i;
+        }
+        let b = |x: bool| x as u32 as f64;
+        let constants = [("TABLE", b(key.table)), ("TENT", b(key.tent))];
+        let p = Self::screen_pipeline(
+            &self.ctx.device,
+            "fs_resample",
+            &self.post_layout,
+            &self.post_module,
+            "vs_full",
+            "fs_resample",
+            HDR_FORMAT,
+            None,
+            &constants,
+        );
+        self.resample_pipelines.push((key, p));
+        self.resample_pipelines.len() - 1
     }
 
     /// A full-screen pass (one triangle from `vs`) with one colour target.
@@ -1345,6 +1372,8 @@ impl Renderer {
                 mapped_at_creation: false,
             })
         });
+        // Optical blur in output pixels: resampled radiance -> (along x) -> (along y).
+        let out_radiance = [0, 1, 2].map(|_| v(tex("output radiance", HDR_FORMAT, ow, oh, rt)));
         let post_group = |ids: &wgpu::TextureView, hdr: &wgpu::TextureView, ids_out: &wgpu::Buffer| {
             let e = |binding, resource| wgpu::BindGroupEntry { binding, resource };
             d.create_bind_group(&wgpu::BindGroupDescriptor {
@@ -1354,6 +1383,7 @@ impl Renderer {
                     e(0, post_buf.as_entire_binding()),
                     e(1, res_view(&lut_view)),
                     e(2, res_view(hdr)),
+                    e(3, res_view(&out_radiance[2])),
                     e(4, res_view(ids)),
                     e(5, wgpu::BindingResource::Sampler(&self.linear_sampler)),
                     e(6, res_view(&normals_view)),
@@ -1364,9 +1394,6 @@ impl Renderer {
                 ],
             })
         };
-        // Optical blur: hdr -> (along x) tmp -> (along y) blurred, read by the post pass.
-        let blur_tmp_view = v(tex("blur tmp", HDR_FORMAT, vw, vh, rt));
-        let blurred_view = v(tex("blurred", HDR_FORMAT, vw, vh, rt));
         let dof_view = v(tex("defocused", HDR_FORMAT, vw, vh, rt));
         let dof_bg = d.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("defocus"),
@@ -1387,11 +1414,10 @@ impl Renderer {
                 ],
             })
         };
-        let blur_bgs = [blur_group(&self.blur_bufs[0], &hdr_view), blur_group(&self.blur_bufs[1], &blur_tmp_view)];
+        let blur_bgs =
+            [blur_group(&self.blur_bufs[0], &out_radiance[0]), blur_group(&self.blur_bufs[1], &out_radiance[1])];
         let post_bg = post_group(&dis_view, &hdr_view, &out[2]);
-        let post_blur_bg = post_group(&dis_view, &blurred_view, &out[2]);
         let post_dof_bg = post_group(&dis_view, &dof_view, &out[2]);
-        let blur_dof_bg = blur_group(&self.blur_bufs[0], &dof_view);
         let post_inst_bg = post_group(&inst_view, &hdr_view, &out[4]);
         self.targets = Some(Targets {
             camera: *camera,
@@ -1407,14 +1433,11 @@ impl Renderer {
             post_buf,
             post_target,
             post_bg,
-            post_blur_bg,
             post_dof_bg,
             dof_view,
             dof_bg,
-            blur_dof_bg,
             post_inst_bg,
-            blur_tmp_view,
-            blurred_view,
+            out_radiance,
             blur_bgs,
         });
         Ok(())
@@ -1557,8 +1580,10 @@ impl Renderer {
             srgb: opts.sensor.srgb,
             wide: opts.sensor.bit_depth > 8,
             normals: opts.normals,
+            blurred: opts.sensor.blur_sigma > 0.0,
         };
         let post_main = self.post_pipeline("fs_post", post_key);
+        let resample = self.resample_pipeline(PostKey { table, tent: view_s >= 1.5, ..PostKey::default() });
         let post_ids = self.post_pipeline("fs_ids", PostKey { table, tent: false, ..PostKey::default() });
         let uvs = materials.iter().any(|m| m.kind & 1 == 1);
         let shade: Vec<usize> =
@@ -1641,8 +1666,9 @@ impl Renderer {
             q.write_buffer(&self.dof_buf, 0, bytemuck::bytes_of(&[k, s.focus_mm, max_r, 0.0]));
         }
         if blur {
-            // Sigma in view pixels: output pixels times the view's supersampling.
-            let sigma = s.blur_sigma * t.view.supersample as f32;
+            // Applied to the radiance resampled into output pixels (cheaper than in the
+            // supersampled view; the resampling tent is narrow next to any blur worth asking).
+            let sigma = s.blur_sigma;
             for (k, buf) in self.blur_bufs.iter().enumerate() {
                 q.write_buffer(buf, 0, bytemuck::bytes_of(&[sigma, k as f32, 0.0, 0.0]));
             }
@@ -1803,19 +1829,30 @@ impl Renderer {
             pass.set_bind_group(0, &t.dof_bg, &[]);
             pass.draw(0..3, 0..1);
         }
+        let (w, h) = (scene.camera.width, scene.camera.height);
+        let radiance = if defocus { &t.post_dof_bg } else { &t.post_bg };
         if blur {
-            for (k, dst) in [&t.blur_tmp_view, &t.blurred_view].into_iter().enumerate() {
+            {
+                let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+                    label: Some("resample"),
+                    color_attachments: &[color_att(&t.out_radiance[0], wgpu::Color::TRANSPARENT)],
+                    ..Default::default()
+                });
+                pass.set_pipeline(&self.resample_pipelines[resample].1);
+                pass.set_bind_group(0, radiance, &[]);
+                pass.draw(0..3, 0..1);
+            }
+            for k in 0..2 {
                 let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
                     label: Some("blur"),
-                    color_attachments: &[color_att(dst, wgpu::Color::TRANSPARENT)],
+                    color_attachments: &[color_att(&t.out_radiance[k + 1], wgpu::Color::TRANSPARENT)],
                     ..Default::default()
                 });
                 pass.set_pipeline(&self.blur_pipeline);
-                pass.set_bind_group(0, if k == 0 && defocus { &t.blur_dof_bg } else { &t.blur_bgs[k] }, &[]);
+                pass.set_bind_group(0, &t.blur_bgs[k], &[]);
                 pass.draw(0..3, 0..1);
             }
         }
-        let (w, h) = (scene.camera.width, scene.camera.height);
         let post_pass = |enc: &mut wgpu::CommandEncoder, pipeline: &wgpu::RenderPipeline, bg: &wgpu::BindGroup| {
             let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("post"),
@@ -1830,11 +1867,6 @@ impl Renderer {
             pass.set_pipeline(pipeline);
             pass.set_bind_group(0, bg, &[]);
             pass.draw(0..3, 0..1);
-        };
-        let radiance = match (blur, defocus) {
-            (true, _) => &t.post_blur_bg,
-            (false, true) => &t.post_dof_bg,
-            (false, false) => &t.post_bg,
         };
         post_pass(&mut enc, &self.post_pipelines[post_main].1, radiance);
         let instance_ids: Vec<u32> =

@@ -14,6 +14,8 @@ override GREY: bool = false;
 override SRGB: bool = false;
 override WIDE: bool = false;
 override NORMALS: bool = false;
+// The radiance was resampled and blurred at output resolution (`blurred_in`).
+override BLURRED: bool = false;
 
 struct Post {
     // x, y: output size; z, w: view (input) size
@@ -34,6 +36,8 @@ struct Post {
 @group(0) @binding(0) var<uniform> post: Post;
 @group(0) @binding(1) var lut: texture_2d<f32>;
 @group(0) @binding(2) var hdr: texture_2d<f32>;
+// The radiance in output pixels after the optical blur (read when BLURRED).
+@group(0) @binding(3) var blurred_in: texture_2d<f32>;
 // x: depth (f32 bits, mm), y: object id (G-buffer or instance pass)
 @group(0) @binding(4) var dis_in: texture_2d<u32>;
 @group(0) @binding(5) var lin: sampler;
@@ -152,7 +156,12 @@ fn color(p: vec2<u32>, s: Sample, i: u32) {
     let max_dn = post.flags.z;
     var q = vec3<u32>(0u);
     if (s.valid) {
-        var rad = radiance(s);
+        var rad: vec3<f32>;
+        if (BLURRED) {
+            rad = textureLoad(blurred_in, vec2<i32>(p), 0).rgb;
+        } else {
+            rad = radiance(s);
+        }
         // Natural vignetting: cos^4 of the ray angle, blended by strength.
         let n = (s.uv_px - post.intr.zw) / post.intr.xy;
         let c2 = 1.0 / (1.0 + dot(n, n));
@@ -209,6 +218,15 @@ fn fs_post(@builtin(position) frag: vec4<f32>) -> @location(0) u32 {
     color(p, s, i);
     labels(p, s, i);
     return 0u;
+}
+
+// The view's radiance resampled into output pixels (black off the lens model), for the
+// optical blur.
+@fragment
+fn fs_resample(@builtin(position) frag: vec4<f32>) -> @location(0) vec4<f32> {
+    let s = lookup(vec2<u32>(frag.xy));
+    if (!s.valid) { return vec4<f32>(0.0); }
+    return vec4<f32>(radiance(s), 1.0);
 }
 
 // Instance masks: the id image only.

@@ -253,6 +253,31 @@ fn texture_synth_and_render_with_maps() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let lum = image::open(&img).unwrap().to_luma8();
     assert!(lum.pixels().filter(|p| p[0] > 40).count() > 5000);
+    // Thin-lens defocus: focused in front of the lens is refused, naming the setting, and
+    // leaves no image; a real focus distance renders.
+    let (nist, calib) = (data("meshes/oasis_nist/NIST_Test_Artifact_ver3b.stl"), data("calib/left_intrinsics.yml"));
+    let base = [
+        "render",
+        "--mesh",
+        nist.to_str().unwrap(),
+        "--origin",
+        "bbox",
+        "--camera",
+        calib.to_str().unwrap(),
+        "--pose",
+        r#"{"rvec": [2.4, 0, 0], "tvec": [0, 0, 450]}"#,
+        "--f-number",
+        "2",
+    ];
+    let bad = dir.path().join("bad_focus.png");
+    let out = photopose(&[&base[..], &["--focus", "0.5", "--out", bad.to_str().unwrap()]].concat());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("focus_mm"), "{err}");
+    assert!(!bad.exists());
+    let soft = dir.path().join("defocused.png");
+    let out = photopose(&[&base[..], &["--focus", "300", "--out", soft.to_str().unwrap()]].concat());
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(image::open(&soft).is_ok());
 
     let land = dir.path().join("sur");
     let v = photopose_json(&[

@@ -416,14 +416,25 @@ fn visible_and_full_masks_of_overlapping_objects() {
 /// Light 0 casts shadows: a block on a plate darkens the plate on the far side.
 #[test]
 fn shadow_map_darkens_the_plate_behind_a_block() {
-    let cam = Camera::pinhole(320, 240, 350.0, 350.0, 159.5, 119.5).unwrap();
-    let s = 60.0;
-    let plate = quad([DVec3::new(-s, -s, 0.0), DVec3::new(-s, s, 0.0), DVec3::new(s, s, 0.0), DVec3::new(s, -s, 0.0)]);
     let (block, _) = load_mesh(&data("meshes/trimesh/20mm-xyz-cube.stl"), &LoadOptions::default()).unwrap();
     let mut block = block;
     block.recentre(Origin::BboxCentre).unwrap();
     let mut r = Renderer::new().unwrap();
-    let (gp, gb) = (r.upload(&plate).unwrap(), r.upload(&block).unwrap());
+    let gb = r.upload(&block).unwrap();
+    let (shadow, plate_px) = plate_shadow(&mut r, &gb, 10.0);
+    let darker = shadow.iter().filter(|&&x| x).count();
+    // The shadow of a 20 mm cube lit from 40 degrees above the plate spans a few hundred px.
+    assert!(darker > 200 && darker < plate_px / 4, "{darker} of {plate_px} plate pixels in shadow");
+}
+
+/// A 120 mm square plate in z = 0 seen from 300 mm above, `caster` centred `height` mm above
+/// it, lit by a point light from the side: the plate pixels the shadow map darkens to under
+/// half their unshadowed value, and the number of plate pixels.
+fn plate_shadow(r: &mut Renderer, caster: &GpuMesh, height: f64) -> (Vec<bool>, usize) {
+    let cam = Camera::pinhole(320, 240, 350.0, 350.0, 159.5, 119.5).unwrap();
+    let s = 60.0;
+    let plate = quad([DVec3::new(-s, -s, 0.0), DVec3::new(-s, s, 0.0), DVec3::new(s, s, 0.0), DVec3::new(s, -s, 0.0)]);
+    let gp = r.upload(&plate).unwrap();
     let mat = r.upload_material(&MaterialDesc::matte([0.6; 3], 0.7)).unwrap();
     // World: plate in z = 0, camera 300 mm above looking down (OpenCV z forward = world -z).
     let cam_from_world =
@@ -434,8 +445,8 @@ fn shadow_map_darkens_the_plate_behind_a_block() {
         objects: vec![
             DrawObject { mesh: &gp, world_from_model: Isometry3::IDENTITY, material: Some(&mat), id: 1 },
             DrawObject {
-                mesh: &gb,
-                world_from_model: Isometry3::from_translation(DVec3::new(0.0, 0.0, 10.0)),
+                mesh: caster,
+                world_from_model: Isometry3::from_translation(DVec3::new(0.0, 0.0, height)),
                 material: Some(&mat),
                 id: 2,
             },
@@ -447,21 +458,13 @@ fn shadow_map_darkens_the_plate_behind_a_block() {
     let on = r.render(&scene, &RenderOptions::default()).unwrap();
     let off = r.render(&scene, &RenderOptions { shadows: false, ..RenderOptions::default() }).unwrap();
     let (a, b) = (on.color.to_rgb8(), off.color.to_rgb8());
-    let mut darker = 0;
-    let mut plate_px = 0;
-    for i in 0..(320 * 240) {
-        if on.ids[i] != 1 {
-            continue;
-        }
-        plate_px += 1;
-        let (x, y) = ((i % 320) as u32, (i / 320) as u32);
-        let (va, vb) = (a.get_pixel(x, y)[1] as f64, b.get_pixel(x, y)[1] as f64);
-        if va < 0.5 * vb {
-            darker += 1;
-        }
-    }
-    // The shadow of a 20 mm cube lit from 40 degrees above the plate spans a few hundred px.
-    assert!(darker > 200 && darker < plate_px / 4, "{darker} of {plate_px} plate pixels in shadow");
+    let shadow = (0..320 * 240)
+        .map(|i| {
+            let (x, y) = ((i % 320) as u32, (i / 320) as u32);
+            on.ids[i] == 1 && (a.get_pixel(x, y)[1] as f64) < 0.5 * b.get_pixel(x, y)[1] as f64
+        })
+        .collect();
+    (shadow, on.ids.iter().filter(|&&i| i == 1).count())
 }
 
 /// Triplanar maps land at their physical size: a checkerboard of 8-texel squares at
@@ -818,87 +821,19 @@ fn thin_lens_defocus_spreads_an_edge_by_the_circle_of_confusion() {
     assert!(in_focus < 1.0 && sharp < 1.0, "in focus {in_focus} px, pinhole {sharp} px");
 }
 
-/// A closed UV sphere of `radius` mm with `2 * slices * (stacks - 1)` triangles.
-fn uv_sphere(radius: f32, slices: u32, stacks: u32) -> Mesh {
-    use glam::Vec3;
-    let mut positions = vec![Vec3::new(0.0, 0.0, radius)];
-    for i in 1..stacks {
-        let th = std::f32::consts::PI * i as f32 / stacks as f32;
-        for j in 0..slices {
-            let ph = std::f32::consts::TAU * j as f32 / slices as f32;
-            positions.push(radius * Vec3::new(th.sin() * ph.cos(), th.sin() * ph.sin(), th.cos()));
-        }
-    }
-    positions.push(Vec3::new(0.0, 0.0, -radius));
-    let last = positions.len() as u32 - 1;
-    let ring = |i: u32, j: u32| 1 + (i - 1) * slices + j % slices;
-    let mut triangles = Vec::new();
-    for j in 0..slices {
-        triangles.push([0, ring(1, j), ring(1, j + 1)]);
-        triangles.push([last, ring(stacks - 1, j + 1), ring(stacks - 1, j)]);
-    }
-    for i in 1..stacks - 1 {
-        for j in 0..slices {
-            let (a, b, c, d) = (ring(i, j), ring(i, j + 1), ring(i + 1, j), ring(i + 1, j + 1));
-            triangles.extend([[a, c, b], [b, c, d]]);
-        }
-    }
-    let count = triangles.len() as u32;
-    Mesh {
-        positions,
-        triangles,
-        groups: vec![Group { start: 0, count, material: 0 }],
-        materials: vec![Material::default()],
-        ..Default::default()
-    }
-}
-
 /// A large mesh casts its shadow from a simplified copy: the shadow of a 120,000-triangle
 /// sphere (drawn from its proxy) covers the same plate pixels as that of a 7,200-triangle
 /// sphere drawn as it is, to within the pixels along the shadow's edge.
 #[test]
 fn large_meshes_cast_shadows_from_a_simplified_copy() {
-    let cam = Camera::pinhole(320, 240, 350.0, 350.0, 159.5, 119.5).unwrap();
-    let s = 60.0;
-    let plate = quad([DVec3::new(-s, -s, 0.0), DVec3::new(-s, s, 0.0), DVec3::new(s, s, 0.0), DVec3::new(s, -s, 0.0)]);
     let mut r = Renderer::new().unwrap();
-    let gp = r.upload(&plate).unwrap();
-    let fine = r.upload(&uv_sphere(12.0, 300, 201)).unwrap();
-    let coarse = r.upload(&uv_sphere(12.0, 60, 61)).unwrap();
+    let fine = r.upload(&Mesh::uv_sphere(12.0, 300, 201)).unwrap();
+    let coarse = r.upload(&Mesh::uv_sphere(12.0, 60, 61)).unwrap();
     assert_eq!(fine.triangles(), 120_000);
     assert!(fine.shadow_triangles() < 20_000, "proxy of {} triangles", fine.shadow_triangles());
     assert_eq!(coarse.shadow_triangles(), coarse.triangles(), "small meshes cast their own shadow");
-    let mat = r.upload_material(&MaterialDesc::matte([0.6; 3], 0.7)).unwrap();
-    let cam_from_world =
-        Isometry3::new(EulerAngles::from_degrees(0.0, 180.0, 0.0).to_quat(), DVec3::new(0.0, 0.0, 300.0));
-    let mut shadow = |sphere: &GpuMesh| {
-        let scene = Scene {
-            camera: cam,
-            cam_from_world,
-            objects: vec![
-                DrawObject { mesh: &gp, world_from_model: Isometry3::IDENTITY, material: Some(&mat), id: 1 },
-                DrawObject {
-                    mesh: sphere,
-                    world_from_model: Isometry3::from_translation(DVec3::new(0.0, 0.0, 20.0)),
-                    material: Some(&mat),
-                    id: 2,
-                },
-            ],
-            lights: vec![Light::Point { position: DVec3::new(-150.0, 0.0, 120.0), intensity: [1.5e4; 3] }],
-            ambient: [0.01; 3],
-            background: Background::Color([0.0; 3]),
-        };
-        let on = r.render(&scene, &RenderOptions::default()).unwrap();
-        let off = r.render(&scene, &RenderOptions { shadows: false, ..RenderOptions::default() }).unwrap();
-        let (a, b) = (on.color.to_rgb8(), off.color.to_rgb8());
-        (0..320 * 240)
-            .map(|i| {
-                let (x, y) = ((i % 320) as u32, (i / 320) as u32);
-                on.ids[i] == 1 && (a.get_pixel(x, y)[1] as f64) < 0.5 * b.get_pixel(x, y)[1] as f64
-            })
-            .collect::<Vec<bool>>()
-    };
-    let (f, c) = (shadow(&fine), shadow(&coarse));
+    let (f, _) = plate_shadow(&mut r, &fine, 20.0);
+    let (c, _) = plate_shadow(&mut r, &coarse, 20.0);
     let in_f = f.iter().filter(|&&x| x).count();
     let differ = f.iter().zip(&c).filter(|(a, b)| a != b).count();
     assert!(in_f > 300, "{in_f} plate pixels in the sphere's shadow");

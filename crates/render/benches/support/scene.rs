@@ -6,54 +6,26 @@
 #![allow(dead_code)]
 use std::sync::Arc;
 
-use glam::{DVec3, Vec2, Vec3};
+use glam::DVec3;
 use photopose_render::camera::{Camera, Distortion};
 use photopose_render::gpu::{
     Background, DrawObject, GpuMaterial, GpuMesh, Light, RenderOptions, Scene, SurfaceLayer, SurfaceMaps,
 };
-use photopose_render::mesh::{Group, Material, Mesh};
+use photopose_render::mesh::{Material, Mesh};
 use photopose_render::pose::{EulerAngles, Isometry3};
 use photopose_render::sensor::SensorModel;
 
-/// A closed bumpy sphere of radius ~50 mm with exactly `2 * slices * (stacks - 1)` triangles.
+/// A closed bumpy sphere of radius ~50 mm with exactly `2 * slices * (stacks - 1)` triangles,
+/// UV-textured.
 pub fn bumpy_sphere(slices: u32, stacks: u32) -> Mesh {
-    let mut positions = vec![Vec3::new(0.0, 0.0, 50.0)];
-    let mut uvs = vec![Vec2::new(0.5, 0.0)];
-    for i in 1..stacks {
-        let th = std::f32::consts::PI * i as f32 / stacks as f32;
-        for j in 0..slices {
-            let ph = std::f32::consts::TAU * j as f32 / slices as f32;
-            let r = 50.0 + 1.5 * (7.0 * th).sin() * (9.0 * ph).cos();
-            positions.push(Vec3::new(r * th.sin() * ph.cos(), r * th.sin() * ph.sin(), r * th.cos()));
-            uvs.push(Vec2::new(j as f32 / slices as f32, i as f32 / stacks as f32));
-        }
+    let mut m = Mesh::uv_sphere(1.0, slices, stacks);
+    for p in &mut m.positions {
+        let (th, ph) = (p.z.clamp(-1.0, 1.0).acos(), p.y.atan2(p.x));
+        *p *= 50.0 + 1.5 * (7.0 * th).sin() * (9.0 * ph).cos();
     }
-    positions.push(Vec3::new(0.0, 0.0, -50.0));
-    uvs.push(Vec2::new(0.5, 1.0));
-    let last = positions.len() as u32 - 1;
-    let ring = |i: u32, j: u32| 1 + (i - 1) * slices + j % slices;
-    let mut tri = Vec::new();
-    for j in 0..slices {
-        tri.push([0, ring(1, j), ring(1, j + 1)]);
-        tri.push([last, ring(stacks - 1, j + 1), ring(stacks - 1, j)]);
-    }
-    for i in 1..stacks - 1 {
-        for j in 0..slices {
-            let (a, b, c, d) = (ring(i, j), ring(i, j + 1), ring(i + 1, j), ring(i + 1, j + 1));
-            tri.push([a, c, b]);
-            tri.push([b, c, d]);
-        }
-    }
-    let count = tri.len() as u32;
     let tex = image::RgbaImage::from_fn(256, 256, |x, y| image::Rgba([(x ^ y) as u8, 128, 200, 255]));
-    Mesh {
-        positions,
-        uvs: Some(uvs),
-        triangles: tri,
-        groups: vec![Group { start: 0, count, material: 0 }],
-        materials: vec![Material { base_color_texture: Some(Arc::new(tex)), ..Material::default() }],
-        ..Default::default()
-    }
+    m.materials = vec![Material { base_color_texture: Some(Arc::new(tex)), ..Material::default() }];
+    m
 }
 
 pub fn maps() -> SurfaceMaps {

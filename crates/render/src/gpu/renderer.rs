@@ -619,11 +619,15 @@ impl Renderer {
             unsafe { d.create_shader_module_trusted(desc, wgpu::ShaderRuntimeChecks::unchecked()) }
         };
         let scene_module = module("scene", include_str!("shaders/scene.wgsl"));
-        let shade_module = module("shade", include_str!("shaders/shade.wgsl"));
-        let post_module = module("post", include_str!("shaders/post.wgsl"));
+        let shade_module =
+            module("shade", concat!(include_str!("shaders/common.wgsl"), include_str!("shaders/shade.wgsl")));
+        let post_module =
+            module("post", concat!(include_str!("shaders/common.wgsl"), include_str!("shaders/post.wgsl")));
         let bg_module = module("background", include_str!("shaders/background.wgsl"));
-        let blur_module = module("blur", include_str!("shaders/blur.wgsl"));
-        let dof_module = module("defocus", include_str!("shaders/defocus.wgsl"));
+        let blur_module =
+            module("blur", concat!(include_str!("shaders/common.wgsl"), include_str!("shaders/blur.wgsl")));
+        let dof_module =
+            module("defocus", concat!(include_str!("shaders/common.wgsl"), include_str!("shaders/defocus.wgsl")));
         let layout = |label, groups: &[&wgpu::BindGroupLayout]| {
             let groups: Vec<Option<&wgpu::BindGroupLayout>> = groups.iter().map(|g| Some(*g)).collect();
             d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {

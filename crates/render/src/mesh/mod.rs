@@ -159,6 +159,47 @@ pub struct MeshProperties {
 }
 
 impl Mesh {
+    /// A closed UV sphere about the origin: `slices` meridians, `stacks` bands (poles at
+    /// +-z), `2 * slices * (stacks - 1)` triangles wound outwards, UVs (longitude,
+    /// colatitude) in [0, 1], one group and a default material. For tests and benches.
+    pub fn uv_sphere(radius: f32, slices: u32, stacks: u32) -> Mesh {
+        let (slices, stacks) = (slices.max(3), stacks.max(2));
+        let mut positions = vec![Vec3::new(0.0, 0.0, radius)];
+        let mut uvs = vec![Vec2::new(0.5, 0.0)];
+        for i in 1..stacks {
+            let th = std::f32::consts::PI * i as f32 / stacks as f32;
+            for j in 0..slices {
+                let ph = std::f32::consts::TAU * j as f32 / slices as f32;
+                positions.push(radius * Vec3::new(th.sin() * ph.cos(), th.sin() * ph.sin(), th.cos()));
+                uvs.push(Vec2::new(j as f32 / slices as f32, i as f32 / stacks as f32));
+            }
+        }
+        positions.push(Vec3::new(0.0, 0.0, -radius));
+        uvs.push(Vec2::new(0.5, 1.0));
+        let last = positions.len() as u32 - 1;
+        let ring = |i: u32, j: u32| 1 + (i - 1) * slices + j % slices;
+        let mut triangles = Vec::new();
+        for j in 0..slices {
+            triangles.push([0, ring(1, j), ring(1, j + 1)]);
+            triangles.push([last, ring(stacks - 1, j + 1), ring(stacks - 1, j)]);
+        }
+        for i in 1..stacks - 1 {
+            for j in 0..slices {
+                let (a, b, c, d) = (ring(i, j), ring(i, j + 1), ring(i + 1, j), ring(i + 1, j + 1));
+                triangles.extend([[a, c, b], [b, c, d]]);
+            }
+        }
+        let count = triangles.len() as u32;
+        Mesh {
+            positions,
+            uvs: Some(uvs),
+            triangles,
+            groups: vec![Group { start: 0, count, material: 0 }],
+            materials: vec![Material::default()],
+            ..Default::default()
+        }
+    }
+
     /// Number of triangles.
     pub fn num_triangles(&self) -> usize {
         self.triangles.len()
@@ -432,6 +473,18 @@ fn diameter_of(pts: &[DVec3]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn uv_sphere_is_closed_outward_and_round() {
+        let m = Mesh::uv_sphere(10.0, 64, 33);
+        assert_eq!(m.triangles.len(), 2 * 64 * 32);
+        let p = m.properties();
+        assert!(p.closed, "closed");
+        // Outward winding gives a positive volume, a little under the sphere's.
+        let v = p.volume.unwrap();
+        let sphere = 4.0 / 3.0 * std::f64::consts::PI * 1000.0;
+        assert!(v > 0.98 * sphere && v < sphere, "volume {v} vs {sphere}");
+    }
 
     /// A closed axis-aligned box from (0,0,0) to (a,b,c), outward winding.
     pub(crate) fn cuboid(a: f32, b: f32, c: f32) -> Mesh {

@@ -18,13 +18,6 @@ struct Defocus {
 const SAMPLES: u32 = 48u;
 const GOLDEN_ANGLE: f32 = 2.39996323;
 
-@vertex
-fn vs_full(@builtin(vertex_index) i: u32) -> @builtin(position) vec4<f32> {
-    let x = f32((i << 1u) & 2u);
-    let y = f32(i & 2u);
-    return vec4<f32>(x * 2.0 - 1.0, 1.0 - y * 2.0, 0.0, 1.0);
-}
-
 fn coc(q: vec2<i32>) -> f32 {
     let z = bitcast<f32>(textureLoad(dis_in, q, 0).x);
     var r = dof.params.x;

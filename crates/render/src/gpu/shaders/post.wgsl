@@ -44,13 +44,6 @@ struct Post {
 // xy: smooth normal, zw: face normal (octahedral, camera frame)
 @group(0) @binding(6) var normals_in: texture_2d<f32>;
 
-fn oct_decode(e: vec2<f32>) -> vec3<f32> {
-    var n = vec3<f32>(e, 1.0 - abs(e.x) - abs(e.y));
-    let t = max(-n.z, 0.0);
-    n.x = n.x + select(t, -t, n.x >= 0.0);
-    n.y = n.y + select(t, -t, n.y >= 0.0);
-    return normalize(n);
-}
 // 8 bit: one RGBA8 word per pixel; 16 bit: two words (RG, BA).
 @group(0) @binding(8) var<storage, read_write> out_color: array<u32>;
 @group(0) @binding(9) var<storage, read_write> out_depth: array<f32>;
@@ -200,13 +193,6 @@ fn color(p: vec2<u32>, s: Sample, i: u32) {
         out_color[2u * i] = q.x | (q.y << 16u);
         out_color[2u * i + 1u] = q.z | (max_dn << 16u);
     }
-}
-
-@vertex
-fn vs_full(@builtin(vertex_index) i: u32) -> @builtin(position) vec4<f32> {
-    let x = f32((i << 1u) & 2u);
-    let y = f32(i & 2u);
-    return vec4<f32>(x * 2.0 - 1.0, 1.0 - y * 2.0, 0.0, 1.0);
 }
 
 // The outputs go to the storage buffers; the render target is a placeholder.

@@ -70,14 +70,6 @@ fn model_from_cam_dir(d: Draw, v: vec3<f32>) -> vec3<f32> {
     return vec3<f32>(dot(d.r0.xyz, v), dot(d.r1.xyz, v), dot(d.r2.xyz, v));
 }
 
-fn oct_decode(e: vec2<f32>) -> vec3<f32> {
-    var n = vec3<f32>(e, 1.0 - abs(e.x) - abs(e.y));
-    let t = max(-n.z, 0.0);
-    n.x = n.x + select(t, -t, n.x >= 0.0);
-    n.y = n.y + select(t, -t, n.y >= 0.0);
-    return normalize(n);
-}
-
 struct Pass {
     // fx, fy, cx, cy of the view
     intr: vec4<f32>,
@@ -345,13 +337,6 @@ fn uv_step(p: vec2<i32>, d: vec2<i32>, slot: u32, uv: vec2<f32>) -> vec2<f32> {
         return uv - textureLoad(uvs_in, p - d, 0).xy;
     }
     return vec2<f32>(0.0);
-}
-
-@vertex
-fn vs_full(@builtin(vertex_index) i: u32) -> @builtin(position) vec4<f32> {
-    let x = f32((i << 1u) & 2u);
-    let y = f32(i & 2u);
-    return vec4<f32>(x * 2.0 - 1.0, 1.0 - y * 2.0, 0.0, 1.0);
 }
 
 @fragment

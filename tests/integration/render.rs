@@ -753,6 +753,11 @@ fn frames_in_flight_match_frames_rendered_one_at_a_time() {
     }
     // Different poses and seeds give different frames (the comparison above can fail).
     assert_ne!(alone[0].color.as_bytes(), alone[2].color.as_bytes());
+    // A ticket is collected by the renderer that submitted it, and nobody else.
+    let mut other = Renderer::new().unwrap();
+    let t = r.submit(&scenes[0], &opts(0)).unwrap();
+    let e = other.collect(t).err().expect("another renderer's ticket is refused").to_string();
+    assert!(e.contains("another renderer"), "{e}");
 }
 
 /// Thin-lens defocus: an edge between a dark and a bright plane at depth z spreads into the

@@ -352,6 +352,8 @@ struct Shadow {
 /// A frame submitted by [`Renderer::submit`], read back by [`Renderer::collect`]. It owns
 /// its staging buffer, so several frames can be in flight; dropping it discards the frame.
 pub struct FrameTicket {
+    /// The renderer that submitted it ([`Renderer::collect`] refuses others' tickets).
+    owner: usize,
     staging: wgpu::Buffer,
     submission: wgpu::SubmissionIndex,
     mapped: std::sync::mpsc::Receiver<Result<(), wgpu::BufferAsyncError>>,
@@ -454,7 +456,12 @@ pub struct Renderer {
     background: Option<(Arc<image::RgbaImage>, wgpu::BindGroup)>,
     /// Staging buffers of collected frames, for reuse.
     staging_pool: Vec<wgpu::Buffer>,
+    /// Unique per renderer, stamped on its tickets.
+    id: usize,
 }
+
+/// Source of [`Renderer`] ids.
+static NEXT_RENDERER: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
 
 const ALL_STAGES: wgpu::ShaderStages = wgpu::ShaderStages::VERTEX_FRAGMENT;
 const SAMPLING_STAGES: wgpu::ShaderStages = wgpu::ShaderStages::FRAGMENT;
@@ -793,6 +800,7 @@ impl Renderer {
             targets: None,
             background: None,
             staging_pool: Vec::new(),
+            id: NEXT_RENDERER.fetch_add(1, std::sync::atomic::Ordering::Relaxed),
         };
         // The common cases, so that a first frame does not pay for their compilation.
         for kind in [0, 2] {
@@ -1912,6 +1920,7 @@ impl Renderer {
             let _ = tx.send(r);
         });
         Ok(FrameTicket {
+            owner: self.id,
             staging,
             submission,
             mapped: rx,
@@ -1924,9 +1933,12 @@ impl Renderer {
         })
     }
 
-    /// Wait for a submitted frame and return its outputs.
+    /// Wait for a frame this renderer submitted and return its outputs.
     pub fn collect(&mut self, ticket: FrameTicket) -> Result<Frame, GpuError> {
         let op = |e: String| GpuError::Operation(e);
+        if ticket.owner != self.id {
+            return Err(op("collect: the frame was submitted by another renderer".into()));
+        }
         self.ctx
             .device
             .poll(wgpu::PollType::Wait { submission_index: Some(ticket.submission.clone()), timeout: None })

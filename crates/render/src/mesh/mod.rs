@@ -1,6 +1,6 @@
 //! Triangle meshes in millimetres: the in-memory type, derived properties (bounding box,
 //! BOP diameter, area, volume, centre of mass, closedness) and crease-angle normals.
-//! File import lives in [`load`].
+//! File import (STL, OBJ, PLY, glTF) is [`load_mesh`].
 
 mod load;
 

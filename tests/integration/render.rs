@@ -753,6 +753,14 @@ fn frames_in_flight_match_frames_rendered_one_at_a_time() {
     }
     // Different poses and seeds give different frames (the comparison above can fail).
     assert_ne!(alone[0].color.as_bytes(), alone[2].color.as_bytes());
+    // Pass timing names every stage and leaves the frame as it was.
+    r.set_pass_timing(true);
+    let timed = r.render(&scenes[3], &opts(3)).unwrap();
+    r.set_pass_timing(false);
+    let names: Vec<&str> = r.last_pass_ms().iter().map(|p| p.0).collect();
+    assert_eq!(names, ["prepare", "shadow", "background", "g-buffer", "shade", "defocus", "blur", "post", "copies"]);
+    assert!(r.last_pass_ms().iter().all(|p| p.1 >= 0.0) && r.last_pass_ms()[3].1 > 0.0);
+    assert_eq!(timed.color.as_bytes(), alone[3].color.as_bytes());
     // A ticket is collected by the renderer that submitted it, and nobody else.
     let mut other = Renderer::new().unwrap();
     let t = r.submit(&scenes[0], &opts(0)).unwrap();

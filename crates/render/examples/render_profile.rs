@@ -1,7 +1,8 @@
 //! Where the frame time goes: the bench scene (benches/support/scene.rs) with one feature
 //! changed at a time, median of nine frames each.
 //! Run: cargo run --release -p photopose-render --example render_profile [-- W H] [--save F.png]
-//! (`--save` writes the full frame, to look at).
+//! [--passes] (`--save` writes the full frame, to look at; `--passes` also prints each
+//! stage's wall time, every stage submitted and waited for on its own).
 #[path = "../benches/support/scene.rs"]
 mod scene;
 
@@ -10,17 +11,39 @@ use std::time::Instant;
 use photopose_render::gpu::{MaterialDesc, RenderOptions, Renderer, Scene};
 use photopose_render::sensor::SensorModel;
 
-fn time(r: &mut Renderer, s: &Scene, o: &RenderOptions) -> f64 {
+/// Median frame time of nine (after one warm-up), and with `passes` the median of each
+/// stage over nine more frames timed stage by stage.
+fn time(r: &mut Renderer, s: &Scene, o: &RenderOptions, passes: bool) -> (f64, String) {
     r.render(s, o).unwrap();
-    let mut v: Vec<f64> = (0..9)
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let frame = median(
+        (0..9)
+            .map(|_| {
+                let t = Instant::now();
+                r.render(s, o).unwrap();
+                t.elapsed().as_secs_f64() * 1e3
+            })
+            .collect(),
+    );
+    if !passes {
+        return (frame, String::new());
+    }
+    r.set_pass_timing(true);
+    let runs: Vec<Vec<(&'static str, f64)>> = (0..9)
         .map(|_| {
-            let t = Instant::now();
             r.render(s, o).unwrap();
-            t.elapsed().as_secs_f64() * 1e3
+            r.last_pass_ms().to_vec()
         })
         .collect();
-    v.sort_by(f64::total_cmp);
-    v[4]
+    r.set_pass_timing(false);
+    let split = (0..runs[0].len())
+        .map(|k| format!("{} {:.1}", runs[0][k].0, median(runs.iter().map(|m| m[k].1).collect())))
+        .collect::<Vec<_>>()
+        .join(", ");
+    (frame, split)
 }
 
 fn main() {
@@ -33,11 +56,13 @@ fn main() {
     let plain = r.upload_material(&MaterialDesc::ti64()).unwrap();
     let sc = scene::Scenes::new(w, h, &big, &ti);
     let full_o = sc.full_opts;
-    let mut rows: Vec<(String, f64)> = Vec::new();
-    let mut run = |name: &str, r: &mut Renderer, s: &Scene, o: &RenderOptions| {
-        let t = time(r, s, o);
-        println!("{name:<40} {t:8.1} ms");
-        rows.push((name.into(), t));
+    let passes = std::env::args().any(|a| a == "--passes");
+    let run = |name: &str, r: &mut Renderer, s: &Scene, o: &RenderOptions| {
+        let (t, split) = time(r, s, o, passes);
+        println!("{name:<48} {t:8.1} ms");
+        if passes {
+            println!("    {split}");
+        }
     };
     run("full", &mut r, &sc.full, &full_o);
     let args: Vec<String> = std::env::args().collect();

@@ -379,6 +379,35 @@ struct PostKey {
     blurred: bool,
 }
 
+/// Per-pass wall times of a frame, when profiling is on: the encoder is cut after each
+/// stage, submitted and waited for (which serialises the frame, so only for profiling).
+struct PassTimer {
+    on: bool,
+    t0: std::time::Instant,
+    last: f64,
+    marks: Vec<(&'static str, f64)>,
+}
+
+impl PassTimer {
+    fn new(on: bool) -> Self {
+        Self { on, t0: std::time::Instant::now(), last: 0.0, marks: Vec::new() }
+    }
+
+    /// Close the stage `name`: submit what `enc` holds and wait for it.
+    fn mark(&mut self, name: &'static str, enc: &mut wgpu::CommandEncoder, ctx: &GpuContext) -> Result<(), GpuError> {
+        if !self.on {
+            return Ok(());
+        }
+        let done = std::mem::replace(enc, ctx.device.create_command_encoder(&Default::default()));
+        ctx.queue.submit([done.finish()]);
+        ctx.wait()?;
+        let now = self.t0.elapsed().as_secs_f64() * 1e3;
+        self.marks.push((name, now - self.last));
+        self.last = now;
+        Ok(())
+    }
+}
+
 /// Where each output lies in a frame's staging buffer (bytes).
 struct StagingLayout {
     color: (u64, u64),
@@ -458,6 +487,9 @@ pub struct Renderer {
     staging_pool: Vec<wgpu::Buffer>,
     /// Unique per renderer, stamped on its tickets.
     id: usize,
+    /// Time every pass of the next frames (see [`Renderer::set_pass_timing`]).
+    pass_timing: bool,
+    last_pass_ms: Vec<(&'static str, f64)>,
 }
 
 /// Source of [`Renderer`] ids.
@@ -801,6 +833,8 @@ impl Renderer {
             background: None,
             staging_pool: Vec::new(),
             id: NEXT_RENDERER.fetch_add(1, std::sync::atomic::Ordering::Relaxed),
+            pass_timing: false,
+            last_pass_ms: Vec::new(),
         };
         // The common cases, so that a first frame does not pay for their compilation.
         for kind in [0, 2] {
@@ -1525,6 +1559,20 @@ impl Renderer {
         Some((m, bias))
     }
 
+    /// Profiling: submit and wait for each stage of the following frames on its own and
+    /// record its wall time ([`Renderer::last_pass_ms`]). Frames stay identical but lose
+    /// all overlap, so leave it off outside profiling.
+    pub fn set_pass_timing(&mut self, on: bool) {
+        self.pass_timing = on;
+    }
+
+    /// With pass timing on, the stages of the last submitted frame and their wall times, ms:
+    /// prepare (uniforms and recording), shadow, background, g-buffer, shade, defocus,
+    /// blur, post, copies (with the instance masks).
+    pub fn last_pass_ms(&self) -> &[(&'static str, f64)] {
+        &self.last_pass_ms
+    }
+
     /// Draw a frame and read every output back.
     pub fn render(&mut self, scene: &Scene, opts: &RenderOptions) -> Result<Frame, GpuError> {
         let ticket = self.submit(scene, opts)?;
@@ -1738,6 +1786,8 @@ impl Renderer {
             }
         };
         let mut enc = d.create_command_encoder(&Default::default());
+        let mut timer = PassTimer::new(self.pass_timing);
+        timer.mark("prepare", &mut enc, &self.ctx)?;
         if shadow.is_some() {
             let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("shadow"),
@@ -1767,6 +1817,7 @@ impl Renderer {
                 }
             }
         }
+        timer.mark("shadow", &mut enc, &self.ctx)?;
         {
             let bg_color = match &scene.background {
                 Background::Color(c) => wgpu::Color { r: c[0] as f64, g: c[1] as f64, b: c[2] as f64, a: 1.0 },
@@ -1783,6 +1834,7 @@ impl Renderer {
                 pass.draw(0..3, 0..1);
             }
         }
+        timer.mark("background", &mut enc, &self.ctx)?;
         {
             // Depth, ids and slots are cleared (0: nothing); the normals and UVs are only
             // read where an object is, so they keep whatever they held (no clearing cost).
@@ -1806,6 +1858,7 @@ impl Renderer {
             pass.set_bind_group(0, &self.frame_bg, &[]);
             draw_objects(&mut pass, None, &self.gbuffer_pipeline[uvs as usize]);
         }
+        timer.mark("g-buffer", &mut enc, &self.ctx)?;
         if !materials.is_empty() {
             let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("shade"),
@@ -1831,6 +1884,7 @@ impl Renderer {
                 pass.draw(0..3, 0..1);
             }
         }
+        timer.mark("shade", &mut enc, &self.ctx)?;
         if defocus {
             let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("defocus"),
@@ -1842,6 +1896,7 @@ impl Renderer {
             pass.draw(0..3, 0..1);
         }
         let (w, h) = (scene.camera.width, scene.camera.height);
+        timer.mark("defocus", &mut enc, &self.ctx)?;
         let radiance = if defocus { &t.post_dof_bg } else { &t.post_bg };
         if blur {
             {
@@ -1880,7 +1935,9 @@ impl Renderer {
             pass.set_bind_group(0, bg, &[]);
             pass.draw(0..3, 0..1);
         };
+        timer.mark("blur", &mut enc, &self.ctx)?;
         post_pass(&mut enc, &self.post_pipelines[post_main].1, radiance);
+        timer.mark("post", &mut enc, &self.ctx)?;
         let instance_ids: Vec<u32> =
             if opts.instance_masks { scene.objects.iter().map(|o| o.id).collect() } else { Vec::new() };
         let layout = StagingLayout::new(w, h, s.bit_depth, opts.normals, instance_ids.len());
@@ -1915,6 +1972,11 @@ impl Renderer {
             enc.copy_buffer_to_buffer(&t.out[4], 0, &staging, layout.instances + k as u64 * plane, plane);
         }
         let submission = self.ctx.queue.submit([enc.finish()]);
+        if timer.on {
+            self.ctx.wait()?;
+            timer.marks.push(("copies", timer.t0.elapsed().as_secs_f64() * 1e3 - timer.last));
+            self.last_pass_ms = timer.marks;
+        }
         let (tx, rx) = std::sync::mpsc::channel();
         staging.slice(..).map_async(wgpu::MapMode::Read, move |r| {
             let _ = tx.send(r);

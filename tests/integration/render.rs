@@ -852,3 +852,55 @@ fn large_meshes_cast_shadows_from_a_simplified_copy() {
     assert!(in_f > 300, "{in_f} plate pixels in the sphere's shadow");
     assert!(differ * 20 < in_f, "{differ} of {in_f} shadow pixels differ");
 }
+
+/// Scenes with more objects than the renderer first made room for (its object and draw
+/// tables grow): 24 tiles, each shaded and labelled with its own id, also on the next frame.
+#[test]
+fn many_objects_each_get_their_own_pixels() {
+    let cam = Camera::pinhole(240, 160, 300.0, 300.0, 119.5, 79.5).unwrap();
+    let mut r = Renderer::new().unwrap();
+    let tile = r
+        .upload(&quad([
+            DVec3::new(0.0, 0.0, 0.0),
+            DVec3::new(10.0, 0.0, 0.0),
+            DVec3::new(10.0, 10.0, 0.0),
+            DVec3::new(0.0, 10.0, 0.0),
+        ]))
+        .unwrap();
+    let mats: Vec<GpuMaterial> =
+        (0..3).map(|k| r.upload_material(&MaterialDesc::matte([0.2 + 0.3 * k as f32; 3], 0.5)).unwrap()).collect();
+    let objects: Vec<DrawObject> = (0..24)
+        .map(|k| DrawObject {
+            mesh: &tile,
+            world_from_model: Isometry3::from_translation(DVec3::new(
+                -72.0 + 12.0 * (k % 12) as f64,
+                -12.0 + 12.0 * (k / 12) as f64,
+                300.0,
+            )),
+            material: Some(&mats[k % 3]),
+            id: 1 + k as u32,
+        })
+        .collect();
+    let scene = Scene {
+        camera: cam,
+        cam_from_world: Isometry3::IDENTITY,
+        objects,
+        lights: vec![],
+        ambient: [1.0; 3],
+        background: Background::Color([0.0; 3]),
+    };
+    for _ in 0..2 {
+        let f = r.render(&scene, &RenderOptions::default()).unwrap();
+        let img = f.color.to_luma8();
+        for k in 0..24u32 {
+            let px: Vec<usize> = (0..f.ids.len()).filter(|&i| f.ids[i] == k + 1).collect();
+            assert!(px.len() > 50, "object {} has {} pixels", k + 1, px.len());
+            // The tile's brightness follows its material (darkest, middle, brightest).
+            let i = px[px.len() / 2];
+            let v = img.get_pixel((i % 240) as u32, (i / 240) as u32)[0];
+            let expect = [0.2f32, 0.5, 0.8][(k % 3) as usize];
+            let dn = (expect.powf(1.0 / 2.2) * 255.0) as i32;
+            assert!((v as i32 - dn).abs() < 25, "object {}: {v} DN, about {dn} expected", k + 1);
+        }
+    }
+}

@@ -331,6 +331,8 @@ struct Targets {
     /// and one object's full-silhouette ids.
     out: [wgpu::Buffer; 5],
     post_buf: wgpu::Buffer,
+    /// The shading passes' G-buffer inputs (rebuilt when the draw table grows).
+    shade_bg: wgpu::BindGroup,
     post_target: wgpu::TextureView,
     post_bg: wgpu::BindGroup,
     post_dof_bg: wgpu::BindGroup,
@@ -961,6 +963,26 @@ impl Renderer {
         (buf, bg)
     }
 
+    /// The shading passes' inputs: pass uniforms, G-buffer targets, the draw table.
+    fn shade_group(
+        &self,
+        normals: &wgpu::TextureView,
+        dis: &wgpu::TextureView,
+        uvs: &wgpu::TextureView,
+    ) -> wgpu::BindGroup {
+        self.ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("shade"),
+            layout: &self.shade_bgl,
+            entries: &[
+                wgpu::BindGroupEntry { binding: 0, resource: self.pass_buf.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 2, resource: res_view(normals) },
+                wgpu::BindGroupEntry { binding: 4, resource: res_view(dis) },
+                wgpu::BindGroupEntry { binding: 5, resource: res_view(uvs) },
+                wgpu::BindGroupEntry { binding: 6, resource: self.draws_buf.as_entire_binding() },
+            ],
+        })
+    }
+
     fn draws_buffer(d: &wgpu::Device, capacity: usize) -> wgpu::Buffer {
         d.create_buffer(&wgpu::BufferDescriptor {
             label: Some("draws"),
@@ -1465,6 +1487,7 @@ impl Renderer {
         let post_bg = post_group(&dis_view, &hdr_view, &out[2]);
         let post_dof_bg = post_group(&dis_view, &dof_view, &out[2]);
         let post_inst_bg = post_group(&inst_view, &hdr_view, &out[4]);
+        let shade_bg = self.shade_group(&normals_view, &dis_view, &uvs_view);
         self.targets = Some(Targets {
             camera: *camera,
             key,
@@ -1477,6 +1500,7 @@ impl Renderer {
             inst_view,
             out,
             post_buf,
+            shade_bg,
             post_target,
             post_bg,
             post_dof_bg,
@@ -1652,6 +1676,9 @@ impl Renderer {
         if draws.len() > self.draws_capacity {
             self.draws_capacity = draws.len().next_power_of_two();
             self.draws_buf = Self::draws_buffer(d, self.draws_capacity);
+            let t = self.targets.as_ref().expect("targets");
+            let bg = self.shade_group(&t.normals_view, &t.dis_view, &t.uvs_view);
+            self.targets.as_mut().expect("targets").shade_bg = bg;
         }
         if materials.len() > MAX_MATERIALS {
             return Err(GpuError::Operation(format!(
@@ -1751,17 +1778,6 @@ impl Renderer {
             0,
             bytemuck::bytes_of(&PassU { intr, sizes: [view_cam.width, view_cam.height, 0, 0] }),
         );
-        let shade_bg = d.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("shade"),
-            layout: &self.shade_bgl,
-            entries: &[
-                wgpu::BindGroupEntry { binding: 0, resource: self.pass_buf.as_entire_binding() },
-                wgpu::BindGroupEntry { binding: 2, resource: res_view(&t.normals_view) },
-                wgpu::BindGroupEntry { binding: 4, resource: res_view(&t.dis_view) },
-                wgpu::BindGroupEntry { binding: 5, resource: res_view(&t.uvs_view) },
-                wgpu::BindGroupEntry { binding: 6, resource: self.draws_buf.as_entire_binding() },
-            ],
-        });
 
         // Draw the objects with `pipelines` ([double-sided, culled]); `only`: one object.
         // Each group is instance `slot` (1 + its index in the draw table), with the stencil
@@ -1876,7 +1892,7 @@ impl Renderer {
                 ..Default::default()
             });
             pass.set_bind_group(0, &self.frame_bg, &[]);
-            pass.set_bind_group(1, &shade_bg, &[]);
+            pass.set_bind_group(1, &t.shade_bg, &[]);
             for (k, m) in materials.iter().enumerate() {
                 pass.set_pipeline(&self.shade_pipelines[shade[k]].1);
                 pass.set_bind_group(2, &m.bind_group, &[]);

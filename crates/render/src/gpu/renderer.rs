@@ -647,8 +647,7 @@ impl Renderer {
             &[texture_entry(0, float(true), d2), sampler_entry(1, wgpu::SamplerBindingType::Filtering)],
         );
         let blur_bgl = bgl("blur", &[uniform_entry(0, false), texture_entry(1, float(false), d2)]);
-        let dof_bgl =
-            bgl("defocus", &[uniform_entry(0, false), texture_entry(1, float(false), d2), texture_entry(2, uint, d2)]);
+        let dof_bgl = bgl("defocus", &[uniform_entry(0, false), texture_entry(1, float(false), d2)]);
         // Without naga's injected checks (per access bounds checks, loop counters): llvmpipe
         // runs them per lane, and the device's robust buffer and image access (which wgpu
         // enables on Vulkan) already bounds every access. Our shaders index only within the
@@ -1469,7 +1468,6 @@ impl Renderer {
             entries: &[
                 wgpu::BindGroupEntry { binding: 0, resource: self.dof_buf.as_entire_binding() },
                 wgpu::BindGroupEntry { binding: 1, resource: res_view(&hdr_view) },
-                wgpu::BindGroupEntry { binding: 2, resource: res_view(&dis_view) },
             ],
         });
         let blur_group = |buf: &wgpu::Buffer, src: &wgpu::TextureView| {
@@ -1836,8 +1834,9 @@ impl Renderer {
         timer.mark("shadow", &mut enc, &self.ctx)?;
         {
             let bg_color = match &scene.background {
-                Background::Color(c) => wgpu::Color { r: c[0] as f64, g: c[1] as f64, b: c[2] as f64, a: 1.0 },
-                Background::Image(_) => wgpu::Color::BLACK,
+                // Alpha 0: no surface (the radiance's alpha is camera depth, for the defocus).
+                Background::Color(c) => wgpu::Color { r: c[0] as f64, g: c[1] as f64, b: c[2] as f64, a: 0.0 },
+                Background::Image(_) => wgpu::Color::TRANSPARENT,
             };
             let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("background"),

@@ -19,5 +19,6 @@ fn vs_background(@builtin(vertex_index) i: u32) -> BgOut {
 
 @fragment
 fn fs_background(i: BgOut) -> @location(0) vec4<f32> {
-    return vec4<f32>(textureSampleLevel(bg_tex, bg_sampler, i.uv, 0.0).rgb, 1.0);
+    // Alpha 0: no surface (the defocus pass reads camera depth from alpha).
+    return vec4<f32>(textureSampleLevel(bg_tex, bg_sampler, i.uv, 0.0).rgb, 0.0);
 }

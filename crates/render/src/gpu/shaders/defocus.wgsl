@@ -11,15 +11,13 @@ struct Defocus {
 };
 
 @group(0) @binding(0) var<uniform> dof: Defocus;
+// rgb: radiance, a: camera depth of the surface (mm; 0: none), as the shading pass writes it
 @group(0) @binding(1) var src: texture_2d<f32>;
-// x: depth (f32 bits, mm)
-@group(0) @binding(2) var dis_in: texture_2d<u32>;
 
 const SAMPLES: u32 = 48u;
 const GOLDEN_ANGLE: f32 = 2.39996323;
 
-fn coc(q: vec2<i32>) -> f32 {
-    let z = bitcast<f32>(textureLoad(dis_in, q, 0).x);
+fn coc(z: f32) -> f32 {
     var r = dof.params.x;
     if (z > 0.0) { r = dof.params.x * abs(1.0 - dof.params.y / z); }
     return min(r, dof.params.z);
@@ -30,7 +28,7 @@ fn fs_defocus(@builtin(position) frag: vec4<f32>) -> @location(0) vec4<f32> {
     let size = vec2<i32>(textureDimensions(src));
     let p = vec2<i32>(frag.xy);
     let own = textureLoad(src, p, 0);
-    let r = coc(p);
+    let r = coc(own.a);
     if (r < 0.5) { return own; }
     // Vogel's spiral: SAMPLES points spread evenly over the disc of radius r.
     var acc = own.rgb;
@@ -41,9 +39,10 @@ fn fs_defocus(@builtin(position) frag: vec4<f32>) -> @location(0) vec4<f32> {
         let d = r * sqrt(t) * vec2<f32>(cos(a), sin(a));
         let q = clamp(p + vec2<i32>(round(d)), vec2<i32>(0), size - vec2<i32>(1));
         // The sample counts where its own circle reaches this pixel (half a pixel of slack).
-        let w = select(0.0, 1.0, coc(q) + 0.5 >= length(d));
-        acc = acc + w * textureLoad(src, q, 0).rgb;
+        let c = textureLoad(src, q, 0);
+        let w = select(0.0, 1.0, coc(c.a) + 0.5 >= length(d));
+        acc = acc + w * c.rgb;
         wsum = wsum + w;
     }
-    return vec4<f32>(acc / wsum, 1.0);
+    return vec4<f32>(acc / wsum, own.a);
 }

@@ -369,5 +369,6 @@ fn fs_shade(@builtin(position) frag: vec4<f32>) -> @location(0) vec4<f32> {
         px.duvx = uv_step(p, vec2<i32>(1, 0), slot, px.uv);
         px.duvy = uv_step(p, vec2<i32>(0, 1), slot, px.uv);
     }
-    return vec4<f32>(shade(px, draw), 1.0);
+    // Alpha carries the camera depth (mm) for the defocus pass; 0 is the background.
+    return vec4<f32>(shade(px, draw), z);
 }

@@ -363,8 +363,8 @@ pub struct FrameTicket {
     height: u32,
     grey: bool,
     bit_depth: u8,
-    normals: bool,
     instance_ids: Vec<u32>,
+    layout: StagingLayout,
 }
 
 /// The post pass's compile-time switches (post.wgsl's overrides).
@@ -462,8 +462,6 @@ pub struct Renderer {
     post_layout: wgpu::PipelineLayout,
     /// Post pipelines by (entry point, switches: see [`PostKey`]), built on first use.
     post_pipelines: Vec<((&'static str, PostKey), wgpu::RenderPipeline)>,
-    /// The radiance resampling into output pixels (for the optical blur), by switches.
-    resample_pipelines: Vec<(PostKey, wgpu::RenderPipeline)>,
     frame_buf: wgpu::Buffer,
     object_buf: wgpu::Buffer,
     object_bg: wgpu::BindGroup,
@@ -812,7 +810,6 @@ impl Renderer {
             post_module,
             post_layout,
             post_pipelines: Vec::new(),
-            resample_pipelines: Vec::new(),
             frame_buf,
             object_buf,
             object_bg,
@@ -991,7 +988,8 @@ impl Renderer {
         })
     }
 
-    /// The post pipeline for `entry` ("fs_post" or "fs_ids") and the frame's switches.
+    /// The post pipeline for `entry` ("fs_post", "fs_ids", or "fs_resample": the radiance in
+    /// output pixels, for the optical blur) and the frame's switches.
     fn post_pipeline(&mut self, entry: &'static str, key: PostKey) -> usize {
         if let Some(i) = self.post_pipelines.iter().position(|(k, _)| *k == (entry, key)) {
             return i;
@@ -1014,34 +1012,13 @@ impl Renderer {
             &self.post_module,
             "vs_full",
             entry,
-            POST_TARGET_FORMAT,
+            // fs_resample writes radiance; the others write storage buffers.
+            if entry == "fs_resample" { HDR_FORMAT } else { POST_TARGET_FORMAT },
             None,
             &constants,
         );
         self.post_pipelines.push(((entry, key), p));
         self.post_pipelines.len() - 1
-    }
-
-    /// The pipeline resampling the view's radiance into output pixels (HDR target).
-    fn resample_pipeline(&mut self, key: PostKey) -> usize {
-        if let Some(i) = self.resample_pipelines.iter().position(|(k, _)| *k == key) {
-            return i;
-        }
-        let b = |x: bool| x as u32 as f64;
-        let constants = [("TABLE", b(key.table)), ("TENT", b(key.tent))];
-        let p = Self::screen_pipeline(
-            &self.ctx.device,
-            "fs_resample",
-            &self.post_layout,
-            &self.post_module,
-            "vs_full",
-            "fs_resample",
-            HDR_FORMAT,
-            None,
-            &constants,
-        );
-        self.resample_pipelines.push((key, p));
-        self.resample_pipelines.len() - 1
     }
 
     /// A full-screen pass (one triangle from `vs`) with one colour target.
@@ -1665,7 +1642,7 @@ impl Renderer {
             blurred: opts.sensor.blur_sigma > 0.0,
         };
         let post_main = self.post_pipeline("fs_post", post_key);
-        let resample = self.resample_pipeline(PostKey { table, tent: view_s >= 1.5, ..PostKey::default() });
+        let resample = self.post_pipeline("fs_resample", PostKey { table, tent: view_s >= 1.5, ..PostKey::default() });
         let post_ids = self.post_pipeline("fs_ids", PostKey { table, tent: false, ..PostKey::default() });
         let uvs = materials.iter().any(|m| m.kind & 1 == 1);
         let shade: Vec<usize> =
@@ -1920,7 +1897,7 @@ impl Renderer {
                     color_attachments: &[color_att(&t.out_radiance[0], wgpu::Color::TRANSPARENT)],
                     ..Default::default()
                 });
-                pass.set_pipeline(&self.resample_pipelines[resample].1);
+                pass.set_pipeline(&self.post_pipelines[resample].1);
                 pass.set_bind_group(0, radiance, &[]);
                 pass.draw(0..3, 0..1);
             }
@@ -2005,8 +1982,8 @@ impl Renderer {
             height: h,
             grey: s.grey,
             bit_depth: s.bit_depth,
-            normals: opts.normals,
             instance_ids,
+            layout,
         })
     }
 
@@ -2023,7 +2000,7 @@ impl Renderer {
         ticket.mapped.recv().map_err(|e| op(e.to_string()))?.map_err(|e| op(e.to_string()))?;
         let (w, h) = (ticket.width, ticket.height);
         let n = w as usize * h as usize;
-        let layout = StagingLayout::new(w, h, ticket.bit_depth, ticket.normals, ticket.instance_ids.len());
+        let layout = &ticket.layout;
         let frame = {
             let data = ticket.staging.slice(..).get_mapped_range().map_err(|e| op(e.to_string()))?;
             let section = |(at, len): (u64, u64)| &data[at as usize..(at + len) as usize];
@@ -2057,7 +2034,7 @@ impl Renderer {
             };
             let depth_mm: Vec<f32> = bytemuck::pod_collect_to_vec(section(layout.depth));
             let ids: Vec<u32> = bytemuck::pod_collect_to_vec(section(layout.ids));
-            let normals = ticket.normals.then(|| {
+            let normals = (layout.normals.1 > 0).then(|| {
                 let f: Vec<f32> = bytemuck::pod_collect_to_vec(section(layout.normals));
                 f.chunks_exact(4).map(|c| [c[0], c[1], c[2]]).collect()
             });

@@ -509,10 +509,10 @@ fn triplanar_maps_at_physical_scale() {
     assert!((period - 8.0).abs() < 0.2, "period {period} px ({} edges)", edges.len());
 }
 
-/// A fixed scene matches the committed golden image: mean |diff| below 0.5 DN and 99.9% of
-/// pixels within 4 DN (lavapipe's rasterisation is deterministic; the slack covers other
-/// LLVM versions). Set PHOTOPOSE_BLESS=1 to rewrite the golden image after a deliberate
-/// change, and look at it before committing.
+/// A fixed scene matches the committed golden images, shaded per block and per sample: mean
+/// |diff| below 0.5 DN and 99.9% of pixels within 4 DN (lavapipe's rasterisation is
+/// deterministic; the slack covers other LLVM versions). Set PHOTOPOSE_BLESS=1 to rewrite
+/// the golden images after a deliberate change, and look at them before committing.
 #[test]
 fn golden_image_of_a_fixed_scene() {
     let cam = Camera::pinhole(320, 240, 700.0, 700.0, 159.5, 119.5).unwrap();
@@ -524,20 +524,23 @@ fn golden_image_of_a_fixed_scene() {
         Isometry3::new(EulerAngles::from_degrees(0.0, -140.0, 20.0).to_quat(), DVec3::new(0.0, 0.0, 400.0));
     let mut scene = one_object(cam, &g, &mat, cam_from_model, 1.2e6);
     scene.lights.push(Light::Directional { direction: DVec3::new(1.0, 1.0, 1.0), irradiance: [0.3; 3] });
-    let f = r.render(&scene, &RenderOptions::default()).unwrap();
-    let img = f.color.to_rgb8();
-    let path = crate::common::repo_root().join("tests/golden/nist_ring_light_320x240.png");
-    if std::env::var_os("PHOTOPOSE_BLESS").is_some() {
-        std::fs::create_dir_all(path.parent().unwrap()).unwrap();
-        img.save(&path).unwrap();
+    for (sample_shading, name) in [(false, "nist_ring_light_320x240"), (true, "nist_ring_light_320x240_sample_shading")]
+    {
+        let f = r.render(&scene, &RenderOptions { sample_shading, ..RenderOptions::default() }).unwrap();
+        let img = f.color.to_rgb8();
+        let path = crate::common::repo_root().join(format!("tests/golden/{name}.png"));
+        if std::env::var_os("PHOTOPOSE_BLESS").is_some() {
+            std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+            img.save(&path).unwrap();
+        }
+        let golden = image::open(&path).expect("golden image (run once with PHOTOPOSE_BLESS=1)").to_rgb8();
+        assert_eq!(golden.dimensions(), img.dimensions());
+        let diffs: Vec<i32> =
+            img.as_raw().iter().zip(golden.as_raw()).map(|(a, b)| (*a as i32 - *b as i32).abs()).collect();
+        let mean = diffs.iter().sum::<i32>() as f64 / diffs.len() as f64;
+        let over = diffs.iter().filter(|&&d| d > 4).count();
+        assert!(mean < 0.5 && over * 1000 <= diffs.len(), "{name}: mean |diff| {mean:.3}, {over} values over 4 DN");
     }
-    let golden = image::open(&path).expect("golden image (run once with PHOTOPOSE_BLESS=1)").to_rgb8();
-    assert_eq!(golden.dimensions(), img.dimensions());
-    let diffs: Vec<i32> =
-        img.as_raw().iter().zip(golden.as_raw()).map(|(a, b)| (*a as i32 - *b as i32).abs()).collect();
-    let mean = diffs.iter().sum::<i32>() as f64 / diffs.len() as f64;
-    let over = diffs.iter().filter(|&&d| d > 4).count();
-    assert!(mean < 0.5 && over * 1000 <= diffs.len(), "mean |diff| {mean:.3}, {over} values over 4 DN");
 }
 
 /// An image background is stretched over the frame (sRGB in, sRGB out).
@@ -902,5 +905,49 @@ fn many_objects_each_get_their_own_pixels() {
             let dn = (expect.powf(1.0 / 2.2) * 255.0) as i32;
             assert!((v as i32 - dn).abs() < 25, "object {}: {v} DN, about {dn} expected", k + 1);
         }
+    }
+}
+
+/// MSAA colour is the pixel's area coverage at both shading rates: a white square tilted in
+/// its plane, lit by ambient light only, on black. Summed over the image the linear colour
+/// is the square's area, and its centroid is the square's centre to 0.02 px: a half-rate
+/// resolve that shifted edges by a quarter view pixel, or dropped coverage, fails.
+#[test]
+fn msaa_colour_is_area_coverage_at_both_shading_rates() {
+    use photopose_render::sensor::SensorModel;
+    let cam = Camera::pinhole(200, 160, 500.0, 520.0, 99.5, 79.5).unwrap();
+    let (u0, v0, half_side, tilt) = (97.3f64, 81.6f64, 40.0f64, 0.35f64);
+    let z = 500.0;
+    let back = |u: f64, v: f64| DVec3::new((u - cam.cx) * z / cam.fx, (v - cam.cy) * z / cam.fy, z);
+    let corner = |k: f64| {
+        let a = tilt + k * std::f64::consts::FRAC_PI_2;
+        back(u0 + half_side * a.cos() * std::f64::consts::SQRT_2, v0 + half_side * a.sin() * std::f64::consts::SQRT_2)
+    };
+    let mut r = Renderer::new().unwrap();
+    let g = r.upload(&quad([corner(0.0), corner(1.0), corner(2.0), corner(3.0)])).unwrap();
+    let mat = r.upload_material(&MaterialDesc::matte([1.0; 3], 1.0)).unwrap();
+    let mut scene = one_object(cam, &g, &mat, Isometry3::IDENTITY, 0.0);
+    scene.lights.clear();
+    scene.ambient = [0.8; 3];
+    let sensor = SensorModel { srgb: false, bit_depth: 16, ..SensorModel::default() };
+    for sample_shading in [false, true] {
+        let opts = RenderOptions { sample_shading, shadows: false, sensor, ..RenderOptions::default() };
+        let f = r.render(&scene, &opts).unwrap();
+        let img = f.color.to_rgb16();
+        let (mut area, mut su, mut sv, mut partial) = (0.0, 0.0, 0.0, 0);
+        for (x, y, p) in img.enumerate_pixels() {
+            let c = p[0] as f64 / 65535.0 / 0.8;
+            area += c;
+            su += c * x as f64;
+            sv += c * y as f64;
+            partial += (c > 0.05 && c < 0.95) as usize;
+        }
+        let expect = 4.0 * half_side * half_side;
+        let what = if sample_shading { "sample shading" } else { "block shading" };
+        assert!((area - expect).abs() < 0.003 * expect, "{what}: area {area:.1} px, {expect:.1} expected");
+        let (cu, cv) = (su / area, sv / area);
+        assert!((cu - u0).abs() < 0.02 && (cv - v0).abs() < 0.02, "{what}: centroid ({cu:.3}, {cv:.3})");
+        // Anti-aliased: the edges (4 x 80 px long) have partly covered pixels.
+        assert!(partial > 300, "{what}: {partial} partly covered pixels");
     }
 }

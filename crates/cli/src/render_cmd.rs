@@ -71,9 +71,14 @@ pub struct Args {
     /// Total ring-light intensity (default: scaled to the part's distance).
     #[arg(long)]
     intensity: Option<f32>,
-    /// Anti-aliasing samples per pixel for colour (1 or 4; 4 = 2x2 supersampling).
+    /// Anti-aliasing samples per pixel for colour (1 or 4: 2 x 2 samples, shaded once per
+    /// pixel and surface unless --sample-shading).
     #[arg(long, default_value_t = 4)]
     msaa: u32,
+    /// With --msaa 4, shade every sample (supersampling: keeps sub-pixel grooves and creases,
+    /// about 1.5x the frame time).
+    #[arg(long)]
+    sample_shading: bool,
     /// Turn off the shadow map.
     #[arg(long)]
     no_shadows: bool,
@@ -166,6 +171,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     sensor.validate().map_err(anyhow::Error::msg)?;
     let opts = RenderOptions {
         msaa: a.msaa,
+        sample_shading: a.sample_shading,
         shadows: !a.no_shadows,
         instance_masks: a.mask_full.is_some(),
         normals: a.normals.is_some(),

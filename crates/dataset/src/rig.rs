@@ -213,8 +213,11 @@ impl Default for TextureConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RenderConfig {
-    /// Anti-aliasing samples per pixel for colour (1 or 4; 4 = 2x2 supersampling).
+    /// Anti-aliasing samples per pixel for colour (1 or 4: 2 x 2 samples, shaded once per
+    /// pixel and surface unless `sample_shading`).
     pub msaa: u32,
+    /// With `msaa` 4, shade every sample (supersampling; see `RenderOptions::sample_shading`).
+    pub sample_shading: bool,
     /// Shadow map for the key light.
     pub shadows: bool,
     /// View pixels per output pixel for distorted cameras (at least 2 with `msaa` 4).
@@ -223,7 +226,7 @@ pub struct RenderConfig {
 
 impl Default for RenderConfig {
     fn default() -> Self {
-        Self { msaa: 4, shadows: true, supersample: 2 }
+        Self { msaa: 4, sample_shading: false, shadows: true, supersample: 2 }
     }
 }
 

@@ -92,6 +92,7 @@ impl RigRenderer {
         };
         let opts = RenderOptions {
             msaa: rig.render.msaa,
+            sample_shading: rig.render.sample_shading,
             supersample: rig.render.supersample as f64,
             shadows: rig.render.shadows && rig.lights.key_direction.is_some(),
             instance_masks: full_masks,

@@ -1,7 +1,7 @@
 //! Where the frame time goes: the bench scene (benches/support/scene.rs) with one feature
 //! changed at a time, median of nine frames each.
 //! Run: cargo run --release -p photopose-render --example render_profile [-- W H] [--save F.png]
-//! [--passes] (`--save` writes the full frame, to look at; `--passes` also prints each
+//! [--passes] [--only ROW,ROW] (`--save` writes the full frame, to look at; `--passes` also prints each
 //! stage's wall time, every stage submitted and waited for on its own).
 #[path = "../benches/support/scene.rs"]
 mod scene;
@@ -57,7 +57,13 @@ fn main() {
     let sc = scene::Scenes::new(w, h, &big, &ti);
     let full_o = sc.full_opts;
     let passes = std::env::args().any(|a| a == "--passes");
+    // `--only A,B`: only the rows whose names contain one of these.
+    let only: Option<Vec<String>> =
+        std::env::args().skip_while(|a| a != "--only").nth(1).map(|v| v.split(',').map(str::to_owned).collect());
     let run = |name: &str, r: &mut Renderer, s: &Scene, o: &RenderOptions| {
+        if only.as_ref().is_some_and(|o| !o.iter().any(|k| name.contains(k.as_str()))) {
+            return;
+        }
         let (t, split) = time(r, s, o, passes);
         println!("{name:<48} {t:8.1} ms");
         if passes {

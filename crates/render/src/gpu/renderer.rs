@@ -43,6 +43,8 @@ const LUT_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rg32Float;
 const SHADOW_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 /// The view's depth buffer, with the stencil that holds each pixel's material (1 + index).
 const ZBUF_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth24PlusStencil8;
+/// Half-rate shading: each shading pixel's material, as a depth code (see shade.wgsl).
+const CLASS_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 /// Placeholder target of the post passes (their outputs are storage buffers).
 const POST_TARGET_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R8Uint;
 /// At most this many materials in one frame (the stencil is 8 bits).
@@ -318,10 +320,14 @@ struct Vertex {
 /// Textures and output buffers for one (camera, anti-aliasing) configuration.
 struct Targets {
     camera: Camera,
-    /// The options these targets were made for (msaa, supersample).
-    key: (u32, f64),
+    /// The options these targets were made for (msaa, sample shading, supersample).
+    key: (u32, bool, f64),
     view: UndistortedView,
+    /// The radiance the post pass reads: the shading target, or with half-rate shading the
+    /// resolved 2 x 2 blocks of the view.
     hdr_view: wgpu::TextureView,
+    /// Half-rate shading (supersampled views), at one pixel per 2 x 2 block of the view.
+    half: Option<HalfRate>,
     zbuf_view: wgpu::TextureView,
     dis_view: wgpu::TextureView,
     normals_view: wgpu::TextureView,
@@ -344,6 +350,14 @@ struct Targets {
     /// by the post pass as its binding 3), and the two blur passes' inputs.
     out_radiance: [wgpu::TextureView; 3],
     blur_bgs: [wgpu::BindGroup; 2],
+}
+
+/// The targets of half-rate shading: shading samples, their material codes, and the
+/// resolve pass's inputs.
+struct HalfRate {
+    shade_view: wgpu::TextureView,
+    class_view: wgpu::TextureView,
+    resolve_bg: wgpu::BindGroup,
 }
 
 struct Shadow {
@@ -371,6 +385,9 @@ pub struct FrameTicket {
 #[derive(Clone, Copy, PartialEq, Eq, Debug, Default)]
 struct PostKey {
     table: bool,
+    /// The radiance is the resolve pass's 2 x 2 blocks (half-rate shading).
+    resolved: bool,
+    /// Tent filter over a supersampled view shaded per sample.
     tent: bool,
     noise: bool,
     grey: bool,
@@ -451,8 +468,14 @@ pub struct Renderer {
     blur_bufs: [wgpu::Buffer; 2],
     shade_module: wgpu::ShaderModule,
     shade_layout: wgpu::PipelineLayout,
-    /// Shading pipelines by (material kind, shadows, stochastic triplanar), built on first use.
-    shade_pipelines: Vec<((usize, bool, bool), wgpu::RenderPipeline)>,
+    /// Shading pipelines by (material kind, shadows, stochastic triplanar, half rate), built
+    /// on first use.
+    shade_pipelines: Vec<((usize, bool, bool, bool), wgpu::RenderPipeline)>,
+    /// Half-rate shading: the pass that writes each shading pixel's material code, and the
+    /// resolve into 2 x 2 blocks.
+    classify_pipeline: wgpu::RenderPipeline,
+    resolve_bgl: wgpu::BindGroupLayout,
+    resolve_pipeline: wgpu::RenderPipeline,
     bg_pipeline: wgpu::RenderPipeline,
     /// G-buffer ([without, with UVs]), id-only and shadow pipelines: [double-sided, culled].
     gbuffer_pipeline: [[wgpu::RenderPipeline; 2]; 2],
@@ -646,6 +669,7 @@ impl Renderer {
         );
         let blur_bgl = bgl("blur", &[uniform_entry(0, false), texture_entry(1, float(false), d2)]);
         let dof_bgl = bgl("defocus", &[uniform_entry(0, false), texture_entry(1, float(false), d2)]);
+        let resolve_bgl = bgl("resolve", &[texture_entry(0, uint, d2), texture_entry(1, float(false), d2)]);
         // Without naga's injected checks (per access bounds checks, loop counters): llvmpipe
         // runs them per lane, and the device's robust buffer and image access (which wgpu
         // enables on Vulkan) already bounds every access. Our shaders index only within the
@@ -666,6 +690,8 @@ impl Renderer {
             module("blur", concat!(include_str!("shaders/common.wgsl"), include_str!("shaders/blur.wgsl")));
         let dof_module =
             module("defocus", concat!(include_str!("shaders/common.wgsl"), include_str!("shaders/defocus.wgsl")));
+        let resolve_module =
+            module("resolve", concat!(include_str!("shaders/common.wgsl"), include_str!("shaders/resolve.wgsl")));
         let layout = |label, groups: &[&wgpu::BindGroupLayout]| {
             let groups: Vec<Option<&wgpu::BindGroupLayout>> = groups.iter().map(|g| Some(*g)).collect();
             d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
@@ -691,6 +717,8 @@ impl Renderer {
         );
         let dof_pipeline =
             screen_pipeline("defocus", &layout("defocus", &[&dof_bgl]), &dof_module, "vs_full", "fs_defocus");
+        let resolve_pipeline =
+            screen_pipeline("resolve", &layout("resolve", &[&resolve_bgl]), &resolve_module, "vs_full", "fs_resolve");
         let dof_buf = d.create_buffer(&wgpu::BufferDescriptor {
             label: Some("defocus"),
             size: 16,
@@ -707,6 +735,33 @@ impl Renderer {
         });
         let scene_layout = layout("scene", &[&frame_bgl, &object_bgl]);
         let shade_layout = layout("shade", &[&frame_bgl, &shade_bgl, &material_bgl]);
+        let classify_pipeline = d.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some("classify"),
+            layout: Some(&shade_layout),
+            vertex: wgpu::VertexState {
+                module: &shade_module,
+                entry_point: Some("vs_full"),
+                compilation_options: Default::default(),
+                buffers: &[],
+            },
+            primitive: wgpu::PrimitiveState::default(),
+            depth_stencil: Some(wgpu::DepthStencilState {
+                format: CLASS_FORMAT,
+                depth_write_enabled: Some(true),
+                depth_compare: Some(wgpu::CompareFunction::Always),
+                stencil: Default::default(),
+                bias: Default::default(),
+            }),
+            multisample: wgpu::MultisampleState::default(),
+            fragment: Some(wgpu::FragmentState {
+                module: &shade_module,
+                entry_point: Some("fs_classify"),
+                compilation_options: Default::default(),
+                targets: &[],
+            }),
+            multiview_mask: None,
+            cache: None,
+        });
         let gbuffer_targets = gbuffer_targets();
         let scene = |fs, targets: &[Option<wgpu::ColorTargetState>], depth: wgpu::DepthStencilState| {
             [false, true]
@@ -788,6 +843,9 @@ impl Renderer {
             Self::frame_bind_group(d, &frame_bgl, &frame_buf, &Self::make_shadow(d, 1).view, &shadow_sampler);
         let mut r = Self {
             shade_pipelines: Vec::new(),
+            classify_pipeline,
+            resolve_bgl,
+            resolve_pipeline,
             ctx,
             frame_bgl,
             object_bgl,
@@ -836,7 +894,7 @@ impl Renderer {
         };
         // The common cases, so that a first frame does not pay for their compilation.
         for kind in [0, 2] {
-            r.shade_pipeline(kind, true, true);
+            r.shade_pipeline(kind, true, true, true);
         }
         Ok(r)
     }
@@ -891,9 +949,12 @@ impl Renderer {
     }
 
     /// The shading pipeline of a material kind (bit 0: UV texture, bit 1: triplanar maps),
-    /// built once. `stochastic`: one triplanar plane and layer per pixel (supersampled views).
-    fn shade_pipeline(&mut self, kind: usize, shadows: bool, stochastic: bool) -> usize {
-        let key = (kind, shadows, stochastic);
+    /// built once. `stochastic`: one triplanar plane and layer per shading sample, chosen at
+    /// random by the blend weights (supersampled views: the resolve filter averages them).
+    /// `half_rate`: one shading per 2 x 2 block of the view, selected by the classify pass's
+    /// material codes.
+    fn shade_pipeline(&mut self, kind: usize, shadows: bool, stochastic: bool, half_rate: bool) -> usize {
+        let key = (kind, shadows, stochastic, half_rate);
         if let Some(i) = self.shade_pipelines.iter().position(|(k, _)| *k == key) {
             return i;
         }
@@ -910,19 +971,30 @@ impl Renderer {
             depth_fail_op: wgpu::StencilOperation::Keep,
             pass_op: wgpu::StencilOperation::Keep,
         };
-        let depth = wgpu::DepthStencilState {
-            format: ZBUF_FORMAT,
-            depth_write_enabled: Some(false),
-            depth_compare: Some(wgpu::CompareFunction::Always),
-            stencil: wgpu::StencilState { front: face, back: face, read_mask: 0xff, write_mask: 0 },
-            bias: Default::default(),
+        let depth = if half_rate {
+            // Only the pixels whose material code is the pass's (vs_material).
+            wgpu::DepthStencilState {
+                format: CLASS_FORMAT,
+                depth_write_enabled: Some(false),
+                depth_compare: Some(wgpu::CompareFunction::Equal),
+                stencil: Default::default(),
+                bias: Default::default(),
+            }
+        } else {
+            wgpu::DepthStencilState {
+                format: ZBUF_FORMAT,
+                depth_write_enabled: Some(false),
+                depth_compare: Some(wgpu::CompareFunction::Always),
+                stencil: wgpu::StencilState { front: face, back: face, read_mask: 0xff, write_mask: 0 },
+                bias: Default::default(),
+            }
         };
         let p = Self::screen_pipeline(
             &self.ctx.device,
             "shade",
             &self.shade_layout,
             &self.shade_module,
-            "vs_full",
+            if half_rate { "vs_material" } else { "vs_full" },
             "fs_shade",
             HDR_FORMAT,
             Some(depth),
@@ -997,6 +1069,7 @@ impl Renderer {
         let b = |x: bool| x as u32 as f64;
         let constants = [
             ("TABLE", b(key.table)),
+            ("RESOLVED", b(key.resolved)),
             ("TENT", b(key.tent)),
             ("NOISE", b(key.noise)),
             ("GREY", b(key.grey)),
@@ -1346,7 +1419,8 @@ impl Renderer {
     }
 
     fn ensure_targets(&mut self, camera: &Camera, opts: &RenderOptions) -> Result<(), GpuError> {
-        let key = (opts.msaa, if camera.distortion.is_identity() { 0.0 } else { opts.supersample });
+        let key =
+            (opts.msaa, opts.sample_shading, if camera.distortion.is_identity() { 0.0 } else { opts.supersample });
         if self.targets.as_ref().is_some_and(|t| t.camera == *camera && t.key == key) {
             return Ok(());
         }
@@ -1369,7 +1443,10 @@ impl Renderer {
         use wgpu::TextureUsages as U;
         let rt = U::RENDER_ATTACHMENT | U::TEXTURE_BINDING;
         let v = |t: wgpu::Texture| t.create_view(&Default::default());
-        let hdr_view = v(tex("hdr", HDR_FORMAT, vw, vh, rt | U::STORAGE_BINDING));
+        // MSAA shades at half rate: one shading pixel per 2 x 2 block of the view.
+        let half_rate = opts.msaa == 4 && !opts.sample_shading && view.supersample >= 1.5;
+        let (rw, rh) = if half_rate { (vw.div_ceil(2), vh.div_ceil(2)) } else { (vw, vh) };
+        let hdr_view = v(tex("radiance", HDR_FORMAT, rw, rh, rt));
         let zbuf_view = v(tex("zbuf", ZBUF_FORMAT, vw, vh, U::RENDER_ATTACHMENT));
         let dis_view = v(tex("depth, ids, slots", DIS_FORMAT, vw, vh, rt));
         let normals_view = v(tex("normals", VIEW_NORMAL_FORMAT, vw, vh, rt));
@@ -1438,7 +1515,7 @@ impl Renderer {
                 ],
             })
         };
-        let dof_view = v(tex("defocused", HDR_FORMAT, vw, vh, rt));
+        let dof_view = v(tex("defocused", HDR_FORMAT, rw, rh, rt));
         let dof_bg = d.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("defocus"),
             layout: &self.dof_bgl,
@@ -1463,11 +1540,25 @@ impl Renderer {
         let post_dof_bg = post_group(&dis_view, &dof_view, &out[2]);
         let post_inst_bg = post_group(&inst_view, &hdr_view, &out[4]);
         let shade_bg = self.shade_group(&normals_view, &dis_view, &uvs_view);
+        let half = half_rate.then(|| {
+            let shade_view = v(tex("shading samples", HDR_FORMAT, rw, rh, rt));
+            let class_view = v(tex("material codes", CLASS_FORMAT, rw, rh, U::RENDER_ATTACHMENT));
+            let resolve_bg = d.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("resolve"),
+                layout: &self.resolve_bgl,
+                entries: &[
+                    wgpu::BindGroupEntry { binding: 0, resource: res_view(&dis_view) },
+                    wgpu::BindGroupEntry { binding: 1, resource: res_view(&shade_view) },
+                ],
+            });
+            HalfRate { shade_view, class_view, resolve_bg }
+        });
         self.targets = Some(Targets {
             camera: *camera,
             key,
             view,
             hdr_view,
+            half,
             zbuf_view,
             dis_view,
             normals_view,
@@ -1628,12 +1719,14 @@ impl Renderer {
                 });
             }
         }
-        let view_s = self.targets.as_ref().expect("targets").view.supersample;
-        let stochastic = view_s >= 1.5;
+        let t = self.targets.as_ref().expect("targets");
+        let half_rate = t.half.is_some();
+        let supersampled = t.view.supersample >= 1.5;
         let table = !scene.camera.distortion.is_identity();
         let post_key = PostKey {
             table,
-            tent: view_s >= 1.5,
+            resolved: half_rate,
+            tent: supersampled && !half_rate,
             noise: opts.sensor.noise,
             grey: opts.sensor.grey,
             srgb: opts.sensor.srgb,
@@ -1642,11 +1735,14 @@ impl Renderer {
             blurred: opts.sensor.blur_sigma > 0.0,
         };
         let post_main = self.post_pipeline("fs_post", post_key);
-        let resample = self.post_pipeline("fs_resample", PostKey { table, tent: view_s >= 1.5, ..PostKey::default() });
-        let post_ids = self.post_pipeline("fs_ids", PostKey { table, tent: false, ..PostKey::default() });
+        let resample = self.post_pipeline(
+            "fs_resample",
+            PostKey { table, resolved: half_rate, tent: post_key.tent, ..PostKey::default() },
+        );
+        let post_ids = self.post_pipeline("fs_ids", PostKey { table, ..PostKey::default() });
         let uvs = materials.iter().any(|m| m.kind & 1 == 1);
         let shade: Vec<usize> =
-            materials.iter().map(|m| self.shade_pipeline(m.kind, opts.shadows, stochastic)).collect();
+            materials.iter().map(|m| self.shade_pipeline(m.kind, opts.shadows, supersampled, half_rate)).collect();
         let d = &self.ctx.device;
         if draws.len() > self.draws_capacity {
             self.draws_capacity = draws.len().next_power_of_two();
@@ -1722,9 +1818,10 @@ impl Renderer {
                     s.focus_mm
                 )));
             }
-            let k = 0.5 * f_mm * f_mm / (s.f_number * (s.focus_mm - f_mm)) / (s.pixel_pitch_um * 1e-3)
-                * t.view.supersample as f32;
-            let max_r = 16.0 * t.view.supersample as f32;
+            // The defocus runs on the radiance: the view, or its 2 x 2 blocks at half rate.
+            let px_per_output = (t.view.supersample / if half_rate { 2.0 } else { 1.0 }) as f32;
+            let k = 0.5 * f_mm * f_mm / (s.f_number * (s.focus_mm - f_mm)) / (s.pixel_pitch_um * 1e-3) * px_per_output;
+            let max_r = 16.0 * px_per_output;
             q.write_buffer(&self.dof_buf, 0, bytemuck::bytes_of(&[k, s.focus_mm, max_r, 0.0]));
         }
         if blur {
@@ -1751,7 +1848,7 @@ impl Renderer {
         q.write_buffer(
             &self.pass_buf,
             0,
-            bytemuck::bytes_of(&PassU { intr, sizes: [view_cam.width, view_cam.height, 0, 0] }),
+            bytemuck::bytes_of(&PassU { intr, sizes: [view_cam.width, view_cam.height, 1 + half_rate as u32, 0] }),
         );
 
         // Draw the objects with `pipelines` ([double-sided, culled]); `only`: one object.
@@ -1815,9 +1912,10 @@ impl Renderer {
                 Background::Color(c) => wgpu::Color { r: c[0] as f64, g: c[1] as f64, b: c[2] as f64, a: 0.0 },
                 Background::Image(_) => wgpu::Color::TRANSPARENT,
             };
+            let target = t.half.as_ref().map_or(&t.hdr_view, |h| &h.shade_view);
             let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("background"),
-                color_attachments: &[color_att(&t.hdr_view, bg_color)],
+                color_attachments: &[color_att(target, bg_color)],
                 ..Default::default()
             });
             if let (Background::Image(_), Some((_, bg))) = (&scene.background, &self.background) {
@@ -1851,30 +1949,80 @@ impl Renderer {
             draw_objects(&mut pass, None, &self.gbuffer_pipeline[uvs as usize]);
         }
         timer.mark("g-buffer", &mut enc, &self.ctx)?;
-        if !materials.is_empty() {
+        let load = wgpu::Operations { load: wgpu::LoadOp::Load, store: wgpu::StoreOp::Store };
+        let keep =
+            |view| Some(wgpu::RenderPassColorAttachment { view, resolve_target: None, depth_slice: None, ops: load });
+        match (&t.half, materials.first()) {
+            (_, None) => {}
+            (None, Some(_)) => {
+                let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+                    label: Some("shade"),
+                    color_attachments: &[keep(&t.hdr_view)],
+                    depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                        view: &t.zbuf_view,
+                        depth_ops: None,
+                        stencil_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Load, store: wgpu::StoreOp::Discard }),
+                    }),
+                    ..Default::default()
+                });
+                pass.set_bind_group(0, &self.frame_bg, &[]);
+                pass.set_bind_group(1, &t.shade_bg, &[]);
+                for (k, m) in materials.iter().enumerate() {
+                    pass.set_pipeline(&self.shade_pipelines[shade[k]].1);
+                    pass.set_bind_group(2, &m.bind_group, &[]);
+                    pass.set_stencil_reference(k as u32 + 1);
+                    pass.draw(0..3, 0..1);
+                }
+            }
+            (Some(h), Some(first)) => {
+                // Half rate: material codes of the shading samples, then one pass per
+                // material kept to its codes by the depth test, then the resolve.
+                let class = |load| {
+                    Some(wgpu::RenderPassDepthStencilAttachment {
+                        view: &h.class_view,
+                        depth_ops: Some(wgpu::Operations { load, store: wgpu::StoreOp::Store }),
+                        stencil_ops: None,
+                    })
+                };
+                {
+                    let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+                        label: Some("classify"),
+                        depth_stencil_attachment: class(wgpu::LoadOp::Clear(1.0)),
+                        ..Default::default()
+                    });
+                    pass.set_pipeline(&self.classify_pipeline);
+                    pass.set_bind_group(0, &self.frame_bg, &[]);
+                    pass.set_bind_group(1, &t.shade_bg, &[]);
+                    pass.set_bind_group(2, &first.bind_group, &[]);
+                    pass.draw(0..3, 0..1);
+                }
+                {
+                    let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+                        label: Some("shade"),
+                        color_attachments: &[keep(&h.shade_view)],
+                        depth_stencil_attachment: class(wgpu::LoadOp::Load),
+                        ..Default::default()
+                    });
+                    pass.set_bind_group(0, &self.frame_bg, &[]);
+                    pass.set_bind_group(1, &t.shade_bg, &[]);
+                    for (k, m) in materials.iter().enumerate() {
+                        pass.set_pipeline(&self.shade_pipelines[shade[k]].1);
+                        pass.set_bind_group(2, &m.bind_group, &[]);
+                        let k = k as u32;
+                        pass.draw(0..3, k..k + 1);
+                    }
+                }
+            }
+        }
+        if let Some(h) = &t.half {
             let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("shade"),
-                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                    view: &t.hdr_view,
-                    resolve_target: None,
-                    depth_slice: None,
-                    ops: wgpu::Operations { load: wgpu::LoadOp::Load, store: wgpu::StoreOp::Store },
-                })],
-                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-                    view: &t.zbuf_view,
-                    depth_ops: None,
-                    stencil_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Load, store: wgpu::StoreOp::Discard }),
-                }),
+                label: Some("resolve"),
+                color_attachments: &[color_att(&t.hdr_view, wgpu::Color::TRANSPARENT)],
                 ..Default::default()
             });
-            pass.set_bind_group(0, &self.frame_bg, &[]);
-            pass.set_bind_group(1, &t.shade_bg, &[]);
-            for (k, m) in materials.iter().enumerate() {
-                pass.set_pipeline(&self.shade_pipelines[shade[k]].1);
-                pass.set_bind_group(2, &m.bind_group, &[]);
-                pass.set_stencil_reference(k as u32 + 1);
-                pass.draw(0..3, 0..1);
-            }
+            pass.set_pipeline(&self.resolve_pipeline);
+            pass.set_bind_group(0, &h.resolve_bg, &[]);
+            pass.draw(0..3, 0..1);
         }
         timer.mark("shade", &mut enc, &self.ctx)?;
         if defocus {

@@ -104,12 +104,18 @@ pub enum Background {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RenderOptions {
     /// Colour anti-aliasing samples per output pixel: 1 or 4. With 4 the view is drawn at
-    /// (at least) twice the resolution in each axis and every sample is shaded, then
-    /// resolved by a tent filter (supersampling: on a CPU rasteriser it costs less than
-    /// hardware-style MSAA and also smooths texture and specular aliasing). Depth, ids and
-    /// masks are never blended: a pinhole view puts a sample on every output pixel centre,
-    /// so they are exact there; through a distorting lens they are the nearest sample's.
+    /// (at least) twice the resolution in each axis (2 x 2 samples per output pixel, where
+    /// visibility and coverage are decided). Shading then follows `sample_shading`. Depth,
+    /// ids and masks are never blended: a pinhole view puts a sample on every output pixel
+    /// centre, so they are exact there; through a distorting lens they are the nearest
+    /// sample's.
     pub msaa: u32,
+    /// With `msaa` 4: shade every sample and resolve with a tent filter (supersampling, as
+    /// Vulkan's sample-rate shading), instead of shading once per 2 x 2 block and surface
+    /// (MSAA's rate, about 4x cheaper: each sample takes the shading of the nearest block
+    /// that sees its object at nearly its depth). Per-sample shading keeps sub-pixel
+    /// creases and grooves of one object that block-rate shading can fade.
+    pub sample_shading: bool,
     /// View pixels per output pixel when the camera distorts (see
     /// [`crate::lens::UndistortedView`]); at least 2 when `msaa` is 4.
     pub supersample: f64,
@@ -129,6 +135,7 @@ impl Default for RenderOptions {
     fn default() -> Self {
         Self {
             msaa: 4,
+            sample_shading: false,
             supersample: 2.0,
             shadows: true,
             shadow_map_size: 1024,

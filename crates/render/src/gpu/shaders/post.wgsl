@@ -1,13 +1,17 @@
 // photopose post pass (a full-screen fragment pass over the output): resample the undistorted
-// view through the lens table (colour: a tent filter of four bilinear taps when the view is
-// supersampled, one tap otherwise; labels: the nearest texel, never blended) and apply the
+// view through the lens table (colour: bilinear from the 2 x 2 blocks resolve.wgsl made of
+// half-rate shading, a tent filter of four bilinear taps for a view shaded per sample, or
+// one tap; labels: the nearest view sample, never blended) and apply the
 // sensor model (vignetting, exposure, Poisson-Gaussian noise, gain, sRGB or linear
 // encoding, 8 or 16 bit quantisation). Writes tightly packed buffers for readback.
 
 // Pipeline-overridable switches (llvmpipe runs untaken branches, so the code of options a
-// frame does not use is compiled out): lens table (distorting camera), tent filter
-// (supersampled view), sensor noise, grey, sRGB encoding, 16-bit output, normals output.
+// frame does not use is compiled out): lens table (distorting camera), resolved blocks
+// (half-rate shading), tent filter (supersampled view shaded per sample), sensor noise, grey, sRGB encoding, 16-bit output, normals output.
 override TABLE: bool = false;
+// The radiance was shaded at half rate and resolved into 2 x 2 blocks of the view
+// (resolve.wgsl): one bilinear tap between block centres.
+override RESOLVED: bool = false;
 override TENT: bool = false;
 override NOISE: bool = false;
 override GREY: bool = false;
@@ -25,7 +29,7 @@ struct Post {
     // x: exposure (radiance that fills the well), y: gain, z: full well (e-), w: read noise (e-)
     sensor: vec4<f32>,
     // x: vignetting strength (0 none, 1 full cos^4), y: noise on (1) / off (0),
-    // z: view pixels per output pixel (tent filter when >= 1.5), w: pinhole offset (below)
+    // z: view pixels per output pixel, w: pinhole offset (below)
     sensor2: vec4<f32>,
     // x: seed, y: grey (1) / rgb (0), z: max DN (255 or 65535), w: sRGB encode (1) / linear (0)
     flags: vec4<u32>,
@@ -131,18 +135,26 @@ fn labels(p: vec2<u32>, s: Sample, i: u32) {
 }
 
 fn radiance(s: Sample) -> vec3<f32> {
-    let inv = 1.0 / vec2<f32>(post.sizes.zw);
-    let c = s.uv_px + vec2<f32>(0.5);
-    if (!TENT) {
-        return textureSampleLevel(hdr, lin, c * inv, 0.0).rgb;
+    if (TENT) {
+        // Tent filter over the output pixel: four bilinear taps a quarter pixel off centre.
+        let inv = 1.0 / vec2<f32>(post.sizes.zw);
+        let c = s.uv_px + vec2<f32>(0.5);
+        let o = 0.25 * post.sensor2.z;
+        var acc = textureSampleLevel(hdr, lin, (c + vec2<f32>(-o, -o)) * inv, 0.0).rgb;
+        acc = acc + textureSampleLevel(hdr, lin, (c + vec2<f32>(o, -o)) * inv, 0.0).rgb;
+        acc = acc + textureSampleLevel(hdr, lin, (c + vec2<f32>(-o, o)) * inv, 0.0).rgb;
+        acc = acc + textureSampleLevel(hdr, lin, (c + vec2<f32>(o, o)) * inv, 0.0).rgb;
+        return 0.25 * acc;
     }
-    // Tent filter over the output pixel: four bilinear taps a quarter pixel off centre.
-    let o = 0.25 * post.sensor2.z;
-    var acc = textureSampleLevel(hdr, lin, (c + vec2<f32>(-o, -o)) * inv, 0.0).rgb;
-    acc = acc + textureSampleLevel(hdr, lin, (c + vec2<f32>(o, -o)) * inv, 0.0).rgb;
-    acc = acc + textureSampleLevel(hdr, lin, (c + vec2<f32>(-o, o)) * inv, 0.0).rgb;
-    acc = acc + textureSampleLevel(hdr, lin, (c + vec2<f32>(o, o)) * inv, 0.0).rgb;
-    return 0.25 * acc;
+    if (!RESOLVED) {
+        let inv = 1.0 / vec2<f32>(post.sizes.zw);
+        return textureSampleLevel(hdr, lin, (s.uv_px + vec2<f32>(0.5)) * inv, 0.0).rgb;
+    }
+    // Block b covers view samples 2b and 2b + 1, so its centre is view coordinate 2b + 0.5:
+    // view coordinate x is block coordinate x / 2 - 0.25, and block texel b is centred at
+    // normalised coordinate (b + 0.5) / size.
+    let inv = 1.0 / vec2<f32>(textureDimensions(hdr));
+    return textureSampleLevel(hdr, lin, (0.5 * s.uv_px + vec2<f32>(0.25)) * inv, 0.0).rgb;
 }
 
 fn color(p: vec2<u32>, s: Sample, i: u32) {
@@ -165,21 +177,17 @@ fn color(p: vec2<u32>, s: Sample, i: u32) {
         let full_well = post.sensor.z;
         var e = max(rad, vec3<f32>(0.0)) * (full_well / post.sensor.x);
         if (NOISE) {
+            // Shot noise (Gaussian approximation of Poisson, variance e) plus read noise
+            // (variance r^2) are independent Gaussians: one normal per channel with
+            // variance e + r^2.
             let h1 = pcg3d(vec3<u32>(p.x, p.y, post.flags.x));
-            let h2 = pcg3d(h1 ^ vec3<u32>(0x9e3779b9u));
-            let h3 = pcg3d(h2 ^ vec3<u32>(0x85ebca6bu));
             let g1 = gauss2(h1);
-            let g2 = gauss2(h2);
-            let g3 = gauss2(h3);
-            // Six independent normals: shot noise per channel, then read noise per channel.
-            var shot = vec3<f32>(g1.x, g1.y, g2.x);
-            var read = vec3<f32>(g2.y, g3.x, g3.y);
-            if (GREY) {
-                shot = vec3<f32>(g1.x);
-                read = vec3<f32>(g1.y);
+            var g = vec3<f32>(g1.x);
+            if (!GREY) {
+                let g2 = gauss2(pcg3d(h1 ^ vec3<u32>(0x9e3779b9u)));
+                g = vec3<f32>(g1.x, g1.y, g2.x);
             }
-            // Shot noise (Gaussian approximation of Poisson, sd sqrt(e)) plus read noise.
-            e = e + sqrt(e) * shot + post.sensor.w * read;
+            e = e + sqrt(e + post.sensor.w * post.sensor.w) * g;
         }
         var dn = clamp(e / full_well * post.sensor.y, vec3<f32>(0.0), vec3<f32>(1.0));
         if (SRGB) {

@@ -73,7 +73,9 @@ fn model_from_cam_dir(d: Draw, v: vec3<f32>) -> vec3<f32> {
 struct Pass {
     // fx, fy, cx, cy of the view
     intr: vec4<f32>,
-    // x, y: view size
+    // x, y: view size; z: view samples per shading pixel along x and y (1, or 2 when shading
+    // runs at half rate: one shading per 2 x 2 block of the supersampled view, at its
+    // top-left sample)
     sizes: vec4<u32>,
 };
 
@@ -328,7 +330,8 @@ fn inside(q: vec2<i32>) -> bool {
     return q.x >= 0 && q.y >= 0 && q.x < i32(pass_.sizes.x) && q.y < i32(pass_.sizes.y);
 }
 
-// UV change to the neighbour along `d` (one-sided where only one neighbour is the same draw).
+// UV change to the neighbour shading sample along `d` (one-sided where only one neighbour
+// is the same draw).
 fn uv_step(p: vec2<i32>, d: vec2<i32>, slot: u32, uv: vec2<f32>) -> vec2<f32> {
     if (inside(p + d) && textureLoad(dis_in, p + d, 0).z == slot) {
         return textureLoad(uvs_in, p + d, 0).xy - uv;
@@ -341,7 +344,12 @@ fn uv_step(p: vec2<i32>, d: vec2<i32>, slot: u32, uv: vec2<f32>) -> vec2<f32> {
 
 @fragment
 fn fs_shade(@builtin(position) frag: vec4<f32>) -> @location(0) vec4<f32> {
-    let p = vec2<i32>(frag.xy);
+    // The view sample this shading pixel stands for, and the spacing of shading samples.
+    // Texture footprints stay those of one view sample (at half rate the resolve and the
+    // output resampling filter over the block; a block-sized footprint blurred textures
+    // visibly).
+    let rate = i32(pass_.sizes.z);
+    let p = vec2<i32>(frag.xy) * rate;
     let dis = textureLoad(dis_in, p, 0);
     let slot = dis.z;
     let draw = draws[max(slot, 1u) - 1u];
@@ -366,9 +374,32 @@ fn fs_shade(@builtin(position) frag: vec4<f32>) -> @location(0) vec4<f32> {
     px.dpy_model = model_from_cam_dir(draw, dpy);
     if (UV_TEXTURE) {
         px.uv = textureLoad(uvs_in, p, 0).xy;
-        px.duvx = uv_step(p, vec2<i32>(1, 0), slot, px.uv);
-        px.duvy = uv_step(p, vec2<i32>(0, 1), slot, px.uv);
+        px.duvx = uv_step(p, vec2<i32>(rate, 0), slot, px.uv) / f32(rate);
+        px.duvy = uv_step(p, vec2<i32>(0, rate), slot, px.uv) / f32(rate);
     }
     // Alpha carries the camera depth (mm) for the defocus pass; 0 is the background.
     return vec4<f32>(shade(px, draw), z);
+}
+
+// Half-rate shading selects each material's shading pixels by depth: `fs_classify` writes
+// the depth code of the material seen at each block's shading sample, and material m's pass
+// draws its full-screen triangle at that code with the depth test Equal, so early depth
+// testing skips every other pixel (llvmpipe runs untaken branches, but skips pixels that
+// fail early tests). Codes are exact in f32 and Depth32Float.
+fn material_code(m: u32) -> f32 {
+    return f32(m + 1u) / 512.0;
+}
+
+@vertex
+fn vs_material(@builtin(vertex_index) i: u32, @builtin(instance_index) m: u32) -> @builtin(position) vec4<f32> {
+    let x = f32((i << 1u) & 2u);
+    let y = f32(i & 2u);
+    return vec4<f32>(x * 2.0 - 1.0, 1.0 - y * 2.0, material_code(m), 1.0);
+}
+
+@fragment
+fn fs_classify(@builtin(position) frag: vec4<f32>) -> @builtin(frag_depth) f32 {
+    let slot = textureLoad(dis_in, vec2<i32>(frag.xy) * i32(pass_.sizes.z), 0).z;
+    if (slot == 0u) { return 1.0; }
+    return material_code(draws[slot - 1u].material.x);
 }

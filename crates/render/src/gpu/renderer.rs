@@ -31,11 +31,10 @@ use crate::mesh::{Material, Mesh};
 use crate::pose::Isometry3;
 
 const HDR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba16Float;
-/// Per view pixel: camera-z depth (f32 bits, mm), object id, draw slot; one fetch reads all.
+/// The G-buffer, one fetch per view pixel: camera-z depth (f32 bits, mm), draw slot, and the
+/// smooth and the face normal octahedral-encoded in two 16-bit snorms each (about 3e-5 rad).
+/// Also the instance passes' id images (object id in y).
 const DIS_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba32Uint;
-/// The smooth and the face normal of a view pixel, octahedral-encoded (half floats: about
-/// 1e-3 rad).
-const VIEW_NORMAL_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba16Float;
 /// UVs as f32: half floats cannot address single texels of large textures.
 const UV_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rg32Float;
 const LUT_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rg32Float;
@@ -50,10 +49,10 @@ const POST_TARGET_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R8Uint;
 /// At most this many materials in one frame (the stencil is 8 bits).
 const MAX_MATERIALS: usize = 255;
 
-/// The G-buffer targets, in `fs_gbuffer_uv`'s location order: depth-id-slot, normals, UV
-/// (`fs_gbuffer` writes the first two).
-fn gbuffer_targets() -> [Option<wgpu::ColorTargetState>; 3] {
-    [DIS_FORMAT, VIEW_NORMAL_FORMAT, UV_FORMAT]
+/// The G-buffer targets, in `fs_gbuffer_uv`'s location order: depth, slot and normals; UV
+/// (`fs_gbuffer` writes the first).
+fn gbuffer_targets() -> [Option<wgpu::ColorTargetState>; 2] {
+    [DIS_FORMAT, UV_FORMAT]
         .map(|format| Some(wgpu::ColorTargetState { format, blend: None, write_mask: wgpu::ColorWrites::ALL }))
 }
 const MAX_LIGHTS: usize = 32;
@@ -287,6 +286,7 @@ struct DrawU {
     /// cam_from_model's rotation columns and translation.
     rotation: [[f32; 4]; 3],
     translation: [f32; 4],
+    /// The material's index in this frame, the object id.
     material: [u32; 4],
 }
 
@@ -330,7 +330,6 @@ struct Targets {
     half: Option<HalfRate>,
     zbuf_view: wgpu::TextureView,
     dis_view: wgpu::TextureView,
-    normals_view: wgpu::TextureView,
     uvs_view: wgpu::TextureView,
     inst_view: wgpu::TextureView,
     /// The post pass's outputs: colour (two words per pixel at most), depth, ids, normals,
@@ -493,6 +492,9 @@ pub struct Renderer {
     /// The frame's draw table (storage) and the shading passes' uniforms.
     draws_buf: wgpu::Buffer,
     draws_capacity: usize,
+    /// The draw table as the post passes bind it (group 1).
+    post_draws_bgl: wgpu::BindGroupLayout,
+    post_draws_bg: wgpu::BindGroup,
     pass_buf: wgpu::Buffer,
     linear_sampler: wgpu::Sampler,
     repeat_sampler: wgpu::Sampler,
@@ -641,7 +643,6 @@ impl Renderer {
             "shade",
             &[
                 uniform_entry(0, false),
-                texture_entry(2, float(false), d2),
                 texture_entry(4, uint, d2),
                 texture_entry(5, float(false), d2),
                 storage_entry(6, true),
@@ -656,7 +657,6 @@ impl Renderer {
                 texture_entry(3, float(false), d2),
                 texture_entry(4, uint, d2),
                 sampler_entry(5, wgpu::SamplerBindingType::Filtering),
-                texture_entry(6, float(false), d2),
                 storage_entry(8, false),
                 storage_entry(9, false),
                 storage_entry(10, false),
@@ -706,7 +706,8 @@ impl Renderer {
             |label, layout: &wgpu::PipelineLayout, module: &wgpu::ShaderModule, vs: &str, fs: &str| {
                 Self::screen_pipeline(d, label, layout, module, vs, fs, HDR_FORMAT, None, &[])
             };
-        let post_layout = layout("post", &[&post_bgl]);
+        let post_draws_bgl = bgl("post draws", &[storage_entry(0, true)]);
+        let post_layout = layout("post", &[&post_bgl, &post_draws_bgl]);
         let blur_pipeline = screen_pipeline("blur", &layout("blur", &[&blur_bgl]), &blur_module, "vs_full", "fs_blur");
         let bg_pipeline = screen_pipeline(
             "background",
@@ -768,7 +769,7 @@ impl Renderer {
                 .map(|cull| Self::scene_pipeline(d, &scene_layout, &scene_module, fs, targets, depth.clone(), cull))
         };
         let gbuffer_pipeline = [
-            scene(Some("fs_gbuffer"), &gbuffer_targets[..2], depth_state(ZBUF_FORMAT, true)),
+            scene(Some("fs_gbuffer"), &gbuffer_targets[..1], depth_state(ZBUF_FORMAT, true)),
             scene(Some("fs_gbuffer_uv"), &gbuffer_targets, depth_state(ZBUF_FORMAT, true)),
         ];
         let id_pipeline = scene(Some("fs_id_only"), &[target(DIS_FORMAT)], depth_state(ZBUF_FORMAT, false));
@@ -784,6 +785,7 @@ impl Renderer {
         let object_stride = (std::mem::size_of::<ObjectU>() as u64).div_ceil(align) * align;
         let (object_buf, object_bg) = Self::object_buffer(d, &object_bgl, object_stride, 16);
         let draws_buf = Self::draws_buffer(d, 16);
+        let post_draws_bg = Self::draws_group(d, &post_draws_bgl, &draws_buf);
         let pass_buf = d.create_buffer(&wgpu::BufferDescriptor {
             label: Some("shading pass"),
             size: std::mem::size_of::<PassU>() as u64,
@@ -875,6 +877,8 @@ impl Renderer {
             object_capacity: 16,
             draws_buf,
             draws_capacity: 16,
+            post_draws_bgl,
+            post_draws_bg,
             pass_buf,
             linear_sampler,
             repeat_sampler,
@@ -1031,19 +1035,22 @@ impl Renderer {
         (buf, bg)
     }
 
+    /// The post passes' view of the draw table (object ids by slot).
+    fn draws_group(d: &wgpu::Device, layout: &wgpu::BindGroupLayout, draws: &wgpu::Buffer) -> wgpu::BindGroup {
+        d.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("post draws"),
+            layout,
+            entries: &[wgpu::BindGroupEntry { binding: 0, resource: draws.as_entire_binding() }],
+        })
+    }
+
     /// The shading passes' inputs: pass uniforms, G-buffer targets, the draw table.
-    fn shade_group(
-        &self,
-        normals: &wgpu::TextureView,
-        dis: &wgpu::TextureView,
-        uvs: &wgpu::TextureView,
-    ) -> wgpu::BindGroup {
+    fn shade_group(&self, dis: &wgpu::TextureView, uvs: &wgpu::TextureView) -> wgpu::BindGroup {
         self.ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("shade"),
             layout: &self.shade_bgl,
             entries: &[
                 wgpu::BindGroupEntry { binding: 0, resource: self.pass_buf.as_entire_binding() },
-                wgpu::BindGroupEntry { binding: 2, resource: res_view(normals) },
                 wgpu::BindGroupEntry { binding: 4, resource: res_view(dis) },
                 wgpu::BindGroupEntry { binding: 5, resource: res_view(uvs) },
                 wgpu::BindGroupEntry { binding: 6, resource: self.draws_buf.as_entire_binding() },
@@ -1449,7 +1456,6 @@ impl Renderer {
         let hdr_view = v(tex("radiance", HDR_FORMAT, rw, rh, rt));
         let zbuf_view = v(tex("zbuf", ZBUF_FORMAT, vw, vh, U::RENDER_ATTACHMENT));
         let dis_view = v(tex("depth, ids, slots", DIS_FORMAT, vw, vh, rt));
-        let normals_view = v(tex("normals", VIEW_NORMAL_FORMAT, vw, vh, rt));
         let uvs_view = v(tex("uvs", UV_FORMAT, vw, vh, rt));
         let inst_view = v(tex("instance ids", DIS_FORMAT, vw, vh, rt));
         // The lens table, computed once per camera through Camera::undistort.
@@ -1507,7 +1513,6 @@ impl Renderer {
                     e(3, res_view(&out_radiance[2])),
                     e(4, res_view(ids)),
                     e(5, wgpu::BindingResource::Sampler(&self.linear_sampler)),
-                    e(6, res_view(&normals_view)),
                     e(8, out[0].as_entire_binding()),
                     e(9, out[1].as_entire_binding()),
                     e(10, ids_out.as_entire_binding()),
@@ -1539,7 +1544,7 @@ impl Renderer {
         let post_bg = post_group(&dis_view, &hdr_view, &out[2]);
         let post_dof_bg = post_group(&dis_view, &dof_view, &out[2]);
         let post_inst_bg = post_group(&inst_view, &hdr_view, &out[4]);
-        let shade_bg = self.shade_group(&normals_view, &dis_view, &uvs_view);
+        let shade_bg = self.shade_group(&dis_view, &uvs_view);
         let half = half_rate.then(|| {
             let shade_view = v(tex("shading samples", HDR_FORMAT, rw, rh, rt));
             let class_view = v(tex("material codes", CLASS_FORMAT, rw, rh, U::RENDER_ATTACHMENT));
@@ -1561,7 +1566,6 @@ impl Renderer {
             half,
             zbuf_view,
             dis_view,
-            normals_view,
             uvs_view,
             inst_view,
             out,
@@ -1715,7 +1719,7 @@ impl Renderer {
                 draws.push(DrawU {
                     rotation: [c[0], c[1], c[2]],
                     translation: c[3],
-                    material: [index as u32, 0, 0, 0],
+                    material: [index as u32, o.id, 0, 0],
                 });
             }
         }
@@ -1748,8 +1752,9 @@ impl Renderer {
             self.draws_capacity = draws.len().next_power_of_two();
             self.draws_buf = Self::draws_buffer(d, self.draws_capacity);
             let t = self.targets.as_ref().expect("targets");
-            let bg = self.shade_group(&t.normals_view, &t.dis_view, &t.uvs_view);
+            let bg = self.shade_group(&t.dis_view, &t.uvs_view);
             self.targets.as_mut().expect("targets").shade_bg = bg;
+            self.post_draws_bg = Self::draws_group(d, &self.post_draws_bgl, &self.draws_buf);
         }
         if materials.len() > MAX_MATERIALS {
             return Err(GpuError::Operation(format!(
@@ -1937,8 +1942,8 @@ impl Renderer {
                     ops: wgpu::Operations { load: wgpu::LoadOp::Load, store: wgpu::StoreOp::Store },
                 })
             };
-            let atts = [color_att(&t.dis_view, zero), keep(&t.normals_view), keep(&t.uvs_view)];
-            let atts = if uvs { &atts[..] } else { &atts[..2] };
+            let atts = [color_att(&t.dis_view, zero), keep(&t.uvs_view)];
+            let atts = if uvs { &atts[..] } else { &atts[..1] };
             let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("g-buffer"),
                 color_attachments: atts,
@@ -2047,6 +2052,7 @@ impl Renderer {
                 });
                 pass.set_pipeline(&self.post_pipelines[resample].1);
                 pass.set_bind_group(0, radiance, &[]);
+                pass.set_bind_group(1, &self.post_draws_bg, &[]);
                 pass.draw(0..3, 0..1);
             }
             for k in 0..2 {
@@ -2073,6 +2079,7 @@ impl Renderer {
             });
             pass.set_pipeline(pipeline);
             pass.set_bind_group(0, bg, &[]);
+            pass.set_bind_group(1, &self.post_draws_bg, &[]);
             pass.draw(0..3, 0..1);
         };
         timer.mark("blur", &mut enc, &self.ctx)?;

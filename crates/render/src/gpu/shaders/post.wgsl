@@ -42,11 +42,18 @@ struct Post {
 @group(0) @binding(2) var hdr: texture_2d<f32>;
 // The radiance in output pixels after the optical blur (read when BLURRED).
 @group(0) @binding(3) var blurred_in: texture_2d<f32>;
-// x: depth (f32 bits, mm), y: object id (G-buffer or instance pass)
+// The G-buffer (x: depth, f32 bits, mm; y: draw slot; z, w: smooth and face normal,
+// octahedral, two 16-bit snorms each), or the instance pass's ids (y: object id).
 @group(0) @binding(4) var dis_in: texture_2d<u32>;
 @group(0) @binding(5) var lin: sampler;
-// xy: smooth normal, zw: face normal (octahedral, camera frame)
-@group(0) @binding(6) var normals_in: texture_2d<f32>;
+
+// The frame's draw table (shade.wgsl's `Draw`): the object id of slot s is
+// draws[s - 1].material.y.
+struct Draw {
+    transform: array<vec4<f32>, 4>,
+    material: vec4<u32>,
+};
+@group(1) @binding(0) var<storage, read> draws: array<Draw>;
 
 // 8 bit: one RGBA8 word per pixel; 16 bit: two words (RG, BA).
 @group(0) @binding(8) var<storage, read_write> out_color: array<u32>;
@@ -111,14 +118,14 @@ fn labels(p: vec2<u32>, s: Sample, i: u32) {
     if (t.x >= 0) {
         let dis = textureLoad(dis_in, t, 0);
         let d = bitcast<f32>(dis.x);
-        id = dis.y;
-        if (NORMALS && id != 0u) { normal = vec4<f32>(oct_decode(textureLoad(normals_in, t, 0).xy), 0.0); }
+        id = select(0u, draws[max(dis.y, 1u) - 1u].material.y, dis.y != 0u);
+        if (NORMALS && dis.y != 0u) { normal = vec4<f32>(oct_decode(unpack2x16snorm(dis.z)), 0.0); }
         depth = d;
         // Exact depth on the facet: intersect this pixel's ray with the tangent plane of
         // the surface seen at the nearest texel (z along a ray r = (x, y, 1) is n.p / n.r).
         // Not needed where the lens table lands on texel centres (pinhole views).
         if (TABLE && d > 0.0) {
-            let n = oct_decode(textureLoad(normals_in, t, 0).zw);
+            let n = oct_decode(unpack2x16snorm(dis.w));
             let r_t = vec3<f32>((vec2<f32>(t) - post.intr.zw) / post.intr.xy, 1.0);
             let r_o = vec3<f32>((s.uv_px - post.intr.zw) / post.intr.xy, 1.0);
             let denom = dot(n, r_o);

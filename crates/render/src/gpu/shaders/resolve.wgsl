@@ -8,7 +8,7 @@
 // with (a sliver below a block wide) takes its own block's shading.
 // Alpha: the camera depth at the block's shading sample (0: background), for the defocus.
 
-// x: depth (f32 bits, mm), y: object id, z: draw slot (the G-buffer, supersampled view)
+// x: depth (f32 bits, mm), y: draw slot (the G-buffer, supersampled view)
 @group(0) @binding(0) var dis_in: texture_2d<u32>;
 // rgb: radiance of each block's shading sample, a: its camera depth
 @group(0) @binding(1) var shaded: texture_2d<f32>;
@@ -17,7 +17,7 @@
 fn same_surface(s: vec4<u32>, c: vec4<u32>) -> f32 {
     let zs = bitcast<f32>(s.x);
     let zc = bitcast<f32>(c.x);
-    return select(0.0, 1.0, s.z == c.z && abs(zs - zc) <= 0.02 * zs);
+    return select(0.0, 1.0, s.y == c.y && abs(zs - zc) <= 0.02 * zs);
 }
 
 @fragment

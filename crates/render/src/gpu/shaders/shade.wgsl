@@ -58,7 +58,7 @@ struct Draw {
     r1: vec4<f32>,
     r2: vec4<f32>,
     t: vec4<f32>,
-    // x: index of the draw's material in this frame
+    // x: index of the draw's material in this frame, y: the object id
     material: vec4<u32>,
 };
 
@@ -83,9 +83,8 @@ struct Pass {
 @group(0) @binding(1) var shadow_map: texture_depth_2d;
 @group(0) @binding(2) var shadow_sampler: sampler_comparison;
 @group(1) @binding(0) var<uniform> pass_: Pass;
-// xy: smooth normal, zw: face normal (octahedral, camera frame)
-@group(1) @binding(2) var normals_in: texture_2d<f32>;
-// x: depth (f32 bits, mm), y: object id, z: draw slot
+// The G-buffer (scene.wgsl): x: depth (f32 bits, mm), y: draw slot, z: smooth normal,
+// w: face normal (octahedral, camera frame, two 16-bit snorms each)
 @group(1) @binding(4) var dis_in: texture_2d<u32>;
 @group(1) @binding(5) var uvs_in: texture_2d<f32>;
 @group(1) @binding(6) var<storage, read> draws: array<Draw>;
@@ -333,10 +332,10 @@ fn inside(q: vec2<i32>) -> bool {
 // UV change to the neighbour shading sample along `d` (one-sided where only one neighbour
 // is the same draw).
 fn uv_step(p: vec2<i32>, d: vec2<i32>, slot: u32, uv: vec2<f32>) -> vec2<f32> {
-    if (inside(p + d) && textureLoad(dis_in, p + d, 0).z == slot) {
+    if (inside(p + d) && textureLoad(dis_in, p + d, 0).y == slot) {
         return textureLoad(uvs_in, p + d, 0).xy - uv;
     }
-    if (inside(p - d) && textureLoad(dis_in, p - d, 0).z == slot) {
+    if (inside(p - d) && textureLoad(dis_in, p - d, 0).y == slot) {
         return uv - textureLoad(uvs_in, p - d, 0).xy;
     }
     return vec2<f32>(0.0);
@@ -351,7 +350,7 @@ fn fs_shade(@builtin(position) frag: vec4<f32>) -> @location(0) vec4<f32> {
     let rate = i32(pass_.sizes.z);
     let p = vec2<i32>(frag.xy) * rate;
     let dis = textureLoad(dis_in, p, 0);
-    let slot = dis.z;
+    let slot = dis.y;
     let draw = draws[max(slot, 1u) - 1u];
     let intr = pass_.intr;
     let z = bitcast<f32>(dis.x);
@@ -360,12 +359,11 @@ fn fs_shade(@builtin(position) frag: vec4<f32>) -> @location(0) vec4<f32> {
     var px: Pixel;
     px.pixel = p;
     px.p_cam = z * r;
-    let normals = textureLoad(normals_in, p, 0);
-    px.n_cam = oct_decode(normals.xy);
+    px.n_cam = oct_decode(unpack2x16snorm(dis.z));
     px.p_model = model_from_cam_dir(draw, px.p_cam - draw.t.xyz);
     px.n_model = normalize(model_from_cam_dir(draw, px.n_cam));
     // Ray differentials on the facet plane n.p = n.p0: dp/du = z/fx (e_x - r n_x / n.r).
-    let nf = oct_decode(normals.zw);
+    let nf = oct_decode(unpack2x16snorm(dis.w));
     let nr = dot(nf, r);
     let inv = select(0.0, 1.0 / nr, abs(nr) > 0.05);
     let dpx = z / intr.x * (vec3<f32>(1.0, 0.0, 0.0) - r * (nf.x * inv));
@@ -399,7 +397,7 @@ fn vs_material(@builtin(vertex_index) i: u32, @builtin(instance_index) m: u32) -
 
 @fragment
 fn fs_classify(@builtin(position) frag: vec4<f32>) -> @builtin(frag_depth) f32 {
-    let slot = textureLoad(dis_in, vec2<i32>(frag.xy) * i32(pass_.sizes.z), 0).z;
+    let slot = textureLoad(dis_in, vec2<i32>(frag.xy) * i32(pass_.sizes.z), 0).y;
     if (slot == 0u) { return 1.0; }
     return material_code(draws[slot - 1u].material.x);
 }

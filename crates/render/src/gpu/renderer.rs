@@ -497,6 +497,7 @@ pub struct Renderer {
     post_draws_bg: wgpu::BindGroup,
     pass_buf: wgpu::Buffer,
     linear_sampler: wgpu::Sampler,
+    gather_sampler: wgpu::Sampler,
     repeat_sampler: wgpu::Sampler,
     shadow_sampler: wgpu::Sampler,
     dummy_2d: wgpu::TextureView,
@@ -669,7 +670,14 @@ impl Renderer {
         );
         let blur_bgl = bgl("blur", &[uniform_entry(0, false), texture_entry(1, float(false), d2)]);
         let dof_bgl = bgl("defocus", &[uniform_entry(0, false), texture_entry(1, float(false), d2)]);
-        let resolve_bgl = bgl("resolve", &[texture_entry(0, uint, d2), texture_entry(1, float(false), d2)]);
+        let resolve_bgl = bgl(
+            "resolve",
+            &[
+                texture_entry(0, uint, d2),
+                texture_entry(1, float(false), d2),
+                sampler_entry(2, wgpu::SamplerBindingType::NonFiltering),
+            ],
+        );
         // Without naga's injected checks (per access bounds checks, loop counters): llvmpipe
         // runs them per lane, and the device's robust buffer and image access (which wgpu
         // enables on Vulkan) already bounds every access. Our shaders index only within the
@@ -806,6 +814,8 @@ impl Renderer {
             })
         };
         let linear_sampler = sampler(wgpu::AddressMode::ClampToEdge, wgpu::MipmapFilterMode::Nearest);
+        // For textureGather of the G-buffer (a 2 x 2 footprint, no filtering).
+        let gather_sampler = d.create_sampler(&wgpu::SamplerDescriptor::default());
         let repeat_sampler = sampler(wgpu::AddressMode::Repeat, wgpu::MipmapFilterMode::Nearest);
         let shadow_sampler = d.create_sampler(&wgpu::SamplerDescriptor {
             mag_filter: wgpu::FilterMode::Linear,
@@ -881,6 +891,7 @@ impl Renderer {
             post_draws_bg,
             pass_buf,
             linear_sampler,
+            gather_sampler,
             repeat_sampler,
             shadow_sampler,
             dummy_2d,
@@ -1554,6 +1565,7 @@ impl Renderer {
                 entries: &[
                     wgpu::BindGroupEntry { binding: 0, resource: res_view(&dis_view) },
                     wgpu::BindGroupEntry { binding: 1, resource: res_view(&shade_view) },
+                    wgpu::BindGroupEntry { binding: 2, resource: wgpu::BindingResource::Sampler(&self.gather_sampler) },
                 ],
             });
             HalfRate { shade_view, class_view, resolve_bg }

@@ -12,6 +12,8 @@
 @group(0) @binding(0) var dis_in: texture_2d<u32>;
 // rgb: radiance of each block's shading sample, a: its camera depth
 @group(0) @binding(1) var shaded: texture_2d<f32>;
+// Nearest, for gathering a block's four G-buffer samples in one fetch per component.
+@group(0) @binding(2) var gather: sampler;
 
 // Does the shading sample with G-buffer entry `c` see the surface of the sample `s`?
 fn same_surface(s: vec4<u32>, c: vec4<u32>) -> f32 {
@@ -29,7 +31,15 @@ fn fs_resolve(@builtin(position) frag: vec4<f32>) -> @location(0) vec4<f32> {
     let bx = min(b + vec2<i32>(1, 0), last_block);
     let by = min(b + vec2<i32>(0, 1), last_block);
     let bxy = min(b + vec2<i32>(1, 1), last_block);
-    let c00 = textureLoad(dis_in, 2 * b, 0);
+    // The block's four samples in two gathers (depth bits, slot): components x: (0, 1),
+    // y: (1, 1), z: (1, 0), w: (0, 0) (clamped at the view's last row and column).
+    let at = vec2<f32>(2 * b + vec2<i32>(1)) / vec2<f32>(textureDimensions(dis_in));
+    let gz = textureGather(0, dis_in, gather, at);
+    let gs = textureGather(1, dis_in, gather, at);
+    let c00 = vec4<u32>(gz.w, gs.w, 0u, 0u);
+    let e10 = vec4<u32>(gz.z, gs.z, 0u, 0u);
+    let e01 = vec4<u32>(gz.x, gs.x, 0u, 0u);
+    let e11 = vec4<u32>(gz.y, gs.y, 0u, 0u);
     let c10 = textureLoad(dis_in, min(2 * bx, last_sample), 0);
     let c01 = textureLoad(dis_in, min(2 * by, last_sample), 0);
     let c11 = textureLoad(dis_in, min(2 * bxy, last_sample), 0);
@@ -37,10 +47,6 @@ fn fs_resolve(@builtin(position) frag: vec4<f32>) -> @location(0) vec4<f32> {
     let s10 = textureLoad(shaded, bx, 0).rgb;
     let s01 = textureLoad(shaded, by, 0).rgb;
     let s11 = textureLoad(shaded, bxy, 0).rgb;
-    // The block's other three samples (clamped to the view at its last row and column).
-    let e10 = textureLoad(dis_in, min(2 * b + vec2<i32>(1, 0), last_sample), 0);
-    let e01 = textureLoad(dis_in, min(2 * b + vec2<i32>(0, 1), last_sample), 0);
-    let e11 = textureLoad(dis_in, min(2 * b + vec2<i32>(1, 1), last_sample), 0);
 
     // Sample (1, 0): between the shading samples of b and bx.
     let wa = vec2<f32>(same_surface(e10, c00), same_surface(e10, c10));

@@ -761,7 +761,20 @@ fn frames_in_flight_match_frames_rendered_one_at_a_time() {
     let timed = r.render(&scenes[3], &opts(3)).unwrap();
     r.set_pass_timing(false);
     let names: Vec<&str> = r.last_pass_ms().iter().map(|p| p.0).collect();
-    assert_eq!(names, ["prepare", "shadow", "background", "g-buffer", "shade", "defocus", "blur", "post", "copies"]);
+    let stages = [
+        "prepare",
+        "shadow",
+        "background",
+        "g-buffer",
+        "classify",
+        "shade",
+        "resolve",
+        "defocus",
+        "blur",
+        "post",
+        "copies",
+    ];
+    assert_eq!(names, stages);
     assert!(r.last_pass_ms().iter().all(|p| p.1 >= 0.0) && r.last_pass_ms()[3].1 > 0.0);
     assert_eq!(timed.color.as_bytes(), alone[3].color.as_bytes());
     // A ticket is collected by the renderer that submitted it, and nobody else.

@@ -42,6 +42,9 @@ const LUT_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rg32Float;
 const SHADOW_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 /// The view's depth buffer, with the stencil that holds each pixel's material (1 + index).
 const ZBUF_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth24PlusStencil8;
+/// Half-rate shading samples: radiance, depth and draw slot, packed (shade.wgsl's
+/// `pack_shading`).
+const SHADING_SAMPLES_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba32Uint;
 /// Half-rate shading: each shading pixel's material, as a depth code (see shade.wgsl).
 const CLASS_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 /// Placeholder target of the post passes (their outputs are storage buffers).
@@ -296,6 +299,7 @@ struct DrawU {
 struct PassU {
     intr: [f32; 4],
     sizes: [u32; 4],
+    background: [f32; 4],
 }
 
 #[repr(C)]
@@ -472,7 +476,9 @@ pub struct Renderer {
     shade_pipelines: Vec<((usize, bool, bool, bool), wgpu::RenderPipeline)>,
     /// Half-rate shading: the pass that writes each shading pixel's material code, and the
     /// resolve into 2 x 2 blocks.
-    classify_pipeline: wgpu::RenderPipeline,
+    classify_pipeline: [wgpu::RenderPipeline; 2],
+    /// The classify pass's background group for colour backgrounds (a dummy image).
+    no_background: wgpu::BindGroup,
     resolve_bgl: wgpu::BindGroupLayout,
     resolve_pipeline: wgpu::RenderPipeline,
     bg_pipeline: wgpu::RenderPipeline,
@@ -674,7 +680,7 @@ impl Renderer {
             "resolve",
             &[
                 texture_entry(0, uint, d2),
-                texture_entry(1, float(false), d2),
+                texture_entry(1, uint, d2),
                 sampler_entry(2, wgpu::SamplerBindingType::NonFiltering),
             ],
         );
@@ -744,32 +750,39 @@ impl Renderer {
         });
         let scene_layout = layout("scene", &[&frame_bgl, &object_bgl]);
         let shade_layout = layout("shade", &[&frame_bgl, &shade_bgl, &material_bgl]);
-        let classify_pipeline = d.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-            label: Some("classify"),
-            layout: Some(&shade_layout),
-            vertex: wgpu::VertexState {
-                module: &shade_module,
-                entry_point: Some("vs_full"),
-                compilation_options: Default::default(),
-                buffers: &[],
-            },
-            primitive: wgpu::PrimitiveState::default(),
-            depth_stencil: Some(wgpu::DepthStencilState {
-                format: CLASS_FORMAT,
-                depth_write_enabled: Some(true),
-                depth_compare: Some(wgpu::CompareFunction::Always),
-                stencil: Default::default(),
-                bias: Default::default(),
-            }),
-            multisample: wgpu::MultisampleState::default(),
-            fragment: Some(wgpu::FragmentState {
-                module: &shade_module,
-                entry_point: Some("fs_classify"),
-                compilation_options: Default::default(),
-                targets: &[],
-            }),
-            multiview_mask: None,
-            cache: None,
+        // Half rate: [colour background, image background].
+        let classify_layout = layout("classify", &[&frame_bgl, &shade_bgl, &bg_bgl]);
+        let classify_pipeline = [false, true].map(|image| {
+            d.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+                label: Some("classify"),
+                layout: Some(&classify_layout),
+                vertex: wgpu::VertexState {
+                    module: &shade_module,
+                    entry_point: Some("vs_full"),
+                    compilation_options: Default::default(),
+                    buffers: &[],
+                },
+                primitive: wgpu::PrimitiveState::default(),
+                depth_stencil: Some(wgpu::DepthStencilState {
+                    format: CLASS_FORMAT,
+                    depth_write_enabled: Some(true),
+                    depth_compare: Some(wgpu::CompareFunction::Always),
+                    stencil: Default::default(),
+                    bias: Default::default(),
+                }),
+                multisample: wgpu::MultisampleState::default(),
+                fragment: Some(wgpu::FragmentState {
+                    module: &shade_module,
+                    entry_point: Some("fs_classify"),
+                    compilation_options: wgpu::PipelineCompilationOptions {
+                        constants: &[("BG_IMAGE", image as u32 as f64)],
+                        ..Default::default()
+                    },
+                    targets: &[target(SHADING_SAMPLES_FORMAT)],
+                }),
+                multiview_mask: None,
+                cache: None,
+            })
         });
         let gbuffer_targets = gbuffer_targets();
         let scene = |fs, targets: &[Option<wgpu::ColorTargetState>], depth: wgpu::DepthStencilState| {
@@ -851,11 +864,20 @@ impl Renderer {
         let dummy_normal = arr_view(one("normal arr", wgpu::TextureFormat::Rgba8Unorm, 1, &[128, 128, 255, 255]));
         let shadow = Self::make_shadow(d, 1);
         let frame_bg = Self::frame_bind_group(d, &frame_bgl, &frame_buf, &shadow.view, &shadow_sampler);
+        let no_background = d.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("no background image"),
+            layout: &bg_bgl,
+            entries: &[
+                wgpu::BindGroupEntry { binding: 0, resource: res_view(&dummy_2d) },
+                wgpu::BindGroupEntry { binding: 1, resource: wgpu::BindingResource::Sampler(&linear_sampler) },
+            ],
+        });
         let frame_bg_shadow =
             Self::frame_bind_group(d, &frame_bgl, &frame_buf, &Self::make_shadow(d, 1).view, &shadow_sampler);
         let mut r = Self {
             shade_pipelines: Vec::new(),
             classify_pipeline,
+            no_background,
             resolve_bgl,
             resolve_pipeline,
             ctx,
@@ -1010,8 +1032,8 @@ impl Renderer {
             &self.shade_layout,
             &self.shade_module,
             if half_rate { "vs_material" } else { "vs_full" },
-            "fs_shade",
-            HDR_FORMAT,
+            if half_rate { "fs_shade_half" } else { "fs_shade" },
+            if half_rate { SHADING_SAMPLES_FORMAT } else { HDR_FORMAT },
             Some(depth),
             &constants,
         );
@@ -1557,7 +1579,7 @@ impl Renderer {
         let post_inst_bg = post_group(&inst_view, &hdr_view, &out[4]);
         let shade_bg = self.shade_group(&dis_view, &uvs_view);
         let half = half_rate.then(|| {
-            let shade_view = v(tex("shading samples", HDR_FORMAT, rw, rh, rt));
+            let shade_view = v(tex("shading samples", SHADING_SAMPLES_FORMAT, rw, rh, rt));
             let class_view = v(tex("material codes", CLASS_FORMAT, rw, rh, U::RENDER_ATTACHMENT));
             let resolve_bg = d.create_bind_group(&wgpu::BindGroupDescriptor {
                 label: Some("resolve"),
@@ -1865,7 +1887,14 @@ impl Renderer {
         q.write_buffer(
             &self.pass_buf,
             0,
-            bytemuck::bytes_of(&PassU { intr, sizes: [view_cam.width, view_cam.height, 1 + half_rate as u32, 0] }),
+            bytemuck::bytes_of(&PassU {
+                intr,
+                sizes: [view_cam.width, view_cam.height, 1 + half_rate as u32, 0],
+                background: match &scene.background {
+                    Background::Color(c) => [c[0], c[1], c[2], 0.0],
+                    Background::Image(_) => [0.0; 4],
+                },
+            }),
         );
 
         // Draw the objects with `pipelines` ([double-sided, culled]); `only`: one object.
@@ -1923,16 +1952,16 @@ impl Renderer {
             }
         }
         timer.mark("shadow", &mut enc, &self.ctx)?;
-        {
+        // At half rate the classify pass writes the background.
+        if t.half.is_none() {
             let bg_color = match &scene.background {
                 // Alpha 0: no surface (the radiance's alpha is camera depth, for the defocus).
                 Background::Color(c) => wgpu::Color { r: c[0] as f64, g: c[1] as f64, b: c[2] as f64, a: 0.0 },
                 Background::Image(_) => wgpu::Color::TRANSPARENT,
             };
-            let target = t.half.as_ref().map_or(&t.hdr_view, |h| &h.shade_view);
             let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("background"),
-                color_attachments: &[color_att(target, bg_color)],
+                color_attachments: &[color_att(&t.hdr_view, bg_color)],
                 ..Default::default()
             });
             if let (Background::Image(_), Some((_, bg))) = (&scene.background, &self.background) {
@@ -1969,9 +1998,9 @@ impl Renderer {
         let load = wgpu::Operations { load: wgpu::LoadOp::Load, store: wgpu::StoreOp::Store };
         let keep =
             |view| Some(wgpu::RenderPassColorAttachment { view, resolve_target: None, depth_slice: None, ops: load });
-        match (&t.half, materials.first()) {
-            (_, None) => {}
-            (None, Some(_)) => {
+        match (&t.half, materials.is_empty()) {
+            (None, true) => {}
+            (None, false) => {
                 let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
                     label: Some("shade"),
                     color_attachments: &[keep(&t.hdr_view)],
@@ -1991,9 +2020,10 @@ impl Renderer {
                     pass.draw(0..3, 0..1);
                 }
             }
-            (Some(h), Some(first)) => {
-                // Half rate: material codes of the shading samples, then one pass per
-                // material kept to its codes by the depth test, then the resolve.
+            (Some(h), _) => {
+                // Half rate: the background and the material codes of the shading samples,
+                // then one pass per material kept to its codes by the depth test, then the
+                // resolve.
                 let class = |load| {
                     Some(wgpu::RenderPassDepthStencilAttachment {
                         view: &h.class_view,
@@ -2004,16 +2034,22 @@ impl Renderer {
                 {
                     let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
                         label: Some("classify"),
+                        color_attachments: &[color_att(&h.shade_view, wgpu::Color::TRANSPARENT)],
                         depth_stencil_attachment: class(wgpu::LoadOp::Clear(1.0)),
                         ..Default::default()
                     });
-                    pass.set_pipeline(&self.classify_pipeline);
+                    let image = match (&scene.background, &self.background) {
+                        (Background::Image(_), Some((_, bg))) => Some(bg),
+                        _ => None,
+                    };
+                    pass.set_pipeline(&self.classify_pipeline[image.is_some() as usize]);
                     pass.set_bind_group(0, &self.frame_bg, &[]);
                     pass.set_bind_group(1, &t.shade_bg, &[]);
-                    pass.set_bind_group(2, &first.bind_group, &[]);
+                    pass.set_bind_group(2, image.unwrap_or(&self.no_background), &[]);
                     pass.draw(0..3, 0..1);
                 }
-                {
+                timer.mark("classify", &mut enc, &self.ctx)?;
+                if !materials.is_empty() {
                     let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
                         label: Some("shade"),
                         color_attachments: &[keep(&h.shade_view)],
@@ -2031,6 +2067,7 @@ impl Renderer {
                 }
             }
         }
+        timer.mark("shade", &mut enc, &self.ctx)?;
         if let Some(h) = &t.half {
             let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("resolve"),
@@ -2041,7 +2078,7 @@ impl Renderer {
             pass.set_bind_group(0, &h.resolve_bg, &[]);
             pass.draw(0..3, 0..1);
         }
-        timer.mark("shade", &mut enc, &self.ctx)?;
+        timer.mark("resolve", &mut enc, &self.ctx)?;
         if defocus {
             let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("defocus"),

@@ -10,53 +10,62 @@
 
 // x: depth (f32 bits, mm), y: draw slot (the G-buffer, supersampled view)
 @group(0) @binding(0) var dis_in: texture_2d<u32>;
-// rgb: radiance of each block's shading sample, a: its camera depth
-@group(0) @binding(1) var shaded: texture_2d<f32>;
+// Each block's shading sample (shade.wgsl's `pack_shading`): radiance r, g (two halves),
+// b (f32 bits); its camera depth (f32 bits) and draw slot
+@group(0) @binding(1) var shaded: texture_2d<u32>;
 // Nearest, for gathering a block's four G-buffer samples in one fetch per component.
 @group(0) @binding(2) var gather: sampler;
 
-// Does the shading sample with G-buffer entry `c` see the surface of the sample `s`?
-fn same_surface(s: vec4<u32>, c: vec4<u32>) -> f32 {
+// Does the shading sample with (depth bits, slot) `c` see the surface of the sample `s`?
+fn same_surface(s: vec2<u32>, c: vec2<u32>) -> f32 {
     let zs = bitcast<f32>(s.x);
     let zc = bitcast<f32>(c.x);
     return select(0.0, 1.0, s.y == c.y && abs(zs - zc) <= 0.02 * zs);
+}
+
+fn radiance(s: vec4<u32>) -> vec3<f32> {
+    return vec3<f32>(unpack2x16float(s.x), bitcast<f32>(s.y));
 }
 
 @fragment
 fn fs_resolve(@builtin(position) frag: vec4<f32>) -> @location(0) vec4<f32> {
     let b = vec2<i32>(frag.xy);
     let last_block = vec2<i32>(textureDimensions(shaded)) - vec2<i32>(1);
-    let last_sample = vec2<i32>(textureDimensions(dis_in)) - vec2<i32>(1);
-    // The shading samples of this block and of its neighbours along +x, +y and both.
+    // The shading samples of this block and of its neighbours along +x, +y and both, each
+    // with its depth and slot.
     let bx = min(b + vec2<i32>(1, 0), last_block);
     let by = min(b + vec2<i32>(0, 1), last_block);
     let bxy = min(b + vec2<i32>(1, 1), last_block);
-    // The block's four samples in two gathers (depth bits, slot): components x: (0, 1),
-    // y: (1, 1), z: (1, 0), w: (0, 0) (clamped at the view's last row and column).
+    let t00 = textureLoad(shaded, b, 0);
+    let t10 = textureLoad(shaded, bx, 0);
+    let t01 = textureLoad(shaded, by, 0);
+    let t11 = textureLoad(shaded, bxy, 0);
+    let c00 = t00.zw;
+    let c10 = t10.zw;
+    let c01 = t01.zw;
+    let c11 = t11.zw;
+    let s00 = radiance(t00);
+    let s10 = radiance(t10);
+    let s01 = radiance(t01);
+    let s11 = radiance(t11);
+    // The block's other three samples in two gathers (depth bits, slot): components
+    // x: (0, 1), y: (1, 1), z: (1, 0) (clamped at the view's last row and column).
     let at = vec2<f32>(2 * b + vec2<i32>(1)) / vec2<f32>(textureDimensions(dis_in));
     let gz = textureGather(0, dis_in, gather, at);
     let gs = textureGather(1, dis_in, gather, at);
-    let c00 = vec4<u32>(gz.w, gs.w, 0u, 0u);
-    let e10 = vec4<u32>(gz.z, gs.z, 0u, 0u);
-    let e01 = vec4<u32>(gz.x, gs.x, 0u, 0u);
-    let e11 = vec4<u32>(gz.y, gs.y, 0u, 0u);
-    let c10 = textureLoad(dis_in, min(2 * bx, last_sample), 0);
-    let c01 = textureLoad(dis_in, min(2 * by, last_sample), 0);
-    let c11 = textureLoad(dis_in, min(2 * bxy, last_sample), 0);
-    let s00 = textureLoad(shaded, b, 0);
-    let s10 = textureLoad(shaded, bx, 0).rgb;
-    let s01 = textureLoad(shaded, by, 0).rgb;
-    let s11 = textureLoad(shaded, bxy, 0).rgb;
+    let e10 = vec2<u32>(gz.z, gs.z);
+    let e01 = vec2<u32>(gz.x, gs.x);
+    let e11 = vec2<u32>(gz.y, gs.y);
 
     // Sample (1, 0): between the shading samples of b and bx.
     let wa = vec2<f32>(same_surface(e10, c00), same_surface(e10, c10));
-    let ra = select(s00.rgb, (wa.x * s00.rgb + wa.y * s10) / (wa.x + wa.y), wa.x + wa.y > 0.0);
+    let ra = select(s00, (wa.x * s00 + wa.y * s10) / (wa.x + wa.y), wa.x + wa.y > 0.0);
     // Sample (0, 1): between b and by.
     let wb = vec2<f32>(same_surface(e01, c00), same_surface(e01, c01));
-    let rb = select(s00.rgb, (wb.x * s00.rgb + wb.y * s01) / (wb.x + wb.y), wb.x + wb.y > 0.0);
+    let rb = select(s00, (wb.x * s00 + wb.y * s01) / (wb.x + wb.y), wb.x + wb.y > 0.0);
     // Sample (1, 1): among all four.
     let wc = vec4<f32>(same_surface(e11, c00), same_surface(e11, c10), same_surface(e11, c01), same_surface(e11, c11));
     let nc = wc.x + wc.y + wc.z + wc.w;
-    let rc = select(s00.rgb, (wc.x * s00.rgb + wc.y * s10 + wc.z * s01 + wc.w * s11) / nc, nc > 0.0);
-    return vec4<f32>(0.25 * (s00.rgb + ra + rb + rc), s00.a);
+    let rc = select(s00, (wc.x * s00 + wc.y * s10 + wc.z * s01 + wc.w * s11) / nc, nc > 0.0);
+    return vec4<f32>(0.25 * (s00 + ra + rb + rc), bitcast<f32>(t00.z));
 }

@@ -19,6 +19,8 @@ override SHADOWS: bool = false;
 // proportion to their blend weights (the resolve filter averages the choices), instead of
 // sampling and blending all of them.
 override STOCHASTIC: bool = false;
+// The classify pass samples a background image (otherwise the background is `pass_.background`).
+override BG_IMAGE: bool = false;
 const MAX_LIGHTS: u32 = 32u;
 
 struct Light {
@@ -77,6 +79,8 @@ struct Pass {
     // runs at half rate: one shading per 2 x 2 block of the supersampled view, at its
     // top-left sample)
     sizes: vec4<u32>,
+    // rgb: the background radiance (a colour background)
+    background: vec4<f32>,
 };
 
 @group(0) @binding(0) var<uniform> frame: Frame;
@@ -341,8 +345,9 @@ fn uv_step(p: vec2<i32>, d: vec2<i32>, slot: u32, uv: vec2<f32>) -> vec2<f32> {
     return vec2<f32>(0.0);
 }
 
-@fragment
-fn fs_shade(@builtin(position) frag: vec4<f32>) -> @location(0) vec4<f32> {
+// The radiance of the view sample that shading pixel `frag` stands for (w: camera depth,
+// 0 for the background).
+fn shade_sample(frag: vec4<f32>) -> vec4<f32> {
     // The view sample this shading pixel stands for, and the spacing of shading samples.
     // Texture footprints stay those of one view sample (at half rate the resolve and the
     // output resampling filter over the block; a block-sized footprint blurred textures
@@ -375,8 +380,26 @@ fn fs_shade(@builtin(position) frag: vec4<f32>) -> @location(0) vec4<f32> {
         px.duvx = uv_step(p, vec2<i32>(rate, 0), slot, px.uv) / f32(rate);
         px.duvy = uv_step(p, vec2<i32>(0, rate), slot, px.uv) / f32(rate);
     }
-    // Alpha carries the camera depth (mm) for the defocus pass; 0 is the background.
     return vec4<f32>(shade(px, draw), z);
+}
+
+// Full rate: alpha carries the camera depth (mm) for the defocus pass; 0 is the background.
+@fragment
+fn fs_shade(@builtin(position) frag: vec4<f32>) -> @location(0) vec4<f32> {
+    return shade_sample(frag);
+}
+
+// Half rate, the shading samples' target (resolve.wgsl reads it): radiance (r, g as two
+// halves, b as f32 bits), the shading sample's camera depth (f32 bits) and draw slot.
+fn pack_shading(rgb: vec3<f32>, z: f32, slot: u32) -> vec4<u32> {
+    return vec4<u32>(pack2x16float(rgb.xy), bitcast<u32>(rgb.z), bitcast<u32>(z), slot);
+}
+
+@fragment
+fn fs_shade_half(@builtin(position) frag: vec4<f32>) -> @location(0) vec4<u32> {
+    let s = shade_sample(frag);
+    let slot = textureLoad(dis_in, vec2<i32>(frag.xy) * i32(pass_.sizes.z), 0).y;
+    return pack_shading(s.rgb, s.w, slot);
 }
 
 // Half-rate shading selects each material's shading pixels by depth: `fs_classify` writes
@@ -395,9 +418,27 @@ fn vs_material(@builtin(vertex_index) i: u32, @builtin(instance_index) m: u32) -
     return vec4<f32>(x * 2.0 - 1.0, 1.0 - y * 2.0, material_code(m), 1.0);
 }
 
+// The classify pass also writes every shading sample's background radiance, depth and slot
+// (the material passes then overwrite the samples on objects).
+@group(2) @binding(0) var bg_tex: texture_2d<f32>;
+@group(2) @binding(1) var bg_sampler: sampler;
+
+struct Classified {
+    @location(0) shading: vec4<u32>,
+    @builtin(frag_depth) code: f32,
+};
+
 @fragment
-fn fs_classify(@builtin(position) frag: vec4<f32>) -> @builtin(frag_depth) f32 {
-    let slot = textureLoad(dis_in, vec2<i32>(frag.xy) * i32(pass_.sizes.z), 0).y;
-    if (slot == 0u) { return 1.0; }
-    return material_code(draws[slot - 1u].material.x);
+fn fs_classify(@builtin(position) frag: vec4<f32>) -> Classified {
+    let p = vec2<i32>(frag.xy) * i32(pass_.sizes.z);
+    let g = textureLoad(dis_in, p, 0);
+    var bg = pass_.background.rgb;
+    if (BG_IMAGE) {
+        // Stretched over the view, as the full-rate background pass draws it.
+        bg = textureSampleLevel(bg_tex, bg_sampler, (vec2<f32>(p) + vec2<f32>(0.5)) / vec2<f32>(pass_.sizes.xy), 0.0).rgb;
+    }
+    var o: Classified;
+    o.shading = pack_shading(bg, bitcast<f32>(g.x), g.y);
+    o.code = select(material_code(draws[max(g.y, 1u) - 1u].material.x), 1.0, g.y == 0u);
+    return o;
 }

@@ -14,7 +14,9 @@ struct Defocus {
 // rgb: radiance, a: camera depth of the surface (mm; 0: none), as the shading pass writes it
 @group(0) @binding(1) var src: texture_2d<f32>;
 
-const SAMPLES: u32 = 48u;
+// Taps per gathered disc: about one per 1.5 px^2 of the circle, at most MAX_SAMPLES (a loop
+// with fewer trips costs less also in llvmpipe, which runs a loop while any lane needs it).
+const MAX_SAMPLES: f32 = 48.0;
 const GOLDEN_ANGLE: f32 = 2.39996323;
 
 fn coc(z: f32) -> f32 {
@@ -29,12 +31,12 @@ fn fs_defocus(@builtin(position) frag: vec4<f32>) -> @location(0) vec4<f32> {
     let p = vec2<i32>(frag.xy);
     let own = textureLoad(src, p, 0);
     let r = coc(own.a);
-    if (r < 0.5) { return own; }
-    // Vogel's spiral: SAMPLES points spread evenly over the disc of radius r.
+    // Vogel's spiral: n points spread evenly over the disc of radius r (none when sharp).
+    let n = u32(select(clamp(ceil(2.0 * r * r), 8.0, MAX_SAMPLES), 0.0, r < 0.5));
     var acc = own.rgb;
     var wsum = 1.0;
-    for (var k = 0u; k < SAMPLES; k = k + 1u) {
-        let t = (f32(k) + 0.5) / f32(SAMPLES);
+    for (var k = 0u; k < n; k = k + 1u) {
+        let t = (f32(k) + 0.5) / f32(n);
         let a = f32(k) * GOLDEN_ANGLE;
         let d = r * sqrt(t) * vec2<f32>(cos(a), sin(a));
         let q = clamp(p + vec2<i32>(round(d)), vec2<i32>(0), size - vec2<i32>(1));

@@ -412,7 +412,7 @@ fn material_code(m: u32) -> f32 {
 }
 
 @vertex
-fn vs_material(@builtin(vertex_index) i: u32, @builtin(instance_index) m: u32) -> @builtin(position) vec4<f32> {
+fn vs_material(@builtin(vertex_index) i: u32, @builtin(instance_index) m: u32) -> @builtin(position) @invariant vec4<f32> {
     let x = f32((i << 1u) & 2u);
     let y = f32(i & 2u);
     return vec4<f32>(x * 2.0 - 1.0, 1.0 - y * 2.0, material_code(m), 1.0);

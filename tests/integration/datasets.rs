@@ -384,3 +384,37 @@ fn stable_resting_poses() {
     let v = photopose_json(&["dataset", "verify", d.to_str().unwrap(), "--json"]);
     assert!(v["problems"].as_array().unwrap().is_empty(), "{v}");
 }
+
+/// `render.sample_shading` reaches the renderer and changes shading only: the same samples
+/// shaded per sample have byte-identical depth and masks, and images that differ, by little.
+#[test]
+fn rig_sample_shading_changes_shading_only() {
+    let dir = tempfile::tempdir().unwrap();
+    let rig = small_rig(dir.path());
+    let text = std::fs::read_to_string(&rig).unwrap().replace("sample_shading = false", "sample_shading = true");
+    assert!(text.contains("sample_shading = true"));
+    let per_sample = dir.path().join("per_sample.toml");
+    std::fs::write(&per_sample, text).unwrap();
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    generate(&rig, &a, &[]);
+    generate(&per_sample, &b, &[]);
+    let (ta, tb) = (tree(&a), tree(&b));
+    let labels: Vec<&String> =
+        ta.keys().filter(|k| ["depth/", "mask/", "mask_visib/"].iter().any(|d| k.starts_with(d))).collect();
+    assert_eq!(labels.len(), 30, "label files: {labels:?}");
+    for k in labels {
+        assert_eq!(ta.get(k), tb.get(k), "{k}");
+    }
+    let (mut differ, mut sum, mut n) = (0, 0.0, 0.0);
+    for k in ta.keys().filter(|k| k.starts_with("images/")) {
+        let ia = image::open(a.join(k)).unwrap().to_rgb8();
+        let ib = image::open(b.join(k)).unwrap().to_rgb8();
+        differ += (ia != ib) as usize;
+        for (x, y) in ia.as_raw().iter().zip(ib.as_raw()) {
+            sum += (*x as f64 - *y as f64).abs();
+            n += 1.0;
+        }
+    }
+    assert!(differ > 0, "per-sample shading changed no image");
+    assert!(sum / n < 1.5, "mean |diff| {} DN", sum / n);
+}

@@ -76,7 +76,7 @@ pub struct Args {
     #[arg(long, default_value_t = 4)]
     msaa: u32,
     /// With --msaa 4, shade every sample (supersampling: keeps sub-pixel grooves and creases,
-    /// about 1.5x the frame time).
+    /// about 1.3x the frame time).
     #[arg(long)]
     sample_shading: bool,
     /// Turn off the shadow map.

@@ -75,6 +75,12 @@ fn main() {
     if let Some(i) = args.iter().position(|a| a == "--save") {
         r.render(&sc.full, &full_o).unwrap().color.save(&args[i + 1]).unwrap();
     }
+    run(
+        "full, sample shading (every sample shaded)",
+        &mut r,
+        &sc.full,
+        &RenderOptions { sample_shading: true, ..full_o },
+    );
     run("full, shadow map 512", &mut r, &sc.full, &RenderOptions { shadow_map_size: 512, ..full_o });
     run("full, no shadows", &mut r, &sc.full, &RenderOptions { shadows: false, ..full_o });
     run(

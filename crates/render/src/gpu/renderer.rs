@@ -1,16 +1,22 @@
 //! The renderer: owns the device, the pipelines and the targets frames reuse.
 //!
 //! A frame is drawn in the undistorted pinhole view of the camera ([`UndistortedView`]),
-//! supersampled 2x2 for anti-aliased colour. Passes, all in one submission: an optional
-//! shadow pass for light 0; the background (a colour or an image); one geometry pass that
-//! writes the G-buffer at every pixel centre (camera-z depth, object id, smooth and face
-//! normals, draw slot, UV) and a stencil of the material; deferred PBR shading in a
-//! full-screen pass per material, kept to its pixels by the stencil (so its cost is per
-//! pixel, not per triangle: CAD meshes put many triangles in a pixel); optional
-//! optical blur; per object an id-only pass for full-silhouette masks; and the post pass,
-//! which resamples everything into the distorted output through the exact lens table
-//! (tent-filtered bilinear colour, nearest labels) and applies the sensor model, writing
-//! tightly packed buffers that one copy moves into the frame's staging buffer.
+//! with 2x2 samples per output pixel for anti-aliased colour. Passes, all in one
+//! submission: an optional shadow pass for light 0; one geometry pass that writes the
+//! G-buffer at every sample (camera-z depth, draw slot, smooth and face normals, UV) and a
+//! stencil of the material; deferred PBR shading, so its cost is per pixel, not per
+//! triangle (CAD meshes put many triangles in a pixel). With MSAA, shading runs once per
+//! 2x2 block: a classify pass writes each block's background and, as a depth code, the
+//! material at its top-left sample; one full-screen pass per material shades the blocks
+//! whose code passes an Equal depth test; a resolve pass gives every sample the shading of
+//! the nearest block that sees its surface and averages each block. Otherwise (no MSAA, or
+//! `sample_shading`) the background is drawn and one full-screen pass per material shades
+//! every sample, kept to its material by the stencil. Then optional defocus and optical
+//! blur; per object an id-only pass for full-silhouette masks; and the post pass, which
+//! resamples everything into the distorted output through the exact lens table (bilinear
+//! colour from the blocks, or tent-filtered from per-sample shading; nearest labels) and
+//! applies the sensor model, writing tightly packed buffers that one copy moves into the
+//! frame's staging buffer.
 //!
 //! Meshes, materials and the lens table are uploaded once; per frame only uniforms and the
 //! draw table are written. [`Renderer::submit`] returns a [`FrameTicket`] that owns the

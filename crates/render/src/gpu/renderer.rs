@@ -305,6 +305,7 @@ struct DrawU {
 struct PassU {
     intr: [f32; 4],
     sizes: [u32; 4],
+    /// A colour background's radiance (the classify pass writes it).
     background: [f32; 4],
 }
 
@@ -336,7 +337,7 @@ struct Targets {
     /// The radiance the post pass reads: the shading target, or with half-rate shading the
     /// resolved 2 x 2 blocks of the view.
     hdr_view: wgpu::TextureView,
-    /// Half-rate shading (supersampled views), at one pixel per 2 x 2 block of the view.
+    /// Half-rate shading (MSAA without sample shading), one pixel per 2 x 2 block of the view.
     half: Option<HalfRate>,
     zbuf_view: wgpu::TextureView,
     dis_view: wgpu::TextureView,
@@ -594,6 +595,15 @@ fn depth_att(view: &wgpu::TextureView, stencil: bool) -> Option<wgpu::RenderPass
         view,
         depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Clear(1.0), store: wgpu::StoreOp::Discard }),
         stencil_ops: stencil.then_some(wgpu::Operations { load: wgpu::LoadOp::Clear(0), store: wgpu::StoreOp::Store }),
+    })
+}
+
+/// The material codes of half-rate shading, as a depth attachment.
+fn code_att(h: &HalfRate, load: wgpu::LoadOp<f32>) -> Option<wgpu::RenderPassDepthStencilAttachment<'_>> {
+    Some(wgpu::RenderPassDepthStencilAttachment {
+        view: &h.class_view,
+        depth_ops: Some(wgpu::Operations { load, store: wgpu::StoreOp::Store }),
+        stencil_ops: None,
     })
 }
 
@@ -2004,73 +2014,57 @@ impl Renderer {
         let load = wgpu::Operations { load: wgpu::LoadOp::Load, store: wgpu::StoreOp::Store };
         let keep =
             |view| Some(wgpu::RenderPassColorAttachment { view, resolve_target: None, depth_slice: None, ops: load });
-        match (&t.half, materials.is_empty()) {
-            (None, true) => {}
-            (None, false) => {
-                let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
-                    label: Some("shade"),
-                    color_attachments: &[keep(&t.hdr_view)],
-                    depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+        // Half rate: the classify pass writes the background and the material codes of the
+        // shading samples, which the material passes then test with Equal.
+        if let Some(h) = &t.half {
+            let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("classify"),
+                color_attachments: &[color_att(&h.shade_view, wgpu::Color::TRANSPARENT)],
+                depth_stencil_attachment: code_att(h, wgpu::LoadOp::Clear(1.0)),
+                ..Default::default()
+            });
+            let image = match (&scene.background, &self.background) {
+                (Background::Image(_), Some((_, bg))) => Some(bg),
+                _ => None,
+            };
+            pass.set_pipeline(&self.classify_pipeline[image.is_some() as usize]);
+            pass.set_bind_group(0, &self.frame_bg, &[]);
+            pass.set_bind_group(1, &t.shade_bg, &[]);
+            pass.set_bind_group(2, image.unwrap_or(&self.no_background), &[]);
+            pass.draw(0..3, 0..1);
+            drop(pass);
+            timer.mark("classify", &mut enc, &self.ctx)?;
+        }
+        if !materials.is_empty() {
+            // One pass per material: at half rate over the blocks with its code, at full rate
+            // over every sample kept to it by the stencil (1 + the material).
+            let (target, depth) = match &t.half {
+                Some(h) => (&h.shade_view, code_att(h, wgpu::LoadOp::Load)),
+                None => (
+                    &t.hdr_view,
+                    Some(wgpu::RenderPassDepthStencilAttachment {
                         view: &t.zbuf_view,
                         depth_ops: None,
                         stencil_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Load, store: wgpu::StoreOp::Discard }),
                     }),
-                    ..Default::default()
-                });
-                pass.set_bind_group(0, &self.frame_bg, &[]);
-                pass.set_bind_group(1, &t.shade_bg, &[]);
-                for (k, m) in materials.iter().enumerate() {
-                    pass.set_pipeline(&self.shade_pipelines[shade[k]].1);
-                    pass.set_bind_group(2, &m.bind_group, &[]);
-                    pass.set_stencil_reference(k as u32 + 1);
-                    pass.draw(0..3, 0..1);
-                }
-            }
-            (Some(h), _) => {
-                // Half rate: the background and the material codes of the shading samples,
-                // then one pass per material kept to its codes by the depth test, then the
-                // resolve.
-                let class = |load| {
-                    Some(wgpu::RenderPassDepthStencilAttachment {
-                        view: &h.class_view,
-                        depth_ops: Some(wgpu::Operations { load, store: wgpu::StoreOp::Store }),
-                        stencil_ops: None,
-                    })
-                };
-                {
-                    let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
-                        label: Some("classify"),
-                        color_attachments: &[color_att(&h.shade_view, wgpu::Color::TRANSPARENT)],
-                        depth_stencil_attachment: class(wgpu::LoadOp::Clear(1.0)),
-                        ..Default::default()
-                    });
-                    let image = match (&scene.background, &self.background) {
-                        (Background::Image(_), Some((_, bg))) => Some(bg),
-                        _ => None,
-                    };
-                    pass.set_pipeline(&self.classify_pipeline[image.is_some() as usize]);
-                    pass.set_bind_group(0, &self.frame_bg, &[]);
-                    pass.set_bind_group(1, &t.shade_bg, &[]);
-                    pass.set_bind_group(2, image.unwrap_or(&self.no_background), &[]);
-                    pass.draw(0..3, 0..1);
-                }
-                timer.mark("classify", &mut enc, &self.ctx)?;
-                if !materials.is_empty() {
-                    let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
-                        label: Some("shade"),
-                        color_attachments: &[keep(&h.shade_view)],
-                        depth_stencil_attachment: class(wgpu::LoadOp::Load),
-                        ..Default::default()
-                    });
-                    pass.set_bind_group(0, &self.frame_bg, &[]);
-                    pass.set_bind_group(1, &t.shade_bg, &[]);
-                    for (k, m) in materials.iter().enumerate() {
-                        pass.set_pipeline(&self.shade_pipelines[shade[k]].1);
-                        pass.set_bind_group(2, &m.bind_group, &[]);
-                        let k = k as u32;
-                        pass.draw(0..3, k..k + 1);
-                    }
-                }
+                ),
+            };
+            let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("shade"),
+                color_attachments: &[keep(target)],
+                depth_stencil_attachment: depth,
+                ..Default::default()
+            });
+            pass.set_bind_group(0, &self.frame_bg, &[]);
+            pass.set_bind_group(1, &t.shade_bg, &[]);
+            for (k, m) in materials.iter().enumerate() {
+                pass.set_pipeline(&self.shade_pipelines[shade[k]].1);
+                pass.set_bind_group(2, &m.bind_group, &[]);
+                // The stencil reference (full rate), or the instance that vs_material turns
+                // into the material's depth code (half rate).
+                let k = k as u32;
+                pass.set_stencil_reference(k + 1);
+                pass.draw(0..3, k..k + 1);
             }
         }
         timer.mark("shade", &mut enc, &self.ctx)?;

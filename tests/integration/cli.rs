@@ -163,6 +163,14 @@ fn render_writes_colour_depth_and_masks() {
     for (a, b) in d16.as_raw().iter().zip(&depth) {
         assert!((*a as f64 * 0.1 - *b as f64).abs() <= 0.05 + 1e-3, "{a} vs {b}");
     }
+    // --sample-shading shades every sample: the same picture but for edges and small features.
+    let c3 = p("c3.png");
+    let out = render(&["--out", &c3, "--sample-shading"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let (a, b) = (image::open(&c2).unwrap().to_rgb8(), image::open(&c3).unwrap().to_rgb8());
+    let diff: f64 = a.as_raw().iter().zip(b.as_raw()).map(|(x, y)| (*x as f64 - *y as f64).abs()).sum();
+    let mean = diff / a.as_raw().len() as f64;
+    assert!(a != b && mean < 0.5, "mean |diff| {mean} DN");
     // Behind the camera: a clear error, nothing written.
     let out = photopose(&[
         "render",

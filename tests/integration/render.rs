@@ -964,3 +964,40 @@ fn msaa_colour_is_area_coverage_at_both_shading_rates() {
         assert!(partial > 300, "{what}: {partial} partly covered pixels");
     }
 }
+
+/// A colour background is the same at both shading rates (block rate writes it as the
+/// packed clear value of its shading samples), and a part in front of it keeps its edges.
+#[test]
+fn colour_background_at_both_shading_rates() {
+    let cam = Camera::pinhole(160, 120, 300.0, 300.0, 79.5, 59.5).unwrap();
+    let mut r = Renderer::new().unwrap();
+    let g = r.upload(&nist()).unwrap();
+    let mat = r.upload_material(&MaterialDesc::ti64()).unwrap();
+    let pose = Isometry3::new(EulerAngles::from_degrees(0.0, -140.0, 20.0).to_quat(), DVec3::new(0.0, 0.0, 500.0));
+    let mut scene = one_object(cam, &g, &mat, pose, 1.2e6);
+    scene.background = Background::Color([0.2, 0.5, 0.8]);
+    let frames: Vec<Frame> = [false, true]
+        .map(|sample_shading| r.render(&scene, &RenderOptions { sample_shading, ..RenderOptions::default() }).unwrap())
+        .into();
+    let (a, b) = (frames[0].color.to_rgb8(), frames[1].color.to_rgb8());
+    // sRGB of linear 0.2, 0.5, 0.8.
+    let want = [124, 188, 231];
+    let bg: Vec<usize> = (0..frames[0].ids.len()).filter(|&i| frames[0].ids[i] == 0).collect();
+    assert!(bg.len() > 5000 && bg.len() < 160 * 120 - 1000, "{} background pixels", bg.len());
+    let far = |i: usize| {
+        let (x, y) = ((i % 160) as i64, (i / 160) as i64);
+        (-2..=2).all(|dy| {
+            (-2..=2).all(|dx| {
+                let (u, v) = (x + dx, y + dy);
+                !(0..160).contains(&u) || !(0..120).contains(&v) || frames[0].ids[(v * 160 + u) as usize] == 0
+            })
+        })
+    };
+    for &i in bg.iter().filter(|&&i| far(i)) {
+        let (x, y) = ((i % 160) as u32, (i / 160) as u32);
+        for (img, what) in [(&a, "block"), (&b, "sample")] {
+            let p = img.get_pixel(x, y).0;
+            assert!(p.iter().zip(want).all(|(v, w)| (*v as i32 - w).abs() <= 1), "{what} shading ({x}, {y}): {p:?}");
+        }
+    }
+}

@@ -766,9 +766,10 @@ impl Renderer {
         });
         let scene_layout = layout("scene", &[&frame_bgl, &object_bgl]);
         let shade_layout = layout("shade", &[&frame_bgl, &shade_bgl, &material_bgl]);
-        // Half rate: [colour background, image background].
+        // Half rate: [colour background (the pass's clear value; codes only), image background].
         let classify_layout = layout("classify", &[&frame_bgl, &shade_bgl, &bg_bgl]);
         let classify_pipeline = [false, true].map(|image| {
+            let write_mask = if image { wgpu::ColorWrites::ALL } else { wgpu::ColorWrites::empty() };
             d.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
                 label: Some("classify"),
                 layout: Some(&classify_layout),
@@ -789,12 +790,16 @@ impl Renderer {
                 multisample: wgpu::MultisampleState::default(),
                 fragment: Some(wgpu::FragmentState {
                     module: &shade_module,
-                    entry_point: Some("fs_classify"),
+                    entry_point: Some(if image { "fs_classify" } else { "fs_classify_code" }),
                     compilation_options: wgpu::PipelineCompilationOptions {
-                        constants: &[("BG_IMAGE", image as u32 as f64)],
+                        constants: if image { &[("BG_IMAGE", 1.0)] } else { &[] },
                         ..Default::default()
                     },
-                    targets: &[target(SHADING_SAMPLES_FORMAT)],
+                    targets: &[Some(wgpu::ColorTargetState {
+                        format: SHADING_SAMPLES_FORMAT,
+                        blend: None,
+                        write_mask,
+                    })],
                 }),
                 multiview_mask: None,
                 cache: None,
@@ -2017,9 +2022,18 @@ impl Renderer {
         // Half rate: the classify pass writes the background and the material codes of the
         // shading samples, which the material passes then test with Equal.
         if let Some(h) = &t.half {
+            // A colour background, packed as shade.wgsl's `pack_shading` (depth 0, slot 0).
+            let clear = match &scene.background {
+                Background::Color(c) => {
+                    let rg =
+                        half::f16::from_f32(c[0]).to_bits() as u32 | (half::f16::from_f32(c[1]).to_bits() as u32) << 16;
+                    wgpu::Color { r: rg as f64, g: c[2].to_bits() as f64, b: 0.0, a: 0.0 }
+                }
+                Background::Image(_) => wgpu::Color::TRANSPARENT,
+            };
             let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("classify"),
-                color_attachments: &[color_att(&h.shade_view, wgpu::Color::TRANSPARENT)],
+                color_attachments: &[color_att(&h.shade_view, clear)],
                 depth_stencil_attachment: code_att(h, wgpu::LoadOp::Clear(1.0)),
                 ..Default::default()
             });

@@ -418,8 +418,9 @@ fn vs_material(@builtin(vertex_index) i: u32, @builtin(instance_index) m: u32) -
     return vec4<f32>(x * 2.0 - 1.0, 1.0 - y * 2.0, material_code(m), 1.0);
 }
 
-// The classify pass also writes every shading sample's background radiance, depth and slot
-// (the material passes then overwrite the samples on objects).
+// With an image background the classify pass also writes every shading sample's background
+// radiance, depth and slot (the material passes then overwrite the samples on objects); a
+// colour background is the clear value of that target (`fs_classify_code`).
 @group(2) @binding(0) var bg_tex: texture_2d<f32>;
 @group(2) @binding(1) var bg_sampler: sampler;
 
@@ -439,6 +440,15 @@ fn fs_classify(@builtin(position) frag: vec4<f32>) -> Classified {
     }
     var o: Classified;
     o.shading = pack_shading(bg, bitcast<f32>(g.x), g.y);
-    o.code = select(material_code(draws[max(g.y, 1u) - 1u].material.x), 1.0, g.y == 0u);
+    o.code = block_code(g.y);
     return o;
+}
+
+fn block_code(slot: u32) -> f32 {
+    return select(material_code(draws[max(slot, 1u) - 1u].material.x), 1.0, slot == 0u);
+}
+
+@fragment
+fn fs_classify_code(@builtin(position) frag: vec4<f32>) -> @builtin(frag_depth) f32 {
+    return block_code(textureLoad(dis_in, vec2<i32>(frag.xy) * i32(pass_.sizes.z), 0).y);
 }

@@ -66,7 +66,7 @@ fn gbuffer_targets() -> [Option<wgpu::ColorTargetState>; 2] {
 }
 const MAX_LIGHTS: usize = 32;
 /// Meshes with more triangles cast their shadow from a copy simplified to about this many.
-const SHADOW_PROXY_TRIANGLES: usize = 16_384;
+const SHADOW_PROXY_TRIANGLES: usize = 8_192;
 /// The shadow proxy stays within this fraction of the mesh's diameter (0.05%:
 /// 0.05 mm on a 100 mm part, below a shadow-map texel of the fitted frustum).
 const SHADOW_PROXY_ERROR: f64 = 5e-4;

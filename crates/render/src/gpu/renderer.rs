@@ -43,7 +43,6 @@ const HDR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba16Float;
 const DIS_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba32Uint;
 /// UVs as f32: half floats cannot address single texels of large textures.
 const UV_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rg32Float;
-const LUT_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rg32Float;
 /// The shadow map.
 const SHADOW_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 /// The view's depth buffer, with the stencil that holds each pixel's material (1 + index).
@@ -675,7 +674,7 @@ impl Renderer {
             "post",
             &[
                 uniform_entry(0, false),
-                texture_entry(1, float(false), d2),
+                storage_entry(1, true),
                 texture_entry(2, float(true), d2),
                 texture_entry(3, float(false), d2),
                 texture_entry(4, uint, d2),
@@ -1521,22 +1520,13 @@ impl Renderer {
                 None => [-1.0e9, -1.0e9],
             })
             .collect();
-        let lut_tex = d.create_texture_with_data(
-            &self.ctx.queue,
-            &wgpu::TextureDescriptor {
-                label: Some("lens table"),
-                size: wgpu::Extent3d { width: ow, height: oh, depth_or_array_layers: 1 },
-                mip_level_count: 1,
-                sample_count: 1,
-                dimension: wgpu::TextureDimension::D2,
-                format: LUT_FORMAT,
-                usage: U::TEXTURE_BINDING,
-                view_formats: &[],
-            },
-            wgpu::util::TextureDataOrder::LayerMajor,
-            bytemuck::cast_slice(&lut),
-        );
-        let lut_view = v(lut_tex);
+        // A storage buffer (row-major, one vec2 per output pixel): llvmpipe reads it faster
+        // than the same data as an Rg32Float texture.
+        let lut_buf = d.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("lens table"),
+            contents: bytemuck::cast_slice(&lut),
+            usage: wgpu::BufferUsages::STORAGE,
+        });
         let post_target = v(tex("post target", POST_TARGET_FORMAT, ow, oh, U::RENDER_ATTACHMENT));
         let post_buf = d.create_buffer(&wgpu::BufferDescriptor {
             label: Some("post"),
@@ -1562,7 +1552,7 @@ impl Renderer {
                 layout: &self.post_bgl,
                 entries: &[
                     e(0, post_buf.as_entire_binding()),
-                    e(1, res_view(&lut_view)),
+                    e(1, lut_buf.as_entire_binding()),
                     e(2, res_view(hdr)),
                     e(3, res_view(&out_radiance[2])),
                     e(4, res_view(ids)),

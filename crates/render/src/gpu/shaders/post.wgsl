@@ -38,7 +38,9 @@ struct Post {
 };
 
 @group(0) @binding(0) var<uniform> post: Post;
-@group(0) @binding(1) var lut: texture_2d<f32>;
+// The lens table: per output pixel (row-major) the view coordinate its ray lands on
+// (x < -1e8: off the lens model).
+@group(0) @binding(1) var<storage, read> lut: array<vec2<f32>>;
 @group(0) @binding(2) var hdr: texture_2d<f32>;
 // The radiance in output pixels after the optical blur (read when BLURRED).
 @group(0) @binding(3) var blurred_in: texture_2d<f32>;
@@ -95,7 +97,7 @@ fn lookup(p: vec2<u32>) -> Sample {
         s.uv_px = vec2<f32>(p) * post.sensor2.z + vec2<f32>(post.sensor2.w);
         return s;
     }
-    let m = textureLoad(lut, vec2<i32>(p), 0).xy;
+    let m = lut[p.y * post.sizes.x + p.x];
     s.valid = m.x > -1.0e8;
     s.uv_px = m;
     return s;

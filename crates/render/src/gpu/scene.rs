@@ -112,9 +112,10 @@ pub struct RenderOptions {
     pub msaa: u32,
     /// With `msaa` 4: shade every sample and resolve with a tent filter (supersampling, as
     /// Vulkan's sample-rate shading), instead of shading once per 2 x 2 block and surface
-    /// (MSAA's rate, about 4x cheaper: each sample takes the shading of the nearest block
-    /// that sees its object at nearly its depth). Per-sample shading keeps sub-pixel
-    /// creases and grooves of one object that block-rate shading can fade.
+    /// (MSAA's rate, a quarter of the shading work: each sample takes the shading of the
+    /// nearest block that sees its object at nearly its depth). Per-sample shading keeps
+    /// sub-pixel creases and grooves of one object that block-rate shading can fade, at
+    /// about 1.3x the frame time.
     pub sample_shading: bool,
     /// View pixels per output pixel when the camera distorts (see
     /// [`crate::lens::UndistortedView`]); at least 2 when `msaa` is 4.

@@ -108,6 +108,11 @@ impl RigRenderer {
         &self.camera
     }
 
+    /// The renderer (for profiling: [`Renderer::set_pass_timing`]).
+    pub fn renderer_mut(&mut self) -> &mut Renderer {
+        &mut self.renderer
+    }
+
     /// Resting poses of each part.
     pub fn rests(&self) -> Vec<Vec<RestingPose>> {
         self.parts.iter().map(|p| p.1.clone()).collect()

@@ -308,6 +308,35 @@ struct PassU {
     background: [f32; 4],
 }
 
+/// The parameter s of the sampled kernel exp(-k^2 / (2 s^2)), |k| <= ceil(3 s), that blur.wgsl
+/// uses, chosen so that the kernel's variance is `sigma`^2 px^2. Sampling the Gaussian at
+/// integer pixels with s = sigma loses variance below about 1 px (at sigma 0.4 the kernel's
+/// variance would be half of sigma^2).
+fn discrete_gaussian_parameter(sigma: f32) -> f32 {
+    let variance = |s: f64| {
+        let r = (3.0 * s).ceil() as i64;
+        let (mut w, mut m2) = (0.0, 0.0);
+        for k in -r..=r {
+            let g = (-0.5 * (k * k) as f64 / (s * s)).exp();
+            w += g;
+            m2 += g * (k * k) as f64;
+        }
+        m2 / w
+    };
+    let target = sigma as f64 * sigma as f64;
+    // The variance rises monotonically with s; bisect between sigma and sigma + 1.
+    let (mut lo, mut hi) = (sigma as f64, sigma as f64 + 1.0);
+    for _ in 0..50 {
+        let mid = 0.5 * (lo + hi);
+        if variance(mid) < target {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    (0.5 * (lo + hi)) as f32
+}
+
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
 struct PostU {
@@ -1877,7 +1906,7 @@ impl Renderer {
         if blur {
             // Applied to the radiance resampled into output pixels (cheaper than in the
             // supersampled view; the resampling tent is narrow next to any blur worth asking).
-            let sigma = s.blur_sigma;
+            let sigma = discrete_gaussian_parameter(s.blur_sigma);
             for (k, buf) in self.blur_bufs.iter().enumerate() {
                 q.write_buffer(buf, 0, bytemuck::bytes_of(&[sigma, k as f32, 0.0, 0.0]));
             }
@@ -2299,6 +2328,19 @@ impl Renderer {
 mod tests {
     use super::*;
     use glam::DVec4;
+
+    #[test]
+    fn the_sampled_blur_kernel_has_the_asked_variance() {
+        for sigma in [0.2f32, 0.4, 0.7, 1.0, 4.0, 16.0] {
+            let s = discrete_gaussian_parameter(sigma) as f64;
+            let r = (3.0 * s).ceil() as i64;
+            let w: Vec<f64> = (-r..=r).map(|k| (-0.5 * (k * k) as f64 / (s * s)).exp()).collect();
+            let var = (-r..=r).zip(&w).map(|(k, g)| g * (k * k) as f64).sum::<f64>() / w.iter().sum::<f64>();
+            let want = (sigma * sigma) as f64;
+            assert!((var - want).abs() < 1e-4 * want, "sigma {sigma}: s {s}, variance {var}");
+            assert!(s >= sigma as f64 - 1e-6, "sigma {sigma}: s {s}");
+        }
+    }
 
     #[test]
     fn projection_matches_camera_project() {

@@ -308,13 +308,20 @@ struct PassU {
     background: [f32; 4],
 }
 
-/// The parameter s of the sampled kernel exp(-k^2 / (2 s^2)), |k| <= ceil(3 s), that blur.wgsl
-/// uses, chosen so that the kernel's variance is `sigma`^2 px^2. Sampling the Gaussian at
-/// integer pixels with s = sigma loses variance below about 1 px (at sigma 0.4 the kernel's
-/// variance would be half of sigma^2).
+/// The radius of the sampled blur kernel of parameter `s`: 3 s, less where the taps beyond
+/// would weigh under 1e-3 of the centre (small kernels).
+fn blur_radius(s: f64) -> i64 {
+    let negligible = s * (2.0 * 1000f64.ln()).sqrt();
+    ((3.0 * s).ceil() as i64).min((negligible.floor() as i64).max(1))
+}
+
+/// The parameter s of the sampled kernel exp(-k^2 / (2 s^2)), |k| <= [`blur_radius`], that
+/// blur.wgsl uses, chosen so that the kernel's variance is `sigma`^2 px^2. Sampling the
+/// Gaussian at integer pixels with s = sigma loses variance below about 1 px (at sigma 0.4
+/// the kernel's variance would be half of sigma^2).
 fn discrete_gaussian_parameter(sigma: f32) -> f32 {
     let variance = |s: f64| {
-        let r = (3.0 * s).ceil() as i64;
+        let r = blur_radius(s);
         let (mut w, mut m2) = (0.0, 0.0);
         for k in -r..=r {
             let g = (-0.5 * (k * k) as f64 / (s * s)).exp();
@@ -1907,8 +1914,9 @@ impl Renderer {
             // Applied to the radiance resampled into output pixels (cheaper than in the
             // supersampled view; the resampling tent is narrow next to any blur worth asking).
             let sigma = discrete_gaussian_parameter(s.blur_sigma);
+            let r = blur_radius(sigma as f64) as f32;
             for (k, buf) in self.blur_bufs.iter().enumerate() {
-                q.write_buffer(buf, 0, bytemuck::bytes_of(&[sigma, k as f32, 0.0, 0.0]));
+                q.write_buffer(buf, 0, bytemuck::bytes_of(&[sigma, k as f32, r, 0.0]));
             }
         }
         let mut staging = vec![0u8; self.object_stride as usize * n];
@@ -2333,7 +2341,7 @@ mod tests {
     fn the_sampled_blur_kernel_has_the_asked_variance() {
         for sigma in [0.2f32, 0.4, 0.7, 1.0, 4.0, 16.0] {
             let s = discrete_gaussian_parameter(sigma) as f64;
-            let r = (3.0 * s).ceil() as i64;
+            let r = blur_radius(s);
             let w: Vec<f64> = (-r..=r).map(|k| (-0.5 * (k * k) as f64 / (s * s)).exp()).collect();
             let var = (-r..=r).zip(&w).map(|(k, g)| g * (k * k) as f64).sum::<f64>() / w.iter().sum::<f64>();
             let want = (sigma * sigma) as f64;

@@ -2,7 +2,8 @@
 // `fs_blur` runs once along x and once along y.
 
 struct Blur {
-    // x: sigma in pixels of the view, y: direction (0: x, 1: y)
+    // x: the kernel's parameter s (px; exp(-k^2 / 2 s^2)), y: direction (0: x, 1: y),
+    // z: radius (px)
     params: vec4<f32>,
 };
 
@@ -14,7 +15,7 @@ fn fs_blur(@builtin(position) frag: vec4<f32>) -> @location(0) vec4<f32> {
     let size = vec2<i32>(textureDimensions(src));
     let p = vec2<i32>(frag.xy);
     let sigma = blur.params.x;
-    let r = i32(ceil(3.0 * sigma));
+    let r = i32(blur.params.z);
     let dir = select(vec2<i32>(1, 0), vec2<i32>(0, 1), blur.params.y > 0.5);
     var acc = vec4<f32>(0.0);
     var wsum = 0.0;

@@ -1002,55 +1002,71 @@ fn colour_background_at_both_shading_rates() {
     }
 }
 
-/// The optical blur adds sigma^2 to the variance of a sharp edge's line spread, also below
-/// a pixel (where a Gaussian sampled at integer pixels would add much less) and through a
-/// distorting lens (the blur runs in output pixels).
+/// The optical blur adds sigma^2 to the variance of a sharp edge's line spread, along x and
+/// along y (one runs as a pass, the other in the post pass), also below a pixel (where a
+/// Gaussian sampled at integer pixels would add much less) and through a distorting lens
+/// (the blur runs in output pixels).
 #[test]
 fn optical_blur_adds_its_variance_to_the_line_spread() {
     use photopose_render::camera::Distortion;
     use photopose_render::sensor::SensorModel;
-    let pinhole = Camera::pinhole(160, 40, 200.0, 200.0, 79.5, 19.5).unwrap();
+    let pinhole = Camera::pinhole(120, 120, 200.0, 200.0, 59.5, 59.5).unwrap();
     let distorted = Camera { distortion: Distortion::brown_conrady(-0.2, 0.05, 0.0, 0.0, 0.0), ..pinhole };
     let z = 300.0;
-    let x0 = (80.3 - pinhole.cx) * z / pinhole.fx;
-    let edge = quad([
-        DVec3::new(x0, -100.0, z),
+    let e = (60.3 - pinhole.cx) * z / pinhole.fx;
+    // The half-planes u > 60.3 (a vertical edge) and v > 60.3 (a horizontal one).
+    let vertical = quad([
+        DVec3::new(e, -100.0, z),
         DVec3::new(200.0, -100.0, z),
         DVec3::new(200.0, 100.0, z),
-        DVec3::new(x0, 100.0, z),
+        DVec3::new(e, 100.0, z),
+    ]);
+    let horizontal = quad([
+        DVec3::new(-100.0, e, z),
+        DVec3::new(-100.0, 200.0, z),
+        DVec3::new(100.0, 200.0, z),
+        DVec3::new(100.0, e, z),
     ]);
     let mut r = Renderer::new().unwrap();
-    let g = r.upload(&edge).unwrap();
+    let meshes = [r.upload(&vertical).unwrap(), r.upload(&horizontal).unwrap()];
     let mat = r.upload_material(&MaterialDesc::matte([1.0; 3], 0.5)).unwrap();
     for cam in [pinhole, distorted] {
-        let scene = Scene {
-            camera: cam,
-            cam_from_world: Isometry3::IDENTITY,
-            objects: vec![DrawObject { mesh: &g, world_from_model: Isometry3::IDENTITY, material: Some(&mat), id: 1 }],
-            lights: vec![],
-            ambient: [0.5; 3],
-            background: Background::Color([0.0; 3]),
-        };
-        // Variance (px^2) of the derivative of row 20 around the edge.
-        let mut spread = |sigma: f32| {
-            let sensor = SensorModel { srgb: false, bit_depth: 16, blur_sigma: sigma, ..SensorModel::default() };
-            let f = r.render(&scene, &RenderOptions { sensor, ..RenderOptions::default() }).unwrap();
-            let img = f.color.to_luma16();
-            let row: Vec<f64> = (60..100).map(|x| img.get_pixel(x, 20)[0] as f64).collect();
-            let d: Vec<f64> = row.windows(2).map(|w| w[1] - w[0]).collect();
-            let m0: f64 = d.iter().sum();
-            let m1 = d.iter().enumerate().map(|(i, v)| i as f64 * v).sum::<f64>() / m0;
-            d.iter().enumerate().map(|(i, v)| (i as f64 - m1).powi(2) * v).sum::<f64>() / m0
-        };
-        let sharp = spread(0.0);
-        for sigma in [0.4f32, 1.5] {
-            let added = spread(sigma) - sharp;
-            let want = (sigma * sigma) as f64;
-            assert!(
-                (added - want).abs() < 0.08 * want + 0.01,
-                "distortion {:?}: sigma {sigma}: variance added {added:.3} px^2, {want:.3} expected",
-                cam.distortion.coeffs()
-            );
+        for (axis, g) in meshes.iter().enumerate() {
+            let scene = Scene {
+                camera: cam,
+                cam_from_world: Isometry3::IDENTITY,
+                objects: vec![DrawObject {
+                    mesh: g,
+                    world_from_model: Isometry3::IDENTITY,
+                    material: Some(&mat),
+                    id: 1,
+                }],
+                lights: vec![],
+                ambient: [0.5; 3],
+                background: Background::Color([0.0; 3]),
+            };
+            // Variance (px^2) of the derivative of the profile across the edge.
+            let mut spread = |sigma: f32| {
+                let sensor = SensorModel { srgb: false, bit_depth: 16, blur_sigma: sigma, ..SensorModel::default() };
+                let f = r.render(&scene, &RenderOptions { sensor, ..RenderOptions::default() }).unwrap();
+                let img = f.color.to_luma16();
+                let at = |i: u32| if axis == 0 { img.get_pixel(i, 60)[0] } else { img.get_pixel(60, i)[0] };
+                let profile: Vec<f64> = (40..80).map(|i| at(i) as f64).collect();
+                let d: Vec<f64> = profile.windows(2).map(|w| w[1] - w[0]).collect();
+                let m0: f64 = d.iter().sum();
+                let m1 = d.iter().enumerate().map(|(i, v)| i as f64 * v).sum::<f64>() / m0;
+                d.iter().enumerate().map(|(i, v)| (i as f64 - m1).powi(2) * v).sum::<f64>() / m0
+            };
+            let sharp = spread(0.0);
+            for sigma in [0.4f32, 1.5] {
+                let added = spread(sigma) - sharp;
+                let want = (sigma * sigma) as f64;
+                assert!(
+                    (added - want).abs() < 0.08 * want + 0.01,
+                    "distortion {:?}, axis {axis}: sigma {sigma}: variance added {added:.3} px^2, {want:.3} expected",
+                    cam.distortion.coeffs()
+                );
+            }
         }
     }
 }

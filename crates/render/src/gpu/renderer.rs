@@ -353,6 +353,8 @@ struct PostU {
     sensor2: [f32; 4],
     flags: [u32; 4],
     flags2: [u32; 4],
+    /// The blur kernel: parameter s, radius (see `discrete_gaussian_parameter`).
+    blur: [f32; 4],
 }
 
 #[repr(C)]
@@ -391,10 +393,10 @@ struct Targets {
     dof_view: wgpu::TextureView,
     dof_bg: wgpu::BindGroup,
     post_inst_bg: wgpu::BindGroup,
-    /// Optical blur at output resolution: the resampled radiance, along x, along y (read
-    /// by the post pass as its binding 3), and the two blur passes' inputs.
-    out_radiance: [wgpu::TextureView; 3],
-    blur_bgs: [wgpu::BindGroup; 2],
+    /// Optical blur at output resolution: the resampled radiance and that blurred along x
+    /// (the post pass's binding 3; it blurs along y itself), and the blur pass's inputs.
+    out_radiance: [wgpu::TextureView; 2],
+    blur_bg: wgpu::BindGroup,
 }
 
 /// The targets of half-rate shading: shading samples, their material codes, and the
@@ -509,8 +511,8 @@ pub struct Renderer {
     dof_pipeline: wgpu::RenderPipeline,
     /// Defocus uniforms.
     dof_buf: wgpu::Buffer,
-    /// Blur uniforms for the x and the y pass.
-    blur_bufs: [wgpu::Buffer; 2],
+    /// Blur uniforms of the x pass.
+    blur_buf: wgpu::Buffer,
     shade_module: wgpu::ShaderModule,
     shade_layout: wgpu::PipelineLayout,
     /// Shading pipelines by (material kind, shadows, stochastic triplanar, half rate), built
@@ -791,13 +793,11 @@ impl Renderer {
             usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        let blur_bufs = [0, 1].map(|_| {
-            d.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("blur"),
-                size: 16,
-                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-                mapped_at_creation: false,
-            })
+        let blur_buf = d.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("blur"),
+            size: 16,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
         });
         let scene_layout = layout("scene", &[&frame_bgl, &object_bgl]);
         let shade_layout = layout("shade", &[&frame_bgl, &shade_bgl, &material_bgl]);
@@ -948,7 +948,7 @@ impl Renderer {
             dof_bgl,
             dof_pipeline,
             dof_buf,
-            blur_bufs,
+            blur_buf,
             shade_module,
             shade_layout,
             bg_pipeline,
@@ -1579,8 +1579,8 @@ impl Renderer {
                 mapped_at_creation: false,
             })
         });
-        // Optical blur in output pixels: resampled radiance -> (along x) -> (along y).
-        let out_radiance = [0, 1, 2].map(|_| v(tex("output radiance", HDR_FORMAT, ow, oh, rt)));
+        // Optical blur in output pixels: resampled radiance -> (along x) -> (along y, in post).
+        let out_radiance = [0, 1].map(|_| v(tex("output radiance", HDR_FORMAT, ow, oh, rt)));
         let post_group = |ids: &wgpu::TextureView, hdr: &wgpu::TextureView, ids_out: &wgpu::Buffer| {
             let e = |binding, resource| wgpu::BindGroupEntry { binding, resource };
             d.create_bind_group(&wgpu::BindGroupDescriptor {
@@ -1590,7 +1590,7 @@ impl Renderer {
                     e(0, post_buf.as_entire_binding()),
                     e(1, lut_buf.as_entire_binding()),
                     e(2, res_view(hdr)),
-                    e(3, res_view(&out_radiance[2])),
+                    e(3, res_view(&out_radiance[1])),
                     e(4, res_view(ids)),
                     e(5, wgpu::BindingResource::Sampler(&self.linear_sampler)),
                     e(8, out[0].as_entire_binding()),
@@ -1609,18 +1609,14 @@ impl Renderer {
                 wgpu::BindGroupEntry { binding: 1, resource: res_view(&hdr_view) },
             ],
         });
-        let blur_group = |buf: &wgpu::Buffer, src: &wgpu::TextureView| {
-            d.create_bind_group(&wgpu::BindGroupDescriptor {
-                label: Some("blur"),
-                layout: &self.blur_bgl,
-                entries: &[
-                    wgpu::BindGroupEntry { binding: 0, resource: buf.as_entire_binding() },
-                    wgpu::BindGroupEntry { binding: 1, resource: res_view(src) },
-                ],
-            })
-        };
-        let blur_bgs =
-            [blur_group(&self.blur_bufs[0], &out_radiance[0]), blur_group(&self.blur_bufs[1], &out_radiance[1])];
+        let blur_bg = d.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("blur"),
+            layout: &self.blur_bgl,
+            entries: &[
+                wgpu::BindGroupEntry { binding: 0, resource: self.blur_buf.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 1, resource: res_view(&out_radiance[0]) },
+            ],
+        });
         let post_bg = post_group(&dis_view, &hdr_view, &out[2]);
         let post_dof_bg = post_group(&dis_view, &dof_view, &out[2]);
         let post_inst_bg = post_group(&inst_view, &hdr_view, &out[4]);
@@ -1659,7 +1655,7 @@ impl Renderer {
             dof_bg,
             post_inst_bg,
             out_radiance,
-            blur_bgs,
+            blur_bg,
         });
         Ok(())
     }
@@ -1883,6 +1879,13 @@ impl Renderer {
         let s = &opts.sensor;
         // A pinhole's view is aligned (output u is view k u + k, or u itself): no table.
         let pinhole_offset = if t.view.supersample > 1.0 { t.view.supersample as f32 } else { 0.0 };
+        // The optical blur's sampled Gaussian (blur.wgsl along x, the post pass along y).
+        let blur_kernel = if s.blur_sigma > 0.0 {
+            let k = discrete_gaussian_parameter(s.blur_sigma);
+            [k, blur_radius(k as f64) as f32, 0.0, 0.0]
+        } else {
+            [0.0; 4]
+        };
         let pu = PostU {
             sizes: [scene.camera.width, scene.camera.height, view_cam.width, view_cam.height],
             intr: [view_cam.fx as f32, view_cam.fy as f32, view_cam.cx as f32, view_cam.cy as f32],
@@ -1890,6 +1893,7 @@ impl Renderer {
             sensor2: [s.vignetting, s.noise as u32 as f32, t.view.supersample as f32, pinhole_offset],
             flags: [s.seed, s.grey as u32, s.max_dn(), s.srgb as u32],
             flags2: [opts.normals as u32, !scene.camera.distortion.is_identity() as u32, 0, 0],
+            blur: blur_kernel,
         };
         q.write_buffer(&t.post_buf, 0, bytemuck::bytes_of(&pu));
         let blur = s.blur_sigma > 0.0;
@@ -1913,11 +1917,7 @@ impl Renderer {
         if blur {
             // Applied to the radiance resampled into output pixels (cheaper than in the
             // supersampled view; the resampling tent is narrow next to any blur worth asking).
-            let sigma = discrete_gaussian_parameter(s.blur_sigma);
-            let r = blur_radius(sigma as f64) as f32;
-            for (k, buf) in self.blur_bufs.iter().enumerate() {
-                q.write_buffer(buf, 0, bytemuck::bytes_of(&[sigma, k as f32, r, 0.0]));
-            }
+            q.write_buffer(&self.blur_buf, 0, bytemuck::bytes_of(&blur_kernel));
         }
         let mut staging = vec![0u8; self.object_stride as usize * n];
         for (i, o) in scene.objects.iter().enumerate() {
@@ -2145,16 +2145,14 @@ impl Renderer {
                 pass.set_bind_group(1, &self.post_draws_bg, &[]);
                 pass.draw(0..3, 0..1);
             }
-            for k in 0..2 {
-                let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
-                    label: Some("blur"),
-                    color_attachments: &[color_att(&t.out_radiance[k + 1], wgpu::Color::TRANSPARENT)],
-                    ..Default::default()
-                });
-                pass.set_pipeline(&self.blur_pipeline);
-                pass.set_bind_group(0, &t.blur_bgs[k], &[]);
-                pass.draw(0..3, 0..1);
-            }
+            let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("blur"),
+                color_attachments: &[color_att(&t.out_radiance[1], wgpu::Color::TRANSPARENT)],
+                ..Default::default()
+            });
+            pass.set_pipeline(&self.blur_pipeline);
+            pass.set_bind_group(0, &t.blur_bg, &[]);
+            pass.draw(0..3, 0..1);
         }
         let post_pass = |enc: &mut wgpu::CommandEncoder, pipeline: &wgpu::RenderPipeline, bg: &wgpu::BindGroup| {
             let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {

@@ -18,7 +18,8 @@ override GREY: bool = false;
 override SRGB: bool = false;
 override WIDE: bool = false;
 override NORMALS: bool = false;
-// The radiance was resampled and blurred at output resolution (`blurred_in`).
+// The radiance was resampled and blurred along x at output resolution (`blurred_in`); the
+// post pass blurs along y with the same kernel.
 override BLURRED: bool = false;
 
 struct Post {
@@ -35,6 +36,8 @@ struct Post {
     flags: vec4<u32>,
     // x: write normals (1/0), y: the lens table lands off texel centres (1/0)
     flags2: vec4<u32>,
+    // The optical blur's kernel: x: parameter s (px; exp(-k^2 / 2 s^2)), y: radius (px)
+    blur: vec4<f32>,
 };
 
 @group(0) @binding(0) var<uniform> post: Post;
@@ -172,7 +175,16 @@ fn color(p: vec2<u32>, s: Sample, i: u32) {
     if (s.valid) {
         var rad: vec3<f32>;
         if (BLURRED) {
-            rad = textureLoad(blurred_in, vec2<i32>(p), 0).rgb;
+            let r = i32(post.blur.y);
+            let last = i32(post.sizes.y) - 1;
+            var acc = vec3<f32>(0.0);
+            var wsum = 0.0;
+            for (var k = -r; k <= r; k = k + 1) {
+                let w = exp(-0.5 * f32(k * k) / (post.blur.x * post.blur.x));
+                acc = acc + w * textureLoad(blurred_in, vec2<i32>(i32(p.x), clamp(i32(p.y) + k, 0, last)), 0).rgb;
+                wsum = wsum + w;
+            }
+            rad = acc / wsum;
         } else {
             rad = radiance(s);
         }

@@ -39,6 +39,28 @@ pub fn one_object<'a>(
     }
 }
 
+/// One object lit by `ambient` alone, on black: its colour is its coverage times `ambient`
+/// (times the albedo).
+fn ambient_only<'a>(camera: Camera, mesh: &'a GpuMesh, mat: &'a GpuMaterial, ambient: f32) -> Scene<'a> {
+    Scene {
+        camera,
+        cam_from_world: Isometry3::IDENTITY,
+        objects: vec![DrawObject { mesh, world_from_model: Isometry3::IDENTITY, material: Some(mat), id: 1 }],
+        lights: vec![],
+        ambient: [ambient; 3],
+        background: Background::Color([0.0; 3]),
+    }
+}
+
+/// A fronto-parallel plane at depth `z` covering the image of pinhole `cam` beyond u = `at`
+/// (axis 0: a vertical edge) or beyond v = `at` (axis 1: a horizontal edge).
+fn half_plane(cam: &Camera, axis: usize, at: f64, z: f64) -> Mesh {
+    let e = if axis == 0 { (at - cam.cx) * z / cam.fx } else { (at - cam.cy) * z / cam.fy };
+    let c = |a: f64, b: f64| if axis == 0 { DVec3::new(a, b, z) } else { DVec3::new(b, a, z) };
+    // An open mesh: drawn double-sided, so the winding does not matter.
+    quad([c(e, -1e3), c(1e3, -1e3), c(1e3, 1e3), c(e, 1e3)])
+}
+
 fn nist() -> Mesh {
     let (mut m, _) =
         load_mesh(&data("meshes/oasis_nist/NIST_Test_Artifact_ver3b.stl"), &LoadOptions::default()).unwrap();
@@ -579,26 +601,11 @@ fn image_background() {
 fn optical_blur_spreads_an_edge_by_sigma() {
     use photopose_render::sensor::SensorModel;
     let cam = Camera::pinhole(160, 40, 200.0, 200.0, 79.5, 19.5).unwrap();
-    let z = 300.0;
     // The edge at u = 80.0 exactly (between pixel centres 79 and 80 would be 79.5).
-    let x0 = (80.0 - cam.cx) * z / cam.fx;
-    let edge = quad([
-        DVec3::new(x0, -100.0, z),
-        DVec3::new(200.0, -100.0, z),
-        DVec3::new(200.0, 100.0, z),
-        DVec3::new(x0, 100.0, z),
-    ]);
     let mut r = Renderer::new().unwrap();
-    let g = r.upload(&edge).unwrap();
+    let g = r.upload(&half_plane(&cam, 0, 80.0, 300.0)).unwrap();
     let mat = r.upload_material(&MaterialDesc::matte([1.0; 3], 0.5)).unwrap();
-    let scene = Scene {
-        camera: cam,
-        cam_from_world: Isometry3::IDENTITY,
-        objects: vec![DrawObject { mesh: &g, world_from_model: Isometry3::IDENTITY, material: Some(&mat), id: 1 }],
-        lights: vec![],
-        ambient: [0.5; 3],
-        background: Background::Color([0.0; 3]),
-    };
+    let scene = ambient_only(cam, &g, &mat, 0.5);
     let mut width = |sigma: f32| {
         let sensor = SensorModel { srgb: false, bit_depth: 16, blur_sigma: sigma, ..SensorModel::default() };
         let f = r.render(&scene, &RenderOptions { sensor, ..RenderOptions::default() }).unwrap();
@@ -939,9 +946,7 @@ fn msaa_colour_is_area_coverage_at_both_shading_rates() {
     let mut r = Renderer::new().unwrap();
     let g = r.upload(&quad([corner(0.0), corner(1.0), corner(2.0), corner(3.0)])).unwrap();
     let mat = r.upload_material(&MaterialDesc::matte([1.0; 3], 1.0)).unwrap();
-    let mut scene = one_object(cam, &g, &mat, Isometry3::IDENTITY, 0.0);
-    scene.lights.clear();
-    scene.ambient = [0.8; 3];
+    let scene = ambient_only(cam, &g, &mat, 0.8);
     let sensor = SensorModel { srgb: false, bit_depth: 16, ..SensorModel::default() };
     for sample_shading in [false, true] {
         let opts = RenderOptions { sample_shading, shadows: false, sensor, ..RenderOptions::default() };
@@ -1012,39 +1017,13 @@ fn optical_blur_adds_its_variance_to_the_line_spread() {
     use photopose_render::sensor::SensorModel;
     let pinhole = Camera::pinhole(120, 120, 200.0, 200.0, 59.5, 59.5).unwrap();
     let distorted = Camera { distortion: Distortion::brown_conrady(-0.2, 0.05, 0.0, 0.0, 0.0), ..pinhole };
-    let z = 300.0;
-    let e = (60.3 - pinhole.cx) * z / pinhole.fx;
     // The half-planes u > 60.3 (a vertical edge) and v > 60.3 (a horizontal one).
-    let vertical = quad([
-        DVec3::new(e, -100.0, z),
-        DVec3::new(200.0, -100.0, z),
-        DVec3::new(200.0, 100.0, z),
-        DVec3::new(e, 100.0, z),
-    ]);
-    let horizontal = quad([
-        DVec3::new(-100.0, e, z),
-        DVec3::new(-100.0, 200.0, z),
-        DVec3::new(100.0, 200.0, z),
-        DVec3::new(100.0, e, z),
-    ]);
     let mut r = Renderer::new().unwrap();
-    let meshes = [r.upload(&vertical).unwrap(), r.upload(&horizontal).unwrap()];
+    let meshes = [0, 1].map(|axis| r.upload(&half_plane(&pinhole, axis, 60.3, 300.0)).unwrap());
     let mat = r.upload_material(&MaterialDesc::matte([1.0; 3], 0.5)).unwrap();
     for cam in [pinhole, distorted] {
         for (axis, g) in meshes.iter().enumerate() {
-            let scene = Scene {
-                camera: cam,
-                cam_from_world: Isometry3::IDENTITY,
-                objects: vec![DrawObject {
-                    mesh: g,
-                    world_from_model: Isometry3::IDENTITY,
-                    material: Some(&mat),
-                    id: 1,
-                }],
-                lights: vec![],
-                ambient: [0.5; 3],
-                background: Background::Color([0.0; 3]),
-            };
+            let scene = ambient_only(cam, g, &mat, 0.5);
             // Variance (px^2) of the derivative of the profile across the edge.
             let mut spread = |sigma: f32| {
                 let sensor = SensorModel { srgb: false, bit_depth: 16, blur_sigma: sigma, ..SensorModel::default() };

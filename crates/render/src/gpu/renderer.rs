@@ -304,8 +304,6 @@ struct DrawU {
 struct PassU {
     intr: [f32; 4],
     sizes: [u32; 4],
-    /// A colour background's radiance (the classify pass writes it).
-    background: [f32; 4],
 }
 
 /// The radius of the sampled blur kernel of parameter `s`: 3 s, less where the taps beyond
@@ -826,10 +824,7 @@ impl Renderer {
                 fragment: Some(wgpu::FragmentState {
                     module: &shade_module,
                     entry_point: Some(if image { "fs_classify" } else { "fs_classify_code" }),
-                    compilation_options: wgpu::PipelineCompilationOptions {
-                        constants: if image { &[("BG_IMAGE", 1.0)] } else { &[] },
-                        ..Default::default()
-                    },
+                    compilation_options: Default::default(),
                     targets: &[Some(wgpu::ColorTargetState {
                         format: SHADING_SAMPLES_FORMAT,
                         blend: None,
@@ -1935,14 +1930,7 @@ impl Renderer {
         q.write_buffer(
             &self.pass_buf,
             0,
-            bytemuck::bytes_of(&PassU {
-                intr,
-                sizes: [view_cam.width, view_cam.height, 1 + half_rate as u32, 0],
-                background: match &scene.background {
-                    Background::Color(c) => [c[0], c[1], c[2], 0.0],
-                    Background::Image(_) => [0.0; 4],
-                },
-            }),
+            bytemuck::bytes_of(&PassU { intr, sizes: [view_cam.width, view_cam.height, 1 + half_rate as u32, 0] }),
         );
 
         // Draw the objects with `pipelines` ([double-sided, culled]); `only`: one object.

@@ -1,4 +1,15 @@
-// Shared by the full-screen passes (prepended to blur, defocus, post and shade.wgsl).
+// Shared by the full-screen passes (prepended to blur, defocus, post, resolve and shade.wgsl).
+
+// One draw (an object's group) of the frame's draw table (renderer.rs `DrawU`).
+struct Draw {
+    // cam_from_model = [r | t] (rigid: model_from_cam = [r^T | -r^T t])
+    r0: vec4<f32>,
+    r1: vec4<f32>,
+    r2: vec4<f32>,
+    t: vec4<f32>,
+    // x: index of the draw's material in this frame, y: the object id
+    material: vec4<u32>,
+};
 
 // A triangle covering the whole target (vertices 0, 1, 2).
 @vertex

@@ -52,12 +52,7 @@ struct Post {
 @group(0) @binding(4) var dis_in: texture_2d<u32>;
 @group(0) @binding(5) var lin: sampler;
 
-// The frame's draw table (shade.wgsl's `Draw`): the object id of slot s is
-// draws[s - 1].material.y.
-struct Draw {
-    transform: array<vec4<f32>, 4>,
-    material: vec4<u32>,
-};
+// The frame's draw table: the object id of slot s is draws[s - 1].material.y.
 @group(1) @binding(0) var<storage, read> draws: array<Draw>;
 
 // 8 bit: one RGBA8 word per pixel; 16 bit: two words (RG, BA).

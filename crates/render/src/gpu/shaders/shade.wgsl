@@ -19,8 +19,6 @@ override SHADOWS: bool = false;
 // proportion to their blend weights (the resolve filter averages the choices), instead of
 // sampling and blending all of them.
 override STOCHASTIC: bool = false;
-// The classify pass samples a background image (otherwise the background is `pass_.background`).
-override BG_IMAGE: bool = false;
 const MAX_LIGHTS: u32 = 32u;
 
 struct Light {
@@ -54,16 +52,6 @@ struct Material {
     flags: vec4<u32>,
 };
 
-struct Draw {
-    // cam_from_model = [r | t] (rigid: model_from_cam = [r^T | -r^T t])
-    r0: vec4<f32>,
-    r1: vec4<f32>,
-    r2: vec4<f32>,
-    t: vec4<f32>,
-    // x: index of the draw's material in this frame, y: the object id
-    material: vec4<u32>,
-};
-
 fn cam_from_model_dir(d: Draw, v: vec3<f32>) -> vec3<f32> {
     return d.r0.xyz * v.x + d.r1.xyz * v.y + d.r2.xyz * v.z;
 }
@@ -79,8 +67,6 @@ struct Pass {
     // runs at half rate: one shading per 2 x 2 block of the supersampled view, at its
     // top-left sample)
     sizes: vec4<u32>,
-    // rgb: the background radiance (a colour background)
-    background: vec4<f32>,
 };
 
 @group(0) @binding(0) var<uniform> frame: Frame;
@@ -433,11 +419,9 @@ struct Classified {
 fn fs_classify(@builtin(position) frag: vec4<f32>) -> Classified {
     let p = vec2<i32>(frag.xy) * i32(pass_.sizes.z);
     let g = textureLoad(dis_in, p, 0);
-    var bg = pass_.background.rgb;
-    if (BG_IMAGE) {
-        // Stretched over the view, as the full-rate background pass draws it.
-        bg = textureSampleLevel(bg_tex, bg_sampler, (vec2<f32>(p) + vec2<f32>(0.5)) / vec2<f32>(pass_.sizes.xy), 0.0).rgb;
-    }
+    // Stretched over the view, as the full-rate background pass draws it.
+    let uv = (vec2<f32>(p) + vec2<f32>(0.5)) / vec2<f32>(pass_.sizes.xy);
+    let bg = textureSampleLevel(bg_tex, bg_sampler, uv, 0.0).rgb;
     var o: Classified;
     o.shading = pack_shading(bg, bitcast<f32>(g.x), g.y);
     o.code = block_code(g.y);

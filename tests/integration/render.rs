@@ -1049,3 +1049,65 @@ fn optical_blur_adds_its_variance_to_the_line_spread() {
         }
     }
 }
+
+/// With a colour background the block passes (classify, shade, resolve) run only over the
+/// rectangle of the view the objects can reach. The rectangle changes nothing: the NIST
+/// artefact cut by the image edge, through the real strongly distorting lens, renders the
+/// same alone as with two small tiles in opposite corners that stretch the rectangle over
+/// the whole view (everything but the tiles' own neighbourhood is identical). A rectangle
+/// that missed part of the artefact would leave its blocks unshaded (background) alone.
+#[test]
+fn block_passes_over_the_objects_rectangle_change_nothing() {
+    let cam = load_camera(&data("calib/left_intrinsics.yml")).unwrap().scaled(320, 240).unwrap();
+    let mut r = Renderer::new().unwrap();
+    let g = r.upload(&nist()).unwrap();
+    let tile = r
+        .upload(&quad([DVec3::ZERO, DVec3::new(8.0, 0.0, 0.0), DVec3::new(8.0, 8.0, 0.0), DVec3::new(0.0, 8.0, 0.0)]))
+        .unwrap();
+    let mat = r.upload_material(&MaterialDesc::ti64()).unwrap();
+    let pose = Isometry3::new(EulerAngles::from_degrees(10.0, -150.0, 30.0).to_quat(), DVec3::new(240.0, 20.0, 420.0));
+    let mut alone = one_object(cam, &g, &mat, pose, 1.2e6);
+    alone.background = Background::Color([0.1, 0.2, 0.3]);
+    let mut tiles = alone.clone();
+    // Inside the image near two opposite corners (the view reaches beyond them).
+    for (k, uv) in [DVec2::new(12.0, 10.0), DVec2::new(300.0, 226.0)].into_iter().enumerate() {
+        let n = cam.undistort(uv).unwrap();
+        let p = DVec3::new(n.x, n.y, 1.0) * 400.0;
+        tiles.objects.push(DrawObject {
+            mesh: &tile,
+            world_from_model: Isometry3::from_translation(p),
+            material: Some(&mat),
+            id: 2 + k as u32,
+        });
+    }
+    let opts = RenderOptions { shadows: false, ..RenderOptions::default() };
+    let (a, b) = (r.render(&alone, &opts).unwrap(), r.render(&tiles, &opts).unwrap());
+    a.color.save("/tmp/ta.png").unwrap();
+    b.color.save("/tmp/tb.png").unwrap();
+    let (w, h) = (cam.width as i64, cam.height as i64);
+    let part: Vec<usize> = (0..a.ids.len()).filter(|&i| a.ids[i] == 1).collect();
+    assert!(part.len() > 1500, "{} artefact pixels", part.len());
+    assert!(part.iter().any(|&i| i as i64 % w == w - 1), "the artefact reaches the image edge");
+    for k in [2, 3] {
+        assert!(b.ids.iter().filter(|&&id| id == k).count() > 10, "tile {k} is drawn");
+    }
+    let near_tile = |i: usize| {
+        let (x, y) = (i as i64 % w, i as i64 / w);
+        (-4..=4).any(|dy| {
+            (-4..=4).any(|dx| {
+                let (u, v) = (x + dx, y + dy);
+                (0..w).contains(&u) && (0..h).contains(&v) && b.ids[(v * w + u) as usize] >= 2
+            })
+        })
+    };
+    let (ca, cb) = (a.color.to_rgb8(), b.color.to_rgb8());
+    let mut compared = 0;
+    for i in (0..a.ids.len()).filter(|&i| !near_tile(i)) {
+        let (x, y) = ((i as i64 % w) as u32, (i as i64 / w) as u32);
+        assert_eq!(ca.get_pixel(x, y), cb.get_pixel(x, y), "colour at ({x}, {y})");
+        assert_eq!(a.ids[i], b.ids[i], "id at ({x}, {y})");
+        assert_eq!(a.depth_mm[i].to_bits(), b.depth_mm[i].to_bits(), "depth at ({x}, {y})");
+        compared += 1;
+    }
+    assert!(compared > 320 * 240 - 800, "{compared} pixels compared");
+}

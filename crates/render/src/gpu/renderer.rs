@@ -26,7 +26,7 @@
 use std::sync::Arc;
 
 use bytemuck::{Pod, Zeroable};
-use glam::{DMat3, DMat4, DQuat, DVec3};
+use glam::{DMat3, DMat4, DQuat, DVec2, DVec3};
 use wgpu::util::DeviceExt;
 
 use super::scene::{Background, Light, RenderOptions, Scene};
@@ -97,6 +97,64 @@ pub fn clip_from_cam(cam: &Camera, near: f64, far: f64) -> DMat4 {
         -a * near,
         0.0,
     ])
+}
+
+/// The rectangle of 2 x 2 blocks of the undistorted `view` (x, y, width, height) outside of
+/// which none of `objects` (cam_from_model, model-frame box, model-frame bounding sphere)
+/// covers a sample: per object, the bounding rectangles of its
+/// model-frame box and of the camera-aligned cube around its bounding sphere, projected into
+/// the view (both hold its projection, so their intersection does), united over the objects
+/// and widened by one block on each side. The whole view where a box reaches the near plane
+/// (its projection is unbounded); width 0 when every object lies outside the view.
+fn object_blocks(
+    view: &Camera,
+    objects: impl IntoIterator<Item = (Isometry3, (DVec3, DVec3), (DVec3, f64))>,
+) -> [u32; 4] {
+    let (bw, bh) = (view.width.div_ceil(2), view.height.div_ceil(2));
+    // Framebuffer coordinates of the view (pixel u's centre is at u + 0.5) of the corners
+    // of the box [a, b] mapped by `f`; `None` where one reaches the near plane.
+    let rect = |a: DVec3, b: DVec3, f: &dyn Fn(DVec3) -> DVec3| {
+        let (mut lo, mut hi) = (DVec2::splat(f64::INFINITY), DVec2::splat(f64::NEG_INFINITY));
+        for k in 0..8 {
+            let p = f(DVec3::new(
+                if k & 1 == 0 { a.x } else { b.x },
+                if k & 2 == 0 { a.y } else { b.y },
+                if k & 4 == 0 { a.z } else { b.z },
+            ));
+            if p.z <= NEAR_MM {
+                return None;
+            }
+            let q = DVec2::new(view.fx * p.x / p.z + view.cx + 0.5, view.fy * p.y / p.z + view.cy + 0.5);
+            lo = lo.min(q);
+            hi = hi.max(q);
+        }
+        Some((lo, hi))
+    };
+    let (mut lo, mut hi) = (DVec2::splat(f64::INFINITY), DVec2::splat(f64::NEG_INFINITY));
+    for (cam_from_model, (a, b), (centre, r)) in objects {
+        if a.x > b.x {
+            continue; // no vertices
+        }
+        let c = cam_from_model.transform_point(centre);
+        let boxed = rect(a, b, &|p| cam_from_model.transform_point(p));
+        let sphere = rect(c - DVec3::splat(r), c + DVec3::splat(r), &|p| p);
+        let (l, h) = match (boxed, sphere) {
+            (Some(x), Some(y)) => (x.0.max(y.0), x.1.min(y.1)),
+            (Some(x), None) | (None, Some(x)) => x,
+            (None, None) => return [0, 0, bw, bh],
+        };
+        lo = lo.min(l);
+        hi = hi.max(h);
+    }
+    // In blocks, widened by one block for rounding (vertices are transformed in f32).
+    let x0 = ((lo.x / 2.0).floor() - 1.0).clamp(0.0, bw as f64);
+    let y0 = ((lo.y / 2.0).floor() - 1.0).clamp(0.0, bh as f64);
+    let x1 = ((hi.x / 2.0).ceil() + 1.0).clamp(0.0, bw as f64);
+    let y1 = ((hi.y / 2.0).ceil() + 1.0).clamp(0.0, bh as f64);
+    if !(x1 > x0 && y1 > y0) {
+        return [0, 0, 0, 0];
+    }
+    [x0 as u32, y0 as u32, (x1 - x0) as u32, (y1 - y0) as u32]
 }
 
 /// One layer of triplanar surface maps (all layers of a set share one size).
@@ -206,6 +264,8 @@ pub struct GpuMesh {
     materials: Vec<GpuMaterial>,
     /// Bounding sphere in the model frame (centre, radius), for shadow frusta.
     sphere: (DVec3, f64),
+    /// Bounding box in the model frame (min, max corners), for the view's object rectangle.
+    bbox: (DVec3, DVec3),
     triangles: usize,
     /// Closed meshes are drawn with back faces culled.
     closed: bool,
@@ -1466,6 +1526,7 @@ impl Renderer {
             groups,
             materials,
             sphere: (centre, radius),
+            bbox: (lo, hi),
             triangles: mesh.triangles.len(),
             closed: mesh.is_closed(),
             shadow_proxy,
@@ -2035,16 +2096,35 @@ impl Renderer {
         let keep =
             |view| Some(wgpu::RenderPassColorAttachment { view, resolve_target: None, depth_slice: None, ops: load });
         // Half rate: the classify pass writes the background and the material codes of the
-        // shading samples, which the material passes then test with Equal.
+        // shading samples, which the material passes then test with Equal. With a colour
+        // background the block passes (classify, shade, resolve) run only over the blocks
+        // the objects can reach (`blocks`, `None`: none); the rest of the view keeps the
+        // background the targets are cleared to.
+        let bg_half = match &scene.background {
+            Background::Color(c) => Some(c.map(half::f16::from_f32)),
+            Background::Image(_) => None,
+        };
+        let blocks = match (&t.half, bg_half) {
+            (Some(_), Some(_)) => {
+                let objects = scene
+                    .objects
+                    .iter()
+                    .map(|o| (scene.cam_from_world * o.world_from_model, o.mesh.bbox, o.mesh.sphere));
+                Some(object_blocks(&view_cam, objects)).filter(|b| b[2] > 0 && b[3] > 0)
+            }
+            (Some(_), None) => Some([0, 0, view_cam.width.div_ceil(2), view_cam.height.div_ceil(2)]),
+            (None, _) => None,
+        };
         if let Some(h) = &t.half {
             // A colour background, packed as shade.wgsl's `pack_shading` (depth 0, slot 0).
-            let clear = match &scene.background {
-                Background::Color(c) => {
-                    let rg =
-                        half::f16::from_f32(c[0]).to_bits() as u32 | (half::f16::from_f32(c[1]).to_bits() as u32) << 16;
-                    wgpu::Color { r: rg as f64, g: c[2].to_bits() as f64, b: 0.0, a: 0.0 }
+            // Blue is rounded to f16 too, so that the resolve's output of a background block
+            // equals the resolve target's clear value (`bg_blocks`).
+            let clear = match bg_half {
+                Some(c) => {
+                    let rg = c[0].to_bits() as u32 | (c[1].to_bits() as u32) << 16;
+                    wgpu::Color { r: rg as f64, g: c[2].to_f32().to_bits() as f64, b: 0.0, a: 0.0 }
                 }
-                Background::Image(_) => wgpu::Color::TRANSPARENT,
+                None => wgpu::Color::TRANSPARENT,
             };
             let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("classify"),
@@ -2060,7 +2140,13 @@ impl Renderer {
             pass.set_bind_group(0, &self.frame_bg, &[]);
             pass.set_bind_group(1, &t.shade_bg, &[]);
             pass.set_bind_group(2, image.unwrap_or(&self.no_background), &[]);
-            pass.draw(0..3, 0..1);
+            // An image background is written by the pass over the whole view.
+            if image.is_some() {
+                pass.draw(0..3, 0..1);
+            } else if let Some([x, y, w, h]) = blocks {
+                pass.set_scissor_rect(x, y, w, h);
+                pass.draw(0..3, 0..1);
+            }
             drop(pass);
             timer.mark("classify", &mut enc, &self.ctx)?;
         }
@@ -2086,6 +2172,10 @@ impl Renderer {
             });
             pass.set_bind_group(0, &self.frame_bg, &[]);
             pass.set_bind_group(1, &t.shade_bg, &[]);
+            if let Some([x, y, w, h]) = blocks {
+                pass.set_scissor_rect(x, y, w, h);
+            }
+            let materials = if t.half.is_some() && blocks.is_none() { &[][..] } else { &materials[..] };
             for (k, m) in materials.iter().enumerate() {
                 pass.set_pipeline(&self.shade_pipelines[shade[k]].1);
                 pass.set_bind_group(2, &m.bind_group, &[]);
@@ -2098,14 +2188,25 @@ impl Renderer {
         }
         timer.mark("shade", &mut enc, &self.ctx)?;
         if let Some(h) = &t.half {
+            // Background blocks resolve to the background (alpha 0: no surface), which is
+            // what the target holds outside `blocks`.
+            let clear = bg_half.map_or(wgpu::Color::TRANSPARENT, |c| wgpu::Color {
+                r: c[0].to_f64(),
+                g: c[1].to_f64(),
+                b: c[2].to_f64(),
+                a: 0.0,
+            });
             let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("resolve"),
-                color_attachments: &[color_att(&t.hdr_view, wgpu::Color::TRANSPARENT)],
+                color_attachments: &[color_att(&t.hdr_view, clear)],
                 ..Default::default()
             });
-            pass.set_pipeline(&self.resolve_pipeline);
-            pass.set_bind_group(0, &h.resolve_bg, &[]);
-            pass.draw(0..3, 0..1);
+            if let Some([x, y, bw, bh]) = blocks {
+                pass.set_pipeline(&self.resolve_pipeline);
+                pass.set_bind_group(0, &h.resolve_bg, &[]);
+                pass.set_scissor_rect(x, y, bw, bh);
+                pass.draw(0..3, 0..1);
+            }
         }
         timer.mark("resolve", &mut enc, &self.ctx)?;
         if defocus {
@@ -2321,6 +2422,7 @@ impl Renderer {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::pose::EulerAngles;
     use glam::DVec4;
 
     #[test]
@@ -2334,6 +2436,54 @@ mod tests {
             assert!((var - want).abs() < 1e-4 * want, "sigma {sigma}: s {s}, variance {var}");
             assert!(s >= sigma as f64 - 1e-6, "sigma {sigma}: s {s}");
         }
+    }
+
+    /// Every vertex of a box falls inside the object rectangle (with its one-block margin),
+    /// at poses that put the box partly outside the view, close to the camera and turned; a
+    /// fronto-parallel box gets the tight rectangle; a box behind the near plane the whole view.
+    #[test]
+    fn the_object_rectangle_holds_every_vertex() {
+        let view = Camera::pinhole(1000, 800, 900.0, 950.0, 520.3, 390.8).unwrap();
+        let (a, b) = (DVec3::new(-30.0, -20.0, -10.0), DVec3::new(30.0, 20.0, 10.0));
+        let sphere = (DVec3::ZERO, b.length());
+        let corners: Vec<DVec3> =
+            (0..8).map(|k| DVec3::new([a.x, b.x][k & 1], [a.y, b.y][(k >> 1) & 1], [a.z, b.z][k >> 2])).collect();
+        let blocks_of = |p: DVec3| {
+            let q = view.project(p).unwrap();
+            ((q.x + 0.5) / 2.0, (q.y + 0.5) / 2.0)
+        };
+        let poses = [
+            Isometry3::from_translation(DVec3::new(0.0, 0.0, 300.0)),
+            Isometry3::new(EulerAngles::from_degrees(30.0, -50.0, 70.0).to_quat(), DVec3::new(150.0, -60.0, 250.0)),
+            Isometry3::new(EulerAngles::from_degrees(-80.0, 10.0, 5.0).to_quat(), DVec3::new(-60.0, 40.0, 120.0)),
+            Isometry3::new(EulerAngles::from_degrees(5.0, 170.0, -20.0).to_quat(), DVec3::new(0.0, 30.0, 60.0)),
+        ];
+        for (i, pose) in poses.iter().enumerate() {
+            let [x, y, w, h] = object_blocks(&view, [(*pose, (a, b), sphere)]);
+            assert!(w > 0 && h > 0 && x + w <= 500 && y + h <= 400, "pose {i}: {:?}", [x, y, w, h]);
+            for c in &corners {
+                let (u, v) = blocks_of(pose.transform_point(*c));
+                let inside = |t: f64, lo: u32, n: u32, end: u32| {
+                    (t >= lo as f64 + 1.0 || lo == 0) && (t <= (lo + n) as f64 - 1.0 || lo + n == end)
+                };
+                assert!(
+                    inside(u, x, w, 500) && inside(v, y, h, 400),
+                    "pose {i}: corner at block ({u}, {v}) outside {:?}",
+                    [x, y, w, h]
+                );
+            }
+        }
+        // Fronto-parallel: the box's near face bounds it; one block of margin each side.
+        let [x, y, w, h] = object_blocks(&view, [(poses[0], (a, b), sphere)]);
+        let (u0, v0) = blocks_of(DVec3::new(a.x, a.y, 290.0));
+        let (u1, v1) = blocks_of(DVec3::new(b.x, b.y, 290.0));
+        assert!((x as f64 - (u0.floor() - 1.0)).abs() < 0.5 && ((x + w) as f64 - (u1.ceil() + 1.0)).abs() < 0.5);
+        assert!((y as f64 - (v0.floor() - 1.0)).abs() < 0.5 && ((y + h) as f64 - (v1.ceil() + 1.0)).abs() < 0.5);
+        // Reaching behind the near plane: the whole view; beside the view: nothing.
+        let behind = Isometry3::from_translation(DVec3::new(0.0, 0.0, 5.0));
+        assert_eq!(object_blocks(&view, [(behind, (a, b), sphere)]), [0, 0, 500, 400]);
+        let beside = Isometry3::from_translation(DVec3::new(2000.0, 0.0, 300.0));
+        assert_eq!(object_blocks(&view, [(beside, (a, b), sphere)])[2], 0);
     }
 
     #[test]

@@ -1111,3 +1111,95 @@ fn block_passes_over_the_objects_rectangle_change_nothing() {
     }
     assert!(compared > 320 * 240 - 800, "{compared} pixels compared");
 }
+
+/// Depth on a real CAD part through the real strongly distorting lens: at the NIST
+/// artefact's pixels away from its silhouette, the depth read back equals the ray-cast depth
+/// of the mesh along each pixel's ray to 0.01 mm (median error under 0.001 mm), but where the
+/// pixel's ray and its nearest view sample see different faces across an edge or step (5%
+/// of the pixels here: the depth comes from the nearest sample's tangent plane).
+#[test]
+fn nist_depth_equals_ray_cast_through_strong_distortion() {
+    let cam = load_camera(&data("calib/left_intrinsics.yml")).unwrap().scaled(320, 240).unwrap();
+    let mesh = nist();
+    let mut r = Renderer::new().unwrap();
+    let g = r.upload(&mesh).unwrap();
+    let mat = r.upload_material(&MaterialDesc::ti64()).unwrap();
+    let pose = Isometry3::new(EulerAngles::from_degrees(10.0, -150.0, 30.0).to_quat(), DVec3::new(-30.0, 20.0, 250.0));
+    let f = r.render(&one_object(cam, &g, &mat, pose, 1.2e6), &RenderOptions::default()).unwrap();
+    let w = cam.width as usize;
+    let interior = |i: usize| {
+        let (x, y) = (i % w, i / w);
+        x > 0
+            && y > 0
+            && x + 1 < w
+            && y + 1 < cam.height as usize
+            && (0..9).all(|k| f.ids[(y + k / 3 - 1) * w + x + k % 3 - 1] == 1)
+    };
+    let (mut n, mut within, mut errors) = (0, 0, Vec::new());
+    for i in (0..f.ids.len()).filter(|&i| i % 2 == 0 && interior(i)) {
+        let ray = cam.undistort(DVec2::new((i % w) as f64, (i / w) as f64)).unwrap();
+        let dir = DVec3::new(ray.x, ray.y, 1.0);
+        let Some((t, ..)) = ray_cast(&mesh, &pose, dir) else { continue };
+        let err = (f.depth_mm[i] as f64 - t * dir.z).abs();
+        n += 1;
+        within += (err < 0.01) as usize;
+        errors.push(err);
+    }
+    errors.sort_by(f64::total_cmp);
+    let median = errors[errors.len() / 2];
+    eprintln!("{within} of {n} within 0.01 mm, median {median:.2e}, p99 {:.3}", errors[errors.len() * 99 / 100]);
+    assert!(n > 2000, "{n} interior pixels");
+    assert!(within * 100 >= n * 94, "{within} of {n} within 0.01 mm");
+    assert!(median < 1e-3, "median error {median} mm");
+}
+
+/// The G-buffer keeps 10 bits of draw slot: 1,023 objects in one frame each keep their own
+/// id (slots that spilled into the packed normal bits would mix ids up), and a 1,024th is
+/// refused with an error that says the limit.
+#[test]
+fn a_thousand_objects_keep_their_ids_and_more_are_refused() {
+    let cam = Camera::pinhole(330, 310, 300.0, 300.0, 164.5, 154.5).unwrap();
+    let mut r = Renderer::new().unwrap();
+    // 8 x 8 px at 300 mm; one tile per 10 x 10 px cell of a 33 x 31 grid.
+    let s = 8.0;
+    let tile = r
+        .upload(&quad([DVec3::ZERO, DVec3::new(s, 0.0, 0.0), DVec3::new(s, s, 0.0), DVec3::new(0.0, s, 0.0)]))
+        .unwrap();
+    let mat = r.upload_material(&MaterialDesc::matte([0.5; 3], 0.5)).unwrap();
+    let cell = |k: usize| (k % 33, k / 33);
+    let mut objects: Vec<DrawObject> = (0..1023)
+        .map(|k| {
+            let (i, j) = cell(k);
+            DrawObject {
+                mesh: &tile,
+                world_from_model: Isometry3::from_translation(DVec3::new(
+                    (i as f64 * 10.0 + 1.0 - 165.0) + 0.5,
+                    (j as f64 * 10.0 + 1.0 - 155.0) + 0.5,
+                    300.0,
+                )),
+                material: Some(&mat),
+                id: 1 + k as u32,
+            }
+        })
+        .collect();
+    let mut scene = Scene {
+        camera: cam,
+        cam_from_world: Isometry3::IDENTITY,
+        objects: objects.clone(),
+        lights: vec![],
+        ambient: [1.0; 3],
+        background: Background::Color([0.0; 3]),
+    };
+    let f = r.render(&scene, &RenderOptions::default()).unwrap();
+    for k in 0..1023usize {
+        let (i, j) = cell(k);
+        // The cell's centre pixel is the tile's.
+        let (u, v) = (i * 10 + 5, j * 10 + 5);
+        assert_eq!(f.ids[v * 330 + u], 1 + k as u32, "object {} at ({u}, {v})", 1 + k);
+    }
+    objects.push(DrawObject { id: 1024, ..objects[0].clone() });
+    scene.objects = objects;
+    let Err(err) = r.render(&scene, &RenderOptions::default()) else { panic!("1,024 draws rendered") };
+    let err = err.to_string();
+    assert!(err.contains("1024 draws") && err.contains("at most 1023"), "{err}");
+}

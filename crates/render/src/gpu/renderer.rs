@@ -37,10 +37,10 @@ use crate::mesh::{Material, Mesh};
 use crate::pose::Isometry3;
 
 const HDR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba16Float;
-/// The G-buffer, one fetch per view pixel: camera-z depth (f32 bits, mm), draw slot, and the
-/// smooth and the face normal octahedral-encoded in two 16-bit snorms each (about 3e-5 rad).
-/// Also the instance passes' id images (object id in y).
-const DIS_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba32Uint;
+/// The G-buffer, 8 bytes per view sample: camera-z depth (f32 bits, mm); the draw slot (10
+/// bits) and the smooth normal octahedral-encoded in two 11-bit unorms (about 1e-3 rad) in
+/// one word (common.wgsl). Also the instance passes' id images (object id in y).
+const DIS_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rg32Uint;
 /// UVs as f32: half floats cannot address single texels of large textures.
 const UV_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rg32Float;
 /// The shadow map.
@@ -56,6 +56,8 @@ const CLASS_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 const POST_TARGET_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R8Uint;
 /// At most this many materials in one frame (the stencil is 8 bits).
 const MAX_MATERIALS: usize = 255;
+/// At most this many draws (object groups) in one frame (the G-buffer's slot has 10 bits).
+const MAX_DRAWS: usize = 1023;
 
 /// The G-buffer targets, in `fs_gbuffer_uv`'s location order: depth, slot and normals; UV
 /// (`fs_gbuffer` writes the first).
@@ -1881,6 +1883,12 @@ impl Renderer {
         let shade: Vec<usize> =
             materials.iter().map(|m| self.shade_pipeline(m.kind, opts.shadows, supersampled, half_rate)).collect();
         let d = &self.ctx.device;
+        if draws.len() > MAX_DRAWS {
+            return Err(GpuError::Operation(format!(
+                "{} draws (objects times their material groups) in one frame; at most {MAX_DRAWS}",
+                draws.len()
+            )));
+        }
         if draws.len() > self.draws_capacity {
             self.draws_capacity = draws.len().next_power_of_two();
             self.draws_buf = Self::draws_buffer(d, self.draws_capacity);

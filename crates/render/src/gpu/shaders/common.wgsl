@@ -19,6 +19,17 @@ fn vs_full(@builtin(vertex_index) i: u32) -> @builtin(position) vec4<f32> {
     return vec4<f32>(x * 2.0 - 1.0, 1.0 - y * 2.0, 0.0, 1.0);
 }
 
+// The G-buffer's second word (scene.wgsl `pack_slot_normal`): the draw slot in bits 0-9,
+// the smooth camera-frame normal, octahedral, as two 11-bit unorms in bits 10-20 and 21-31.
+fn gbuf_slot(w: u32) -> u32 {
+    return w & 0x3ffu;
+}
+
+fn gbuf_normal(w: u32) -> vec3<f32> {
+    let e = vec2<f32>(f32((w >> 10u) & 0x7ffu), f32(w >> 21u)) * (2.0 / 2047.0) - vec2<f32>(1.0);
+    return oct_decode(e);
+}
+
 // The inverse of scene.wgsl's octahedral encoding of unit vectors.
 fn oct_decode(e: vec2<f32>) -> vec3<f32> {
     var n = vec3<f32>(e, 1.0 - abs(e.x) - abs(e.y));

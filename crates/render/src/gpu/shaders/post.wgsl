@@ -47,8 +47,8 @@ struct Post {
 @group(0) @binding(2) var hdr: texture_2d<f32>;
 // The radiance in output pixels after the optical blur (read when BLURRED).
 @group(0) @binding(3) var blurred_in: texture_2d<f32>;
-// The G-buffer (x: depth, f32 bits, mm; y: draw slot; z, w: smooth and face normal,
-// octahedral, two 16-bit snorms each), or the instance pass's ids (y: object id).
+// The G-buffer (x: depth, f32 bits, mm; y: draw slot and smooth normal, common.wgsl
+// `gbuf_slot`, `gbuf_normal`), or the instance pass's ids (y: object id).
 @group(0) @binding(4) var dis_in: texture_2d<u32>;
 @group(0) @binding(5) var lin: sampler;
 
@@ -116,22 +116,24 @@ fn labels(p: vec2<u32>, s: Sample, i: u32) {
     var normal = vec4<f32>(0.0);
     let t = nearest(s);
     if (t.x >= 0) {
-        let dis = textureLoad(dis_in, t, 0);
+        let dis = textureLoad(dis_in, t, 0).xy;
         let d = bitcast<f32>(dis.x);
-        id = select(0u, draws[max(dis.y, 1u) - 1u].material.y, dis.y != 0u);
-        if (NORMALS && dis.y != 0u) { normal = vec4<f32>(oct_decode(unpack2x16snorm(dis.z)), 0.0); }
+        let slot = gbuf_slot(dis.y);
+        id = select(0u, draws[max(slot, 1u) - 1u].material.y, slot != 0u);
+        let n = gbuf_normal(dis.y);
+        if (NORMALS && slot != 0u) { normal = vec4<f32>(n, 0.0); }
         depth = d;
-        // Exact depth on the facet: intersect this pixel's ray with the tangent plane of
-        // the surface seen at the nearest texel (z along a ray r = (x, y, 1) is n.p / n.r).
-        // Not needed where the lens table lands on texel centres (pinhole views).
-        if (TABLE && d > 0.0) {
-            let n = oct_decode(unpack2x16snorm(dis.w));
+        // Depth along this pixel's ray: intersect it with the tangent plane of the surface
+        // seen at the nearest sample (z along a ray r = (x, y, 1) is n.p / n.r; the smooth
+        // normal: the G-buffer keeps no face normal, and the two agree on flat faces). Not
+        // needed where the lens table lands on sample positions (pinhole views).
+        if (TABLE && slot != 0u) {
             let r_t = vec3<f32>((vec2<f32>(t) - post.intr.zw) / post.intr.xy, 1.0);
             let r_o = vec3<f32>((s.uv_px - post.intr.zw) / post.intr.xy, 1.0);
             let denom = dot(n, r_o);
             if (abs(denom) > 1e-4) {
                 let z = d * dot(n, r_t) / denom;
-                // Keep the facet estimate only where it is a small correction (not across edges).
+                // Keep the estimate only where it is a small correction (not across edges).
                 if (abs(z - d) < 0.05 * d) { depth = z; }
             }
         }

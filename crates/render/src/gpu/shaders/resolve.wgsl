@@ -8,7 +8,7 @@
 // with (a sliver below a block wide) takes its own block's shading.
 // Alpha: the camera depth at the block's shading sample (0: background), for the defocus.
 
-// x: depth (f32 bits, mm), y: draw slot (the G-buffer, supersampled view)
+// x: depth (f32 bits, mm), y: draw slot and normal (the G-buffer, supersampled view)
 @group(0) @binding(0) var dis_in: texture_2d<u32>;
 // Each block's shading sample (shade.wgsl's `pack_shading`): radiance r, g (two halves),
 // b (f32 bits); its camera depth (f32 bits) and draw slot
@@ -53,9 +53,9 @@ fn fs_resolve(@builtin(position) frag: vec4<f32>) -> @location(0) vec4<f32> {
     let at = vec2<f32>(2 * b + vec2<i32>(1)) / vec2<f32>(textureDimensions(dis_in));
     let gz = textureGather(0, dis_in, gather, at);
     let gs = textureGather(1, dis_in, gather, at);
-    let e10 = vec2<u32>(gz.z, gs.z);
-    let e01 = vec2<u32>(gz.x, gs.x);
-    let e11 = vec2<u32>(gz.y, gs.y);
+    let e10 = vec2<u32>(gz.z, gbuf_slot(gs.z));
+    let e01 = vec2<u32>(gz.x, gbuf_slot(gs.x));
+    let e11 = vec2<u32>(gz.y, gbuf_slot(gs.y));
 
     // Sample (1, 0): between the shading samples of b and bx.
     let wa = vec2<f32>(same_surface(e10, c00), same_surface(e10, c10));

@@ -1,7 +1,7 @@
 // photopose geometry passes, in the OpenCV camera frame of the (undistorted) view.
-// `fs_gbuffer` writes what shading and the labels need at each pixel centre, in one target:
-// camera-z depth (mm), the draw slot (which names the object and its material), the smooth
-// camera-frame normal and the flat face normal; and the UV where a material needs it. Shading happens afterwards, once per pixel (shade.wgsl), so its cost does not
+// `fs_gbuffer` writes what shading and the labels need at each pixel centre, in one 8-byte
+// target: camera-z depth (mm), the draw slot (which names the object and its material) and
+// the smooth camera-frame normal; and the UV where a material needs it. Shading happens afterwards, once per pixel (shade.wgsl), so its cost does not
 // depend on how many triangles cover a pixel. `vs_shadow` is the depth-only pass from
 // light 0; `fs_id_only` draws the full-silhouette (instance) masks.
 
@@ -60,26 +60,27 @@ fn oct_encode(n: vec3<f32>) -> vec2<f32> {
 }
 
 struct GbufOut {
-    // x: camera-z depth (f32 bits, mm), y: draw slot (0: nothing), z: the smooth camera-frame
-    // normal (turned towards the camera on back faces), w: the flat face normal (from
-    // screen-space derivatives; for exact depth resampling and texture footprints), both
-    // octahedral-encoded as two 16-bit snorms.
-    @location(0) g: vec4<u32>,
+    // x: camera-z depth (f32 bits, mm), y: draw slot (bits 0-9; 0: nothing) and the smooth
+    // camera-frame normal (turned towards the camera on back faces), octahedral, as two
+    // 11-bit unorms (common.wgsl `gbuf_slot`, `gbuf_normal`).
+    @location(0) g: vec2<u32>,
 };
 
 struct GbufUvOut {
-    @location(0) g: vec4<u32>,
+    @location(0) g: vec2<u32>,
     @location(1) uv: vec2<f32>,
 };
 
+fn pack_slot_normal(slot: u32, n: vec3<f32>) -> u32 {
+    let q = vec2<u32>(round(clamp(oct_encode(n) * 0.5 + vec2<f32>(0.5), vec2<f32>(0.0), vec2<f32>(1.0)) * 2047.0));
+    return slot | (q.x << 10u) | (q.y << 21u);
+}
+
 fn gbuffer(i: VsOut, front: bool) -> GbufOut {
     var o: GbufOut;
-    let z = bitcast<u32>(i.p_cam.z);
     var n = normalize(i.n_cam);
     if (!front) { n = -n; }
-    var fnrm = normalize(cross(dpdx(i.p_cam), dpdy(i.p_cam)));
-    if (dot(fnrm, i.p_cam) > 0.0) { fnrm = -fnrm; }
-    o.g = vec4<u32>(z, i.slot, pack2x16snorm(oct_encode(n)), pack2x16snorm(oct_encode(fnrm)));
+    o.g = vec2<u32>(bitcast<u32>(i.p_cam.z), pack_slot_normal(i.slot, n));
     return o;
 }
 
@@ -100,6 +101,6 @@ fn fs_gbuffer_uv(i: VsOut, @builtin(front_facing) front: bool) -> GbufUvOut {
 
 // The instance masks' id image (y: the object id).
 @fragment
-fn fs_id_only(i: VsOut) -> @location(0) vec4<u32> {
-    return vec4<u32>(0u, object.id.x, 0u, 0u);
+fn fs_id_only(i: VsOut) -> @location(0) vec2<u32> {
+    return vec2<u32>(0u, object.id.x);
 }

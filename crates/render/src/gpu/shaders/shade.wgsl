@@ -73,8 +73,8 @@ struct Pass {
 @group(0) @binding(1) var shadow_map: texture_depth_2d;
 @group(0) @binding(2) var shadow_sampler: sampler_comparison;
 @group(1) @binding(0) var<uniform> pass_: Pass;
-// The G-buffer (scene.wgsl): x: depth (f32 bits, mm), y: draw slot, z: smooth normal,
-// w: face normal (octahedral, camera frame, two 16-bit snorms each)
+// The G-buffer (scene.wgsl): x: depth (f32 bits, mm), y: draw slot and smooth normal
+// (common.wgsl `gbuf_slot`, `gbuf_normal`)
 @group(1) @binding(4) var dis_in: texture_2d<u32>;
 @group(1) @binding(5) var uvs_in: texture_2d<f32>;
 @group(1) @binding(6) var<storage, read> draws: array<Draw>;
@@ -322,10 +322,10 @@ fn inside(q: vec2<i32>) -> bool {
 // UV change to the neighbour shading sample along `d` (one-sided where only one neighbour
 // is the same draw).
 fn uv_step(p: vec2<i32>, d: vec2<i32>, slot: u32, uv: vec2<f32>) -> vec2<f32> {
-    if (inside(p + d) && textureLoad(dis_in, p + d, 0).y == slot) {
+    if (inside(p + d) && gbuf_slot(textureLoad(dis_in, p + d, 0).y) == slot) {
         return textureLoad(uvs_in, p + d, 0).xy - uv;
     }
-    if (inside(p - d) && textureLoad(dis_in, p - d, 0).y == slot) {
+    if (inside(p - d) && gbuf_slot(textureLoad(dis_in, p - d, 0).y) == slot) {
         return uv - textureLoad(uvs_in, p - d, 0).xy;
     }
     return vec2<f32>(0.0);
@@ -341,7 +341,7 @@ fn shade_sample(frag: vec4<f32>) -> vec4<f32> {
     let rate = i32(pass_.sizes.z);
     let p = vec2<i32>(frag.xy) * rate;
     let dis = textureLoad(dis_in, p, 0);
-    let slot = dis.y;
+    let slot = gbuf_slot(dis.y);
     let draw = draws[max(slot, 1u) - 1u];
     let intr = pass_.intr;
     let z = bitcast<f32>(dis.x);
@@ -350,11 +350,12 @@ fn shade_sample(frag: vec4<f32>) -> vec4<f32> {
     var px: Pixel;
     px.pixel = p;
     px.p_cam = z * r;
-    px.n_cam = oct_decode(unpack2x16snorm(dis.z));
+    px.n_cam = gbuf_normal(dis.y);
     px.p_model = model_from_cam_dir(draw, px.p_cam - draw.t.xyz);
     px.n_model = normalize(model_from_cam_dir(draw, px.n_cam));
-    // Ray differentials on the facet plane n.p = n.p0: dp/du = z/fx (e_x - r n_x / n.r).
-    let nf = oct_decode(unpack2x16snorm(dis.w));
+    // Ray differentials on the tangent plane n.p = n.p0 (the smooth normal's: texture
+    // footprints only pick mip levels): dp/du = z/fx (e_x - r n_x / n.r).
+    let nf = px.n_cam;
     let nr = dot(nf, r);
     let inv = select(0.0, 1.0 / nr, abs(nr) > 0.05);
     let dpx = z / intr.x * (vec3<f32>(1.0, 0.0, 0.0) - r * (nf.x * inv));
@@ -384,7 +385,7 @@ fn pack_shading(rgb: vec3<f32>, z: f32, slot: u32) -> vec4<u32> {
 @fragment
 fn fs_shade_half(@builtin(position) frag: vec4<f32>) -> @location(0) vec4<u32> {
     let s = shade_sample(frag);
-    let slot = textureLoad(dis_in, vec2<i32>(frag.xy) * i32(pass_.sizes.z), 0).y;
+    let slot = gbuf_slot(textureLoad(dis_in, vec2<i32>(frag.xy) * i32(pass_.sizes.z), 0).y);
     return pack_shading(s.rgb, s.w, slot);
 }
 
@@ -423,8 +424,8 @@ fn fs_classify(@builtin(position) frag: vec4<f32>) -> Classified {
     let uv = (vec2<f32>(p) + vec2<f32>(0.5)) / vec2<f32>(pass_.sizes.xy);
     let bg = textureSampleLevel(bg_tex, bg_sampler, uv, 0.0).rgb;
     var o: Classified;
-    o.shading = pack_shading(bg, bitcast<f32>(g.x), g.y);
-    o.code = block_code(g.y);
+    o.shading = pack_shading(bg, bitcast<f32>(g.x), gbuf_slot(g.y));
+    o.code = block_code(gbuf_slot(g.y));
     return o;
 }
 
@@ -434,5 +435,5 @@ fn block_code(slot: u32) -> f32 {
 
 @fragment
 fn fs_classify_code(@builtin(position) frag: vec4<f32>) -> @builtin(frag_depth) f32 {
-    return block_code(textureLoad(dis_in, vec2<i32>(frag.xy) * i32(pass_.sizes.z), 0).y);
+    return block_code(gbuf_slot(textureLoad(dis_in, vec2<i32>(frag.xy) * i32(pass_.sizes.z), 0).y));
 }

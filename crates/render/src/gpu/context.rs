@@ -65,7 +65,7 @@ impl GpuContext {
         let name = adapter.get_info().name;
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("photopose"),
-            // The G-buffer writes 36 bytes per sample (WebGPU's default allows 32).
+            // Colour-target bytes per sample: the adapter's limit (the G-buffer with UVs writes 16).
             required_limits: wgpu::Limits {
                 max_color_attachment_bytes_per_sample: adapter.limits().max_color_attachment_bytes_per_sample,
                 ..wgpu::Limits::default().using_resolution(adapter.limits())

@@ -3,13 +3,14 @@
 //! A frame is drawn in the undistorted pinhole view of the camera ([`UndistortedView`]),
 //! with 2x2 samples per output pixel for anti-aliased colour. Passes, all in one
 //! submission: an optional shadow pass for light 0; one geometry pass that writes the
-//! G-buffer at every sample (camera-z depth, draw slot, smooth and face normals, UV) and a
-//! stencil of the material; deferred PBR shading, so its cost is per pixel, not per
+//! G-buffer at every sample (camera-z depth, draw slot and smooth normal in 8 bytes; UV) and
+//! a stencil of the material; deferred PBR shading, so its cost is per pixel, not per
 //! triangle (CAD meshes put many triangles in a pixel). With MSAA, shading runs once per
 //! 2x2 block: a classify pass writes each block's background and, as a depth code, the
 //! material at its top-left sample; one full-screen pass per material shades the blocks
 //! whose code passes an Equal depth test; a resolve pass gives every sample the shading of
-//! the nearest block that sees its surface and averages each block. Otherwise (no MSAA, or
+//! the nearest block that sees its surface and averages each block. With a colour
+//! background these block passes run only over the rectangle the objects can reach. Otherwise (no MSAA, or
 //! `sample_shading`) the background is drawn and one full-screen pass per material shades
 //! every sample, kept to its material by the stencil. Then optional defocus and optical
 //! blur; per object an id-only pass for full-silhouette masks; and the post pass, which

@@ -5,8 +5,8 @@
 // triplanar projection in model millimetres for surface maps (albedo, roughness, normal),
 // blended between up-skin, wall and down-skin layers by the model-frame normal against the
 // build direction (+z). Point, spot and directional lights; a shadow map for light 0.
-// Texture footprints are exact for the pixel's facet (ray differentials on the face plane),
-// so mip selection needs no screen-space derivatives.
+// Texture footprints come from ray differentials on the tangent plane of the pixel's
+// (smooth) normal, so mip selection needs no screen-space derivatives.
 
 const PI: f32 = 3.14159265358979;
 
@@ -132,7 +132,7 @@ struct Pixel {
     n_cam: vec3<f32>,
     p_model: vec3<f32>,
     n_model: vec3<f32>,
-    // model-frame footprint of the pixel on its facet along view x and y
+    // model-frame footprint of the pixel on its tangent plane along view x and y
     dpx_model: vec3<f32>,
     dpy_model: vec3<f32>,
     uv: vec2<f32>,

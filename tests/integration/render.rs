@@ -1197,7 +1197,7 @@ fn a_thousand_objects_keep_their_ids_and_more_are_refused() {
         let (u, v) = (i * 10 + 5, j * 10 + 5);
         assert_eq!(f.ids[v * 330 + u], 1 + k as u32, "object {} at ({u}, {v})", 1 + k);
     }
-    objects.push(DrawObject { id: 1024, ..objects[0].clone() });
+    objects.push(DrawObject { id: 1024, ..objects[0] });
     scene.objects = objects;
     let Err(err) = r.render(&scene, &RenderOptions::default()) else { panic!("1,024 draws rendered") };
     let err = err.to_string();

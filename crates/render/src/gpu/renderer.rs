@@ -9,10 +9,10 @@
 //! 2x2 block: a classify pass writes each block's background and, as a depth code, the
 //! material at its top-left sample; one full-screen pass per material shades the blocks
 //! whose code passes an Equal depth test; a resolve pass gives every sample the shading of
-//! the nearest block that sees its surface and averages each block. With a colour
-//! background these block passes run only over the rectangle the objects can reach. Otherwise (no MSAA, or
-//! `sample_shading`) the background is drawn and one full-screen pass per material shades
-//! every sample, kept to its material by the stencil. Then optional defocus and optical
+//! the nearest block that sees its surface and averages each block (with a colour
+//! background these block passes run only over the rectangle the objects can reach).
+//! Otherwise (no MSAA, or `sample_shading`) the background is drawn and one full-screen
+//! pass per material shades every sample, kept to its material by the stencil. Then optional defocus and optical
 //! blur; per object an id-only pass for full-silhouette masks; and the post pass, which
 //! resamples everything into the distorted output through the exact lens table (bilinear
 //! colour from the blocks, or tent-filtered from per-sample shading; nearest labels) and
@@ -265,7 +265,8 @@ pub struct GpuMesh {
     indices: wgpu::Buffer,
     groups: Vec<(std::ops::Range<u32>, usize)>,
     materials: Vec<GpuMaterial>,
-    /// Bounding sphere in the model frame (centre, radius), for shadow frusta.
+    /// Bounding sphere in the model frame (centre, radius), for shadow frusta and the view's
+    /// object rectangle.
     sphere: (DVec3, f64),
     /// Bounding box in the model frame (min, max corners), for the view's object rectangle.
     bbox: (DVec3, DVec3),
@@ -2127,7 +2128,7 @@ impl Renderer {
         if let Some(h) = &t.half {
             // A colour background, packed as shade.wgsl's `pack_shading` (depth 0, slot 0).
             // Blue is rounded to f16 too, so that the resolve's output of a background block
-            // equals the resolve target's clear value (`bg_blocks`).
+            // equals the resolve target's clear value outside `blocks` (below).
             let clear = match bg_half {
                 Some(c) => {
                     let rg = c[0].to_bits() as u32 | (c[1].to_bits() as u32) << 16;

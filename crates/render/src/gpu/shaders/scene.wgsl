@@ -1,8 +1,9 @@
 // photopose geometry passes, in the OpenCV camera frame of the (undistorted) view.
 // `fs_gbuffer` writes what shading and the labels need at each pixel centre, in one 8-byte
 // target: camera-z depth (mm), the draw slot (which names the object and its material) and
-// the smooth camera-frame normal; and the UV where a material needs it. Shading happens afterwards, once per pixel (shade.wgsl), so its cost does not
-// depend on how many triangles cover a pixel. `vs_shadow` is the depth-only pass from
+// the smooth camera-frame normal; and the UV where a material needs it. Shading happens
+// afterwards, once per pixel (shade.wgsl), so its cost does not depend on how many
+// triangles cover a pixel. `vs_shadow` is the depth-only pass from
 // light 0; `fs_id_only` draws the full-silhouette (instance) masks.
 
 struct Frame {

@@ -332,8 +332,13 @@ fn uv_step(p: vec2<i32>, d: vec2<i32>, slot: u32, uv: vec2<f32>) -> vec2<f32> {
 }
 
 // The radiance of the view sample that shading pixel `frag` stands for (w: camera depth,
-// 0 for the background).
-fn shade_sample(frag: vec4<f32>) -> vec4<f32> {
+// 0 for the background), and its draw slot.
+struct Shaded {
+    radiance: vec4<f32>,
+    slot: u32,
+};
+
+fn shade_sample(frag: vec4<f32>) -> Shaded {
     // The view sample this shading pixel stands for, and the spacing of shading samples.
     // Texture footprints stay those of one view sample (at half rate the resolve and the
     // output resampling filter over the block; a block-sized footprint blurred textures
@@ -367,13 +372,13 @@ fn shade_sample(frag: vec4<f32>) -> vec4<f32> {
         px.duvx = uv_step(p, vec2<i32>(rate, 0), slot, px.uv) / f32(rate);
         px.duvy = uv_step(p, vec2<i32>(0, rate), slot, px.uv) / f32(rate);
     }
-    return vec4<f32>(shade(px, draw), z);
+    return Shaded(vec4<f32>(shade(px, draw), z), slot);
 }
 
 // Full rate: alpha carries the camera depth (mm) for the defocus pass; 0 is the background.
 @fragment
 fn fs_shade(@builtin(position) frag: vec4<f32>) -> @location(0) vec4<f32> {
-    return shade_sample(frag);
+    return shade_sample(frag).radiance;
 }
 
 // Half rate, the shading samples' target (resolve.wgsl reads it): radiance (r, g as two
@@ -385,8 +390,7 @@ fn pack_shading(rgb: vec3<f32>, z: f32, slot: u32) -> vec4<u32> {
 @fragment
 fn fs_shade_half(@builtin(position) frag: vec4<f32>) -> @location(0) vec4<u32> {
     let s = shade_sample(frag);
-    let slot = gbuf_slot(textureLoad(dis_in, vec2<i32>(frag.xy) * i32(pass_.sizes.z), 0).y);
-    return pack_shading(s.rgb, s.w, slot);
+    return pack_shading(s.radiance.rgb, s.radiance.w, s.slot);
 }
 
 // Half-rate shading selects each material's shading pixels by depth: `fs_classify` writes

@@ -1082,6 +1082,9 @@ fn block_passes_over_the_objects_rectangle_change_nothing() {
     }
     let opts = RenderOptions { shadows: false, ..RenderOptions::default() };
     let (a, b) = (r.render(&alone, &opts).unwrap(), r.render(&tiles, &opts).unwrap());
+    // Nothing of the larger rectangle's frame stays behind in the targets.
+    let again = r.render(&alone, &opts).unwrap();
+    assert!(again.color.as_bytes() == a.color.as_bytes() && again.ids == a.ids, "the same frame again");
     a.color.save("/tmp/ta.png").unwrap();
     b.color.save("/tmp/tb.png").unwrap();
     let (w, h) = (cam.width as i64, cam.height as i64);

@@ -1054,8 +1054,9 @@ fn optical_blur_adds_its_variance_to_the_line_spread() {
 /// rectangle of the view the objects can reach. The rectangle changes nothing: the NIST
 /// artefact cut by the image edge, through the real strongly distorting lens, renders the
 /// same alone as with two small tiles in opposite corners that stretch the rectangle over
-/// the whole view (everything but the tiles' own neighbourhood is identical). A rectangle
-/// that missed part of the artefact would leave its blocks unshaded (background) alone.
+/// the whole view (everything but the tiles' own neighbourhood is identical), and again alone
+/// after that. A rectangle that missed part of the artefact would leave its blocks unshaded
+/// (background) alone.
 #[test]
 fn block_passes_over_the_objects_rectangle_change_nothing() {
     let cam = load_camera(&data("calib/left_intrinsics.yml")).unwrap().scaled(320, 240).unwrap();

@@ -21,6 +21,14 @@ pub fn quad(corners: [DVec3; 4]) -> Mesh {
     }
 }
 
+/// A renderer with `mesh` uploaded and the Ti-64 material.
+fn ti64_part(mesh: &Mesh) -> (Renderer, GpuMesh, GpuMaterial) {
+    let r = Renderer::new().unwrap();
+    let g = r.upload(mesh).unwrap();
+    let mat = r.upload_material(&MaterialDesc::ti64()).unwrap();
+    (r, g, mat)
+}
+
 /// A scene with the camera at the world origin, one object, an 8-lamp ring light.
 pub fn one_object<'a>(
     camera: Camera,
@@ -77,9 +85,7 @@ fn coverage_is_pixel_exact_off_centre_and_anisotropic() {
     let z = 500.0;
     let back = |u: f64, v: f64| DVec3::new((u - cam.cx) * z / cam.fx, (v - cam.cy) * z / cam.fy, z);
     let mesh = quad([back(100.25, 50.25), back(300.75, 50.25), back(300.75, 200.75), back(100.25, 200.75)]);
-    let mut r = Renderer::new().unwrap();
-    let g = r.upload(&mesh).unwrap();
-    let mat = r.upload_material(&MaterialDesc::ti64()).unwrap();
+    let (mut r, g, mat) = ti64_part(&mesh);
     let mut scene = one_object(cam, &g, &mat, Isometry3::IDENTITY, 4.0e5);
     scene.objects[0].id = 7;
     let f = r.render(&scene, &RenderOptions::default()).unwrap();
@@ -102,9 +108,7 @@ fn tilted_plane_depth(cam: Camera) {
     let plane = quad([DVec3::new(-s, -s, 0.0), DVec3::new(s, -s, 0.0), DVec3::new(s, s, 0.0), DVec3::new(-s, s, 0.0)]);
     let cam_from_model =
         Isometry3::new(EulerAngles::from_degrees(25.0, 150.0, 10.0).to_quat(), DVec3::new(5.0, -3.0, 420.0));
-    let mut r = Renderer::new().unwrap();
-    let g = r.upload(&plane).unwrap();
-    let mat = r.upload_material(&MaterialDesc::ti64()).unwrap();
+    let (mut r, g, mat) = ti64_part(&plane);
     let opts = RenderOptions { normals: true, ..RenderOptions::default() };
     let f = r.render(&one_object(cam, &g, &mat, cam_from_model, 4.0e5), &opts).unwrap();
     let n = cam_from_model.transform_vector(DVec3::Z);
@@ -152,9 +156,7 @@ fn depth_equals_ray_cast_through_strong_distortion() {
 /// pins seen edge-on legitimately cover no pixel centre.
 fn silhouette_matches_projection(cam: Camera, cam_from_model: Isometry3) -> Frame {
     let mesh = nist();
-    let mut r = Renderer::new().unwrap();
-    let g = r.upload(&mesh).unwrap();
-    let mat = r.upload_material(&MaterialDesc::ti64()).unwrap();
+    let (mut r, g, mat) = ti64_part(&mesh);
     let f = r.render(&one_object(cam, &g, &mat, cam_from_model, 1.2e6), &RenderOptions::default()).unwrap();
     let (w, h) = (cam.width as i64, cam.height as i64);
     let at = |u: i64, v: i64| if u < 0 || v < 0 || u >= w || v >= h { false } else { f.ids[(v * w + u) as usize] == 1 };
@@ -539,9 +541,7 @@ fn triplanar_maps_at_physical_scale() {
 fn golden_image_of_a_fixed_scene() {
     let cam = Camera::pinhole(320, 240, 700.0, 700.0, 159.5, 119.5).unwrap();
     let mesh = nist();
-    let mut r = Renderer::new().unwrap();
-    let g = r.upload(&mesh).unwrap();
-    let mat = r.upload_material(&MaterialDesc::ti64()).unwrap();
+    let (mut r, g, mat) = ti64_part(&mesh);
     let cam_from_model =
         Isometry3::new(EulerAngles::from_degrees(0.0, -140.0, 20.0).to_quat(), DVec3::new(0.0, 0.0, 400.0));
     let mut scene = one_object(cam, &g, &mat, cam_from_model, 1.2e6);
@@ -731,9 +731,7 @@ fn pbf_maps_on_the_nist_artefact() {
 fn frames_in_flight_match_frames_rendered_one_at_a_time() {
     use photopose_render::sensor::SensorModel;
     let cam = Camera::pinhole(160, 120, 350.0, 350.0, 79.5, 59.5).unwrap();
-    let mut r = Renderer::new().unwrap();
-    let g = r.upload(&nist()).unwrap();
-    let mat = r.upload_material(&MaterialDesc::ti64()).unwrap();
+    let (mut r, g, mat) = ti64_part(&nist());
     let scenes: Vec<Scene> = (0..4)
         .map(|k| {
             let pose = Isometry3::new(
@@ -975,9 +973,7 @@ fn msaa_colour_is_area_coverage_at_both_shading_rates() {
 #[test]
 fn colour_background_at_both_shading_rates() {
     let cam = Camera::pinhole(160, 120, 300.0, 300.0, 79.5, 59.5).unwrap();
-    let mut r = Renderer::new().unwrap();
-    let g = r.upload(&nist()).unwrap();
-    let mat = r.upload_material(&MaterialDesc::ti64()).unwrap();
+    let (mut r, g, mat) = ti64_part(&nist());
     let pose = Isometry3::new(EulerAngles::from_degrees(0.0, -140.0, 20.0).to_quat(), DVec3::new(0.0, 0.0, 500.0));
     let mut scene = one_object(cam, &g, &mat, pose, 1.2e6);
     scene.background = Background::Color([0.2, 0.5, 0.8]);
@@ -1125,9 +1121,7 @@ fn block_passes_over_the_objects_rectangle_change_nothing() {
 fn nist_depth_equals_ray_cast_through_strong_distortion() {
     let cam = load_camera(&data("calib/left_intrinsics.yml")).unwrap().scaled(320, 240).unwrap();
     let mesh = nist();
-    let mut r = Renderer::new().unwrap();
-    let g = r.upload(&mesh).unwrap();
-    let mat = r.upload_material(&MaterialDesc::ti64()).unwrap();
+    let (mut r, g, mat) = ti64_part(&mesh);
     let pose = Isometry3::new(EulerAngles::from_degrees(10.0, -150.0, 30.0).to_quat(), DVec3::new(-30.0, 20.0, 250.0));
     let f = r.render(&one_object(cam, &g, &mat, pose, 1.2e6), &RenderOptions::default()).unwrap();
     let w = cam.width as usize;

@@ -1,8 +1,10 @@
 //! Where the frame time goes: the bench scene (benches/support/scene.rs) with one feature
 //! changed at a time, median of nine frames each.
 //! Run: cargo run --release -p photopose-render --example render_profile [-- W H] [--save F.png]
-//! [--passes] [--only ROW,ROW] (`--save` writes the full frame, to look at; `--passes` also prints each
-//! stage's wall time, every stage submitted and waited for on its own).
+//! [--passes] [--only ROW,ROW] (`--save` writes the full frame, to look at; `--passes` also
+//! prints each stage's wall time, every stage submitted and waited for on its own; `--only`
+//! keeps the rows whose names contain one of the words). scripts/ab-render-profile compares
+//! two builds of it.
 #[path = "../benches/support/scene.rs"]
 mod scene;
 

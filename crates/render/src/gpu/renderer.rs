@@ -12,12 +12,12 @@
 //! the nearest block that sees its surface and averages each block (with a colour
 //! background these block passes run only over the rectangle the objects can reach).
 //! Otherwise (no MSAA, or `sample_shading`) the background is drawn and one full-screen
-//! pass per material shades every sample, kept to its material by the stencil. Then optional defocus and optical
-//! blur; per object an id-only pass for full-silhouette masks; and the post pass, which
-//! resamples everything into the distorted output through the exact lens table (bilinear
-//! colour from the blocks, or tent-filtered from per-sample shading; nearest labels) and
-//! applies the sensor model, writing tightly packed buffers that one copy moves into the
-//! frame's staging buffer.
+//! pass per material shades every sample, kept to its material by the stencil. Then
+//! optional defocus and optical blur; per object an id-only pass for full-silhouette masks;
+//! and the post pass, which resamples everything into the distorted output through the
+//! exact lens table (bilinear colour from the blocks, or tent-filtered from per-sample
+//! shading; nearest labels) and applies the sensor model, writing tightly packed buffers
+//! that one copy moves into the frame's staging buffer.
 //!
 //! Meshes, materials and the lens table are uploaded once; per frame only uniforms and the
 //! draw table are written. [`Renderer::submit`] returns a [`FrameTicket`] that owns the
@@ -104,10 +104,10 @@ pub fn clip_from_cam(cam: &Camera, near: f64, far: f64) -> DMat4 {
 
 /// The rectangle of 2 x 2 blocks of the undistorted `view` (x, y, width, height) outside of
 /// which none of `objects` (cam_from_model, model-frame box, model-frame bounding sphere)
-/// covers a sample: per object, the bounding rectangles of its
-/// model-frame box and of the camera-aligned cube around its bounding sphere, projected into
-/// the view (both hold its projection, so their intersection does), united over the objects
-/// and widened by one block on each side. The whole view where a box reaches the near plane
+/// covers a sample: per object, the bounding rectangles of its model-frame box and of the
+/// camera-aligned cube around its bounding sphere, projected into the view (both hold its
+/// projection, so their intersection does), united over the objects and widened by one
+/// block on each side. The whole view where a box reaches the near plane
 /// (its projection is unbounded); width 0 when every object lies outside the view.
 fn object_blocks(
     view: &Camera,
@@ -814,7 +814,8 @@ impl Renderer {
             module("shade", concat!(include_str!("shaders/common.wgsl"), include_str!("shaders/shade.wgsl")));
         let post_module =
             module("post", concat!(include_str!("shaders/common.wgsl"), include_str!("shaders/post.wgsl")));
-        let bg_module = module("background", include_str!("shaders/background.wgsl"));
+        let bg_module =
+            module("background", concat!(include_str!("shaders/common.wgsl"), include_str!("shaders/background.wgsl")));
         let blur_module =
             module("blur", concat!(include_str!("shaders/common.wgsl"), include_str!("shaders/blur.wgsl")));
         let dof_module =
@@ -1604,7 +1605,7 @@ impl Renderer {
         let (rw, rh) = if half_rate { (vw.div_ceil(2), vh.div_ceil(2)) } else { (vw, vh) };
         let hdr_view = v(tex("radiance", HDR_FORMAT, rw, rh, rt));
         let zbuf_view = v(tex("zbuf", ZBUF_FORMAT, vw, vh, U::RENDER_ATTACHMENT));
-        let dis_view = v(tex("depth, ids, slots", DIS_FORMAT, vw, vh, rt));
+        let dis_view = v(tex("g-buffer: depth, slot and normal", DIS_FORMAT, vw, vh, rt));
         let uvs_view = v(tex("uvs", UV_FORMAT, vw, vh, rt));
         let inst_view = v(tex("instance ids", DIS_FORMAT, vw, vh, rt));
         // The lens table, computed once per camera through Camera::undistort.
@@ -2109,7 +2110,8 @@ impl Renderer {
         // shading samples, which the material passes then test with Equal. With a colour
         // background the block passes (classify, shade, resolve) run only over the blocks
         // the objects can reach (`blocks`, `None`: none); the rest of the view keeps the
-        // background the targets are cleared to.
+        // background the targets are cleared to. An image background is written by the
+        // classify pass, over the whole view.
         let bg_half = match &scene.background {
             Background::Color(c) => Some(c.map(half::f16::from_f32)),
             Background::Image(_) => None,
@@ -2150,10 +2152,7 @@ impl Renderer {
             pass.set_bind_group(0, &self.frame_bg, &[]);
             pass.set_bind_group(1, &t.shade_bg, &[]);
             pass.set_bind_group(2, image.unwrap_or(&self.no_background), &[]);
-            // An image background is written by the pass over the whole view.
-            if image.is_some() {
-                pass.draw(0..3, 0..1);
-            } else if let Some([x, y, w, h]) = blocks {
+            if let Some([x, y, w, h]) = blocks {
                 pass.set_scissor_rect(x, y, w, h);
                 pass.draw(0..3, 0..1);
             }

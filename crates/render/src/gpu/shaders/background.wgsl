@@ -10,10 +10,8 @@ struct BgOut {
 @vertex
 fn vs_background(@builtin(vertex_index) i: u32) -> BgOut {
     var o: BgOut;
-    let x = f32((i << 1u) & 2u);
-    let y = f32(i & 2u);
-    o.clip = vec4<f32>(x * 2.0 - 1.0, 1.0 - y * 2.0, 1.0, 1.0);
-    o.uv = vec2<f32>(x, y);
+    o.clip = full_screen(i, 1.0);
+    o.uv = vec2<f32>(o.clip.x + 1.0, 1.0 - o.clip.y) * 0.5;
     return o;
 }
 

@@ -1,4 +1,5 @@
-// Shared by the full-screen passes (prepended to blur, defocus, post, resolve and shade.wgsl).
+// Shared by the full-screen passes (prepended to background, blur, defocus, post, resolve
+// and shade.wgsl).
 
 // One draw (an object's group) of the frame's draw table (renderer.rs `DrawU`).
 struct Draw {
@@ -11,12 +12,16 @@ struct Draw {
     material: vec4<u32>,
 };
 
-// A triangle covering the whole target (vertices 0, 1, 2).
-@vertex
-fn vs_full(@builtin(vertex_index) i: u32) -> @builtin(position) vec4<f32> {
+// Vertex i (0, 1, 2) of a triangle covering the whole target, at depth z.
+fn full_screen(i: u32, z: f32) -> vec4<f32> {
     let x = f32((i << 1u) & 2u);
     let y = f32(i & 2u);
-    return vec4<f32>(x * 2.0 - 1.0, 1.0 - y * 2.0, 0.0, 1.0);
+    return vec4<f32>(x * 2.0 - 1.0, 1.0 - y * 2.0, z, 1.0);
+}
+
+@vertex
+fn vs_full(@builtin(vertex_index) i: u32) -> @builtin(position) vec4<f32> {
+    return full_screen(i, 0.0);
 }
 
 // The G-buffer's second word (scene.wgsl `pack_slot_normal`): the draw slot in bits 0-9,

@@ -1,6 +1,7 @@
-// photopose deferred shading: a full-screen pass per material (the stencil, written by the
-// G-buffer pass, keeps each pass to its material's pixels). Metallic-roughness PBR (GGX distribution,
-// Smith-Schlick geometry, Schlick Fresnel) of every G-buffer pixel drawn with one material,
+// photopose deferred shading: a full-screen pass per material, kept to its material's
+// samples by the stencil the G-buffer pass writes (full rate) or to its blocks by the
+// classify pass's depth codes (half rate, below). Metallic-roughness PBR (GGX distribution,
+// Smith-Schlick geometry, Schlick Fresnel) of every G-buffer sample drawn with one material,
 // in the OpenCV camera frame. Materials use the mesh's UVs for a base-colour texture, or
 // triplanar projection in model millimetres for surface maps (albedo, roughness, normal),
 // blended between up-skin, wall and down-skin layers by the model-frame normal against the
@@ -402,11 +403,10 @@ fn material_code(m: u32) -> f32 {
     return f32(m + 1u) / 512.0;
 }
 
+// The full-screen triangle at material m's code.
 @vertex
 fn vs_material(@builtin(vertex_index) i: u32, @builtin(instance_index) m: u32) -> @builtin(position) @invariant vec4<f32> {
-    let x = f32((i << 1u) & 2u);
-    let y = f32(i & 2u);
-    return vec4<f32>(x * 2.0 - 1.0, 1.0 - y * 2.0, material_code(m), 1.0);
+    return full_screen(i, material_code(m));
 }
 
 // With an image background the classify pass also writes every shading sample's background

@@ -11,5 +11,6 @@ mod e2e;
 mod gpu;
 mod meshes;
 mod net;
+mod refine;
 mod render;
 mod surfaces;

@@ -22,7 +22,7 @@ pub fn quad(corners: [DVec3; 4]) -> Mesh {
 }
 
 /// A renderer with `mesh` uploaded and the Ti-64 material.
-fn ti64_part(mesh: &Mesh) -> (Renderer, GpuMesh, GpuMaterial) {
+pub fn ti64_part(mesh: &Mesh) -> (Renderer, GpuMesh, GpuMaterial) {
     let r = Renderer::new().unwrap();
     let g = r.upload(mesh).unwrap();
     let mat = r.upload_material(&MaterialDesc::ti64()).unwrap();
@@ -69,7 +69,7 @@ fn half_plane(cam: &Camera, axis: usize, at: f64, z: f64) -> Mesh {
     quad([c(e, -1e3), c(1e3, -1e3), c(1e3, 1e3), c(e, 1e3)])
 }
 
-fn nist() -> Mesh {
+pub fn nist() -> Mesh {
     let (mut m, _) =
         load_mesh(&data("meshes/oasis_nist/NIST_Test_Artifact_ver3b.stl"), &LoadOptions::default()).unwrap();
     m.recentre(Origin::BboxCentre).unwrap();
@@ -1200,4 +1200,93 @@ fn a_thousand_objects_keep_their_ids_and_more_are_refused() {
     let Err(err) = r.render(&scene, &RenderOptions::default()) else { panic!("1,024 draws rendered") };
     let err = err.to_string();
     assert!(err.contains("1024 draws") && err.contains("at most 1023"), "{err}");
+}
+
+/// Largest distance (px) between the area centroid of an 8 mm sphere's rendered mask and
+/// that of its exact silhouette (the rim circle projected through `cam`'s lens model), at
+/// three places in the view where the sphere's image has a radius of about 60 px.
+fn sphere_centroid_error(cam: Camera) -> f64 {
+    let r = 4.0;
+    let mesh = Mesh::uv_sphere(r as f32, 256, 128);
+    let (mut renderer, g, mat) = ti64_part(&mesh);
+    let d = r * cam.fx / 60.0;
+    let mut worst = 0.0f64;
+    for (nx, ny) in [(0.0, 0.0), (0.22, -0.15), (-0.28, 0.2)] {
+        let c = DVec3::new(nx * d, ny * d, d);
+        let f = renderer.render(&ambient_only_at(cam, &g, &mat, c), &RenderOptions::default()).unwrap();
+        let (mut sum, mut n) = (DVec2::ZERO, 0.0);
+        for (k, id) in f.ids.iter().enumerate() {
+            if *id == 1 {
+                sum += DVec2::new((k % cam.width as usize) as f64, (k / cam.width as usize) as f64);
+                n += 1.0;
+            }
+        }
+        let mask = sum / n;
+        // The rim: where the tangent cone from the camera touches the sphere.
+        let dist = c.length();
+        let axis = c / dist;
+        let centre = c - axis * (r * r / dist);
+        let rho = r * (1.0 - r * r / (dist * dist)).sqrt();
+        let u = axis.cross(DVec3::X).normalize();
+        let v = axis.cross(u);
+        let pts: Vec<DVec2> = (0..8192)
+            .map(|k| {
+                let a = k as f64 / 8192.0 * std::f64::consts::TAU;
+                cam.project(centre + (u * a.cos() + v * a.sin()) * rho).unwrap()
+            })
+            .collect();
+        let (mut area, mut cx) = (0.0, DVec2::ZERO);
+        for k in 0..pts.len() {
+            let (p, q) = (pts[k], pts[(k + 1) % pts.len()]);
+            let cr = p.perp_dot(q);
+            area += cr;
+            cx += (p + q) * cr;
+        }
+        let exact = cx / (3.0 * area);
+        worst = worst.max((mask - exact).length());
+    }
+    worst
+}
+
+fn ambient_only_at<'a>(camera: Camera, mesh: &'a GpuMesh, mat: &'a GpuMaterial, at: DVec3) -> Scene<'a> {
+    Scene {
+        objects: vec![DrawObject { mesh, world_from_model: Isometry3::from_translation(at), material: Some(mat), id: 1 }],
+        ..ambient_only(camera, mesh, mat, 1.0)
+    }
+}
+
+/// Masks through a distorting lens are as sub-pixel exact as pinhole ones: the sphere's
+/// mask centroid is within 0.03 px of its exact silhouette's through the rig's 5 MP 16 mm
+/// lens, a rational 8-coefficient lens and the strongly distorting VGA calibration (the
+/// label lookup rounding to the nearest view texel put it up to 0.2 px off).
+#[test]
+fn mask_centroids_are_sub_pixel_exact_through_distortion() {
+    use photopose_render::{Distortion, DistortionModel};
+    let rig = Camera::new(
+        2592,
+        1944,
+        7272.7,
+        7272.7,
+        1295.5,
+        971.5,
+        Distortion::new(DistortionModel::BrownConrady, &[-0.08, 0.12, 0.0002, -0.0001, 0.0]).unwrap(),
+    )
+    .unwrap();
+    let rational = Camera::new(
+        1280,
+        960,
+        900.0,
+        905.0,
+        645.2,
+        478.9,
+        Distortion::new(DistortionModel::Rational, &[0.35, -0.12, 0.0008, -0.0005, 0.02, 0.45, -0.06, 0.01]).unwrap(),
+    )
+    .unwrap();
+    let vga = load_camera(&data("calib/left_intrinsics.yml")).unwrap();
+    for (name, cam) in [("rig 5 MP", rig), ("rational", rational), ("VGA strong", vga)] {
+        let pinhole = Camera { distortion: Default::default(), ..cam };
+        let (e, e0) = (sphere_centroid_error(cam), sphere_centroid_error(pinhole));
+        eprintln!("{name}: centroid error {e:.4} px (pinhole {e0:.4} px)");
+        assert!(e < 0.03 && e0 < 0.03, "{name}: centroid {e:.4} px off (pinhole {e0:.4} px)");
+    }
 }

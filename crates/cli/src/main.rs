@@ -9,6 +9,7 @@ mod doctor;
 mod mesh_cmd;
 mod net_cmd;
 mod pose_arg;
+mod refine_cmd;
 mod render_cmd;
 mod texture_cmd;
 
@@ -61,6 +62,10 @@ enum Command {
     Eval(net_cmd::EvalArgs),
     /// Predict poses in photographs, optionally drawing overlays.
     Predict(net_cmd::PredictArgs),
+    /// Refine a pose against a photograph (CAD contour alignment through the calibrated lens).
+    ///
+    /// Example: photopose refine --mesh part.stl --camera calib.yml --pose guess.json photo.png
+    Refine(refine_cmd::Args),
     /// Train the ten networks of the paper's Table 1 and tabulate them.
     Sweep(net_cmd::SweepArgs),
     /// Print shell completions.
@@ -104,6 +109,7 @@ fn main() -> ExitCode {
         Command::Eval(a) => net_cmd::run_eval(a),
         Command::Predict(a) => net_cmd::run_predict(a),
         Command::Sweep(a) => net_cmd::run_sweep(a),
+        Command::Refine(a) => refine_cmd::run(a),
         Command::Completions { shell } => {
             clap_complete::generate(shell, &mut Cli::command(), "photopose", &mut std::io::stdout());
             Ok(())

@@ -227,6 +227,10 @@ pub struct EvalArgs {
     /// Print JSON.
     #[arg(long)]
     json: bool,
+    /// Also refine every prediction against its full-resolution image and tabulate the
+    /// errors before (network) and after (refined) side by side (into --out too).
+    #[arg(long)]
+    refine: bool,
 }
 
 pub fn run_eval(a: EvalArgs) -> anyhow::Result<()> {
@@ -244,6 +248,25 @@ pub fn run_eval(a: EvalArgs) -> anyhow::Result<()> {
         w("report.json", &serde_json::to_vec_pretty(&r)?)?;
         w("report.md", photopose_net::eval::markdown(&r, &format!("Evaluation of {}", a.model.display())).as_bytes())?;
         w("results.csv", photopose_net::eval::bop_csv(&data, &preds).as_bytes())?;
+    }
+    if a.refine {
+        let all = photopose_refine::eval::dataset_cases(&a.data, None, 0.0, &[])?;
+        let cases: Vec<photopose_refine::eval::Case> = preds
+            .iter()
+            .map(|(i, p)| photopose_refine::eval::Case { start: Some(p.cam_from_model), ..all[*i].clone() })
+            .collect();
+        let spec = photopose_refine::eval::EvalSpec {
+            perturbation: photopose_refine::eval::Perturbation { rotation_deg: 0.0, offset_mm: 0.0, los_mm: 0.0 },
+            seed: 0,
+            options: photopose_refine::Options::default(),
+            max_model_points: 1000,
+        };
+        let results = photopose_refine::eval::evaluate(&cases, &spec)?;
+        if let Some(out) = &a.out {
+            photopose_refine::eval::write_report(&out.join("refine"), &cases, &results)?;
+        }
+        println!("Refinement of the network's predictions (start: the network):\n");
+        println!("{}", photopose_refine::eval::table(&results));
     }
     if a.json {
         return crate::print_json(&r);
@@ -270,8 +293,8 @@ pub struct PredictArgs {
     /// Images.
     #[arg(required = true)]
     images: Vec<PathBuf>,
-    /// Draw the CAD outline at the predicted pose, the centre of mass and the axes (one
-    /// image: this file; several: a folder).
+    /// Draw the CAD outline at the predicted (with --refine: refined) pose, the centre of
+    /// mass and the axes (one image: this file; several: a folder).
     #[arg(long)]
     overlay: Option<PathBuf>,
     /// A dataset label (labels/ID.json) of the image: the true pose is drawn too.
@@ -280,6 +303,10 @@ pub struct PredictArgs {
     /// Which of the bundle's artefacts the image shows (default: the first).
     #[arg(long)]
     artefact: Option<String>,
+    /// Refine each prediction against the image (CAD contour alignment through the bundle's
+    /// calibrated camera); the JSON gets a `refined` object.
+    #[arg(long)]
+    refine: bool,
     /// Arithmetic: f32 (as trained) or bf16 (faster on CPUs with AMX/AVX-512-BF16, outputs
     /// within about 1e-3 normalised).
     #[arg(long, value_enum, default_value = "f32")]
@@ -300,6 +327,8 @@ struct PredictOut {
     six: photopose_dataset::sample::SixDof,
     normalised: [f64; 6],
     ms: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    refined: Option<photopose_refine::Refined>,
 }
 
 pub fn run_predict(a: PredictArgs) -> anyhow::Result<()> {
@@ -326,9 +355,23 @@ pub fn run_predict(a: PredictArgs) -> anyhow::Result<()> {
             .with_context(|| format!("--artefact `{n}`: the bundle knows {:?}", meta.artefacts))?,
         None => 0,
     };
+    let mesh_path = a.model.join(&meta.artefact_files[art]);
+    let mut refiner: Option<photopose_refine::Refiner> = None;
     for (k, path) in a.images.iter().enumerate() {
         let img = image::open(path).with_context(|| format!("{}: cannot read the image", path.display()))?;
         let pr = p.predict(&img)?;
+        let refined = if a.refine {
+            let cam = meta.camera.clone().into_camera()?.scaled(img.width(), img.height())?;
+            if refiner.as_ref().is_none_or(|r| *r.camera() != cam) {
+                let (mesh, _) = photopose_render::mesh::load_mesh(&mesh_path, &Default::default())?;
+                refiner = Some(photopose_refine::Refiner::new(&mesh, cam, Default::default())?);
+            }
+            let r = refiner.as_ref().expect("built above");
+            Some(r.refine(&img.to_rgb8(), &pr.cam_from_model).with_context(|| path.display().to_string())?)
+        } else {
+            None
+        };
+        let drawn = refined.as_ref().map_or(pr.cam_from_model, |r| r.cam_from_model);
         println!(
             "{}",
             serde_json::to_string(&PredictOut {
@@ -337,6 +380,7 @@ pub fn run_predict(a: PredictArgs) -> anyhow::Result<()> {
                 six: pr.six,
                 normalised: pr.normalised,
                 ms: pr.seconds * 1000.0,
+                refined,
             })?
         );
         if let Some(o) = &a.overlay {
@@ -345,7 +389,6 @@ pub fn run_predict(a: PredictArgs) -> anyhow::Result<()> {
             } else {
                 o.join(format!("{}_pose.png", path.file_stem().map(|s| s.to_string_lossy()).unwrap_or_default()))
             };
-            let mesh_path = a.model.join(&meta.artefact_files[art]);
             let (mesh, _) = photopose_render::mesh::load_mesh(&mesh_path, &Default::default())?;
             let props = mesh.properties();
             let com = glam::DVec3::from(props.center_of_mass.unwrap_or([0.0; 3]));
@@ -357,7 +400,7 @@ pub fn run_predict(a: PredictArgs) -> anyhow::Result<()> {
                 &edges,
                 com,
                 0.3 * props.diameter,
-                &pr.cam_from_model,
+                &drawn,
                 truth.as_ref().filter(|_| k == 0),
                 &out,
             )

@@ -32,8 +32,14 @@ pub fn read_pose(arg: &str) -> anyhow::Result<Isometry3> {
     })?;
     Ok(match p {
         PoseInput::Rt { r, t } => {
-            let q =
-                photopose_render::pose::rotation_from_row_major(&r).with_context(|| format!("{what}: field `R`"))?;
+            // Within 1e-3 per entry of a rotation (values printed to a few digits, as BOP
+            // stores them) R is re-orthonormalised; beyond, refused.
+            let q = photopose_refine::bop::rotation_from_bop(
+                std::path::Path::new(&what),
+                "field `R`",
+                &r,
+                photopose_refine::bop::ORTHONORMAL_TOLERANCE,
+            )?;
             Isometry3::new(q, DVec3::from_array(t))
         }
         PoseInput::Rvec { rvec, tvec } => Isometry3::from_rvec_tvec(DVec3::from_array(rvec), DVec3::from_array(tvec)),

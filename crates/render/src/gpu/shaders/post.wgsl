@@ -1,7 +1,7 @@
 // photopose post pass (a full-screen fragment pass over the output): resample the undistorted
 // view through the lens table (colour: bilinear from the 2 x 2 blocks resolve.wgsl made of
 // half-rate shading, a tent filter of four bilinear taps for a view shaded per sample, or
-// one tap; labels: the nearest view sample, never blended) and apply the
+// one tap; labels: one view sample, never blended, see `label_texel`) and apply the
 // sensor model (vignetting, exposure, Poisson-Gaussian noise, gain, sRGB or linear
 // encoding, 8 or 16 bit quantisation). Writes tightly packed buffers for readback.
 
@@ -101,25 +101,65 @@ fn lookup(p: vec2<u32>) -> Sample {
     return s;
 }
 
-// The nearest view texel of a valid lookup, or (-1, -1) outside the view.
-fn nearest(s: Sample) -> vec2<i32> {
-    let t = vec2<i32>(round(s.uv_px));
+// The view texel at `uv` of a valid lookup, or (-1, -1) outside the view.
+fn texel_at(s: Sample, uv: vec2<f32>) -> vec2<i32> {
+    let t = vec2<i32>(round(uv));
     if (!s.valid || t.x < 0 || t.y < 0 || t.x >= i32(post.sizes.z) || t.y >= i32(post.sizes.w)) {
         return vec2<i32>(-1);
     }
     return t;
 }
 
+// The nearest view texel of a valid lookup, or (-1, -1) outside the view.
+fn nearest(s: Sample) -> vec2<i32> {
+    return texel_at(s, s.uv_px);
+}
+
+// Interleaved gradient noise (Jimenez 2014): a value in [0, 1) per pixel, evenly spread
+// over every small neighbourhood.
+fn ign(p: vec2<f32>) -> f32 {
+    return fract(52.9829189 * fract(dot(p, vec2<f32>(0.06711056, 0.00583715))));
+}
+
+// The view texel whose label an output pixel takes. Through the lens table a pixel's ray
+// lands between texels at an offset that changes slowly over the image, so rounding to the
+// nearest texel would move every boundary nearby by the same fraction of a texel (masks
+// off by up to half a texel, a quarter pixel at 2x). Rounding after a per-pixel offset
+// spread evenly over one texel picks each neighbour with its bilinear weight, so masks keep
+// their area and centroid; boundaries vary by at most one texel, pixel to pixel. Aligned
+// pinhole views land on texels and round exactly.
+fn label_texel(s: Sample, p: vec2<u32>) -> vec2<i32> {
+    if (!TABLE) { return nearest(s); }
+    let pf = vec2<f32>(p);
+    let j = vec2<f32>(ign(pf), ign(pf.yx + vec2<f32>(37.0, 11.0))) - vec2<f32>(0.5);
+    return texel_at(s, s.uv_px + j);
+}
+
+// The object id of a G-buffer texel.
+fn object_id(dis: vec2<u32>) -> u32 {
+    let slot = gbuf_slot(dis.y);
+    return select(0u, draws[max(slot, 1u) - 1u].material.y, slot != 0u);
+}
+
 fn labels(p: vec2<u32>, s: Sample, i: u32) {
     var depth = 0.0;
     var id = 0u;
     var normal = vec4<f32>(0.0);
-    let t = nearest(s);
+    var t = label_texel(s, p);
     if (t.x >= 0) {
-        let dis = textureLoad(dis_in, t, 0).xy;
+        var dis = textureLoad(dis_in, t, 0).xy;
+        id = object_id(dis);
+        // Depth and normal from the nearest texel where it shows the same object (the
+        // tangent-plane correction below is smallest there).
+        if (TABLE) {
+            let tn = nearest(s);
+            if (tn.x >= 0) {
+                let dn = textureLoad(dis_in, tn, 0).xy;
+                if (object_id(dn) == id) { t = tn; dis = dn; }
+            }
+        }
         let d = bitcast<f32>(dis.x);
         let slot = gbuf_slot(dis.y);
-        id = select(0u, draws[max(slot, 1u) - 1u].material.y, slot != 0u);
         let n = gbuf_normal(dis.y);
         if (NORMALS && slot != 0u) { normal = vec4<f32>(n, 0.0); }
         depth = d;
@@ -245,7 +285,7 @@ fn fs_resample(@builtin(position) frag: vec4<f32>) -> @location(0) vec4<f32> {
 @fragment
 fn fs_ids(@builtin(position) frag: vec4<f32>) -> @location(0) u32 {
     let p = vec2<u32>(frag.xy);
-    let t = nearest(lookup(p));
+    let t = label_texel(lookup(p), p);
     var id = 0u;
     if (t.x >= 0) { id = textureLoad(dis_in, t, 0).y; }
     out_ids[p.y * post.sizes.x + p.x] = id;

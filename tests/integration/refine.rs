@@ -1,0 +1,175 @@
+//! Pose refinement on rendered images (lavapipe) and on the real LM-O photographs.
+
+use glam::{DQuat, DVec3};
+use photopose_refine::eval::{Perturbation, pose_diff};
+use photopose_refine::{Options, RefineError, Refiner, bop};
+use photopose_render::Camera;
+use photopose_render::camera::load_camera;
+use photopose_render::gpu::RenderOptions;
+use photopose_render::mesh::Mesh;
+use photopose_render::pose::{EulerAngles, Isometry3};
+use rand::SeedableRng;
+
+use crate::common::{data, photopose};
+use crate::render::{nist, one_object, ti64_part};
+
+/// The NIST artefact under the ring light, as `cam` sees it at `cam_from_model`.
+fn rendered(mesh: &Mesh, cam: Camera, cam_from_model: Isometry3) -> image::RgbImage {
+    let (mut r, g, mat) = ti64_part(mesh);
+    let f = r.render(&one_object(cam, &g, &mat, cam_from_model, 1.2e6), &RenderOptions::default()).unwrap();
+    image::DynamicImage::ImageRgb8(
+        image::RgbImage::from_raw(cam.width, cam.height, f.color.chunks(4).flat_map(|p| [p[0], p[1], p[2]]).collect())
+            .unwrap(),
+    )
+    .to_rgb8()
+}
+
+fn perturbed(gt: &Isometry3, seed: u64) -> Isometry3 {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    Perturbation { rotation_deg: 5.0, offset_mm: 5.0, los_mm: 10.0 }.apply(gt, DVec3::ZERO, &mut rng)
+}
+
+/// The real calibration's strong barrel distortion, the part off-centre where it is
+/// largest: a start 5 degrees, 5 mm and 10 mm along the line of sight off is brought back
+/// to a fraction of a degree and of a millimetre, converged, and a wrong lens model (the
+/// same camera without distortion) does measurably worse.
+#[test]
+fn recovers_a_rendered_pose_through_strong_distortion() {
+    let mesh = nist();
+    let cam = load_camera(&data("calib/left_intrinsics.yml")).unwrap();
+    let gt = Isometry3::new(EulerAngles::from_degrees(25.0, -150.0, 30.0).to_quat(), DVec3::new(-60.0, -35.0, 260.0));
+    let img = rendered(&mesh, cam, gt);
+    let refiner = Refiner::new(&mesh, cam, Options::default()).unwrap();
+    let mut worst = (0.0f64, 0.0f64);
+    for seed in 0..3 {
+        let start = perturbed(&gt, seed);
+        let r = refiner.refine(&img, &start).unwrap();
+        let d = pose_diff(&r.cam_from_model, &gt);
+        assert!(r.converged, "seed {seed}: {:?}", r.reason);
+        assert!(r.support > 0.8, "support {}", r.support);
+        worst = (worst.0.max(d.rotation_deg), worst.1.max(d.across_mm.hypot(d.along_mm)));
+        // The reported 1-sigma is finite and smaller than the start's error.
+        assert!(r.sigma.rotation_deg.iter().all(|s| s.is_finite() && *s < 1.0), "{:?}", r.sigma);
+    }
+    assert!(worst.0 < 0.3 && worst.1 < 1.0, "worst error {:.3} deg, {:.3} mm", worst.0, worst.1);
+    let pinhole = Camera { distortion: Default::default(), ..cam };
+    let wrong = Refiner::new(&mesh, pinhole, Options::default()).unwrap().refine(&img, &perturbed(&gt, 0)).unwrap();
+    let d = pose_diff(&wrong.cam_from_model, &gt);
+    assert!(d.across_mm.hypot(d.along_mm) > 2.0 * worst.1, "ignoring distortion: {d:?}");
+}
+
+/// Where the part is not, there is nothing to align with: the refiner says so.
+#[test]
+fn refuses_when_the_part_is_not_in_the_image() {
+    let mesh = nist();
+    let cam = Camera::pinhole(640, 480, 900.0, 900.0, 319.5, 239.5).unwrap();
+    let gt = Isometry3::new(EulerAngles::from_degrees(20.0, -160.0, 10.0).to_quat(), DVec3::new(-70.0, 0.0, 420.0));
+    let img = rendered(&mesh, cam, gt);
+    let refiner = Refiner::new(&mesh, cam, Options::default()).unwrap();
+    // Start on the empty right half of the image.
+    let away = Isometry3::new(gt.rotation, DVec3::new(80.0, 10.0, 420.0));
+    let r = refiner.refine(&img, &away).unwrap();
+    assert!(!r.converged, "converged on nothing: {r:?}");
+    assert!(r.reason.is_some());
+    // Entirely outside the view, or behind the camera: not converged either, no error.
+    for p in [DVec3::new(2000.0, 0.0, 420.0), DVec3::new(0.0, 0.0, -400.0)] {
+        let r = refiner.refine(&img, &Isometry3::new(gt.rotation, p)).unwrap();
+        assert!(!r.converged && r.reason.is_some());
+    }
+}
+
+/// Same input, same output, bit for bit; the batch form gives what single calls give.
+#[test]
+fn identical_input_gives_identical_output() {
+    let mesh = nist();
+    let cam = Camera::pinhole(320, 240, 450.0, 450.0, 159.5, 119.5).unwrap();
+    let gt = Isometry3::new(EulerAngles::from_degrees(15.0, -150.0, 40.0).to_quat(), DVec3::new(0.0, 0.0, 400.0));
+    let img = rendered(&mesh, cam, gt);
+    let refiner = Refiner::new(&mesh, cam, Options::default()).unwrap();
+    let starts = [perturbed(&gt, 1), perturbed(&gt, 2)];
+    let a: Vec<Isometry3> = starts.iter().map(|s| refiner.refine(&img, s).unwrap().cam_from_model).collect();
+    let b: Vec<Isometry3> = refiner
+        .refine_batch(&[(&img, starts[0]), (&img, starts[1])])
+        .into_iter()
+        .map(|r| r.unwrap().cam_from_model)
+        .collect();
+    assert_eq!(a, b);
+    assert_ne!(a[0], a[1]);
+}
+
+/// Bad input is an error naming the field, not a panic or a silent result.
+#[test]
+fn bad_input_is_a_clear_error() {
+    let mesh = nist();
+    let cam = Camera::pinhole(320, 240, 450.0, 450.0, 159.5, 119.5).unwrap();
+    let refiner = Refiner::new(&mesh, cam, Options::default()).unwrap();
+    let pose = Isometry3::from_translation(DVec3::new(0.0, 0.0, 400.0));
+    for img in [image::RgbImage::new(0, 0), image::RgbImage::new(640, 480)] {
+        let e = refiner.refine(&img, &pose).unwrap_err();
+        assert!(matches!(e, RefineError::ImageSize { .. }), "{e}");
+        assert!(e.to_string().contains("320 x 240"), "{e}");
+    }
+    let img = image::RgbImage::new(320, 240);
+    let nan = Isometry3 { rotation: DQuat::IDENTITY, translation: DVec3::new(f64::NAN, 0.0, 400.0) };
+    assert!(refiner.refine(&img, &nan).unwrap_err().to_string().contains("initial pose"));
+    let e = Refiner::new(&Mesh::default(), cam, Options::default()).unwrap_err().to_string();
+    assert!(e.contains("mesh") && e.contains("no faces"), "{e}");
+    let e = Refiner::new(&mesh, cam, Options { max_points: 0, ..Default::default() }).unwrap_err().to_string();
+    assert!(e.contains("options.max_points"), "{e}");
+}
+
+/// The CLI names the file whose size does not match the calibration, and exits 1.
+#[test]
+fn cli_refuses_an_image_of_the_wrong_size() {
+    let dir = tempfile::tempdir().unwrap();
+    let img = dir.path().join("small.png");
+    image::RgbImage::new(100, 80).save(&img).unwrap();
+    let out = photopose(&[
+        "refine",
+        "--mesh",
+        data("meshes/oasis_nist/NIST_Test_Artifact_ver3b.stl").to_str().unwrap(),
+        "--camera",
+        data("calib/left_intrinsics.yml").to_str().unwrap(),
+        "--pose",
+        r#"{"rvec": [2.6, 0, 0], "tvec": [0, 0, 400]}"#,
+        img.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("small.png") && err.contains("640 x 480"), "{err}");
+}
+
+/// The LM-O scene reads as BOP lays it out: 50 images, 8 objects, rotations stored to
+/// about 1e-4 re-orthonormalised, those further than the tolerance left out by field.
+#[test]
+fn reads_the_real_lmo_scene() {
+    let root = data("real/lmo_test_000002");
+    let scene = bop::read_scene(&root, "test", 2, bop::ORTHONORMAL_TOLERANCE).unwrap();
+    assert_eq!(scene.images.len(), 50);
+    let n: usize = scene.images.iter().map(|i| i.gt.len()).sum();
+    assert_eq!(n + scene.refused.len(), 383);
+    assert!(scene.refused.iter().all(|m| m.contains("scene_gt.json") && m.contains("cam_R_m2c")));
+    let loose = bop::read_scene(&root, "test", 2, 0.02).unwrap();
+    assert!(loose.refused.is_empty());
+    let info = bop::read_models_info(&root).unwrap();
+    assert!(info[&10].symmetric && info[&11].symmetric && !info[&1].symmetric);
+    assert!(bop::read_scene(&root, "test", 3, 1e-3).unwrap_err().to_string().contains("000003"));
+}
+
+/// On a real photograph, the refined contour of a clearly visible object (the can, obj 5, in
+/// image 3) agrees with the photograph: most of its contour finds an edge.
+#[test]
+fn refines_a_real_photograph() {
+    let root = data("real/lmo_test_000002");
+    let scene = bop::read_scene(&root, "test", 2, 0.02).unwrap();
+    let img = &scene.images[0];
+    let g = img.gt.iter().find(|g| g.obj_id == 5).unwrap();
+    let photo = image::open(&img.rgb).unwrap().to_rgb8();
+    let (mesh, _) =
+        photopose_render::mesh::load_mesh(&bop::model_path(&root, 5), &Default::default()).unwrap();
+    let refiner = Refiner::new(&mesh, img.camera(640, 480).unwrap(), Options::default()).unwrap();
+    let r = refiner.refine(&photo, &g.cam_from_model).unwrap();
+    assert!(r.support > 0.6, "support {}", r.support);
+    let d = pose_diff(&r.cam_from_model, &g.cam_from_model);
+    assert!(d.rotation_deg < 10.0 && d.across_mm < 10.0, "{d:?}");
+}

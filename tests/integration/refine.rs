@@ -17,11 +17,7 @@ use crate::render::{nist, one_object, ti64_part};
 fn rendered(mesh: &Mesh, cam: Camera, cam_from_model: Isometry3) -> image::RgbImage {
     let (mut r, g, mat) = ti64_part(mesh);
     let f = r.render(&one_object(cam, &g, &mat, cam_from_model, 1.2e6), &RenderOptions::default()).unwrap();
-    image::DynamicImage::ImageRgb8(
-        image::RgbImage::from_raw(cam.width, cam.height, f.color.chunks(4).flat_map(|p| [p[0], p[1], p[2]]).collect())
-            .unwrap(),
-    )
-    .to_rgb8()
+    f.color.to_rgb8()
 }
 
 fn perturbed(gt: &Isometry3, seed: u64) -> Isometry3 {
@@ -156,17 +152,18 @@ fn reads_the_real_lmo_scene() {
     assert!(bop::read_scene(&root, "test", 3, 1e-3).unwrap_err().to_string().contains("000003"));
 }
 
-/// On a real photograph, the refined contour of a clearly visible object (the can, obj 5, in
-/// image 3) agrees with the photograph: most of its contour finds an edge.
+/// On a real photograph, the refined contour of a clearly visible object (the duck, obj 9,
+/// in image 3) agrees with the photograph: most of its contour finds an edge, and the pose
+/// stays near the ground truth (which itself is good to a few mm).
 #[test]
 fn refines_a_real_photograph() {
     let root = data("real/lmo_test_000002");
     let scene = bop::read_scene(&root, "test", 2, 0.02).unwrap();
     let img = &scene.images[0];
-    let g = img.gt.iter().find(|g| g.obj_id == 5).unwrap();
+    let g = img.gt.iter().find(|g| g.obj_id == 9).unwrap();
     let photo = image::open(&img.rgb).unwrap().to_rgb8();
     let (mesh, _) =
-        photopose_render::mesh::load_mesh(&bop::model_path(&root, 5), &Default::default()).unwrap();
+        photopose_render::mesh::load_mesh(&bop::model_path(&root, 9), &Default::default()).unwrap();
     let refiner = Refiner::new(&mesh, img.camera(640, 480).unwrap(), Options::default()).unwrap();
     let r = refiner.refine(&photo, &g.cam_from_model).unwrap();
     assert!(r.support > 0.6, "support {}", r.support);

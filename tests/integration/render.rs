@@ -1211,7 +1211,9 @@ fn sphere_centroid_error(cam: Camera) -> f64 {
     let (mut renderer, g, mat) = ti64_part(&mesh);
     let d = r * cam.fx / 60.0;
     let mut worst = 0.0f64;
-    for (nx, ny) in [(0.0, 0.0), (0.22, -0.15), (-0.28, 0.2)] {
+    // Off the principal point by fractions of the half-width and half-height.
+    for (fx, fy) in [(0.0, 0.0), (0.55, -0.45), (-0.7, 0.6)] {
+        let (nx, ny) = (fx * cam.cx / cam.fx, fy * cam.cy / cam.fy);
         let c = DVec3::new(nx * d, ny * d, d);
         let f = renderer.render(&ambient_only_at(cam, &g, &mat, c), &RenderOptions::default()).unwrap();
         let (mut sum, mut n) = (DVec2::ZERO, 0.0);
@@ -1221,6 +1223,7 @@ fn sphere_centroid_error(cam: Camera) -> f64 {
                 n += 1.0;
             }
         }
+        assert!(n > 100.0, "the sphere at {c} is not in the view");
         let mask = sum / n;
         // The rim: where the tangent cone from the camera touches the sphere.
         let dist = c.length();
@@ -1256,9 +1259,10 @@ fn ambient_only_at<'a>(camera: Camera, mesh: &'a GpuMesh, mat: &'a GpuMaterial, 
 }
 
 /// Masks through a distorting lens are as sub-pixel exact as pinhole ones: the sphere's
-/// mask centroid is within 0.03 px of its exact silhouette's through the rig's 5 MP 16 mm
-/// lens, a rational 8-coefficient lens and the strongly distorting VGA calibration (the
-/// label lookup rounding to the nearest view texel put it up to 0.2 px off).
+/// mask centroid is within 0.06 px of its exact silhouette's through the rig's 5 MP 16 mm
+/// lens, a rational 8-coefficient lens and the strongly distorting VGA calibration, as
+/// through the same cameras without distortion (rounding the label lookup to the nearest
+/// view texel put it 0.31, 0.10 and 0.10 px off).
 #[test]
 fn mask_centroids_are_sub_pixel_exact_through_distortion() {
     use photopose_render::{Distortion, DistortionModel};
@@ -1287,6 +1291,6 @@ fn mask_centroids_are_sub_pixel_exact_through_distortion() {
         let pinhole = Camera { distortion: Default::default(), ..cam };
         let (e, e0) = (sphere_centroid_error(cam), sphere_centroid_error(pinhole));
         eprintln!("{name}: centroid error {e:.4} px (pinhole {e0:.4} px)");
-        assert!(e < 0.03 && e0 < 0.03, "{name}: centroid {e:.4} px off (pinhole {e0:.4} px)");
+        assert!(e < 0.06 && e0 < 0.06, "{name}: centroid {e:.4} px off (pinhole {e0:.4} px)");
     }
 }

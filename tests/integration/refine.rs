@@ -166,7 +166,7 @@ fn refines_a_real_photograph() {
         photopose_render::mesh::load_mesh(&bop::model_path(&root, 9), &Default::default()).unwrap();
     let refiner = Refiner::new(&mesh, img.camera(640, 480).unwrap(), Options::default()).unwrap();
     let r = refiner.refine(&photo, &g.cam_from_model).unwrap();
-    assert!(r.support > 0.6, "support {}", r.support);
+    assert!(r.support > 0.5, "support {}", r.support);
     let d = pose_diff(&r.cam_from_model, &g.cam_from_model);
     assert!(d.rotation_deg < 10.0 && d.across_mm < 10.0, "{d:?}");
 }

@@ -449,7 +449,9 @@ pub fn plot_basin(path: &Path, points: &[BasinPoint], title: &str) -> Result<(),
         return Err(err(&"no points to plot"));
     }
     write_atomic(path, |tmp| -> Result<(), Box<dyn std::error::Error>> {
-        let root = BitMapBackend::new(tmp, (800, 500)).into_drawing_area();
+        // The image encoder goes by the extension: draw to TMP.png, then move it to TMP.
+        let png = tmp.with_extension("tmp.png");
+        let root = BitMapBackend::new(&png, (800, 500)).into_drawing_area();
         root.fill(&WHITE)?;
         let xmax = points.iter().map(|p| p.perturbation.rotation_deg).fold(0.0f64, f64::max) * 1.05 + 1e-9;
         let mut c = ChartBuilder::on(&root)
@@ -480,8 +482,17 @@ pub fn plot_basin(path: &Path, points: &[BasinPoint], title: &str) -> Result<(),
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col));
             c.draw_series(pts.into_iter().map(|p| Circle::new(p, 3, col.filled())))?;
         }
-        c.configure_series_labels().position(SeriesLabelPosition::LowerLeft).background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
+        c.configure_series_labels()
+            .position(SeriesLabelPosition::LowerLeft)
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()?;
         root.present()?;
+        drop(c);
+        drop(root);
+        std::fs::rename(&png, tmp).inspect_err(|_| {
+            let _ = std::fs::remove_file(&png);
+        })?;
         Ok(())
     })
     .map_err(|e| err(&e))

@@ -40,11 +40,12 @@ pub struct Options {
     pub max_resolution: u32,
     /// Gauss-Newton iterations on each level coarser than full resolution.
     pub iterations_per_level: u32,
-    /// Most iterations at full resolution; stops earlier once the contour moves less than
-    /// `tolerance_px`.
+    /// Region iterations at full resolution (without an edge stage, they stop once the
+    /// contour moves less than `tolerance_px`).
     pub final_iterations: u32,
-    /// Iterations of the final edge stage (half-way crossings of the colour profile across
-    /// the contour at full resolution, see [`lines::edge_fit`]); 0 ends with the region stage.
+    /// Most iterations of the final edge stage (half-way crossings of the colour profile
+    /// across the contour at full resolution, see [`lines::edge_fit`]); it stops once the
+    /// contour moves less than `tolerance_px`. 0 ends with the region stage.
     pub edge_iterations: u32,
     /// Whether the edge stage also aligns the mesh's visible interior creases (edges whose
     /// faces meet at more than 30 degrees) with image edges: they fix depth and tilt
@@ -76,7 +77,7 @@ impl Default for Options {
             oversample: 1.5,
             max_resolution: 1600,
             iterations_per_level: 4,
-            final_iterations: 12,
+            final_iterations: 4,
             edge_iterations: 10,
             creases: true,
             srgb: true,
@@ -457,7 +458,11 @@ impl Refiner {
             None => Sigma { rotation_deg: [f64::INFINITY; 3], translation_mm: [f64::INFINITY; 3] },
         };
         let reason = if !settled {
-            Some(format!("did not settle within {} full-resolution iterations", o.final_iterations))
+            Some(if o.edge_iterations > 0 {
+                format!("did not settle within {} edge iterations", o.edge_iterations)
+            } else {
+                format!("did not settle within {} full-resolution iterations", o.final_iterations)
+            })
         } else if support < o.min_support {
             Some(format!("only {:.0} % of the contour found support (need {:.0} %)", support * 100.0, o.min_support * 100.0))
         } else {

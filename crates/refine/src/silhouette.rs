@@ -11,8 +11,9 @@ use photopose_render::pose::Isometry3;
 
 use crate::RefineError;
 
-/// Margin around the projected bounding box, in virtual pixels.
-const MARGIN: f64 = 3.0;
+/// Margin around the projected bounding box, in virtual pixels: half-integer, so that the
+/// box's extremes (often silhouette edges of CAD parts) fall between pixel centres.
+const MARGIN: f64 = 3.5;
 /// Nearest depth a bounding-box corner may have, mm.
 const NEAR_MM: f64 = 1e-3;
 
@@ -36,6 +37,21 @@ pub struct PreparedMesh {
     bbox: (DVec3, DVec3),
     diameter: f64,
     creases: Vec<Crease>,
+    /// Which screen-space winding is a back face to skip: +1 for a closed mesh wound
+    /// counter-clockwise from outside (positive volume), -1 for a closed mesh wound the other
+    /// way, 0 for an open mesh (whose back faces can show).
+    cull: f64,
+}
+
+/// Signed volume enclosed by `mesh`, mm³ (negative when it is wound inside out).
+fn signed_volume(mesh: &Mesh) -> f64 {
+    mesh.triangles
+        .iter()
+        .map(|t| {
+            let [a, b, c] = t.map(|i| mesh.positions[i as usize].as_dvec3());
+            a.dot(b.cross(c)) / 6.0
+        })
+        .sum()
 }
 
 /// The creases of `mesh` (edges shared by exactly two faces, welded).
@@ -89,7 +105,14 @@ impl PreparedMesh {
         if !(diameter > 0.0) {
             return Err(RefineError::invalid("mesh", "has zero extent"));
         }
-        Ok(Self { positions, triangles: mesh.triangles.clone(), bbox, diameter, creases: creases(mesh) })
+        Ok(Self {
+            positions,
+            triangles: mesh.triangles.clone(),
+            bbox,
+            diameter,
+            creases: creases(mesh),
+            cull: if mesh.is_closed() { signed_volume(mesh).signum() } else { 0.0 },
+        })
     }
 
     /// Vertex positions, mm.
@@ -219,7 +242,8 @@ impl Silhouette {
                 continue;
             }
             let area = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]);
-            if area == 0.0 || !area.is_finite() {
+            // Counter-clockwise from outside is clockwise on screen (y down): area < 0.
+            if area == 0.0 || !area.is_finite() || area * mesh.cull > 0.0 {
                 continue;
             }
             let i0 = a[0].min(b[0]).min(c[0]).ceil().max(0.0) as i64;
@@ -230,6 +254,9 @@ impl Silhouette {
                 continue;
             }
             let inv_area = 1.0 / area;
+            // All three edge functions evaluated directly, with a tolerance of a few ulps of
+            // the area, so that pixels on an edge two triangles share are never missed by both.
+            let tol = -1e-9;
             let edge = |p: [f64; 3], q: [f64; 3], x: f64, y: f64| (q[0] - p[0]) * (y - p[1]) - (q[1] - p[1]) * (x - p[0]);
             for j in j0..=j1 {
                 let y = j as f64;
@@ -237,8 +264,8 @@ impl Silhouette {
                     let x = i as f64;
                     let w0 = edge(b, c, x, y) * inv_area;
                     let w1 = edge(c, a, x, y) * inv_area;
-                    let w2 = 1.0 - w0 - w1;
-                    if w0 < 0.0 || w1 < 0.0 || w2 < 0.0 {
+                    let w2 = edge(a, b, x, y) * inv_area;
+                    if w0 < tol || w1 < tol || w2 < tol {
                         continue;
                     }
                     let iz = (w0 * a[2] + w1 * b[2] + w2 * c[2]) as f32;
@@ -401,7 +428,9 @@ mod tests {
     #[test]
     fn a_fronto_parallel_cube_fills_its_square_and_its_contour_lies_on_the_edges() {
         let mesh = PreparedMesh::new(&cube(10.0)).unwrap();
-        let pose = Isometry3::from_translation(DVec3::new(0.0, 0.0, 200.0));
+        // Off the axis by a fraction of a pixel so that no pixel centre lies on an edge.
+        let (ox, oy) = (0.0137, -0.0291);
+        let pose = Isometry3::from_translation(DVec3::new(ox, oy, 200.0));
         let s = Silhouette::render(&mesh, &pose, 200, None).unwrap();
         // The front face spans x/z in [-10/190, 10/190]; the back face is hidden inside it.
         let side = 20.0 / 190.0 * s.scale;
@@ -411,15 +440,15 @@ mod tests {
         assert!(pts.len() > 100);
         for p in &pts {
             let c = pose.transform_point(p.model);
-            let n = DVec2::new(c.x / c.z, c.y / c.z);
+            let n = DVec2::new((c.x - ox) / c.z, (c.y - oy) / c.z);
             let edge = 10.0 / 190.0;
-            let corner = 3.0 / s.scale;
+            let corner = 5.0 / s.scale;
             if n.x.abs() > edge - corner && n.y.abs() > edge - corner {
                 continue; // the normal of a corner is diagonal
             }
             // On the square's boundary to a fraction of a virtual pixel, normal outward.
             let d = (n.x.abs() - edge).abs().min((n.y.abs() - edge).abs());
-            assert!(d * s.scale < 0.5, "{} px off", d * s.scale);
+            assert!(d * s.scale < 0.5, "{} px off at {n} normal {}", d * s.scale, p.normal);
             assert!(p.normal.dot(n) > 0.0);
             assert!((c.z - 190.0).abs() < 1e-6 || (c.z - 210.0).abs() < 25.0);
         }

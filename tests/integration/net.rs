@@ -127,8 +127,16 @@ fn train_resume_predict_eval() {
         "--out",
         ev.to_str().unwrap(),
         "--json",
+        "--refine",
     ]);
     assert_eq!(v["images"].as_u64(), Some(12));
+    // Refinement of the network's predictions: one result per image, each starting where
+    // the network put it, and on the whole closer to the truth.
+    let refined = v["refined"].as_array().unwrap();
+    assert_eq!(refined.len(), 12);
+    let mean = |k: &str| refined.iter().map(|r| r[k].as_f64().unwrap()).sum::<f64>() / 12.0;
+    assert!(mean("add_after") < mean("add_before"), "ADD {} -> {}", mean("add_before"), mean("add_after"));
+    assert!(ev.join("refine/results.jsonl").is_file() && ev.join("refine/table.md").is_file());
     let csv = std::fs::read_to_string(ev.join("results.csv")).unwrap();
     assert!(csv.starts_with("scene_id,im_id,obj_id,score,R,t,time") && csv.lines().count() == 13);
     assert!(std::fs::read_to_string(ev.join("report.md")).unwrap().contains("ADD-S"));
@@ -143,10 +151,12 @@ fn train_resume_predict_eval() {
         ov.to_str().unwrap(),
         "--label",
         label.to_str().unwrap(),
+        "--refine",
     ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert!(j["cam_from_model"]["t"][2].as_f64().unwrap() > 200.0);
+    assert!(j["refined"]["converged"].is_boolean() && j["refined"]["cam_from_model"]["R"].as_array().unwrap().len() == 9);
     let (a, b) = (image::open(&ov).unwrap().to_rgb8(), img.to_rgb8());
     assert_eq!(a.dimensions(), b.dimensions());
     let changed = a.pixels().zip(b.pixels()).filter(|(x, y)| x != y).count();

@@ -249,7 +249,7 @@ pub fn run_eval(a: EvalArgs) -> anyhow::Result<()> {
         w("report.md", photopose_net::eval::markdown(&r, &format!("Evaluation of {}", a.model.display())).as_bytes())?;
         w("results.csv", photopose_net::eval::bop_csv(&data, &preds).as_bytes())?;
     }
-    if a.refine {
+    let refined = if a.refine {
         let all = photopose_refine::eval::dataset_cases(&a.data, None, 0.0, &[])?;
         let cases: Vec<photopose_refine::eval::Case> = preds
             .iter()
@@ -265,16 +265,25 @@ pub fn run_eval(a: EvalArgs) -> anyhow::Result<()> {
         if let Some(out) = &a.out {
             photopose_refine::eval::write_report(&out.join("refine"), &cases, &results)?;
         }
-        println!("Refinement of the network's predictions (start: the network):\n");
-        println!("{}", photopose_refine::eval::table(&results));
-    }
+        Some(results)
+    } else {
+        None
+    };
     if a.json {
-        return crate::print_json(&r);
+        let mut v = serde_json::to_value(&r)?;
+        if let Some(results) = &refined {
+            v["refined"] = serde_json::to_value(results)?;
+        }
+        return crate::print_json(&v);
     }
     print!(
         "{}",
         photopose_net::eval::markdown(&r, &format!("Evaluation of {} on {}", a.model.display(), a.data.display()))
     );
+    if let Some(results) = &refined {
+        println!("\n## Refinement of the network's predictions\n");
+        println!("{}", photopose_refine::eval::table(results));
+    }
     Ok(())
 }
 

@@ -156,7 +156,9 @@ fn train_resume_predict_eval() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert!(j["cam_from_model"]["t"][2].as_f64().unwrap() > 200.0);
-    assert!(j["refined"]["converged"].is_boolean() && j["refined"]["cam_from_model"]["R"].as_array().unwrap().len() == 9);
+    assert!(
+        j["refined"]["converged"].is_boolean() && j["refined"]["cam_from_model"]["R"].as_array().unwrap().len() == 9
+    );
     let (a, b) = (image::open(&ov).unwrap().to_rgb8(), img.to_rgb8());
     assert_eq!(a.dimensions(), b.dimensions());
     let changed = a.pixels().zip(b.pixels()).filter(|(x, y)| x != y).count();

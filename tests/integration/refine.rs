@@ -162,8 +162,7 @@ fn refines_a_real_photograph() {
     let img = &scene.images[0];
     let g = img.gt.iter().find(|g| g.obj_id == 9).unwrap();
     let photo = image::open(&img.rgb).unwrap().to_rgb8();
-    let (mesh, _) =
-        photopose_render::mesh::load_mesh(&bop::model_path(&root, 9), &Default::default()).unwrap();
+    let (mesh, _) = photopose_render::mesh::load_mesh(&bop::model_path(&root, 9), &Default::default()).unwrap();
     let refiner = Refiner::new(&mesh, img.camera(640, 480).unwrap(), Options::default()).unwrap();
     let r = refiner.refine(&photo, &g.cam_from_model).unwrap();
     assert!(r.support > 0.5, "support {}", r.support);

@@ -1253,7 +1253,12 @@ fn sphere_centroid_error(cam: Camera) -> f64 {
 
 fn ambient_only_at<'a>(camera: Camera, mesh: &'a GpuMesh, mat: &'a GpuMaterial, at: DVec3) -> Scene<'a> {
     Scene {
-        objects: vec![DrawObject { mesh, world_from_model: Isometry3::from_translation(at), material: Some(mat), id: 1 }],
+        objects: vec![DrawObject {
+            mesh,
+            world_from_model: Isometry3::from_translation(at),
+            material: Some(mat),
+            id: 1,
+        }],
         ..ambient_only(camera, mesh, mat, 1.0)
     }
 }

@@ -5,7 +5,10 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use photopose_dataset::store::Split;
-use photopose_refine::eval::{Case, EvalSpec, InstanceResult, Perturbation, basin, bop_cases, dataset_cases, evaluate, plot_basin, table, write_report};
+use photopose_refine::eval::{
+    Case, EvalSpec, InstanceResult, Perturbation, basin, bop_cases, dataset_cases, evaluate, plot_basin, table,
+    write_report,
+};
 use photopose_refine::overlay::before_after;
 use photopose_refine::{Options, Refined, Refiner, bop};
 use photopose_render::camera::load_camera;
@@ -145,8 +148,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let (mesh, _) = load_mesh(mesh_path, &LoadOptions::default())?;
     let camera = load_camera(cam_path)?;
     let initial = crate::pose_arg::read_pose(pose_arg)?;
-    let refiner =
-        Refiner::new(&mesh, camera, opts).with_context(|| format!("{}, {}", mesh_path.display(), cam_path.display()))?;
+    let refiner = Refiner::new(&mesh, camera, opts)
+        .with_context(|| format!("{}, {}", mesh_path.display(), cam_path.display()))?;
     if a.images.len() > 1 && a.overlay.as_ref().is_some_and(|o| o.extension().is_some()) {
         bail!("--overlay: with several images give a folder, not a file");
     }
@@ -158,7 +161,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             eprintln!(
                 "{}: {} after {} iterations, support {:.0} %",
                 path.display(),
-                if r.converged { "converged".to_string() } else { format!("not converged ({})", r.reason.as_deref().unwrap_or("")) },
+                if r.converged {
+                    "converged".to_string()
+                } else {
+                    format!("not converged ({})", r.reason.as_deref().unwrap_or(""))
+                },
                 r.iterations,
                 r.support * 100.0
             );
@@ -205,7 +212,9 @@ fn eval_spec(a: &Args, options: Options) -> EvalSpec {
 }
 
 fn check_perturbation(a: &Args) -> anyhow::Result<()> {
-    for (name, v) in [("--perturb-deg", a.perturb_deg), ("--perturb-mm", a.perturb_mm), ("--perturb-los-mm", a.perturb_los_mm)] {
+    for (name, v) in
+        [("--perturb-deg", a.perturb_deg), ("--perturb-mm", a.perturb_mm), ("--perturb-los-mm", a.perturb_los_mm)]
+    {
         if !(v >= 0.0 && v.is_finite()) {
             bail!("{name}: must be a finite number >= 0");
         }
@@ -234,7 +243,9 @@ fn report(a: &Args, cases: &[Case], results: &[InstanceResult]) -> anyhow::Resul
     println!("{}", table(results));
     if let Some(png) = &a.basin {
         let points = basin(cases, &eval_spec(a, options(a)?), &[0.5, 1.0, 1.5, 2.0, 3.0, 4.0])?;
-        println!("| start rotation (deg) | offset (mm) | along (mm) | within 1 mm, 0.5 deg | ADD(-S) < 0.1 d | converged |");
+        println!(
+            "| start rotation (deg) | offset (mm) | along (mm) | within 1 mm, 0.5 deg | ADD(-S) < 0.1 d | converged |"
+        );
         println!("|---|---|---|---|---|---|");
         for p in &points {
             println!(

@@ -141,38 +141,7 @@ mod tests {
     use super::*;
 
     fn boxed(sx: f32, sy: f32, sz: f32) -> Mesh {
-        let p = |x: f32, y: f32, z: f32| glam::Vec3::new(x * sx, y * sy, z * sz);
-        let positions = vec![
-            p(0., 0., 0.),
-            p(1., 0., 0.),
-            p(1., 1., 0.),
-            p(0., 1., 0.),
-            p(0., 0., 1.),
-            p(1., 0., 1.),
-            p(1., 1., 1.),
-            p(0., 1., 1.),
-        ];
-        let triangles = vec![
-            [0, 2, 1],
-            [0, 3, 2],
-            [4, 5, 6],
-            [4, 6, 7],
-            [0, 1, 5],
-            [0, 5, 4],
-            [1, 2, 6],
-            [1, 6, 5],
-            [2, 3, 7],
-            [2, 7, 6],
-            [3, 0, 4],
-            [3, 4, 7],
-        ];
-        Mesh {
-            positions,
-            triangles,
-            groups: vec![photopose_render::mesh::Group { start: 0, count: 12, material: 0 }],
-            materials: vec![Default::default()],
-            ..Default::default()
-        }
+        Mesh::cuboid(glam::Vec3::ZERO, glam::Vec3::new(sx, sy, sz))
     }
 
     #[test]

@@ -36,7 +36,8 @@ pub fn paint(mesh: &Mesh, camera: &Camera, pose: &Isometry3, seed: u64) -> image
 }
 
 fn bench(c: &mut Criterion) {
-    let (mut nist, _) = load_mesh(&data("meshes/oasis_nist/NIST_Test_Artifact_ver3b.stl"), &LoadOptions::default()).unwrap();
+    let (mut nist, _) =
+        load_mesh(&data("meshes/oasis_nist/NIST_Test_Artifact_ver3b.stl"), &LoadOptions::default()).unwrap();
     nist.recentre(Origin::BboxCentre).unwrap();
     let sphere = Mesh::uv_sphere(25.0, 317, 158);
     let mut group = c.benchmark_group("refine");
@@ -48,7 +49,8 @@ fn bench(c: &mut Criterion) {
             let img = paint(mesh, &cam, &gt, 1);
             let refiner = Refiner::new(mesh, cam, Options::default()).unwrap();
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
-            let start = Perturbation { rotation_deg: 5.0, offset_mm: 5.0, los_mm: 10.0 }.apply(&gt, DVec3::ZERO, &mut rng);
+            let start =
+                Perturbation { rotation_deg: 5.0, offset_mm: 5.0, los_mm: 10.0 }.apply(&gt, DVec3::ZERO, &mut rng);
             group.bench_function(format!("{name}_{}k_tri_{w}x{h}", mesh.num_triangles() / 1000), |b| {
                 b.iter(|| refiner.refine(&img, &start).unwrap())
             });

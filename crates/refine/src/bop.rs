@@ -87,7 +87,10 @@ fn numbers<const N: usize>(path: &Path, field: &str, v: Option<&Value>) -> Resul
     }
     let mut out = [0.0; N];
     for (o, x) in out.iter_mut().zip(arr) {
-        *o = x.as_f64().filter(|f| f.is_finite()).ok_or_else(|| bop_err(path, format!("{field}: not a finite number")))?;
+        *o = x
+            .as_f64()
+            .filter(|f| f.is_finite())
+            .ok_or_else(|| bop_err(path, format!("{field}: not a finite number")))?;
     }
     Ok(out)
 }
@@ -220,7 +223,9 @@ mod tests {
         let q = rotation_from_bop(Path::new("g.json"), "x", &r, ORTHONORMAL_TOLERANCE).unwrap();
         assert!((q.to_axis_angle().1 - 0.3).abs() < 1e-3);
         r[0] += 0.01;
-        let e = rotation_from_bop(Path::new("g.json"), "\"3\"[0].cam_R_m2c", &r, ORTHONORMAL_TOLERANCE).unwrap_err().to_string();
+        let e = rotation_from_bop(Path::new("g.json"), "\"3\"[0].cam_R_m2c", &r, ORTHONORMAL_TOLERANCE)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("g.json") && e.contains("cam_R_m2c"), "{e}");
     }
 }

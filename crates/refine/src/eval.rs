@@ -4,8 +4,8 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use glam::{DQuat, DVec3};
-use photopose_render::mesh::{LoadOptions, load_mesh};
 use photopose_render::Camera;
+use photopose_render::mesh::{LoadOptions, load_mesh};
 use photopose_render::pose::{Isometry3, rotation_distance_deg};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -93,7 +93,9 @@ impl Perturbation {
         let q = DQuat::from_axis_angle(axis, self.rotation_deg.to_radians());
         let c = pose.transform_point(pivot);
         let rotation = (q * pose.rotation).normalize();
-        let translation = q * (pose.translation - c) + c + dir * self.offset_mm
+        let translation = q * (pose.translation - c)
+            + c
+            + dir * self.offset_mm
             + pose.translation.normalize_or_zero() * (sign * self.los_mm);
         Isometry3::new(rotation, translation)
     }
@@ -160,7 +162,12 @@ pub fn bop_cases(root: &Path, scene: &BopScene, min_visib: f64, objects: &[u32])
 
 /// The samples of a photopose dataset (`split`: `None` for all) at least `min_visib`
 /// visible, objects numbered by artefact from 1 (only `objects`, unless empty).
-pub fn dataset_cases(dir: &Path, split: Option<Split>, min_visib: f64, objects: &[u32]) -> Result<Vec<Case>, RefineError> {
+pub fn dataset_cases(
+    dir: &Path,
+    split: Option<Split>,
+    min_visib: f64,
+    objects: &[u32],
+) -> Result<Vec<Case>, RefineError> {
     let store = Store::new(dir);
     let manifest = store.manifest().map_err(|e| RefineError::invalid(dir.display().to_string(), e.to_string()))?;
     let camera = manifest
@@ -174,9 +181,13 @@ pub fn dataset_cases(dir: &Path, split: Option<Split>, min_visib: f64, objects: 
         if split.is_some_and(|s| s != l.split) || l.visib_fract < min_visib {
             continue;
         }
-        let (k, entry) = manifest.artefacts.iter().enumerate().find(|(_, e)| e.info.name == l.artefact).ok_or_else(|| {
-            RefineError::invalid(format!("{}: label {}", dir.display(), l.id), format!("unknown artefact `{}`", l.artefact))
-        })?;
+        let (k, entry) =
+            manifest.artefacts.iter().enumerate().find(|(_, e)| e.info.name == l.artefact).ok_or_else(|| {
+                RefineError::invalid(
+                    format!("{}: label {}", dir.display(), l.id),
+                    format!("unknown artefact `{}`", l.artefact),
+                )
+            })?;
         let obj_id = k as u32 + 1;
         if !objects.is_empty() && !objects.contains(&obj_id) {
             continue;
@@ -289,7 +300,8 @@ pub fn evaluate(cases: &[Case], spec: &EvalSpec) -> Result<Vec<InstanceResult>, 
                 let c = &cases[i];
                 let (refiner, pts) = &refiners[case_key[i]];
                 let mut rng = ChaCha8Rng::seed_from_u64(spec.seed ^ (c.im_id << 24) ^ (u64::from(c.obj_id) << 8));
-                let start = c.start.unwrap_or_else(|| spec.perturbation.apply(&c.gt, refiner.mesh().centre(), &mut rng));
+                let start =
+                    c.start.unwrap_or_else(|| spec.perturbation.apply(&c.gt, refiner.mesh().centre(), &mut rng));
                 let t0 = std::time::Instant::now();
                 let r = refiner.refine(&picture, &start)?;
                 let millis = t0.elapsed().as_secs_f64() * 1e3;
@@ -381,7 +393,8 @@ pub fn table(results: &[InstanceResult]) -> String {
 /// start (grey), the result (red) and the ground truth (blue). Every file is written
 /// atomically.
 pub fn write_report(out: &Path, cases: &[Case], results: &[InstanceResult]) -> Result<(), RefineError> {
-    let io = |path: &Path, e: &dyn std::fmt::Display| RefineError::Bop { path: path.to_path_buf(), message: e.to_string() };
+    let io =
+        |path: &Path, e: &dyn std::fmt::Display| RefineError::Bop { path: path.to_path_buf(), message: e.to_string() };
     let mut lines = String::new();
     for r in results {
         lines += &serde_json::to_string(r).expect("results serialise");
@@ -426,7 +439,8 @@ pub fn basin(cases: &[Case], spec: &EvalSpec, scales: &[f64]) -> Result<Vec<Basi
     let mut out = Vec::with_capacity(scales.len());
     for &k in scales {
         let p = spec.perturbation;
-        let perturbation = Perturbation { rotation_deg: p.rotation_deg * k, offset_mm: p.offset_mm * k, los_mm: p.los_mm * k };
+        let perturbation =
+            Perturbation { rotation_deg: p.rotation_deg * k, offset_mm: p.offset_mm * k, los_mm: p.los_mm * k };
         let rs = evaluate(cases, &EvalSpec { perturbation, ..spec.clone() })?;
         let n = rs.len().max(1) as f64;
         let share = |f: &dyn Fn(&InstanceResult) -> bool| rs.iter().filter(|r| f(r)).count() as f64 / n;

@@ -21,8 +21,8 @@
 //! - [`bop`]: reading BOP test scenes (images, `cam_K`, ground truth, PLY models).
 //! - [`eval`]: pose errors (ADD, ADD-S, rotation, translation) and seeded start perturbations.
 
-mod error;
 pub mod bop;
+mod error;
 pub mod eval;
 pub mod histogram;
 pub mod lines;

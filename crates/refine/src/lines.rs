@@ -39,7 +39,8 @@ fn step_table() -> &'static [f64] {
         (0..n)
             .map(|i| {
                 // i = k * RES + (N_OFFSETS - 1 - j) -> x = (k - HALF_SAMPLES + 0.5) - offset(j)
-                let x = (i as f64 - (N_OFFSETS - 1) as f64) / RES as f64 - f64::from(HALF_SAMPLES) + 0.5
+                let x = (i as f64 - (N_OFFSETS - 1) as f64) / RES as f64 - f64::from(HALF_SAMPLES)
+                    + 0.5
                     + f64::from(HALF_OFFSETS);
                 0.5 - STEP_AMPLITUDE * (x / (2.0 * STEP_SLOPE)).tanh()
             })
@@ -273,10 +274,8 @@ pub fn edge_fit(pyr: &Pyramid, line: &Line) -> Option<LineFit> {
     if contrast < MIN_EDGE_CONTRAST {
         return None;
     }
-    let f: Vec<f64> = c
-        .iter()
-        .map(|v| (0..3).map(|ch| (f64::from(v[ch]) - outer[ch]) * axis[ch]).sum::<f64>() / contrast2)
-        .collect();
+    let f: Vec<f64> =
+        c.iter().map(|v| (0..3).map(|ch| (f64::from(v[ch]) - outer[ch]) * axis[ch]).sum::<f64>() / contrast2).collect();
     let mut best: Option<f64> = None;
     for k in 0..N - 1 {
         if f[k] >= 0.5 && f[k + 1] < 0.5 {

@@ -9,7 +9,11 @@ use crate::silhouette::{PreparedMesh, Silhouette};
 
 /// Pixels of the part's contour (outer and inner) at `cam_from_model`, at about the
 /// photograph's resolution, projected exactly through `camera` (points behind it dropped).
-pub fn contour_pixels(mesh: &PreparedMesh, camera: &Camera, cam_from_model: &Isometry3) -> Result<Vec<DVec2>, RefineError> {
+pub fn contour_pixels(
+    mesh: &PreparedMesh,
+    camera: &Camera,
+    cam_from_model: &Isometry3,
+) -> Result<Vec<DVec2>, RefineError> {
     let corners = mesh.box_corners(cam_from_model);
     let extent = corners
         .iter()
@@ -62,7 +66,11 @@ pub fn before_after(
 /// The part's silhouette as an image-sized mask (row-major), through the calibrated lens:
 /// each pixel's ray is undistorted and looked up in a virtual view at 2x the part's
 /// projected resolution. Pixels whose ray cannot be undistorted are outside.
-pub fn silhouette_mask(mesh: &PreparedMesh, camera: &Camera, cam_from_model: &Isometry3) -> Result<Vec<bool>, RefineError> {
+pub fn silhouette_mask(
+    mesh: &PreparedMesh,
+    camera: &Camera,
+    cam_from_model: &Isometry3,
+) -> Result<Vec<bool>, RefineError> {
     let corners = mesh.box_corners(cam_from_model);
     let (lo, hi) = corners
         .iter()
@@ -85,9 +93,8 @@ pub fn silhouette_mask(mesh: &PreparedMesh, camera: &Camera, cam_from_model: &Is
 /// The part of `image` around `points` (with `margin` px), enlarged (nearest neighbour) so
 /// that its longer side is about `size` px: for looking at a small part in a large view.
 pub fn zoom(image: &image::RgbImage, points: &[DVec2], margin: f64, size: u32) -> image::RgbImage {
-    let (lo, hi) = points
-        .iter()
-        .fold((DVec2::splat(f64::MAX), DVec2::splat(f64::MIN)), |(lo, hi), p| (lo.min(*p), hi.max(*p)));
+    let (lo, hi) =
+        points.iter().fold((DVec2::splat(f64::MAX), DVec2::splat(f64::MIN)), |(lo, hi), p| (lo.min(*p), hi.max(*p)));
     let (w, h) = (f64::from(image.width()), f64::from(image.height()));
     if points.is_empty() {
         return image.clone();

@@ -244,7 +244,9 @@ impl Refiner {
             iterations += r.iterations;
             let better = match &best {
                 None => true,
-                Some(b) => r.support > b.support + 1e-9 || (r.support >= b.support - 1e-9 && r.residual_px < b.residual_px),
+                Some(b) => {
+                    r.support > b.support + 1e-9 || (r.support >= b.support - 1e-9 && r.residual_px < b.residual_px)
+                }
             };
             if better {
                 best = Some(r);
@@ -283,8 +285,15 @@ impl Refiner {
     }
 
     /// Contour points (and crease points when `creases`) at `pose`, rasterised for `stride`.
-    fn points_at(&self, pose: &Isometry3, stride: f64, extent: f64, creases: bool) -> Result<Vec<ContourPoint>, RefineError> {
-        let res = (self.options.oversample * extent / stride).clamp(64.0, f64::from(self.options.max_resolution)) as u32;
+    fn points_at(
+        &self,
+        pose: &Isometry3,
+        stride: f64,
+        extent: f64,
+        creases: bool,
+    ) -> Result<Vec<ContourPoint>, RefineError> {
+        let res =
+            (self.options.oversample * extent / stride).clamp(64.0, f64::from(self.options.max_resolution)) as u32;
         let sil = Silhouette::render(&self.mesh, pose, res, self.window)?;
         let mut pts = sil.contour(pose, self.options.max_points);
         if creases {
@@ -464,7 +473,11 @@ impl Refiner {
                 format!("did not settle within {} full-resolution iterations", o.final_iterations)
             })
         } else if support < o.min_support {
-            Some(format!("only {:.0} % of the contour found support (need {:.0} %)", support * 100.0, o.min_support * 100.0))
+            Some(format!(
+                "only {:.0} % of the contour found support (need {:.0} %)",
+                support * 100.0,
+                o.min_support * 100.0
+            ))
         } else {
             None
         };
@@ -536,6 +549,9 @@ mod tests {
         let d = V6::from_column_slice(&[0.0, 0.1, 0.0, 0.0, 0.0, 0.0]);
         let p = update(&pose, pivot, &d, 100.0);
         assert!((p.translation - pivot).length() < 1e-12);
-        assert!((photopose_render::pose::rotation_distance_deg(p.rotation, DQuat::IDENTITY) - 0.1f64.to_degrees()).abs() < 1e-9);
+        assert!(
+            (photopose_render::pose::rotation_distance_deg(p.rotation, DQuat::IDENTITY) - 0.1f64.to_degrees()).abs()
+                < 1e-9
+        );
     }
 }

@@ -81,8 +81,13 @@ fn creases(mesh: &Mesh) -> Vec<Crease> {
         })
         .collect();
     // Deterministic order (the map's is not).
-    out.sort_by(|a, b| a.ends[0].to_array().partial_cmp(&b.ends[0].to_array()).expect("finite")
-        .then(a.ends[1].to_array().partial_cmp(&b.ends[1].to_array()).expect("finite")));
+    out.sort_by(|a, b| {
+        a.ends[0]
+            .to_array()
+            .partial_cmp(&b.ends[0].to_array())
+            .expect("finite")
+            .then(a.ends[1].to_array().partial_cmp(&b.ends[1].to_array()).expect("finite"))
+    });
     out
 }
 
@@ -257,7 +262,8 @@ impl Silhouette {
             // All three edge functions evaluated directly, with a tolerance of a few ulps of
             // the area, so that pixels on an edge two triangles share are never missed by both.
             let tol = -1e-9;
-            let edge = |p: [f64; 3], q: [f64; 3], x: f64, y: f64| (q[0] - p[0]) * (y - p[1]) - (q[1] - p[1]) * (x - p[0]);
+            let edge =
+                |p: [f64; 3], q: [f64; 3], x: f64, y: f64| (q[0] - p[0]) * (y - p[1]) - (q[1] - p[1]) * (x - p[0]);
             for j in j0..=j1 {
                 let y = j as f64;
                 for i in i0..=i1 {
@@ -280,7 +286,11 @@ impl Silhouette {
 
     /// Whether virtual pixel (i, j) shows the part (false outside the view).
     pub fn covered(&self, i: i64, j: i64) -> bool {
-        i >= 0 && j >= 0 && (i as usize) < self.width && (j as usize) < self.height && self.inv_z[j as usize * self.width + i as usize] > 0.0
+        i >= 0
+            && j >= 0
+            && (i as usize) < self.width
+            && (j as usize) < self.height
+            && self.inv_z[j as usize * self.width + i as usize] > 0.0
     }
 
     /// Number of pixels showing the part.
@@ -343,7 +353,13 @@ impl Silhouette {
     /// Points on the visible interior creases (both faces towards the camera, unoccluded,
     /// at least two virtual pixels inside the silhouette), about `spacing` virtual pixels
     /// apart, at most `max_points`; normals across the projected crease.
-    pub fn crease_points(&self, mesh: &PreparedMesh, cam_from_model: &Isometry3, spacing: f64, max_points: usize) -> Vec<ContourPoint> {
+    pub fn crease_points(
+        &self,
+        mesh: &PreparedMesh,
+        cam_from_model: &Isometry3,
+        spacing: f64,
+        max_points: usize,
+    ) -> Vec<ContourPoint> {
         let mut out = Vec::new();
         let to_view = |c: DVec3| (DVec2::new(c.x / c.z, c.y / c.z) - self.origin) * self.scale;
         for cr in &mesh.creases {
@@ -396,33 +412,7 @@ mod tests {
     use glam::DQuat;
 
     fn cube(half: f32) -> Mesh {
-        let h = half;
-        let p = |x: f32, y: f32, z: f32| glam::Vec3::new(x * h, y * h, z * h);
-        let positions = vec![
-            p(-1., -1., -1.),
-            p(1., -1., -1.),
-            p(1., 1., -1.),
-            p(-1., 1., -1.),
-            p(-1., -1., 1.),
-            p(1., -1., 1.),
-            p(1., 1., 1.),
-            p(-1., 1., 1.),
-        ];
-        let triangles = vec![
-            [0, 2, 1],
-            [0, 3, 2],
-            [4, 5, 6],
-            [4, 6, 7],
-            [0, 1, 5],
-            [0, 5, 4],
-            [2, 3, 7],
-            [2, 7, 6],
-            [1, 2, 6],
-            [1, 6, 5],
-            [0, 4, 7],
-            [0, 7, 3],
-        ];
-        Mesh { positions, triangles, ..Default::default() }
+        Mesh::cuboid(glam::Vec3::splat(-half), glam::Vec3::splat(half))
     }
 
     #[test]

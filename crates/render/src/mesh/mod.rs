@@ -159,6 +159,39 @@ pub struct MeshProperties {
 }
 
 impl Mesh {
+    /// A closed axis-aligned box from corner `lo` to corner `hi` (mm): 12 triangles wound
+    /// outwards, one group and a default material. For tests and benches.
+    pub fn cuboid(lo: Vec3, hi: Vec3) -> Mesh {
+        let corner = |k: usize| {
+            Vec3::new(
+                if matches!(k, 1 | 2 | 5 | 6) { hi.x } else { lo.x },
+                if matches!(k, 2 | 3 | 6 | 7) { hi.y } else { lo.y },
+                if k >= 4 { hi.z } else { lo.z },
+            )
+        };
+        let triangles = vec![
+            [0, 2, 1],
+            [0, 3, 2],
+            [4, 5, 6],
+            [4, 6, 7],
+            [0, 1, 5],
+            [0, 5, 4],
+            [1, 2, 6],
+            [1, 6, 5],
+            [2, 3, 7],
+            [2, 7, 6],
+            [3, 0, 4],
+            [3, 4, 7],
+        ];
+        Mesh {
+            positions: (0..8).map(corner).collect(),
+            triangles,
+            groups: vec![Group { start: 0, count: 12, material: 0 }],
+            materials: vec![Material::default()],
+            ..Default::default()
+        }
+    }
+
     /// A closed UV sphere about the origin: `slices` meridians, `stacks` bands (poles at
     /// +-z), `2 * slices * (stacks - 1)` triangles wound outwards, UVs (longitude,
     /// colatitude) in [0, 1], one group and a default material. For tests and benches.
@@ -488,37 +521,7 @@ mod tests {
 
     /// A closed axis-aligned box from (0,0,0) to (a,b,c), outward winding.
     pub(crate) fn cuboid(a: f32, b: f32, c: f32) -> Mesh {
-        let p = vec![
-            Vec3::new(0.0, 0.0, 0.0),
-            Vec3::new(a, 0.0, 0.0),
-            Vec3::new(a, b, 0.0),
-            Vec3::new(0.0, b, 0.0),
-            Vec3::new(0.0, 0.0, c),
-            Vec3::new(a, 0.0, c),
-            Vec3::new(a, b, c),
-            Vec3::new(0.0, b, c),
-        ];
-        let t = vec![
-            [0, 2, 1],
-            [0, 3, 2],
-            [4, 5, 6],
-            [4, 6, 7],
-            [0, 1, 5],
-            [0, 5, 4],
-            [1, 2, 6],
-            [1, 6, 5],
-            [2, 3, 7],
-            [2, 7, 6],
-            [3, 0, 4],
-            [3, 4, 7],
-        ];
-        Mesh {
-            positions: p,
-            triangles: t,
-            groups: vec![Group { start: 0, count: 12, material: 0 }],
-            materials: vec![Material::default()],
-            ..Default::default()
-        }
+        Mesh::cuboid(Vec3::ZERO, Vec3::new(a, b, c))
     }
 
     #[test]

@@ -1,13 +1,14 @@
 //! Refinement speed: one refinement from a start 5 degrees, 5 mm and 10 mm along the line of
 //! sight off, on images painted from the part's exact silhouette (grey part with noise on a
 //! dark, noisy background), at 640 x 480 and 2592 x 1944, for the NIST artefact and a
-//! 100k-triangle sphere.
+//! 100k-triangle sphere; and one full-resolution silhouette with its contour (the bulk of an
+//! iteration) at a raster of 1.5 px per pixel of half the image width.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use glam::{DQuat, DVec3};
 use photopose_refine::eval::Perturbation;
 use photopose_refine::overlay::silhouette_mask;
-use photopose_refine::silhouette::PreparedMesh;
+use photopose_refine::silhouette::{PreparedMesh, Silhouette};
 use photopose_refine::{Options, Refiner};
 use photopose_render::Camera;
 use photopose_render::mesh::{LoadOptions, Mesh, Origin, load_mesh};
@@ -51,8 +52,19 @@ fn bench(c: &mut Criterion) {
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
             let start =
                 Perturbation { rotation_deg: 5.0, offset_mm: 5.0, los_mm: 10.0 }.apply(&gt, DVec3::ZERO, &mut rng);
+            let r = refiner.refine(&img, &start).unwrap();
+            eprintln!("{name} {w}x{h}: {} iterations, converged {} {:?}", r.iterations, r.converged, r.reason);
             group.bench_function(format!("{name}_{}k_tri_{w}x{h}", mesh.num_triangles() / 1000), |b| {
                 b.iter(|| refiner.refine(&img, &start).unwrap())
+            });
+            // One full-resolution silhouette with its contour, as each iteration draws it.
+            let prep = PreparedMesh::new(mesh).unwrap();
+            let extent = (f64::from(w) * 0.5) as u32;
+            group.bench_function(format!("{name}_silhouette_{w}x{h}"), |b| {
+                b.iter(|| {
+                    let s = Silhouette::render(&prep, &gt, (1.5 * f64::from(extent)).min(1600.0) as u32, None).unwrap();
+                    s.contour(&gt, 200).len()
+                })
             });
         }
     }

@@ -78,7 +78,7 @@ impl Default for Options {
             max_resolution: 1600,
             iterations_per_level: 4,
             final_iterations: 4,
-            edge_iterations: 10,
+            edge_iterations: 30,
             creases: true,
             srgb: true,
             tolerance_px: 0.02,

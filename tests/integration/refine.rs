@@ -43,6 +43,7 @@ fn recovers_a_rendered_pose_through_strong_distortion() {
         let d = pose_diff(&r.cam_from_model, &gt);
         assert!(r.converged, "seed {seed}: {:?}", r.reason);
         assert!(r.support > 0.8, "support {}", r.support);
+        assert!(r.edge_support > 0.5, "edge support {}", r.edge_support);
         worst = (worst.0.max(d.rotation_deg), worst.1.max(d.across_mm.hypot(d.along_mm)));
         // The reported 1-sigma is finite and smaller than the start's error.
         assert!(r.sigma.rotation_deg.iter().all(|s| s.is_finite() && *s < 1.0), "{:?}", r.sigma);

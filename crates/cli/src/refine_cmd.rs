@@ -124,6 +124,7 @@ fn result_json(image: &Path, r: &Refined) -> serde_json::Value {
         "reason": r.reason,
         "iterations": r.iterations,
         "support": r.support,
+        "edge_support": r.edge_support,
         "residual_px": if r.residual_px.is_finite() { json!(r.residual_px) } else { json!(null) },
         "lines": r.lines,
         "sigma": if r.sigma.rotation_deg.iter().chain(&r.sigma.translation_mm).all(|v| v.is_finite()) { json!(r.sigma) } else { json!(null) },

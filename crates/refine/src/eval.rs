@@ -233,6 +233,8 @@ pub struct InstanceResult {
     pub converged: bool,
     /// Support fraction of the result.
     pub support: f64,
+    /// Edge support of the result.
+    pub edge_support: f64,
     /// Iterations.
     pub iterations: u32,
     /// Refinement time, ms.
@@ -320,6 +322,7 @@ pub fn evaluate(cases: &[Case], spec: &EvalSpec) -> Result<Vec<InstanceResult>, 
                         after: pose_diff(&r.cam_from_model, &c.gt),
                         converged: r.converged,
                         support: r.support,
+                        edge_support: r.edge_support,
                         iterations: r.iterations,
                         millis,
                         start,
@@ -484,7 +487,8 @@ pub fn plot_basin(path: &Path, points: &[BasinPoint], title: &str) -> Result<(),
             ))
             .y_desc("instances (%)")
             .draw()?;
-        let series: [(&str, RGBColor, fn(&BasinPoint) -> f64); 3] = [
+        type Series = (&'static str, RGBColor, fn(&BasinPoint) -> f64);
+        let series: [Series; 3] = [
             ("within 1 mm and 0.5 deg", BLUE, |p| p.within_1mm),
             ("ADD(-S) < 0.1 d", RED, |p| p.add_01d),
             ("converged (own verdict)", BLACK, |p| p.converged),

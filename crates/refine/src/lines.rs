@@ -176,6 +176,62 @@ pub fn side_colors(pyr: &Pyramid, level: usize, lines: &[Line], gap: i32) -> (Ve
     (fg, bg)
 }
 
+/// Half-length of an edge line, px.
+pub const EDGE_REACH: f64 = 4.0;
+/// Sample spacing on an edge line, px.
+const EDGE_STEP: f64 = 0.5;
+/// Least colour contrast (linear RGB distance, 0..255 units) across an edge for it to count.
+pub const MIN_EDGE_CONTRAST: f64 = 2.0;
+
+/// The edge on a line at full resolution, for the final, precise stage: the colours on the
+/// line (in linear light) are projected on the difference between its inner and outer
+/// ends, and the edge is where that profile crosses half way (nearest the centre, inside to
+/// outside). A blurred step crosses half way at the edge whatever the two colours are,
+/// where a histogram posterior would shift it towards the less varied side, and gamma
+/// encoding towards the darker one. `None` when the line leaves the
+/// image, has too little contrast or no crossing. `mean` and `variance` are in px.
+pub fn edge_fit(pyr: &Pyramid, line: &Line) -> Option<LineFit> {
+    const N: usize = (2.0 * EDGE_REACH / EDGE_STEP) as usize + 1;
+    let mut c = [[0.0f32; 3]; N];
+    for (k, slot) in c.iter_mut().enumerate() {
+        let x = -EDGE_REACH + k as f64 * EDGE_STEP;
+        *slot = pyr.linear().sample(line.centre + line.normal * x)?;
+    }
+    let end = |range: std::ops::Range<usize>| {
+        let n = range.len() as f64;
+        let mut m = [0.0f64; 3];
+        for k in range {
+            for ch in 0..3 {
+                m[ch] += f64::from(c[k][ch]) / n;
+            }
+        }
+        m
+    };
+    let inner = end(0..4);
+    let outer = end(N - 4..N);
+    let axis = [inner[0] - outer[0], inner[1] - outer[1], inner[2] - outer[2]];
+    let contrast2 = axis.iter().map(|a| a * a).sum::<f64>();
+    let contrast = contrast2.sqrt();
+    if contrast < MIN_EDGE_CONTRAST {
+        return None;
+    }
+    let f: Vec<f64> =
+        c.iter().map(|v| (0..3).map(|ch| (f64::from(v[ch]) - outer[ch]) * axis[ch]).sum::<f64>() / contrast2).collect();
+    let mut best: Option<f64> = None;
+    for k in 0..N - 1 {
+        if f[k] >= 0.5 && f[k + 1] < 0.5 {
+            let x = -EDGE_REACH + (k as f64 + (f[k] - 0.5) / (f[k] - f[k + 1])) * EDGE_STEP;
+            if best.is_none_or(|b| x.abs() < b.abs()) {
+                best = Some(x);
+            }
+        }
+    }
+    let mean = best?;
+    // Uncertainty grows as contrast falls (noise of a few DN per pixel on either side).
+    let variance = (0.05 * (20.0 / contrast).powi(2)).clamp(0.02, 4.0);
+    Some(LineFit { mean, variance })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -233,60 +289,4 @@ mod tests {
         let out = Line { centre: DVec2::new(30.0, 8.0), normal: DVec2::Y, jacobian: [0.0; 6] };
         assert!(fit(&pyr, 0, &colors, &out, &mut scratch).unwrap().mean < -5.0);
     }
-}
-
-/// Half-length of an edge line, px.
-pub const EDGE_REACH: f64 = 4.0;
-/// Sample spacing on an edge line, px.
-const EDGE_STEP: f64 = 0.5;
-/// Least colour contrast (linear RGB distance, 0..255 units) across an edge for it to count.
-pub const MIN_EDGE_CONTRAST: f64 = 2.0;
-
-/// The edge on a line at full resolution, for the final, precise stage: the colours on the
-/// line (in linear light) are projected on the difference between its inner and outer
-/// ends, and the edge is where that profile crosses half way (nearest the centre, inside to
-/// outside). A blurred step crosses half way at the edge whatever the two colours are,
-/// where a histogram posterior would shift it towards the less varied side, and gamma
-/// encoding towards the darker one. `None` when the line leaves the
-/// image, has too little contrast or no crossing. `mean` and `variance` are in px.
-pub fn edge_fit(pyr: &Pyramid, line: &Line) -> Option<LineFit> {
-    const N: usize = (2.0 * EDGE_REACH / EDGE_STEP) as usize + 1;
-    let mut c = [[0.0f32; 3]; N];
-    for (k, slot) in c.iter_mut().enumerate() {
-        let x = -EDGE_REACH + k as f64 * EDGE_STEP;
-        *slot = pyr.linear().sample(line.centre + line.normal * x)?;
-    }
-    let end = |range: std::ops::Range<usize>| {
-        let n = range.len() as f64;
-        let mut m = [0.0f64; 3];
-        for k in range {
-            for ch in 0..3 {
-                m[ch] += f64::from(c[k][ch]) / n;
-            }
-        }
-        m
-    };
-    let inner = end(0..4);
-    let outer = end(N - 4..N);
-    let axis = [inner[0] - outer[0], inner[1] - outer[1], inner[2] - outer[2]];
-    let contrast2 = axis.iter().map(|a| a * a).sum::<f64>();
-    let contrast = contrast2.sqrt();
-    if contrast < MIN_EDGE_CONTRAST {
-        return None;
-    }
-    let f: Vec<f64> =
-        c.iter().map(|v| (0..3).map(|ch| (f64::from(v[ch]) - outer[ch]) * axis[ch]).sum::<f64>() / contrast2).collect();
-    let mut best: Option<f64> = None;
-    for k in 0..N - 1 {
-        if f[k] >= 0.5 && f[k + 1] < 0.5 {
-            let x = -EDGE_REACH + (k as f64 + (f[k] - 0.5) / (f[k] - f[k + 1])) * EDGE_STEP;
-            if best.is_none_or(|b| x.abs() < b.abs()) {
-                best = Some(x);
-            }
-        }
-    }
-    let mean = best?;
-    // Uncertainty grows as contrast falls (noise of a few DN per pixel on either side).
-    let variance = (0.05 * (20.0 / contrast).powi(2)).clamp(0.02, 4.0);
-    Some(LineFit { mean, variance })
 }

@@ -121,6 +121,7 @@ impl Options {
         if !(0.0..=1.0).contains(&self.min_support) {
             return bad("min_support", "must be 0 to 1");
         }
+
         if !(self.histogram_rate > 0.0 && self.histogram_rate <= 1.0) {
             return bad("histogram_rate", "must be in (0, 1]");
         }
@@ -149,8 +150,13 @@ pub struct Refined {
     pub reason: Option<String>,
     /// Gauss-Newton iterations run, all levels (and hypotheses) together.
     pub iterations: u32,
-    /// Fraction of the contour's lines that found an edge within 1 px at full resolution.
+    /// Fraction of the contour's lines that found an edge within 1 px at full resolution
+    /// (colour regions).
     pub support: f64,
+    /// Fraction of the contour's lines with an image edge (half-way crossing in linear
+    /// light) within half a pixel. A diagnostic: on cluttered photographs wrong poses
+    /// score as high as right ones, so the verdict does not use it.
+    pub edge_support: f64,
     /// RMS distance between the contour and the edges the supported lines found, px.
     pub residual_px: f64,
     /// Lines used in the last iteration.
@@ -310,6 +316,7 @@ impl Refiner {
             reason: Some(reason),
             iterations,
             support: 0.0,
+            edge_support: 0.0,
             residual_px: f64::NAN,
             lines: 0,
             sigma: Sigma { rotation_deg: [f64::INFINITY; 3], translation_mm: [f64::INFINITY; 3] },
@@ -458,6 +465,9 @@ impl Refiner {
         } else {
             (supported.iter().map(|m| m.fit.mean * m.fit.mean).sum::<f64>() / supported.len() as f64).sqrt()
         };
+        // Edge support: contour lines whose half-way edge lies within half a pixel.
+        let edges: Vec<LineFit> = measured.iter().filter_map(|m| lines::edge_fit(pyr, &m.line)).collect();
+        let edge_support = edges.iter().filter(|f| f.mean.abs() <= 0.5).count() as f64 / measured.len() as f64;
         let (h, _) = normal_equations(&measured, 1.0);
         let sigma = match h.try_inverse() {
             Some(cov) => Sigma {
@@ -487,6 +497,7 @@ impl Refiner {
             reason,
             iterations,
             support,
+            edge_support,
             residual_px,
             lines: measured.len(),
             sigma,

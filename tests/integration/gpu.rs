@@ -9,8 +9,8 @@ fn clear_and_read_back_exact_bytes() {
     let ctx = GpuContext::new().expect("a Vulkan adapter");
     let report = ctx.report();
     assert_eq!(report.backend, "Vulkan");
-    for (w, h) in [(300u32, 7u32), (64, 3)] {
-        assert_eq!(padded_bytes_per_row(300, 4), 1280);
+    for (w, h, padded) in [(300u32, 7u32, 1280u32), (64, 3, 256)] {
+        assert_eq!(padded_bytes_per_row(w, 4), padded);
         let tex = ctx.device.create_texture(&wgpu::TextureDescriptor {
             label: Some("smoke"),
             size: wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },

@@ -93,12 +93,16 @@ fn train_resume_predict_eval() {
     assert!(rep.mae_norm_mean.is_finite() && rep.add[0].is_finite() && rep.rotation_error_deg[0].is_finite());
     let (i, first_pred) = preds[0];
     let img = image::open(d.join(&data.labels[i].image)).unwrap();
-    let threads: Vec<_> = (0..2)
-        .map(|_| {
-            let (p, img) = (&p, img.clone());
-            std::thread::scope(|s| s.spawn(move || p.predict(&img).unwrap()).join().unwrap())
-        })
-        .collect();
+    // Both threads are spawned before either is joined, so they predict at the same time.
+    let threads: Vec<_> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..2)
+            .map(|_| {
+                let (p, img) = (&p, img.clone());
+                s.spawn(move || p.predict(&img).unwrap())
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().unwrap()).collect()
+    });
     for t in &threads {
         assert!(
             t.normalised.iter().zip(first_pred.normalised).all(|(a, b)| (a - b).abs() < 1e-4),

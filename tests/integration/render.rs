@@ -1082,8 +1082,6 @@ fn block_passes_over_the_objects_rectangle_change_nothing() {
     // Nothing of the larger rectangle's frame stays behind in the targets.
     let again = r.render(&alone, &opts).unwrap();
     assert!(again.color.as_bytes() == a.color.as_bytes() && again.ids == a.ids, "the same frame again");
-    a.color.save("/tmp/ta.png").unwrap();
-    b.color.save("/tmp/tb.png").unwrap();
     let (w, h) = (cam.width as i64, cam.height as i64);
     let part: Vec<usize> = (0..a.ids.len()).filter(|&i| a.ids[i] == 1).collect();
     assert!(part.len() > 1500, "{} artefact pixels", part.len());

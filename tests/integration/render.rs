@@ -763,7 +763,9 @@ fn frames_in_flight_match_frames_rendered_one_at_a_time() {
     assert_ne!(alone[0].color.as_bytes(), alone[2].color.as_bytes());
     // Pass timing names every stage and leaves the frame as it was.
     r.set_pass_timing(true);
+    let t0 = std::time::Instant::now();
     let timed = r.render(&scenes[3], &opts(3)).unwrap();
+    let wall_ms = t0.elapsed().as_secs_f64() * 1e3;
     r.set_pass_timing(false);
     let names: Vec<&str> = r.last_pass_ms().iter().map(|p| p.0).collect();
     let stages = [
@@ -780,7 +782,11 @@ fn frames_in_flight_match_frames_rendered_one_at_a_time() {
         "copies",
     ];
     assert_eq!(names, stages);
-    assert!(r.last_pass_ms().iter().all(|p| p.1 >= 0.0) && r.last_pass_ms()[3].1 > 0.0);
+    // The stages that ran took time, and together no more than the whole call.
+    let ms: std::collections::HashMap<&str, f64> = r.last_pass_ms().iter().copied().collect();
+    assert!(ms["g-buffer"] > 0.0 && ms["post"] > 0.0 && ms["prepare"] > 0.0, "{ms:?}");
+    let total: f64 = ms.values().sum();
+    assert!(total <= wall_ms + 0.5, "stages {total:.2} ms within a {wall_ms:.2} ms call: {ms:?}");
     assert_eq!(timed.color.as_bytes(), alone[3].color.as_bytes());
     // A ticket is collected by the renderer that submitted it, and nobody else.
     let mut other = Renderer::new().unwrap();

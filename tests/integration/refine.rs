@@ -170,3 +170,35 @@ fn refines_a_real_photograph() {
     let d = pose_diff(&r.cam_from_model, &g.cam_from_model);
     assert!(d.rotation_deg < 10.0 && d.across_mm < 10.0, "{d:?}");
 }
+
+/// `photopose refine --bop` on the real LM-O scene, one object: the table per object, the
+/// per-instance results and a zoomed overlay for each instance left outside ADD 0.1 d.
+#[test]
+fn cli_evaluates_a_bop_scene() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = photopose(&[
+        "refine",
+        "--bop",
+        data("real/lmo_test_000002").to_str().unwrap(),
+        "--scene",
+        "2",
+        "--obj",
+        "10",
+        "--out",
+        dir.path().to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let table = String::from_utf8_lossy(&out.stdout);
+    assert!(table.contains("| 10 | "), "{table}");
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(dir.path().join("results.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert!(lines.len() >= 20 && lines.iter().all(|r| r["obj_id"] == 10 && r["symmetric"] == true));
+    for r in lines.iter().filter(|r| r["add_after"].as_f64().unwrap() >= 0.1 * r["diameter"].as_f64().unwrap()) {
+        let png = dir.path().join(format!("fail_{:06}_10.png", r["im_id"].as_u64().unwrap()));
+        assert!(image::open(&png).unwrap().width() >= 400, "{}", png.display());
+    }
+    assert!(dir.path().join("table.md").is_file());
+}

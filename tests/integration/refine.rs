@@ -202,3 +202,26 @@ fn cli_evaluates_a_bop_scene() {
     }
     assert!(dir.path().join("table.md").is_file());
 }
+
+/// A start upside down (180 degrees about the model's x axis) is beyond any local
+/// refinement; with `flips` one of the extra starts undoes it and wins on support.
+#[test]
+fn flips_recover_an_upside_down_start() {
+    let mesh = nist();
+    let cam = Camera::pinhole(640, 480, 900.0, 900.0, 319.5, 239.5).unwrap();
+    let gt = Isometry3::new(EulerAngles::from_degrees(25.0, -150.0, 30.0).to_quat(), DVec3::new(5.0, -3.0, 420.0));
+    let img = rendered(&mesh, cam, gt);
+    let c = photopose_refine::silhouette::PreparedMesh::new(&mesh).unwrap().centre();
+    let flip = Isometry3::from_translation(c)
+        * Isometry3::from_rotation(DQuat::from_rotation_x(std::f64::consts::PI))
+        * Isometry3::from_translation(-c);
+    let start = perturbed(&gt, 4) * flip;
+    let plain = Refiner::new(&mesh, cam, Options::default()).unwrap().refine(&img, &start).unwrap();
+    let d = pose_diff(&plain.cam_from_model, &gt);
+    assert!(d.rotation_deg > 90.0, "a local refinement turned the part over: {d:?}");
+    let flips = Refiner::new(&mesh, cam, Options { flips: true, ..Default::default() }).unwrap();
+    let r = flips.refine(&img, &start).unwrap();
+    let d = pose_diff(&r.cam_from_model, &gt);
+    assert!(d.rotation_deg < 0.5 && d.across_mm.hypot(d.along_mm) < 1.0, "{d:?}");
+    assert!(r.support > plain.support);
+}

@@ -223,8 +223,9 @@ impl Refiner {
         self.refine_from(image, &starts)
     }
 
-    /// Refine from each of `starts` and return the best-supported result (ties: the
-    /// smaller residual); its `iterations` counts all of them.
+    /// Refine from each of `starts` and return the best-supported result (the largest
+    /// `support + edge_support`; within 0.005, the smaller residual); its `iterations`
+    /// counts all of them.
     pub fn refine_from(&self, image: &image::RgbImage, starts: &[Isometry3]) -> Result<Refined, RefineError> {
         if image.width() != self.camera.width || image.height() != self.camera.height {
             return Err(RefineError::ImageSize {
@@ -248,10 +249,12 @@ impl Refiner {
         for s in starts {
             let r = self.refine_one(&pyr, s)?;
             iterations += r.iterations;
+            // Region support plus edge support; within 0.005 of each other, the smaller residual.
+            let score = |r: &Refined| r.support + r.edge_support;
             let better = match &best {
                 None => true,
                 Some(b) => {
-                    r.support > b.support + 1e-9 || (r.support >= b.support - 1e-9 && r.residual_px < b.residual_px)
+                    score(&r) > score(b) + 0.005 || (score(&r) >= score(b) - 0.005 && r.residual_px < b.residual_px)
                 }
             };
             if better {

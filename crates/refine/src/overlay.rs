@@ -14,13 +14,9 @@ pub fn contour_pixels(
     camera: &Camera,
     cam_from_model: &Isometry3,
 ) -> Result<Vec<DVec2>, RefineError> {
-    let corners = mesh.box_corners(cam_from_model);
-    let extent = corners
-        .iter()
-        .filter(|c| c.z > 1e-3)
-        .map(|c| DVec2::new(camera.fx * c.x / c.z, camera.fy * c.y / c.z))
-        .fold((DVec2::splat(f64::MAX), DVec2::splat(f64::MIN)), |(lo, hi), p| (lo.min(p), hi.max(p)));
-    let res = ((extent.1 - extent.0).max_element() * 1.5).clamp(64.0, 4096.0) as u32;
+    // A part reaching behind the camera is refused by the raster below.
+    let extent = mesh.projected_extent_px(camera, cam_from_model).unwrap_or(0.0);
+    let res = (extent * 1.5).clamp(64.0, 4096.0) as u32;
     let sil = Silhouette::render(mesh, cam_from_model, res, None)?;
     Ok(sil
         .contour(cam_from_model, usize::MAX)
@@ -71,12 +67,8 @@ pub fn silhouette_mask(
     camera: &Camera,
     cam_from_model: &Isometry3,
 ) -> Result<Vec<bool>, RefineError> {
-    let corners = mesh.box_corners(cam_from_model);
-    let (lo, hi) = corners
-        .iter()
-        .map(|c| DVec2::new(camera.fx * c.x / c.z.max(1e-3), camera.fy * c.y / c.z.max(1e-3)))
-        .fold((DVec2::splat(f64::MAX), DVec2::splat(f64::MIN)), |(lo, hi), p| (lo.min(p), hi.max(p)));
-    let res = ((hi - lo).max_element() * 2.0).clamp(64.0, 4096.0) as u32;
+    let extent = mesh.projected_extent_px(camera, cam_from_model).unwrap_or(0.0);
+    let res = (extent * 2.0).clamp(64.0, 4096.0) as u32;
     let sil = Silhouette::render(mesh, cam_from_model, res, None)?;
     let (w, h) = (camera.width as usize, camera.height as usize);
     let mut out = vec![false; w * h];

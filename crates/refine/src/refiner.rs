@@ -273,17 +273,7 @@ impl Refiner {
 
     /// Projected extent of the part's box at `pose`, px (largest side), if in front.
     fn extent_px(&self, pose: &Isometry3) -> Option<f64> {
-        let corners = self.mesh.box_corners(pose);
-        if corners.iter().any(|c| !(c.z > 1e-3)) {
-            return None;
-        }
-        let (mut lo, mut hi) = (DVec2::splat(f64::MAX), DVec2::splat(f64::MIN));
-        for c in &corners {
-            let p = DVec2::new(self.camera.fx * c.x / c.z, self.camera.fy * c.y / c.z);
-            lo = lo.min(p);
-            hi = hi.max(p);
-        }
-        Some((hi - lo).max_element())
+        self.mesh.projected_extent_px(&self.camera, pose)
     }
 
     /// Correspondence lines of the contour at `pose`, rasterised for `stride`, and of the

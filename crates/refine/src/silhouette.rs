@@ -150,6 +150,23 @@ impl PreparedMesh {
         self.diameter
     }
 
+    /// Largest side, px at `camera`'s focal lengths, of the bounding box projected at
+    /// `cam_from_model` (pinhole, no distortion); `None` when a corner is not in front of
+    /// the camera.
+    pub fn projected_extent_px(&self, camera: &photopose_render::Camera, cam_from_model: &Isometry3) -> Option<f64> {
+        let corners = self.box_corners(cam_from_model);
+        if corners.iter().any(|c| !(c.z > NEAR_MM)) {
+            return None;
+        }
+        let (mut lo, mut hi) = (DVec2::splat(f64::MAX), DVec2::splat(f64::MIN));
+        for c in &corners {
+            let p = DVec2::new(camera.fx * c.x / c.z, camera.fy * c.y / c.z);
+            lo = lo.min(p);
+            hi = hi.max(p);
+        }
+        Some((hi - lo).max_element())
+    }
+
     /// The eight corners of the bounding box in the camera frame.
     pub fn box_corners(&self, cam_from_model: &Isometry3) -> [DVec3; 8] {
         let (lo, hi) = self.bbox;

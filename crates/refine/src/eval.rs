@@ -407,12 +407,16 @@ pub fn write_report(out: &Path, cases: &[Case], results: &[InstanceResult]) -> R
         let path = out.join(name);
         write_atomic(&path, |p| std::fs::write(p, &text)).map_err(|e| io(&path, &e))?;
     }
+    let mut meshes: BTreeMap<&Path, PreparedMesh> = BTreeMap::new();
     for (c, r) in cases.iter().zip(results).filter(|(_, r)| r.add_after >= 0.1 * r.diameter) {
         let pic = image::open(&c.image).map_err(|e| io(&c.image, &e))?.to_rgb8();
-        let (mesh, _) = load_mesh(&c.mesh, &LoadOptions::default()).map_err(|e| io(&c.mesh, &e))?;
-        let prepared = PreparedMesh::new(&mesh)?;
-        let mut o = before_after(&pic, &prepared, &c.camera, &r.start, &r.result, [230, 60, 40])?;
-        let gt = contour_pixels(&prepared, &c.camera, &c.gt)?;
+        if !meshes.contains_key(c.mesh.as_path()) {
+            let (mesh, _) = load_mesh(&c.mesh, &LoadOptions::default()).map_err(|e| io(&c.mesh, &e))?;
+            meshes.insert(c.mesh.as_path(), PreparedMesh::new(&mesh)?);
+        }
+        let prepared = &meshes[c.mesh.as_path()];
+        let mut o = before_after(&pic, prepared, &c.camera, &r.start, &r.result, [230, 60, 40])?;
+        let gt = contour_pixels(prepared, &c.camera, &c.gt)?;
         draw_points(&mut o, &gt, [40, 120, 255], 0.5);
         let o = zoom(&o, &gt, 40.0, 480);
         let path = out.join(format!("fail_{:06}_{:02}.png", r.im_id, r.obj_id));

@@ -243,7 +243,9 @@ impl Refiner {
                 return Err(RefineError::invalid(format!("initial pose {i}"), "not a finite rigid transform"));
             }
         }
-        let pyr = Pyramid::new(image, 7, self.options.srgb);
+        // Levels up to the coarsest stride any start can ask for (automatic: at most 16).
+        let strides = if self.options.coarsest_stride > 0 { self.options.coarsest_stride } else { 16 };
+        let pyr = Pyramid::new(image, strides.trailing_zeros() as usize + 1, self.options.srgb);
         let mut best: Option<Refined> = None;
         let mut iterations = 0;
         for s in starts {
@@ -391,7 +393,9 @@ impl Refiner {
             let Some(extent) = self.extent_px(&pose) else {
                 return Ok(self.not_converged(pose, iterations, "the part's box reached behind the camera".into()));
             };
-            let lines = self.lines_at(&pose, stride, extent, false)?;
+            // The level's first step reuses these points (same pose): one raster fewer.
+            let first = self.points_at(&pose, stride, extent, false)?;
+            let lines = lines::project(&self.camera, &pose, pose.transform_point(self.mesh.centre()), &first);
             if lines.len() < 12 {
                 return Ok(self.not_converged(pose, iterations, "the part's contour is not in the image".into()));
             }
@@ -405,9 +409,10 @@ impl Refiner {
             colors = Some(fresh);
             let colors = colors.as_ref().expect("set above");
             let n_iter = if level == 0 { o.final_iterations } else { o.iterations_per_level };
-            for _ in 0..n_iter {
+            for it in 0..n_iter {
                 let fit = |line: &Line, scratch: &mut Vec<f64>| lines::fit(pyr, level, colors, line, scratch);
-                let motion = match self.step(&mut pose, None, stride, fit, None, &mut scratch)? {
+                let points = (it == 0).then_some(first.as_slice());
+                let motion = match self.step(&mut pose, points, stride, fit, None, &mut scratch)? {
                     Ok(m) => m,
                     Err(reason) => return Ok(self.not_converged(pose, iterations, reason)),
                 };

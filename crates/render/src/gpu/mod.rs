@@ -2,6 +2,8 @@
 //! texture readback. Everything here is behind the `gpu` feature so that the geometry
 //! modules build without a Vulkan driver.
 
+mod binding;
+mod buffer_types;
 mod context;
 mod readback;
 mod renderer;

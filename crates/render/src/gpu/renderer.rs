@@ -26,10 +26,12 @@
 
 use std::sync::Arc;
 
-use bytemuck::{Pod, Zeroable};
+use bytemuck::Zeroable;
 use glam::{DMat3, DMat4, DQuat, DVec2, DVec3};
 use wgpu::util::DeviceExt;
 
+use super::binding::*;
+use super::buffer_types::*;
 use super::scene::{Background, Light, RenderOptions, Scene};
 use super::{GpuContext, GpuError};
 use crate::camera::Camera;
@@ -66,7 +68,6 @@ fn gbuffer_targets() -> [Option<wgpu::ColorTargetState>; 2] {
     [DIS_FORMAT, UV_FORMAT]
         .map(|format| Some(wgpu::ColorTargetState { format, blend: None, write_mask: wgpu::ColorWrites::ALL }))
 }
-const MAX_LIGHTS: usize = 32;
 /// Meshes with more triangles cast their shadow from a copy simplified to about this many.
 const SHADOW_PROXY_TRIANGLES: usize = 8_192;
 /// The shadow proxy stays within this fraction of the mesh's diameter (0.05%:
@@ -316,60 +317,6 @@ impl Frame {
     }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, Pod, Zeroable)]
-struct LightU {
-    position: [f32; 4],
-    color: [f32; 4],
-    spot: [f32; 4],
-    spot2: [f32; 4],
-}
-
-#[repr(C)]
-#[derive(Clone, Copy, Pod, Zeroable)]
-struct FrameU {
-    clip_from_cam: [[f32; 4]; 4],
-    light_clip_from_cam: [[f32; 4]; 4],
-    ambient: [f32; 4],
-    counts: [u32; 4],
-    shadow: [f32; 4],
-    lights: [LightU; MAX_LIGHTS],
-}
-
-#[repr(C)]
-#[derive(Clone, Copy, Pod, Zeroable)]
-struct ObjectU {
-    cam_from_model: [[f32; 4]; 4],
-    id: [u32; 4],
-}
-
-#[repr(C)]
-#[derive(Clone, Copy, Pod, Zeroable)]
-struct MaterialU {
-    base_color: [f32; 4],
-    params: [f32; 4],
-    flags: [u32; 4],
-}
-
-/// One draw (an object's group) of a frame, as the shading pass reads it.
-#[repr(C)]
-#[derive(Clone, Copy, Pod, Zeroable)]
-struct DrawU {
-    /// cam_from_model's rotation columns and translation.
-    rotation: [[f32; 4]; 3],
-    translation: [f32; 4],
-    /// The material's index in this frame, the object id.
-    material: [u32; 4],
-}
-
-/// The shading passes' view intrinsics and size.
-#[repr(C)]
-#[derive(Clone, Copy, Pod, Zeroable)]
-struct PassU {
-    intr: [f32; 4],
-    sizes: [u32; 4],
-}
-
 /// The radius of the sampled blur kernel of parameter `s`: 3 s, less where the taps beyond
 /// would weigh under 1e-3 of the centre (small kernels).
 fn blur_radius(s: f64) -> i64 {
@@ -404,27 +351,6 @@ fn discrete_gaussian_parameter(sigma: f32) -> f32 {
         }
     }
     (0.5 * (lo + hi)) as f32
-}
-
-#[repr(C)]
-#[derive(Clone, Copy, Pod, Zeroable)]
-struct PostU {
-    sizes: [u32; 4],
-    intr: [f32; 4],
-    sensor: [f32; 4],
-    sensor2: [f32; 4],
-    flags: [u32; 4],
-    flags2: [u32; 4],
-    /// The blur kernel: parameter s, radius (see `discrete_gaussian_parameter`).
-    blur: [f32; 4],
-}
-
-#[repr(C)]
-#[derive(Clone, Copy, Pod, Zeroable)]
-struct Vertex {
-    position: [f32; 3],
-    normal: [f32; 3],
-    uv: [f32; 2],
 }
 
 /// Textures and output buffers for one (camera, anti-aliasing) configuration.
@@ -633,71 +559,6 @@ pub struct Renderer {
 /// Source of [`Renderer`] ids.
 static NEXT_RENDERER: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
 
-const ALL_STAGES: wgpu::ShaderStages = wgpu::ShaderStages::VERTEX_FRAGMENT;
-const SAMPLING_STAGES: wgpu::ShaderStages = wgpu::ShaderStages::FRAGMENT;
-
-fn uniform_entry(binding: u32, dynamic: bool) -> wgpu::BindGroupLayoutEntry {
-    wgpu::BindGroupLayoutEntry {
-        binding,
-        visibility: ALL_STAGES,
-        ty: wgpu::BindingType::Buffer {
-            ty: wgpu::BufferBindingType::Uniform,
-            has_dynamic_offset: dynamic,
-            min_binding_size: None,
-        },
-        count: None,
-    }
-}
-
-fn storage_entry(binding: u32, read_only: bool) -> wgpu::BindGroupLayoutEntry {
-    wgpu::BindGroupLayoutEntry {
-        binding,
-        visibility: wgpu::ShaderStages::FRAGMENT,
-        ty: wgpu::BindingType::Buffer {
-            ty: wgpu::BufferBindingType::Storage { read_only },
-            has_dynamic_offset: false,
-            min_binding_size: None,
-        },
-        count: None,
-    }
-}
-
-fn texture_entry(
-    binding: u32,
-    sample_type: wgpu::TextureSampleType,
-    dim: wgpu::TextureViewDimension,
-) -> wgpu::BindGroupLayoutEntry {
-    wgpu::BindGroupLayoutEntry {
-        binding,
-        visibility: SAMPLING_STAGES,
-        ty: wgpu::BindingType::Texture { sample_type, view_dimension: dim, multisampled: false },
-        count: None,
-    }
-}
-
-fn sampler_entry(binding: u32, ty: wgpu::SamplerBindingType) -> wgpu::BindGroupLayoutEntry {
-    wgpu::BindGroupLayoutEntry { binding, visibility: SAMPLING_STAGES, ty: wgpu::BindingType::Sampler(ty), count: None }
-}
-
-fn color_att(view: &wgpu::TextureView, clear: wgpu::Color) -> Option<wgpu::RenderPassColorAttachment<'_>> {
-    Some(wgpu::RenderPassColorAttachment {
-        view,
-        resolve_target: None,
-        depth_slice: None,
-        ops: wgpu::Operations { load: wgpu::LoadOp::Clear(clear), store: wgpu::StoreOp::Store },
-    })
-}
-
-/// The view's depth buffer, cleared; its stencil cleared and kept when `stencil`.
-fn depth_att(view: &wgpu::TextureView, stencil: bool) -> Option<wgpu::RenderPassDepthStencilAttachment<'_>> {
-    Some(wgpu::RenderPassDepthStencilAttachment {
-        view,
-        depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Clear(1.0), store: wgpu::StoreOp::Discard }),
-        stencil_ops: stencil.then_some(wgpu::Operations { load: wgpu::LoadOp::Clear(0), store: wgpu::StoreOp::Store }),
-    })
-}
-
-/// The material codes of half-rate shading, as a depth attachment.
 fn code_att(h: &HalfRate, load: wgpu::LoadOp<f32>) -> Option<wgpu::RenderPassDepthStencilAttachment<'_>> {
     Some(wgpu::RenderPassDepthStencilAttachment {
         view: &h.class_view,
@@ -706,30 +567,6 @@ fn code_att(h: &HalfRate, load: wgpu::LoadOp<f32>) -> Option<wgpu::RenderPassDep
     })
 }
 
-fn res_view(v: &wgpu::TextureView) -> wgpu::BindingResource<'_> {
-    wgpu::BindingResource::TextureView(v)
-}
-
-/// Depth test and write; the stencil is written with the draw's reference when `stencil`.
-fn depth_state(format: wgpu::TextureFormat, stencil: bool) -> wgpu::DepthStencilState {
-    let face = wgpu::StencilFaceState {
-        compare: wgpu::CompareFunction::Always,
-        fail_op: wgpu::StencilOperation::Keep,
-        depth_fail_op: wgpu::StencilOperation::Keep,
-        pass_op: wgpu::StencilOperation::Replace,
-    };
-    wgpu::DepthStencilState {
-        format,
-        depth_write_enabled: Some(true),
-        depth_compare: Some(wgpu::CompareFunction::Less),
-        stencil: if stencil {
-            wgpu::StencilState { front: face, back: face, read_mask: 0xff, write_mask: 0xff }
-        } else {
-            Default::default()
-        },
-        bias: Default::default(),
-    }
-}
 impl Renderer {
     /// Create the device and every pipeline.
     pub fn new() -> Result<Self, GpuError> {

@@ -9,6 +9,7 @@ mod common;
 mod datasets;
 mod e2e;
 mod gpu;
+mod hostile;
 mod meshes;
 mod net;
 mod refine;

@@ -115,11 +115,13 @@ pub fn run(cmd: Command) -> anyhow::Result<()> {
             let cam = load_camera(&camera)?;
             let cam_from_model = crate::pose_arg::read_pose(&pose)?;
             let pts = read_points(&points)?;
+            // Beyond the lens model's one-to-one radius a point would fold back over the image.
+            let max_radius = cam.max_valid_radius();
             let out: Vec<Projected> = pts
                 .iter()
                 .map(|p| {
                     let pc = cam_from_model.transform_point(*p);
-                    let px = cam.project(pc).ok();
+                    let px = cam.project_within(pc, max_radius).ok();
                     let inside = px.is_some_and(|q| {
                         q.x >= -0.5 && q.y >= -0.5 && q.x < cam.width as f64 - 0.5 && q.y < cam.height as f64 - 0.5
                     });

@@ -30,6 +30,19 @@ pub fn read_pose(arg: &str) -> anyhow::Result<Isometry3> {
     let p: PoseInput = serde_json::from_str(&text).with_context(|| {
         format!("{what}: expected {{\"R\": [9 numbers], \"t\": [3 numbers]}} or {{\"rvec\": [3], \"tvec\": [3]}}")
     })?;
+    let (t, field) = match &p {
+        PoseInput::Rt { t, .. } => (t, "t"),
+        PoseInput::Rvec { tvec, .. } => (tvec, "tvec"),
+    };
+    anyhow::ensure!(t.iter().all(|v| v.is_finite()), "{what}: field `{field}` {t:?} is not finite");
+    if let PoseInput::Rvec { rvec, .. } = &p {
+        // The angle is |rvec| radians; beyond a few turns the value carries no precision.
+        let angle = rvec.iter().map(|v| v * v).sum::<f64>().sqrt();
+        anyhow::ensure!(
+            rvec.iter().all(|v| v.is_finite()) && angle <= 1e3,
+            "{what}: field `rvec` {rvec:?} must be finite with a length (the angle, radians) of at most 1000"
+        );
+    }
     Ok(match p {
         PoseInput::Rt { r, t } => {
             // Within 1e-3 per entry of a rotation (values printed to a few digits, as BOP

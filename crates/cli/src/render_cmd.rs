@@ -62,8 +62,8 @@ pub struct Args {
     /// projection at their physical size; replaces --material with a textured metal.
     #[arg(long)]
     maps: Option<PathBuf>,
-    /// Lamps of the ring light around the lens.
-    #[arg(long, default_value_t = 8)]
+    /// Lamps of the ring light around the lens (1 to 32).
+    #[arg(long, default_value_t = 8, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=photopose_io::limits::MAX_LIGHTS))]
     ring: usize,
     /// Ring-light radius, mm.
     #[arg(long, default_value_t = 40.0)]
@@ -122,7 +122,8 @@ fn parse_rgb(s: &str) -> anyhow::Result<[f32; 3]> {
     let v: Vec<f32> =
         s.split(',').map(|x| x.trim().parse()).collect::<Result<_, _>>().context("--background: expected r,g,b")?;
     match v.as_slice() {
-        [r, g, b] => Ok([*r, *g, *b]),
+        [r, g, b] if v.iter().all(|c| c.is_finite() && *c >= 0.0) => Ok([*r, *g, *b]),
+        [_, _, _] => bail!("--background {s}: the colour must be finite and not negative"),
         _ => bail!("--background: expected three numbers r,g,b"),
     }
 }

@@ -60,8 +60,9 @@ pub enum Command {
         surface: PathBuf,
         #[command(flatten)]
         raster: RasterArgs,
-        /// Form removal: degree of the least-squares polynomial (1 plane, 2 quadratic, 3 cubic).
-        #[arg(long, default_value_t = 1)]
+        /// Form removal: degree of the least-squares polynomial (0 mean, 1 plane, 2 quadratic,
+        /// 3 cubic).
+        #[arg(long, default_value_t = 1, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(0..=3))]
         form: usize,
         /// How many peaks to report at most.
         #[arg(long, default_value_t = 8)]
@@ -103,8 +104,8 @@ pub enum Command {
         print_defaults: bool,
         #[command(flatten)]
         raster: RasterArgs,
-        /// With --from: form removal degree before the analysis.
-        #[arg(long, default_value_t = 1)]
+        /// With --from: form removal degree before the analysis (0 to 3).
+        #[arg(long, default_value_t = 1, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(0..=3))]
         form: usize,
         /// Samples per side of the height map.
         #[arg(long, default_value_t = 1024)]
@@ -192,7 +193,7 @@ fn synth(
     seed: u64,
     out: &std::path::Path,
 ) -> anyhow::Result<SynthReport> {
-    anyhow::ensure!((8..=16384).contains(&size), "--size {size}: give 8 to 16384 samples");
+    photopose_texture::pbf::check_tile(size, pitch.unwrap_or(0.004)).map_err(|e| anyhow::anyhow!("--size/--pitch: {e}"))?;
     let (heights, source) = match &from {
         Some(path) => {
             let s = Surface::load_with(path, &raster.options()?)?;
@@ -209,6 +210,11 @@ fn synth(
         None => {
             let pitch = pitch.unwrap_or(0.004);
             let params = pbf_params(config, seed)?;
+            for p in &params {
+                p.validate(size, pitch).with_context(|| {
+                    config.map_or("--size/--pitch".to_string(), |c| format!("{}: [{}]", c.display(), p.skin.name()))
+                })?;
+            }
             let hs = params.iter().map(|p| (p.skin, synthesize_pbf(p, size, pitch))).collect();
             (hs, serde_json::json!({"pbf": params}))
         }

@@ -118,12 +118,26 @@ pub fn export_bop(store: &Store, out: &Path, opts: &BopOptions) -> Result<u64, D
         };
         let dir = out.join(split).join(format!("{:06}", ai + 1));
         let im = format!("{:06}", l.id);
-        let copy = |from: &str, to: &str| -> Result<(), DatasetError> {
-            let bytes = std::fs::read(store.dir.join(from))
-                .map_err(|e| DatasetError::Io { path: store.dir.join(from), message: e.to_string() })?;
+        // Copy a PNG only if it is what generation wrote: the image by its hash, masks by
+        // decoding (a truncated file must not reach the export).
+        let copy = |from: &str, to: &str, sha256: Option<&str>| -> Result<(), DatasetError> {
+            let src = store.dir.join(from);
+            let bad = |message: String| DatasetError::Io { path: src.clone(), message };
+            let bytes = std::fs::read(&src).map_err(|e| bad(e.to_string()))?;
+            match sha256 {
+                Some(h) if crate::store::sha256_hex(&bytes) != h => {
+                    return Err(bad("differs from the hash in its label (truncated or changed since generation; \
+                                    run `photopose dataset verify`)"
+                        .into()));
+                }
+                Some(_) => {}
+                None => {
+                    image::load_from_memory(&bytes).map_err(|e| bad(format!("does not decode: {e}")))?;
+                }
+            }
             write_atomic(&dir.join(to), &bytes)
         };
-        copy(&l.image, &format!("rgb/{im}.png"))?;
+        copy(&l.image, &format!("rgb/{im}.png"), Some(&l.image_sha256))?;
         if let Some(d) = &l.depth {
             let (w, h, z) = photopose_render::output::read_depth_exr(&store.dir.join(d))
                 .map_err(|e| DatasetError::Io { path: e.path, message: e.message })?;
@@ -137,10 +151,10 @@ pub fn export_bop(store: &Store, out: &Path, opts: &BopOptions) -> Result<u64, D
             .map_err(|e| DatasetError::Io { path: e.path, message: e.message })?;
         }
         if let Some(f) = &l.mask {
-            copy(f, &format!("mask/{im}_000000.png"))?;
+            copy(f, &format!("mask/{im}_000000.png"), None)?;
         }
         if let Some(f) = &l.mask_visib {
-            copy(f, &format!("mask_visib/{im}_000000.png"))?;
+            copy(f, &format!("mask_visib/{im}_000000.png"), None)?;
         }
         let s = scenes.entry((split.to_string(), ai + 1)).or_default();
         s.0.insert(l.id.to_string(), json!({"cam_K": k, "depth_scale": opts.depth_scale}));

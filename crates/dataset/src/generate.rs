@@ -72,6 +72,8 @@ pub struct GenerateReport {
     pub rendered: u64,
     /// Whether the whole dataset is now complete (labels.jsonl written).
     pub complete: bool,
+    /// Samples rendered now in which the part is not visible (each also logged as a warning).
+    pub empty: u64,
     /// Seconds spent.
     pub seconds: f64,
 }
@@ -124,6 +126,44 @@ fn bbox(mask: impl Iterator<Item = (usize, bool)>, width: usize) -> ([i64; 4], u
     if n == 0 { ([-1, -1, 0, 0], 0) } else { ([x0, y0, x1 - x0 + 1, y1 - y0 + 1], n) }
 }
 
+/// Checks that need the artefacts as well as the rig, before anything is written: the
+/// number of samples, and that each part is large enough in the image to be seen (a mesh
+/// drawn in metres but read as millimetres spans a fraction of a pixel).
+fn preflight(spec: &GenerateSpec) -> Result<(), DatasetError> {
+    let cfg = |message: String| DatasetError::Config { path: spec.out.clone(), message };
+    if spec.artefacts.is_empty() {
+        return Err(cfg("no artefacts to render".into()));
+    }
+    if spec.count == 0 {
+        return Err(cfg("--count 0: nothing to render".into()));
+    }
+    let total = spec.count as u128 * spec.artefacts.len() as u128;
+    photopose_io::check_limit(format!("samples (--count {} x {} artefacts)", spec.count, spec.artefacts.len()), total, "MAX_SAMPLES")
+        .map_err(|e| cfg(e.to_string()))?;
+    let [t0, t1] = spec.rig.linear_stage.travel_mm;
+    // The farthest camera position gives the smallest image of the part.
+    let far = [t0, t1]
+        .iter()
+        .map(|&t| spec.rig.cam_from_world(t).transform_point(DVec3::ZERO).z)
+        .fold(0.0f64, f64::max);
+    for a in &spec.artefacts {
+        let d = a.mesh.properties().diameter;
+        let px = spec.camera.fx * d / far.max(1e-9);
+        if !(px >= 4.0) {
+            return Err(DatasetError::Config {
+                path: PathBuf::from(&a.info.description),
+                message: format!(
+                    "artefact `{}` is {d:.3} mm across and would span {px:.2} px at {far:.0} mm: is the mesh \
+                     drawn in metres or inches? Datasets read meshes in their format's unit (millimetres; metres \
+                     for glTF): export it in millimetres",
+                    a.info.name
+                ),
+            });
+        }
+    }
+    Ok(())
+}
+
 /// Generate (or resume) a dataset. `progress(done, total)` is called after every sample of
 /// this shard (done counts samples found complete too).
 pub fn generate(spec: &GenerateSpec, progress: &dyn Fn(u64, u64)) -> Result<GenerateReport, DatasetError> {
@@ -132,6 +172,7 @@ pub fn generate(spec: &GenerateSpec, progress: &dyn Fn(u64, u64)) -> Result<Gene
     if n == 0 || k >= n {
         return Err(DatasetError::Config { path: spec.out.clone(), message: format!("shard {k}/{n}: need k < n") });
     }
+    preflight(spec)?;
     let store = Store::new(&spec.out);
     let mut artefacts = Vec::new();
     for a in &spec.artefacts {
@@ -188,6 +229,7 @@ pub fn generate(spec: &GenerateSpec, progress: &dyn Fn(u64, u64)) -> Result<Gene
         None => todo,
     };
     let mut rendered = 0;
+    let mut empty = 0;
     if !todo.is_empty() {
         let meshes: Vec<Mesh> = spec.artefacts.iter().map(|a| a.mesh.clone()).collect();
         let mut rr = RigRenderer::new(&spec.rig, spec.camera, &meshes, &spec.rig_dir, spec.outputs.masks)?;
@@ -279,6 +321,10 @@ pub fn generate(spec: &GenerateSpec, progress: &dyn Fn(u64, u64)) -> Result<Gene
                 px_count_visib: px_visib,
                 visib_fract: if px_all > 0 { px_visib as f64 / px_all as f64 } else { 0.0 },
             };
+            if px_visib == 0 {
+                empty += 1;
+                tracing::warn!("sample {id}: the part is not visible in the image");
+            }
             let job = Job { label, frame, depth: spec.outputs.depth, masks: spec.outputs.masks };
             if tx.send(job).is_err() {
                 break; // the writer stopped on an error; it is reported below
@@ -293,6 +339,15 @@ pub fn generate(spec: &GenerateSpec, progress: &dyn Fn(u64, u64)) -> Result<Gene
         result?;
         written?;
     }
+    if rendered > 0 && empty == rendered {
+        return Err(DatasetError::Config {
+            path: spec.out.clone(),
+            message: format!(
+                "none of the {rendered} images rendered shows the part: the dataset is left unfinalised \
+                 (check the rig's travel, placement and camera)"
+            ),
+        });
+    }
     let complete = finalise(&store)?;
     Ok(GenerateReport {
         total: manifest.total(),
@@ -300,6 +355,7 @@ pub fn generate(spec: &GenerateSpec, progress: &dyn Fn(u64, u64)) -> Result<Gene
         skipped,
         rendered,
         complete,
+        empty,
         seconds: t0.elapsed().as_secs_f64(),
     })
 }

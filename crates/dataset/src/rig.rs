@@ -237,7 +237,7 @@ fn bad(path: &Path, m: impl Into<String>) -> DatasetError {
 impl Rig {
     /// Read and validate a rig file.
     pub fn load(path: &Path) -> Result<(Self, Camera), DatasetError> {
-        let text = std::fs::read_to_string(path).map_err(|e| bad(path, format!("cannot read: {e}")))?;
+        let text = photopose_io::bounded::read_text(path).map_err(|e| bad(path, e.to_string()))?;
         let rig: Rig = toml::from_str(&text).map_err(|e| bad(path, e.to_string()))?;
         let cam = rig.validate(path)?;
         Ok((rig, cam))
@@ -250,6 +250,11 @@ impl Rig {
 
     /// Check ranges and resolve the camera (files relative to `path`'s folder).
     pub fn validate(&self, path: &Path) -> Result<Camera, DatasetError> {
+        // Every number finite first: NaN passes every `<` and `>` check below.
+        let tree = toml::Value::try_from(self).map_err(|e| bad(path, e.to_string()))?;
+        if let Some((key, v)) = first_non_finite(&tree, "") {
+            return Err(bad(path, format!("{key} = {v}: must be a finite number")));
+        }
         let base = path.parent().unwrap_or(Path::new("."));
         let cam = match (&self.camera.file, &self.camera.inline) {
             (Some(f), None) => photopose_render::camera::load_camera(&base.join(f))?,
@@ -292,23 +297,102 @@ impl Rig {
         if rs.angle_deg[0] > rs.angle_deg[1] || rs.disc_radius_mm <= 0.0 || rs.disc_height_mm <= 0.0 {
             return Err(bad(path, "rotation_stage: disc sizes must be positive and angle_deg ordered"));
         }
+        if rs.disc_color.iter().any(|c| *c < 0.0) || self.background.color.iter().any(|c| *c < 0.0) {
+            return Err(bad(path, "rotation_stage.disc_color and background.color must not be negative"));
+        }
         let p = &self.placement;
         if p.offset_radius_mm < 0.0 || p.yaw_deg[0] > p.yaw_deg[1] {
             return Err(bad(path, "placement: offset_radius_mm must be >= 0 and yaw_deg ordered"));
         }
-        if self.lights.ring_lamps == 0 || !(0.0..1.0).contains(&self.lights.intensity_jitter) {
+        if p.offset_radius_mm > rs.disc_radius_mm {
+            return Err(bad(
+                path,
+                format!(
+                    "placement.offset_radius_mm = {} is larger than rotation_stage.disc_radius_mm = {}: the part \
+                     would stand beside the stage",
+                    p.offset_radius_mm, rs.disc_radius_mm
+                ),
+            ));
+        }
+        if !(0.0..=1.0).contains(&p.min_resting_probability) {
+            return Err(bad(path, "placement.min_resting_probability must be in [0, 1]"));
+        }
+        let l = &self.lights;
+        if l.ring_lamps == 0 || !(0.0..1.0).contains(&l.intensity_jitter) {
             return Err(bad(path, "lights: ring_lamps must be >= 1 and intensity_jitter in [0, 1)"));
+        }
+        let lights = l.ring_lamps as u64 + l.key_direction.is_some() as u64;
+        photopose_io::check_limit("lights.ring_lamps (+ 1 for the key light)", lights, "MAX_LIGHTS")
+            .map_err(|e| bad(path, e.to_string()))?;
+        if l.ring_radius_mm < 0.0 || l.ring_intensity < 0.0 || l.key_irradiance < 0.0 || l.ambient.iter().any(|a| *a < 0.0)
+        {
+            return Err(bad(path, "lights: radius, intensities and ambient must not be negative"));
+        }
+        if l.key_direction.is_some_and(|d| DVec3::from(d).length() < 1e-9) {
+            return Err(bad(path, "lights.key_direction must not be zero"));
         }
         if !matches!(self.texture.kind.as_str(), "none" | "pbf" | "maps")
             || (self.texture.kind == "maps") != self.texture.maps.is_some()
         {
             return Err(bad(path, "texture: kind is none, pbf or maps (maps needs `maps = \"folder\"`)"));
         }
+        if self.texture.kind == "pbf" {
+            use photopose_texture::pbf::{PbfParams, Skin};
+            let t = &self.texture;
+            for skin in Skin::ALL {
+                PbfParams { seed: t.seed, ..PbfParams::preset(skin) }
+                    .validate(t.size, t.pitch_mm)
+                    .map_err(|e| bad(path, format!("texture.size/pitch_mm: {}", e.message)))?;
+            }
+            let factor = t.texel_mm / t.pitch_mm;
+            if !(factor >= 1.0 && (factor - factor.round()).abs() < 1e-6 && t.size % factor.round() as usize == 0) {
+                return Err(bad(
+                    path,
+                    format!("texture.texel_mm = {} must be a whole multiple of pitch_mm = {} that divides size = {}", t.texel_mm, t.pitch_mm, t.size),
+                ));
+            }
+        }
         if self.render.msaa != 1 && self.render.msaa != 4 {
             return Err(bad(path, "render.msaa must be 1 or 4"));
         }
+        photopose_io::check_limit("render.supersample", self.render.supersample as u64, "MAX_SUPERSAMPLE")
+            .map_err(|e| bad(path, e.to_string()))?;
+        if self.render.supersample == 0 {
+            return Err(bad(path, "render.supersample must be at least 1"));
+        }
         self.sensor.validate().map_err(|e| bad(path, format!("sensor: {e}")))?;
+        self.check_stage_in_view(path, &cam)?;
         Ok(cam)
+    }
+
+    /// Refuse a rig whose camera sees the stage centre at no travel: every image would show
+    /// no part.
+    fn check_stage_in_view(&self, path: &Path, cam: &Camera) -> Result<(), DatasetError> {
+        let [t0, t1] = self.linear_stage.travel_mm;
+        let margin = self.placement.offset_radius_mm;
+        let seen = (0..=8).any(|i| {
+            let travel = t0 + (t1 - t0) * i as f64 / 8.0;
+            let p = self.cam_from_world(travel).transform_point(DVec3::ZERO);
+            if p.z <= 1e-3 {
+                return false;
+            }
+            // Pinhole projection with the placement radius as slack (the part may sit off centre).
+            let slack = margin / p.z;
+            let (x, y) = (p.x / p.z, p.y / p.z);
+            let (u0, u1) = ((-0.5 - cam.cx) / cam.fx - slack, (cam.width as f64 - 0.5 - cam.cx) / cam.fx + slack);
+            let (v0, v1) = ((-0.5 - cam.cy) / cam.fy - slack, (cam.height as f64 - 0.5 - cam.cy) / cam.fy + slack);
+            (u0..=u1).contains(&x) && (v0..=v1).contains(&y)
+        });
+        if !seen {
+            return Err(bad(
+                path,
+                format!(
+                    "the camera sees the stage centre at no travel in linear_stage.travel_mm = [{t0}, {t1}]: every \
+                     image would show no part (check origin_mm, axis, travel_mm and look_at_mm)"
+                ),
+            ));
+        }
+        Ok(())
     }
 
     /// The camera's fixed orientation: cam_from_world rotation.
@@ -328,6 +412,17 @@ impl Rig {
         let centre = DVec3::from(ls.origin_mm) + travel_mm * DVec3::from(ls.axis).normalize();
         let r = self.cam_from_world_rotation();
         Isometry3::new(r, -(r * centre))
+    }
+}
+
+/// The dotted key and value of the first float in `v` that is NaN or infinite.
+fn first_non_finite(v: &toml::Value, key: &str) -> Option<(String, f64)> {
+    let join = |k: &str| if key.is_empty() { k.to_string() } else { format!("{key}.{k}") };
+    match v {
+        toml::Value::Float(f) if !f.is_finite() => Some((key.to_string(), *f)),
+        toml::Value::Array(a) => a.iter().enumerate().find_map(|(i, x)| first_non_finite(x, &format!("{key}[{i}]"))),
+        toml::Value::Table(t) => t.iter().find_map(|(k, x)| first_non_finite(x, &join(k))),
+        _ => None,
     }
 }
 

@@ -83,10 +83,47 @@ pub struct Manifest {
 }
 
 impl Manifest {
-    /// Total samples.
+    /// Total samples (the manifest's count is checked against the limit when it is read).
     pub fn total(&self) -> u64 {
-        self.count_per_artefact * self.artefacts.len() as u64
+        self.count_per_artefact.saturating_mul(self.artefacts.len() as u64)
     }
+    /// Check what reading cannot: the sample count within [`photopose_io::limits::MAX_SAMPLES`],
+    /// at least one artefact, every artefact file inside the dataset, a percentage.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.artefacts.is_empty() {
+            return Err("`artefacts` is empty: the manifest lists no artefact".into());
+        }
+        let total = self.count_per_artefact as u128 * self.artefacts.len() as u128;
+        photopose_io::check_limit("`count_per_artefact` x artefacts", total, "MAX_SAMPLES").map_err(|e| e.to_string())?;
+        if self.count_per_artefact == 0 {
+            return Err("`count_per_artefact` is 0".into());
+        }
+        if self.val_percent > 100 {
+            return Err(format!("`val_percent` = {}: give 0 to 100", self.val_percent));
+        }
+        for (i, a) in self.artefacts.iter().enumerate() {
+            photopose_io::paths::join_inside(Path::new(""), &a.file)
+                .map_err(|e| format!("`artefacts[{i}].file`: {e}"))?;
+        }
+        Ok(())
+    }
+}
+
+impl Label {
+    /// Refuse a label whose files (image, depth, masks) are not relative paths inside the
+    /// dataset, naming the field.
+    pub fn check_paths(&self) -> Result<(), String> {
+        let fields = [("image", Some(&self.image)), ("depth", self.depth.as_ref()), ("mask", self.mask.as_ref()), ("mask_visib", self.mask_visib.as_ref())];
+        for (name, v) in fields {
+            if let Some(v) = v {
+                photopose_io::paths::join_inside(Path::new(""), v).map_err(|e| format!("`{name}`: {e}"))?;
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Manifest {
     /// (artefact index, index within the artefact) of a sample id.
     pub fn locate(&self, id: u64) -> (usize, u64) {
         ((id / self.count_per_artefact) as usize, id % self.count_per_artefact)
@@ -197,7 +234,7 @@ impl Store {
     /// Read the manifest.
     pub fn manifest(&self) -> Result<Manifest, DatasetError> {
         let p = self.manifest_path();
-        let text = std::fs::read_to_string(&p).map_err(|e| io(&p, format!("cannot read: {e}")))?;
+        let text = photopose_io::bounded::read_text(&p).map_err(|e| io(&p, e))?;
         let m: Manifest = serde_json::from_str(&text)
             .map_err(|e| DatasetError::Config { path: p.clone(), message: format!("not a photopose manifest: {e}") })?;
         if m.format != FORMAT {
@@ -206,6 +243,7 @@ impl Store {
                 message: format!("format `{}`, expected `{FORMAT}`", m.format),
             });
         }
+        m.validate().map_err(|message| DatasetError::Config { path: p.clone(), message })?;
         Ok(m)
     }
     /// Write the manifest.
@@ -215,11 +253,14 @@ impl Store {
     /// A sample's label, if it is complete.
     pub fn label(&self, id: u64) -> Result<Option<Label>, DatasetError> {
         let p = self.label_path(id);
-        match std::fs::read(&p) {
-            Ok(b) => serde_json::from_slice(&b)
-                .map(Some)
-                .map_err(|e| DatasetError::Config { path: p, message: format!("bad label: {e}") }),
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+        match photopose_io::bounded::read_file(&p, photopose_io::limits::MAX_TEXT_BYTES) {
+            Ok(b) => {
+                let l: Label = serde_json::from_slice(&b)
+                    .map_err(|e| DatasetError::Config { path: p.clone(), message: format!("bad label: {e}") })?;
+                l.check_paths().map_err(|message| DatasetError::Config { path: p, message })?;
+                Ok(Some(l))
+            }
+            Err(photopose_io::bounded::ReadError::Io(e)) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
             Err(e) => Err(io(&p, e)),
         }
     }
@@ -228,17 +269,27 @@ impl Store {
         let m = self.manifest()?;
         let jsonl = self.dir.join("labels.jsonl");
         if m.complete && jsonl.is_file() {
-            let text = std::fs::read_to_string(&jsonl).map_err(|e| io(&jsonl, e))?;
-            return text
+            let text = photopose_io::bounded::read_text(&jsonl).map_err(|e| io(&jsonl, e))?;
+            let labels: Vec<Label> = text
                 .lines()
                 .enumerate()
-                .map(|(i, l)| {
-                    serde_json::from_str(l).map_err(|e| DatasetError::Config {
-                        path: jsonl.clone(),
-                        message: format!("line {}: {e}", i + 1),
-                    })
+                .map(|(i, line)| {
+                    let bad = |message: String| DatasetError::Config { path: jsonl.clone(), message: format!("line {}: {message}", i + 1) };
+                    let l: Label = serde_json::from_str(line).map_err(|e| bad(e.to_string()))?;
+                    l.check_paths().map_err(bad)?;
+                    if l.id != i as u64 {
+                        return Err(bad(format!("label of sample {} where sample {i} belongs", l.id)));
+                    }
+                    Ok(l)
                 })
-                .collect();
+                .collect::<Result<_, _>>()?;
+            if labels.len() as u64 != m.total() {
+                return Err(DatasetError::Config {
+                    path: jsonl,
+                    message: format!("{} labels; the manifest promises {}", labels.len(), m.total()),
+                });
+            }
+            return Ok(labels);
         }
         (0..m.total()).filter_map(|id| self.label(id).transpose()).collect()
     }
@@ -318,6 +369,25 @@ pub struct VerifyReport {
 pub fn verify(store: &Store) -> Result<VerifyReport, DatasetError> {
     let m = store.manifest()?;
     let mut r = VerifyReport { expected: m.total(), ..Default::default() };
+    if !m.complete {
+        r.problems.push(
+            "not finalised (`complete` is false in manifest.json): generation has not finished; rerun \
+             `dataset generate` with the same settings to resume"
+                .into(),
+        );
+    }
+    // Label files beyond the manifest's samples: a manifest that does not describe the labels.
+    if let Ok(rd) = std::fs::read_dir(store.dir.join("labels")) {
+        let stray = rd
+            .flatten()
+            .filter_map(|e| e.file_name().to_str().and_then(|n| n.strip_suffix(".json")).and_then(|n| n.parse::<u64>().ok()))
+            .filter(|&id| id >= m.total())
+            .count();
+        if stray > 0 {
+            r.problems.push(format!("labels/: {stray} label files for samples the manifest does not list"));
+        }
+    }
+    let (cam_w, cam_h) = (m.camera.width, m.camera.height);
     let val = val_ids(&m);
     let rot = m.rig.cam_from_world_rotation();
     for a in &m.artefacts {
@@ -349,15 +419,27 @@ pub fn verify(store: &Store) -> Result<VerifyReport, DatasetError> {
         if (l.split == Split::Val) != val.contains(&id) {
             bad("split disagrees with the seeded split".into());
         }
+        // Paths were checked to stay inside the dataset when the label was read.
         match std::fs::read(store.dir.join(&l.image)) {
-            Ok(b) if sha256_hex(&b) == l.image_sha256 => {}
+            Ok(b) if sha256_hex(&b) == l.image_sha256 => match image::load_from_memory(&b) {
+                Ok(img) if (img.width(), img.height()) == (cam_w, cam_h) => {}
+                Ok(img) => bad(format!("{}: {}x{} image; the camera is {cam_w}x{cam_h}", l.image, img.width(), img.height())),
+                Err(e) => bad(format!("{}: does not decode: {e}", l.image)),
+            },
             Ok(_) => bad(format!("{}: hash differs from the label", l.image)),
             Err(e) => bad(format!("{}: {e}", l.image)),
         }
-        for f in [&l.depth, &l.mask, &l.mask_visib].into_iter().flatten() {
-            if !store.dir.join(f).is_file() {
-                bad(format!("{f}: missing"));
+        for f in [&l.mask, &l.mask_visib].into_iter().flatten() {
+            match image::open(store.dir.join(f)) {
+                Ok(img) if (img.width(), img.height()) == (cam_w, cam_h) => {}
+                Ok(img) => bad(format!("{f}: {}x{} mask; the camera is {cam_w}x{cam_h}", img.width(), img.height())),
+                Err(e) => bad(format!("{f}: {e}")),
             }
+        }
+        if let Some(f) = &l.depth
+            && let Err(e) = exr::prelude::read_first_flat_layer_from_file(store.dir.join(f))
+        {
+            bad(format!("{f}: {e}"));
         }
         let r3 = l.cam_from_model.rotation;
         if (r3.length() - 1.0).abs() > 1e-6 || !(l.cam_from_model.translation.z > 0.0) {
@@ -382,8 +464,23 @@ pub fn verify(store: &Store) -> Result<VerifyReport, DatasetError> {
             Split::Val => r.val += 1,
         }
     }
-    if m.complete && !store.dir.join("labels.jsonl").is_file() {
-        r.problems.push("manifest says complete but labels.jsonl is missing".into());
+    if m.complete {
+        match store.labels() {
+            Ok(all) => {
+                // labels.jsonl must say what the label files say.
+                for l in &all {
+                    if let Ok(Some(one)) = store.label(l.id)
+                        && serde_json::to_value(&one).ok() != serde_json::to_value(l).ok()
+                    {
+                        r.problems.push(format!("labels.jsonl: sample {} differs from labels/{}.json", l.id, sample_stem(l.id)));
+                    }
+                }
+            }
+            Err(e) if !store.dir.join("labels.jsonl").is_file() => {
+                r.problems.push(format!("manifest says complete but labels.jsonl is missing ({e})"))
+            }
+            Err(e) => r.problems.push(e.to_string()),
+        }
     }
     Ok(r)
 }

@@ -57,14 +57,47 @@ impl BundleMeta {
     /// Read a bundle's metadata.
     pub fn load(dir: &Path) -> Result<Self, NetError> {
         let p = dir.join("bundle.json");
-        let text = std::fs::read_to_string(&p).map_err(|e| NetError::file(&p, format!("cannot read: {e}")))?;
+        let text = photopose_io::bounded::read_text(&p).map_err(|e| NetError::file(&p, e.to_string()))?;
         let m: BundleMeta = serde_json::from_str(&text)
             .map_err(|e| NetError::file(&p, format!("not a photopose model bundle: {e}")))?;
         if m.format != FORMAT {
             return Err(NetError::file(&p, format!("format `{}`, expected `{FORMAT}`", m.format)));
         }
-        m.model.validate().map_err(|e| NetError::file(&p, e))?;
+        m.validate().map_err(|e| NetError::file(&p, e))?;
         Ok(m)
+    }
+
+    /// Check every field a prediction depends on (names the field).
+    pub fn validate(&self) -> Result<(), String> {
+        self.model.validate().map_err(|e| format!("`model`: {e}"))?;
+        if self.artefacts.is_empty() || self.artefact_files.len() != self.artefacts.len() {
+            return Err(format!(
+                "`artefact_files` lists {} files for {} `artefacts` (one each, at least one)",
+                self.artefact_files.len(),
+                self.artefacts.len()
+            ));
+        }
+        for (i, f) in self.artefact_files.iter().enumerate() {
+            photopose_io::paths::join_inside(Path::new(""), f).map_err(|e| format!("`artefact_files[{i}]`: {e}"))?;
+        }
+        let n = &self.normalisation;
+        for k in 0..6 {
+            if !(n.min[k].is_finite() && n.max[k].is_finite() && n.max[k] > n.min[k]) {
+                return Err(format!(
+                    "`normalisation`: {} maps [{}, {}]; min must be below max, both finite",
+                    SixDof::NAMES[k],
+                    n.min[k],
+                    n.max[k]
+                ));
+            }
+        }
+        let q = self.cam_from_world_rotation;
+        let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if !((norm - 1.0).abs() < 1e-6) {
+            return Err(format!("`cam_from_world_rotation` {q:?} is not a unit quaternion (norm {norm})"));
+        }
+        self.camera.clone().into_camera().map_err(|e| format!("`camera`: {e}"))?;
+        Ok(())
     }
 }
 

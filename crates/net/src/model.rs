@@ -89,7 +89,27 @@ impl ModelConfig {
         if !(1..=2).contains(&self.dense_layers) || self.hidden < 1 || !(0.0..1.0).contains(&self.dropout) {
             return Err("dense_layers 1 or 2, hidden >= 1, dropout in [0, 1)".into());
         }
-        Ok(())
+        if self.input.width > 4096 || self.input.height > 4096 {
+            return Err(format!("input: {} x {} px; at most 4096 x 4096", self.input.width, self.input.height));
+        }
+        // Checked before any layer is allocated: a small bundle.json must not ask for gigabytes.
+        photopose_io::check_limit("parameters (upper bound from widths, hidden and input)", self.parameter_bound(), "MAX_NET_PARAMETERS")
+            .map_err(|e| e.to_string())
+    }
+
+    /// An upper bound of the trainable parameters (every block counted with a skip
+    /// convolution and batch norms), in u128 so that no configuration overflows it.
+    pub fn parameter_bound(&self) -> u128 {
+        let mut cin = self.input.channels as u128;
+        let mut n = 0u128;
+        for &w in &self.widths {
+            let w = w.max(0) as u128;
+            n += 10 * cin * w + 4 * w;
+            cin = w;
+        }
+        let flat = cin * (self.input.width as u128 >> 6).max(1) * (self.input.height as u128 >> 6).max(1);
+        let hidden = self.hidden.max(0) as u128;
+        n + (flat + 1) * hidden.max(9) + (hidden + 1) * 9
     }
 }
 

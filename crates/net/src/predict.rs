@@ -57,6 +57,23 @@ pub struct Predictor {
     meta: BundleMeta,
 }
 
+/// An image the network can take: at least its input size (upsampling invents detail the
+/// network never saw) and the input's aspect within 1 % (resizing to another aspect
+/// distorts the part, and the pose with it).
+pub fn check_image_size(w: u32, h: u32, in_w: u32, in_h: u32) -> Result<(), String> {
+    if w < in_w || h < in_h {
+        return Err(format!("{w}x{h} px is smaller than the network's {in_w}x{in_h} input"));
+    }
+    let (a, b) = (w as f64 / h as f64, in_w as f64 / in_h as f64);
+    if (a / b - 1.0).abs() > 0.01 {
+        return Err(format!(
+            "{w}x{h} px has aspect {a:.3}; the network was trained on {b:.3} ({in_w}x{in_h}): crop the image to the \
+             training camera's field of view"
+        ));
+    }
+    Ok(())
+}
+
 impl Predictor {
     /// Load a bundle folder (`bundle.json` + `weights.safetensors`), f32.
     pub fn load(dir: &Path) -> Result<Self, NetError> {
@@ -98,7 +115,9 @@ impl Predictor {
         let t0 = std::time::Instant::now();
         let spec = self.meta.model.input;
         let mut bytes = Vec::with_capacity(images.len() * spec.len());
-        for img in images {
+        for (i, img) in images.iter().enumerate() {
+            check_image_size(img.width(), img.height(), spec.width, spec.height)
+                .map_err(|e| NetError::Invalid(format!("image {i}: {e}")))?;
             bytes.extend(to_input_bytes(img, &spec));
         }
         let mut out = self.predict_inputs(&bytes, images.len())?;
@@ -112,18 +131,12 @@ impl Predictor {
     pub fn predict_inputs(&self, bytes: &[u8], n: usize) -> Result<Vec<Prediction>, NetError> {
         let t0 = std::time::Instant::now();
         let spec = self.meta.model.input;
-        if bytes.len() != n * spec.len() {
-            return Err(NetError::file(
-                Path::new("predictor"),
-                format!("{} bytes for {n} inputs of {}", bytes.len(), spec.len()),
-            ));
+        if Some(bytes.len()) != n.checked_mul(spec.len()) {
+            return Err(NetError::Invalid(format!("{} bytes for {n} inputs of {}", bytes.len(), spec.len())));
         }
         let x = input_tensor(bytes, n, &spec).to_kind(self.kind);
         let out = {
-            let guard = self
-                .net
-                .lock()
-                .map_err(|_| NetError::file(Path::new("predictor"), "a previous prediction panicked"))?;
+            let guard = self.net.lock().map_err(|_| NetError::Poisoned)?;
             tch::no_grad(|| guard.forward(&x.to_device(self.device))).to_device(Device::Cpu).to_kind(Kind::Float)
         };
         let rows: Vec<f32> = Vec::try_from(out.flatten(0, -1))?;

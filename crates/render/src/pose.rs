@@ -81,6 +81,10 @@ impl Isometry3 {
     pub fn from_rvec_tvec(rvec: DVec3, tvec: DVec3) -> Self {
         Self::new(quat_from_rodrigues(rvec), tvec)
     }
+    /// Whether rotation and translation are finite.
+    pub fn is_finite(&self) -> bool {
+        self.rotation.is_finite() && self.translation.is_finite()
+    }
     /// The inverse transform (`a_from_b` for a `b_from_a`).
     pub fn inverse(&self) -> Self {
         let r = self.rotation.inverse();

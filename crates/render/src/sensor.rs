@@ -81,6 +81,21 @@ impl SensorModel {
 
     /// Check the parameters.
     pub fn validate(&self) -> Result<(), String> {
+        for (name, v) in [
+            ("exposure", self.exposure),
+            ("gain", self.gain),
+            ("full_well", self.full_well),
+            ("read_noise", self.read_noise),
+            ("vignetting", self.vignetting),
+            ("blur_sigma", self.blur_sigma),
+            ("f_number", self.f_number),
+            ("focus_mm", self.focus_mm),
+            ("pixel_pitch_um", self.pixel_pitch_um),
+        ] {
+            if !v.is_finite() {
+                return Err(format!("sensor.{name} = {v} is not a finite number"));
+            }
+        }
         if !(self.exposure > 0.0 && self.exposure.is_finite()) {
             return Err(format!("sensor.exposure must be positive, got {}", self.exposure));
         }

@@ -10,8 +10,9 @@
 //! | `.png`, `.tif`, `.tiff` | 8/16-bit grey image (value × `z_scale_um`) | [`RasterOptions`] |
 //! | `.exr` | f32/f16 channel `Z` (else `Y`, `R`, or the first) | [`RasterOptions`] |
 
-use std::io::Read;
 use std::path::Path;
+
+use photopose_io::{bounded, limits};
 
 use crate::Surface;
 use crate::surface::{SurfaceError, err};
@@ -48,7 +49,24 @@ pub fn load(path: &Path, raster: &RasterOptions) -> Result<Surface, SurfaceError
 }
 
 fn read_all(path: &Path) -> Result<Vec<u8>, SurfaceError> {
-    std::fs::read(path).map_err(|e| err(path, format!("cannot read: {e}")))
+    bounded::read_file(path, limits::MAX_DECOMPRESSED_BYTES).map_err(|e| err(path, e.to_string()))
+}
+
+/// Grid dimensions from two header fields: whole numbers of at least 2, whose product is
+/// within [`limits::MAX_SURFACE_POINTS`] (checked without overflow, before any allocation).
+fn grid_size(path: &Path, x: (&str, f64), y: (&str, f64)) -> Result<(usize, usize), SurfaceError> {
+    for (name, v) in [x, y] {
+        if !(v >= 2.0 && v.fract() == 0.0 && v <= limits::MAX_SURFACE_POINTS as f64) {
+            return Err(err(
+                path,
+                format!("{name} = {v}: give a whole number of points from 2 to {}", limits::MAX_SURFACE_POINTS),
+            ));
+        }
+    }
+    let (nx, ny) = (x.1 as u64, y.1 as u64);
+    limits::check_limit(format!("{} x {}", x.0, y.0), nx as u128 * ny as u128, "MAX_SURFACE_POINTS")
+        .map_err(|e| err(path, e.to_string()))?;
+    Ok((nx as usize, ny as usize))
 }
 
 fn pitch(path: &Path, raster: &RasterOptions, what: &str) -> Result<(f64, f64), SurfaceError> {
@@ -62,6 +80,9 @@ fn pitch(path: &Path, raster: &RasterOptions, what: &str) -> Result<(f64, f64), 
 }
 
 fn finish(path: &Path, nx: usize, ny: usize, dx: f64, dy: f64, z: Vec<f64>) -> Result<Surface, SurfaceError> {
+    if let Some(i) = z.iter().position(|v| v.is_infinite()) {
+        return Err(err(path, format!("height {i} (x {}, y {}) is infinite", i % nx.max(1), i / nx.max(1))));
+    }
     let s = Surface::new(nx, ny, dx, dy, z).map_err(|e| err(path, e.message))?;
     if s.valid_points() == 0 {
         return Err(err(path, "no valid height in the file"));
@@ -118,10 +139,10 @@ pub fn read_sur(path: &Path) -> Result<Surface, SurfaceError> {
     let bits = i16_at(98);
     let min_point = i32_at(100);
     let (nx, ny, total) = (i32_at(108), i32_at(112), i32_at(116));
-    if nx < 2 || ny < 2 || total as i64 != nx as i64 * ny as i64 {
+    if total as i64 != nx as i64 * ny as i64 {
         return Err(err(path, format!("header gives {nx} x {ny} points but {total} in total")));
     }
-    let (nx, ny) = (nx as usize, ny as usize);
+    let (nx, ny) = grid_size(path, ("points per line", nx as f64), ("lines", ny as f64))?;
     let (sx, sy, sz) = (f32_at(120), f32_at(124), f32_at(128));
     let (ux, uy, uz) = (text_at(180, 16), text_at(196, 16), text_at(212, 16));
     for (axis, ratio) in [("x", f32_at(276)), ("y", f32_at(280)), ("z", f32_at(284))] {
@@ -149,11 +170,17 @@ pub fn read_sur(path: &Path) -> Result<Surface, SurfaceError> {
         let mut at = 4 + 8 * dirs;
         for d in 0..dirs {
             let (raw_len, zip_len) = (u32_at(start + 4 + 8 * d) as usize, u32_at(start + 8 + 8 * d) as usize);
+            // Together the streams hold exactly the points: none may inflate beyond what is left.
+            if raw_len > need - out.len() {
+                return Err(err(
+                    path,
+                    format!("compressed stream {d} claims {raw_len} bytes; {nx} x {ny} points need {need} in all"),
+                ));
+            }
             let stream = block.get(at..at + zip_len).ok_or_else(|| err(path, "compressed data: truncated stream"))?;
-            let mut dec = Vec::with_capacity(raw_len);
-            flate2::read::ZlibDecoder::new(stream)
-                .read_to_end(&mut dec)
-                .map_err(|e| err(path, format!("compressed data: {e}")))?;
+            let what = format!("compressed stream {d}");
+            let dec = bounded::read_capped(flate2::read::ZlibDecoder::new(stream), raw_len as u64, raw_len, &what)
+                .map_err(|e| err(path, format!("{what}: {e}")))?;
             if dec.len() != raw_len {
                 return Err(err(path, format!("compressed stream {d}: {} bytes, header says {raw_len}", dec.len())));
             }
@@ -200,7 +227,7 @@ pub fn read_sdf(path: &Path) -> Result<Surface, SurfaceError> {
     while pos < b.len() {
         let end = b[pos..].iter().position(|&c| c == b'\n').map_or(b.len(), |e| pos + e);
         let line = String::from_utf8_lossy(&b[pos..end]).trim().to_string();
-        pos = end + 1;
+        pos = (end + 1).min(b.len());
         if line == "*" {
             data_start = Some(pos);
             break;
@@ -212,9 +239,12 @@ pub fn read_sdf(path: &Path) -> Result<Surface, SurfaceError> {
     let data_start = data_start.ok_or_else(|| err(path, "no `*` line ends the header"))?;
     let get = |k: &str| -> Result<f64, SurfaceError> {
         let v = header.get(k).ok_or_else(|| err(path, format!("header lacks {k}")))?;
-        v.parse().map_err(|_| err(path, format!("header {k} = `{v}` is not a number")))
+        v.parse()
+            .ok()
+            .filter(|x: &f64| x.is_finite())
+            .ok_or_else(|| err(path, format!("header {k} = `{v}` is not a finite number")))
     };
-    let (nx, ny) = (get("numpoints")? as usize, get("numprofiles")? as usize);
+    let (nx, ny) = grid_size(path, ("NumPoints", get("numpoints")?), ("NumProfiles", get("numprofiles")?))?;
     let (xs, ys, zs) = (get("xscale")?, get("yscale")?, get("zscale")?);
     if get("compression").unwrap_or(0.0) != 0.0 {
         return Err(err(path, "compressed SDF data is not supported"));
@@ -339,53 +369,6 @@ pub fn read_exr(path: &Path, raster: &RasterOptions) -> Result<Surface, SurfaceE
     finish(path, w, h, dx, dy, z)
 }
 
-/// A minimal element tree of main.xml.
-#[derive(Default, Debug)]
-struct Node {
-    text: String,
-    children: Vec<(String, Node)>,
-}
-
-impl Node {
-    fn get(&self, path: &[&str]) -> Option<&Node> {
-        let mut n = self;
-        for p in path {
-            n = &n.children.iter().find(|(k, _)| k == p)?.1;
-        }
-        Some(n)
-    }
-    fn text(&self, path: &[&str]) -> Option<&str> {
-        self.get(path).map(|n| n.text.trim())
-    }
-}
-
-fn parse_xml(path: &Path, xml: &str) -> Result<Node, SurfaceError> {
-    use quick_xml::events::Event;
-    let mut reader = quick_xml::Reader::from_str(xml);
-    let mut stack = vec![(String::new(), Node::default())];
-    loop {
-        match reader.read_event() {
-            Err(e) => return Err(err(path, format!("main.xml: {e}"))),
-            Ok(Event::Eof) => break,
-            Ok(Event::Start(e)) => stack.push((AsRef::<str>::as_ref(&e.name()).to_string(), Node::default())),
-            Ok(Event::Empty(e)) => {
-                let name = AsRef::<str>::as_ref(&e.name()).to_string();
-                stack.last_mut().expect("root").1.children.push((name, Node::default()));
-            }
-            Ok(Event::End(_)) => {
-                let (name, node) = stack.pop().expect("balanced");
-                stack.last_mut().ok_or_else(|| err(path, "main.xml: unbalanced"))?.1.children.push((name, node));
-            }
-            Ok(Event::Text(t)) => stack.last_mut().expect("root").1.text.push_str(&t.xml10_content()),
-            Ok(_) => {}
-        }
-    }
-    if stack.len() != 1 {
-        return Err(err(path, "main.xml: truncated"));
-    }
-    Ok(stack.pop().expect("root").1)
-}
-
 /// Read an ISO 5436-2 X3P file (a zip holding main.xml and the binary point data). Supports
 /// surfaces (FeatureType SUR) with incremental x/y axes and absolute z of types D, F, L, I;
 /// heights are converted from metres to µm and the pitch to mm.
@@ -403,25 +386,43 @@ pub fn read_x3p(path: &Path) -> Result<Surface, SurfaceError> {
         .ok_or_else(|| err(path, "no main.xml in the archive"))?
         .clone();
     let prefix = main.trim_end_matches("main.xml").to_string();
-    let mut xml = String::new();
-    zip.by_name(&main)
-        .map_err(|e| err(path, e.to_string()))?
-        .read_to_string(&mut xml)
-        .map_err(|e| err(path, format!("main.xml: {e}")))?;
-    let root = parse_xml(path, &xml)?;
-    let field = |p: &[&str]| -> Result<&str, SurfaceError> {
-        root.text(p).ok_or_else(|| err(path, format!("main.xml: missing {}", p.join("/"))))
+    let member = |zip: &mut zip::ZipArchive<std::fs::File>, name: &str, cap: u64| -> Result<Vec<u8>, SurfaceError> {
+        let f = zip.by_name(name).map_err(|e| err(path, format!("{name}: {e}")))?;
+        bounded::read_capped(f, cap, 0, name).map_err(|e| err(path, format!("{name}: {e}")))
+    };
+    let xml = String::from_utf8(member(&mut zip, &main, limits::MAX_XML_BYTES)?)
+        .map_err(|_| err(path, "main.xml: not UTF-8"))?;
+    let doc = photopose_io::xml::parse(&xml).map_err(|e| err(path, format!("main.xml: {e}")))?;
+    // The root is `ISO5436_2` in the standard's schema (usually namespace-prefixed, `p:`),
+    // `ISO5436` in files from some tools.
+    let root = doc.root_element();
+    if !matches!(root.tag_name().name(), "ISO5436_2" | "ISO5436") {
+        return Err(err(path, format!("main.xml: root element <{}> is not ISO5436_2", root.tag_name().name())));
+    }
+    let field = |p: &[&str]| -> Result<String, SurfaceError> {
+        photopose_io::xml::path(root, p)
+            .map(photopose_io::xml::text)
+            .ok_or_else(|| err(path, format!("main.xml: missing {}/{}", root.tag_name().name(), p.join("/"))))
     };
     let num = |p: &[&str]| -> Result<f64, SurfaceError> {
         let t = field(p)?;
-        t.parse().map_err(|_| err(path, format!("main.xml: {} = `{t}` is not a number", p.join("/"))))
+        t.parse()
+            .ok()
+            .filter(|v: &f64| v.is_finite())
+            .ok_or_else(|| err(path, format!("main.xml: {} = `{t}` is not a finite number", p.join("/"))))
     };
-    let ft = field(&["ISO5436", "Record1", "FeatureType"])?;
+    let optional = |p: &[&str], default: f64| -> Result<f64, SurfaceError> {
+        match field(p) {
+            Ok(t) if !t.is_empty() => num(p),
+            _ => Ok(default),
+        }
+    };
+    let ft = field(&["Record1", "FeatureType"])?;
     if ft != "SUR" {
         return Err(err(path, format!("FeatureType {ft}: only areal surfaces (SUR) are supported")));
     }
     for ax in ["CX", "CY"] {
-        let t = field(&["ISO5436", "Record1", "Axes", ax, "AxisType"])?;
+        let t = field(&["Record1", "Axes", ax, "AxisType"])?;
         if t != "I" {
             return Err(err(
                 path,
@@ -429,33 +430,29 @@ pub fn read_x3p(path: &Path) -> Result<Surface, SurfaceError> {
             ));
         }
     }
-    let dx_m = num(&["ISO5436", "Record1", "Axes", "CX", "Increment"])?;
-    let dy_m = num(&["ISO5436", "Record1", "Axes", "CY", "Increment"])?;
-    let z_type = field(&["ISO5436", "Record1", "Axes", "CZ", "DataType"])?.to_string();
-    let z_inc = root
-        .text(&["ISO5436", "Record1", "Axes", "CZ", "Increment"])
-        .and_then(|t| t.parse::<f64>().ok())
-        .unwrap_or(1.0);
-    let z_off =
-        root.text(&["ISO5436", "Record1", "Axes", "CZ", "Offset"]).and_then(|t| t.parse::<f64>().ok()).unwrap_or(0.0);
-    let nx = num(&["ISO5436", "Record3", "MatrixDimension", "SizeX"])? as usize;
-    let ny = num(&["ISO5436", "Record3", "MatrixDimension", "SizeY"])? as usize;
-    let nz = num(&["ISO5436", "Record3", "MatrixDimension", "SizeZ"])? as usize;
-    if nz != 1 {
+    let dx_m = num(&["Record1", "Axes", "CX", "Increment"])?;
+    let dy_m = num(&["Record1", "Axes", "CY", "Increment"])?;
+    let z_type = field(&["Record1", "Axes", "CZ", "DataType"])?;
+    let z_inc = optional(&["Record1", "Axes", "CZ", "Increment"], 1.0)?;
+    let z_off = optional(&["Record1", "Axes", "CZ", "Offset"], 0.0)?;
+    let (nx, ny) = grid_size(
+        path,
+        ("Record3/MatrixDimension/SizeX", num(&["Record3", "MatrixDimension", "SizeX"])?),
+        ("Record3/MatrixDimension/SizeY", num(&["Record3", "MatrixDimension", "SizeY"])?),
+    )?;
+    let nz = num(&["Record3", "MatrixDimension", "SizeZ"])?;
+    if nz != 1.0 {
         return Err(err(path, format!("SizeZ = {nz}: only single-layer surfaces are supported")));
     }
-    let link = field(&["ISO5436", "Record3", "DataLink", "PointDataLink"])?;
-    let mut bin = Vec::new();
-    zip.by_name(&format!("{prefix}{link}"))
-        .map_err(|e| err(path, format!("point data {link}: {e}")))?
-        .read_to_end(&mut bin)
-        .map_err(|e| err(path, format!("point data {link}: {e}")))?;
+    let link = field(&["Record3", "DataLink", "PointDataLink"])?;
     let n = nx * ny;
     let size = match z_type.as_str() {
         "D" | "L" => 8,
         "F" | "I" => 4,
         t => return Err(err(path, format!("CZ DataType {t} is not supported (D, F, L, I)"))),
     };
+    // The point data must hold exactly n values: read one byte more than that at most.
+    let bin = member(&mut zip, &format!("{prefix}{link}"), (n * size) as u64)?;
     if bin.len() != n * size {
         return Err(err(
             path,
@@ -473,5 +470,5 @@ pub fn read_x3p(path: &Path) -> Result<Surface, SurfaceError> {
     };
     // Floating-point data is stored in metres without increment; integer data is scaled above.
     let z_um = (0..n).map(|i| raw(i) * 1e6).collect();
-    Surface::new(nx, ny, dx_m * 1e3, dy_m * 1e3, z_um).map_err(|e| err(path, e.message))
+    finish(path, nx, ny, dx_m * 1e3, dy_m * 1e3, z_um)
 }

@@ -24,7 +24,9 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::Surface;
+use photopose_io::limits;
+
+use crate::{Surface, SurfaceError};
 use crate::spectrum::{Analysis, SynthParams, synthesize};
 
 /// Which face of a PBF part a map is for, by its normal against the build direction.
@@ -155,10 +157,80 @@ fn bead(u: f64) -> f64 {
     (1.0 - t * t).sqrt() - std::f64::consts::FRAC_PI_4
 }
 
+impl PbfParams {
+    /// Check these parameters for a synthesis of `n x n` samples at `pitch_mm`: every number
+    /// finite and in its range, the tile within [`limits::MAX_TEXTURE_SIDE`], and the number of
+    /// powder particles within [`limits::MAX_POWDER_PARTICLES`] (it grows with the tile area).
+    pub fn validate(&self, n: usize, pitch_mm: f64) -> Result<(), SurfaceError> {
+        let bad = |m: String| SurfaceError { path: format!("pbf.{}", self.skin.name()), message: m };
+        check_tile(n, pitch_mm).map_err(|m| bad(m))?;
+        let positive = [
+            ("layer_mm", self.layer_mm),
+            ("hatch_mm", self.hatch_mm),
+            ("ripple_mm", self.ripple_mm),
+            ("waviness_mm", self.waviness_mm),
+            ("powder_um", self.powder_um.0),
+            ("powder_um", self.powder_um.1),
+        ];
+        for (name, v) in positive {
+            if !(v > 0.0 && v.is_finite()) {
+                return Err(bad(format!("{name} = {v}: must be a positive number")));
+            }
+        }
+        let non_negative = [
+            ("layer_height_um", self.layer_height_um),
+            ("track_height_um", self.track_height_um),
+            ("ripple_um", self.ripple_um),
+            ("waviness_um", self.waviness_um),
+            ("hatch_angle_deg", self.hatch_angle_deg.abs()),
+        ];
+        for (name, v) in non_negative {
+            if !(v >= 0.0 && v.is_finite()) {
+                return Err(bad(format!("{name} = {v}: must be a finite number, not negative")));
+            }
+        }
+        if !(self.inclination_deg > 0.0 && self.inclination_deg <= 180.0) {
+            return Err(bad(format!("inclination_deg = {}: give 0 < inclination <= 180", self.inclination_deg)));
+        }
+        if !(0.0..=1.0).contains(&self.powder_coverage) {
+            return Err(bad(format!("powder_coverage = {}: give 0 to 1", self.powder_coverage)));
+        }
+        let particles = powder_count(self, n, pitch_mm);
+        limits::check_limit(format!("powder particles on a {n} x {n} tile at {pitch_mm} mm"), particles as u128, "MAX_POWDER_PARTICLES")
+            .map_err(|e| bad(e.to_string()))
+    }
+}
+
+/// Check a tile of `n x n` samples at `pitch_mm` (shared by every synthesis).
+pub fn check_tile(n: usize, pitch_mm: f64) -> Result<(), String> {
+    if n < 8 {
+        return Err(format!("size {n}: give at least 8 samples"));
+    }
+    limits::check_limit("texture size", n as u64, "MAX_TEXTURE_SIDE").map_err(|e| e.to_string())?;
+    if !(pitch_mm > 0.0 && pitch_mm.is_finite()) {
+        return Err(format!("pitch {pitch_mm} mm: must be a positive number"));
+    }
+    Ok(())
+}
+
+/// Powder particles placed on an `n x n` tile: the covered area over the mean particle area.
+fn powder_count(p: &PbfParams, n: usize, pitch_mm: f64) -> f64 {
+    let tile = n as f64 * pitch_mm;
+    let (dmin, dmax) = (p.powder_um.0.min(p.powder_um.1), p.powder_um.0.max(p.powder_um.1));
+    let mean_area = std::f64::consts::PI / 4.0 * (dmin * dmin + dmin * dmax + dmax * dmax) / 3.0 * 1e-6; // mm^2
+    (p.powder_coverage.clamp(0.0, 1.0) * tile * tile / mean_area).round()
+}
+
 /// Synthesise a tileable `n x n` height map (µm) at `pitch_mm` per sample.
+///
+/// # Panics
+/// If [`PbfParams::validate`] refuses the parameters (check them where they are read).
 pub fn synthesize_pbf(p: &PbfParams, n: usize, pitch_mm: f64) -> Surface {
     use rayon::prelude::*;
-    let n = n.max(8) & !1;
+    if let Err(e) = p.validate(n, pitch_mm) {
+        panic!("synthesize_pbf called with invalid parameters: {e}");
+    }
+    let n = n & !1;
     let tile = n as f64 * pitch_mm;
     // Waviness / dross: a Gaussian-correlated field through the spectral synthesis (a
     // Gaussian ACF of length l has amplitude spectrum exp(-(pi f l)^2 / 2)).
@@ -198,8 +270,7 @@ pub fn synthesize_pbf(p: &PbfParams, n: usize, pitch_mm: f64) -> Surface {
     // uniformly (wrapping around the tile) until they cover the requested area.
     let mut rng = Rng(p.seed ^ 0x00b0_da5e_ed00);
     let (dmin, dmax) = (p.powder_um.0.min(p.powder_um.1), p.powder_um.0.max(p.powder_um.1));
-    let mean_area = std::f64::consts::PI / 4.0 * (dmin * dmin + dmin * dmax + dmax * dmax) / 3.0 * 1e-6; // mm^2
-    let count = (p.powder_coverage.clamp(0.0, 1.0) * tile * tile / mean_area).round() as usize;
+    let count = powder_count(p, n, pitch_mm) as usize;
     let surf = z.clone();
     for _ in 0..count {
         let (cx, cy) = (rng.next() * tile, rng.next() * tile);

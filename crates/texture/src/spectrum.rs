@@ -261,9 +261,15 @@ fn phase(seed: u64, kx: i64, ky: i64) -> f64 {
 /// Built directly as the half spectrum of a real map (kx in 0..=n/2, every ky), held column
 /// by column so the inverse transform runs as parallel complex FFTs along y followed by
 /// parallel complex-to-real FFTs along x.
+///
+/// # Panics
+/// If [`crate::pbf::check_tile`] refuses the size or pitch (check them where they are read).
 pub fn synthesize(a: &Analysis, p: &SynthParams) -> Surface {
     use rayon::prelude::*;
-    let n = p.size.max(4) & !1; // even, so the Nyquist bin is well defined
+    if let Err(e) = crate::pbf::check_tile(p.size, p.pitch_mm) {
+        panic!("synthesize called with an invalid tile: {e}");
+    }
+    let n = p.size & !1; // even, so the Nyquist bin is well defined
     let nh = n / 2 + 1;
     let df = 1.0 / (n as f64 * p.pitch_mm);
     let half = n as i64 / 2;

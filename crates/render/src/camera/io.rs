@@ -114,8 +114,7 @@ pub fn load_camera(path: &Path) -> Result<Camera, CameraError> {
 /// Load every camera of a calibration file (COLMAP files may hold several), detecting its
 /// format from the extension and contents. Never returns an empty list.
 pub fn load_cameras(path: &Path) -> Result<Vec<Camera>, CameraError> {
-    let bytes = std::fs::read(path).map_err(|e| file_err(path, format!("cannot read: {e}")))?;
-    let text = String::from_utf8(bytes).map_err(|_| file_err(path, "not a UTF-8 text file"))?;
+    let text = photopose_io::bounded::read_text(path).map_err(|e| file_err(path, e.to_string()))?;
     let format = CameraFormat::detect(path, &text).ok_or_else(|| {
         file_err(path, "unknown calibration format (use .yml/.yaml, .xml, .txt (COLMAP), .json or .toml)")
     })?;
@@ -329,10 +328,7 @@ fn yaml_matrix(path: &Path, name: &str, v: &serde_yaml::Value) -> Result<Matrix,
     };
     let rows = dim("rows")?.unwrap_or(1);
     let cols = dim("cols")?.unwrap_or(data.len());
-    if rows * cols != data.len() {
-        return Err(bad(format!("{rows}x{cols} matrix but {} data values", data.len())));
-    }
-    Ok(Matrix { rows, cols, data })
+    matrix(rows, cols, data).map_err(bad)
 }
 
 fn camera_from_k(
@@ -353,8 +349,8 @@ fn camera_from_k(
             format!("field `{field}`: not an intrinsic matrix [fx 0 cx; 0 fy cy; 0 0 1] (skew is not supported)"),
         ));
     }
-    Camera::new(width, height, d[0], d[4], d[2], d[5], distortion)
-        .map_err(|e| file_err(path, format!("field `{field}`: {e}")))
+    // Camera's own errors name the quantity (fx, image side, lens model).
+    Camera::new(width, height, d[0], d[4], d[2], d[5], distortion).map_err(|e| file_err(path, e.to_string()))
 }
 
 fn yaml_list(v: &[f64]) -> String {
@@ -413,94 +409,59 @@ fn write_ros(c: &Camera) -> String {
 // ------------------------------------------------------------------------------------------
 // OpenCV FileStorage XML
 
-/// One XML element: its text and child elements (enough for FileStorage).
-#[derive(Default, Debug)]
-struct XmlNode {
-    text: String,
-    children: Vec<(String, XmlNode)>,
-}
+type XmlNode<'a, 'i> = roxmltree::Node<'a, 'i>;
 
-impl XmlNode {
-    fn child(&self, names: &[&str]) -> Option<(&str, &XmlNode)> {
-        names.iter().find_map(|n| self.children.iter().find(|(k, _)| k == n).map(|(k, v)| (k.as_str(), v)))
-    }
-}
-
-fn parse_xml_tree(path: &Path, text: &str) -> Result<XmlNode, CameraError> {
-    use quick_xml::events::Event;
-    let mut reader = quick_xml::Reader::from_str(text);
-    let mut stack: Vec<(String, XmlNode)> = vec![(String::new(), XmlNode::default())];
-    loop {
-        match reader.read_event() {
-            Err(e) => return Err(file_err(path, format!("invalid XML at byte {}: {e}", reader.buffer_position()))),
-            Ok(Event::Eof) => break,
-            Ok(Event::Start(e)) => {
-                stack.push((AsRef::<str>::as_ref(&e.name()).to_string(), XmlNode::default()));
-            }
-            Ok(Event::Empty(e)) => {
-                let name = AsRef::<str>::as_ref(&e.name()).to_string();
-                stack.last_mut().expect("root").1.children.push((name, XmlNode::default()));
-            }
-            Ok(Event::End(_)) => {
-                let (name, node) = stack.pop().expect("balanced");
-                let parent = stack.last_mut().ok_or_else(|| file_err(path, "unbalanced XML"))?;
-                parent.1.children.push((name, node));
-            }
-            Ok(Event::Text(t)) => {
-                let s = t.xml10_content().into_owned();
-                stack.last_mut().expect("root").1.text.push_str(&s);
-            }
-            Ok(_) => {}
-        }
-    }
-    if stack.len() != 1 {
-        return Err(file_err(path, "truncated XML (unclosed elements)"));
-    }
-    Ok(stack.pop().expect("root").1)
+/// The first child element with one of `names`, and the name it has.
+fn xml_child<'a, 'i>(node: XmlNode<'a, 'i>, names: &[&str]) -> Option<(String, XmlNode<'a, 'i>)> {
+    photopose_io::xml::child(node, names).map(|n| (n.tag_name().name().to_string(), n))
 }
 
 fn parse_opencv_xml(path: &Path, text: &str) -> Result<Camera, CameraError> {
-    let root = parse_xml_tree(path, text)?;
-    let (_, storage) = root.child(&["opencv_storage"]).ok_or_else(|| file_err(path, "no <opencv_storage> element"))?;
+    let doc = photopose_io::xml::parse(text).map_err(|e| file_err(path, e.to_string()))?;
+    let storage = doc.root_element();
+    if storage.tag_name().name() != "opencv_storage" {
+        return Err(file_err(path, "no <opencv_storage> element"));
+    }
     let int = |names: &[&str]| -> Result<u32, CameraError> {
-        let (name, n) = storage.child(names).ok_or_else(|| file_err(path, format!("missing field `{}`", names[0])))?;
-        n.text
-            .trim()
-            .parse()
-            .map_err(|_| file_err(path, format!("field `{name}`: `{}` is not a positive integer", n.text.trim())))
+        let (name, n) = xml_child(storage, names).ok_or_else(|| file_err(path, format!("missing field `{}`", names[0])))?;
+        let t = photopose_io::xml::text(n);
+        t.parse().map_err(|_| file_err(path, format!("field `{name}`: `{t}` is not a positive integer")))
     };
-    let (kname, knode) = storage
-        .child(&["camera_matrix", "Camera_Matrix"])
+    let (kname, knode) = xml_child(storage, &["camera_matrix", "Camera_Matrix"])
         .ok_or_else(|| file_err(path, "missing field `camera_matrix`"))?;
     let width = int(&["image_width", "Image_Width"])?;
     let height = int(&["image_height", "Image_Height"])?;
-    let k = xml_matrix(path, kname, knode)?;
-    let distortion = match storage.child(&["distortion_coefficients", "Distortion_Coefficients"]) {
+    let k = xml_matrix(path, &kname, knode)?;
+    let distortion = match xml_child(storage, &["distortion_coefficients", "Distortion_Coefficients"]) {
         Some((dname, dnode)) => {
-            let d = xml_matrix(path, dname, dnode)?;
+            let d = xml_matrix(path, &dname, dnode)?;
             Distortion::from_opencv(&d.data).map_err(|e| file_err(path, format!("field `{dname}`: {e}")))?
         }
         None => Distortion::none(),
     };
-    camera_from_k(path, kname, width, height, &k, distortion)
+    camera_from_k(path, &kname, width, height, &k, distortion)
 }
 
-fn xml_matrix(path: &Path, name: &str, node: &XmlNode) -> Result<Matrix, CameraError> {
+fn xml_matrix(path: &Path, name: &str, node: XmlNode) -> Result<Matrix, CameraError> {
     let bad = |msg: String| file_err(path, format!("field `{name}`: {msg}"));
     let dim = |key: &str| -> Result<usize, CameraError> {
-        let (_, n) = node.child(&[key]).ok_or_else(|| bad(format!("missing <{key}>")))?;
-        n.text.trim().parse().map_err(|_| bad(format!("<{key}> is not an integer")))
+        let (_, n) = xml_child(node, &[key]).ok_or_else(|| bad(format!("missing <{key}>")))?;
+        photopose_io::xml::text(n).parse().map_err(|_| bad(format!("<{key}> is not an integer")))
     };
     let (rows, cols) = (dim("rows")?, dim("cols")?);
-    let (_, data) = node.child(&["data"]).ok_or_else(|| bad("missing <data>".into()))?;
-    let data = data
-        .text
+    let (_, data) = xml_child(node, &["data"]).ok_or_else(|| bad("missing <data>".into()))?;
+    let data = photopose_io::xml::text(data)
         .split_whitespace()
         .enumerate()
         .map(|(i, t)| t.parse::<f64>().map_err(|_| bad(format!("data[{i}] = `{t}` is not a number"))))
         .collect::<Result<Vec<_>, _>>()?;
-    if rows * cols != data.len() {
-        return Err(bad(format!("{rows}x{cols} matrix but {} data values", data.len())));
+    matrix(rows, cols, data).map_err(bad)
+}
+
+/// A matrix whose declared size matches its data (checked without overflow).
+fn matrix(rows: usize, cols: usize, data: Vec<f64>) -> Result<Matrix, String> {
+    if rows.checked_mul(cols) != Some(data.len()) {
+        return Err(format!("{rows}x{cols} matrix but {} data values", data.len()));
     }
     Ok(Matrix { rows, cols, data })
 }

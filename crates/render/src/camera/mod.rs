@@ -15,6 +15,7 @@ mod io;
 
 pub use io::{CameraFile, CameraFormat, format_camera, load_camera, load_cameras, parse_cameras, save_camera};
 
+use photopose_io::limits;
 use glam::{DMat2, DMat3, DVec2, DVec3};
 use serde::{Deserialize, Serialize};
 
@@ -32,6 +33,9 @@ pub enum CameraError {
         "distortion is not invertible at pixel ({u:.3}, {v:.3}): it lies outside the region where the lens model is one-to-one"
     )]
     NotInvertible { u: f64, v: f64 },
+    /// The point is farther off axis than the lens model is one-to-one.
+    #[error("point {0:?} lies beyond the field where the lens model is one-to-one")]
+    BeyondFold(DVec3),
     /// A calibration file could not be read or parsed.
     #[error("{path}: {message}")]
     File { path: String, message: String },
@@ -271,6 +275,98 @@ impl Camera {
         }
         if self.distortion.coeffs.iter().any(|c| !c.is_finite()) {
             return Err(CameraError::Invalid("distortion coefficients must be finite".into()));
+        }
+        let side = self.width.max(self.height) as u64;
+        limits::check_limit("image side", side, "MAX_IMAGE_SIDE").map_err(|e| CameraError::Invalid(e.to_string()))?;
+        limits::check_limit("image_width x image_height", self.width as u64 * self.height as u64, "MAX_IMAGE_PIXELS")
+            .map_err(|e| CameraError::Invalid(e.to_string()))?;
+        self.check_no_fold()
+    }
+
+    /// The undistorted (normalised) radius up to which the lens model is one-to-one in
+    /// every direction: the smallest radius, over 32 directions, where the distorted radius
+    /// stops growing (`f64::INFINITY` for a pinhole, 10 at most otherwise). Points farther
+    /// off axis have no meaningful projection: the model folds them back over the image.
+    pub fn max_valid_radius(&self) -> f64 {
+        if self.distortion.is_identity() {
+            return f64::INFINITY;
+        }
+        let (r_max, steps) = (10.0, 4000);
+        let mut best = r_max;
+        for k in 0..32 {
+            let a = k as f64 * std::f64::consts::TAU / 32.0;
+            let dir = DVec2::new(a.cos(), a.sin());
+            let mut prev = 0.0;
+            for i in 1..=steps {
+                let r = r_max * i as f64 / steps as f64;
+                let (d, j) = self.distortion.distort_with_jacobian(dir * r);
+                if !(j.determinant() > 0.0) || !(d.dot(dir) > prev) {
+                    best = best.min(r - r_max / steps as f64);
+                    break;
+                }
+                prev = d.dot(dir);
+            }
+        }
+        best
+    }
+
+    /// Project like [`Camera::project`], but refuse points beyond
+    /// [`Camera::max_valid_radius`] (pass it in: computing it walks the lens model).
+    pub fn project_within(&self, p_cam: DVec3, max_radius: f64) -> Result<DVec2, CameraError> {
+        if p_cam.z > 0.0 && DVec2::new(p_cam.x / p_cam.z, p_cam.y / p_cam.z).length() > max_radius {
+            return Err(CameraError::BeyondFold(p_cam));
+        }
+        self.project(p_cam)
+    }
+
+    /// Refuse a lens model that is not one-to-one over the image: walking outwards from the
+    /// principal axis in 32 directions, the distorted radius must grow (and the Jacobian stay
+    /// positive) until the point leaves the image. The error gives the radius of the fold.
+    fn check_no_fold(&self) -> Result<(), CameraError> {
+        if self.distortion.is_identity() {
+            return Ok(());
+        }
+        let (w, h) = (self.width as f64, self.height as f64);
+        let inside = |d: DVec2| {
+            let (u, v) = (self.fx * d.x + self.cx, self.fy * d.y + self.cy);
+            (-0.5..=w - 0.5).contains(&u) && (-0.5..=h - 0.5).contains(&v)
+        };
+        if !inside(DVec2::ZERO) {
+            return Ok(()); // principal point outside the image: nothing to walk from
+        }
+        // Far enough for any lens this model describes (r = 10 is 84 degrees off axis).
+        let (r_max, steps) = (10.0, 4000);
+        for k in 0..32 {
+            let a = k as f64 * std::f64::consts::TAU / 32.0;
+            let dir = DVec2::new(a.cos(), a.sin());
+            let mut prev = 0.0;
+            let mut left = false;
+            for i in 1..=steps {
+                let r = r_max * i as f64 / steps as f64;
+                let (d, j) = self.distortion.distort_with_jacobian(dir * r);
+                if !inside(d) && d.is_finite() && d.dot(dir) > prev {
+                    left = true;
+                    break;
+                }
+                let radial = d.dot(dir);
+                if !(j.determinant() > 0.0) || !(radial > prev) {
+                    let px = (DVec2::new(self.fx, self.fy) * dir * prev).length();
+                    return Err(CameraError::Invalid(format!(
+                        "the lens model folds over inside the image: towards {:.0} degrees its distorted \
+                         radius stops growing at r = {r:.3} (undistorted, normalised), {px:.0} px from the \
+                         principal point",
+                        a.to_degrees()
+                    )));
+                }
+                prev = radial;
+            }
+            if !left {
+                return Err(CameraError::Invalid(format!(
+                    "the lens model does not reach the image border towards {:.0} degrees within r = {r_max} \
+                     (normalised): it folds or saturates inside the image",
+                    a.to_degrees()
+                )));
+            }
         }
         Ok(())
     }
@@ -536,9 +632,9 @@ pub(crate) mod tests {
     #[test]
     fn undistort_fails_outside_invertible_region() {
         // Pure k1 barrel: r_d = r (1 + k1 r^2) peaks at r = 1/sqrt(-3 k1), r_d max = 2/3 r.
-        let cam =
-            Camera::new(1000, 1000, 100.0, 100.0, 500.0, 500.0, Distortion::brown_conrady(-0.3, 0.0, 0.0, 0.0, 0.0))
-                .unwrap();
+        // Built as a literal: validation refuses this lens, whose fold lies inside the image.
+        let distortion = Distortion::brown_conrady(-0.3, 0.0, 0.0, 0.0, 0.0);
+        let cam = Camera { width: 1000, height: 1000, fx: 100.0, fy: 100.0, cx: 500.0, cy: 500.0, distortion };
         let r_peak = 1.0 / (0.9f64).sqrt();
         let rd_max = r_peak * (1.0 - 0.3 * r_peak * r_peak);
         // Inside: fine.
@@ -546,6 +642,30 @@ pub(crate) mod tests {
         // Beyond the fold: no preimage.
         let err = cam.undistort(DVec2::new(500.0 + 100.0 * rd_max * 1.1, 500.0)).unwrap_err();
         assert!(matches!(err, CameraError::NotInvertible { .. }), "{err}");
+    }
+
+    #[test]
+    fn a_lens_that_folds_inside_the_image_is_refused_with_the_radius() {
+        // r_d = r (1 + k1 r^2) stops growing at r = 1/sqrt(-3 k1) = 1.054 for k1 = -0.3,
+        // 70 px from the centre of this 1000 px image.
+        let fold = Distortion::brown_conrady(-0.3, 0.0, 0.0, 0.0, 0.0);
+        let e = Camera::new(1000, 1000, 100.0, 100.0, 500.0, 500.0, fold).unwrap_err().to_string();
+        assert!(e.contains("folds over") && e.contains("r = 1.05"), "{e}");
+        let e = Camera::new(640, 480, 500.0, 500.0, 320.0, 240.0, Distortion::brown_conrady(-100.0, 0.0, 0.0, 0.0, 0.0))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("folds over"), "{e}");
+        // The same lens on a narrow field of view (the fold beyond the image) is fine.
+        assert!(Camera::new(100, 100, 100.0, 100.0, 50.0, 50.0, fold).is_ok());
+    }
+
+    #[test]
+    fn image_sizes_beyond_the_limits_are_refused_before_any_allocation() {
+        for (w, h) in [(1_000_000_000, 480), (u32::MAX, u32::MAX), (100_000, 100_000), (16_000, 16_000)] {
+            let e = Camera::pinhole(w, h, 500.0, 500.0, 320.0, 240.0).unwrap_err().to_string();
+            assert!(e.contains("above the limit"), "{w}x{h}: {e}");
+        }
+        assert!(Camera::pinhole(2592, 1944, 3000.0, 3000.0, 1296.0, 972.0).is_ok());
     }
 
     #[test]

@@ -17,6 +17,10 @@ pub enum GpuError {
     /// A buffer map or submission failed.
     #[error("GPU operation failed: {0}")]
     Operation(String),
+    /// What was asked of the renderer is invalid (a scene or option value, named); nothing
+    /// was submitted.
+    #[error("{0}")]
+    Invalid(String),
 }
 
 /// What the chosen adapter is, for `photopose doctor` and logs.

@@ -1652,14 +1652,8 @@ impl Renderer {
     /// while the caller prepares (or submits) the next frame; [`Renderer::collect`] waits
     /// for it and returns the outputs. Frames are executed in submission order.
     pub fn submit(&mut self, scene: &Scene, opts: &RenderOptions) -> Result<FrameTicket, GpuError> {
-        opts.sensor.validate().map_err(GpuError::Operation)?;
-        if opts.msaa != 1 && opts.msaa != 4 {
-            return Err(GpuError::Operation(format!("msaa must be 1 or 4, got {}", opts.msaa)));
-        }
-        if scene.lights.len() > MAX_LIGHTS {
-            return Err(GpuError::Operation(format!("{} lights; at most {MAX_LIGHTS}", scene.lights.len())));
-        }
-        scene.camera.validate().map_err(|e| GpuError::Operation(e.to_string()))?;
+        opts.validate().map_err(GpuError::Invalid)?;
+        scene.validate().map_err(GpuError::Invalid)?;
         self.ensure_targets(&scene.camera, opts)?;
         if opts.shadows && self.shadow.size != opts.shadow_map_size {
             self.shadow = Self::make_shadow(&self.ctx.device, opts.shadow_map_size);

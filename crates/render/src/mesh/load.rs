@@ -2,7 +2,9 @@
 //! (.gltf and .glb). Everything is converted to millimetres and validated.
 
 use std::io::Cursor;
-use std::path::{Component, Path, PathBuf};
+use std::path::Path;
+
+use photopose_io::{limits, paths};
 use std::sync::Arc;
 
 use glam::{Mat4, Vec2, Vec3};
@@ -271,8 +273,24 @@ fn load_stl(path: &Path) -> Result<Mesh, MeshErrorKind> {
 
 fn load_obj(path: &Path, missing: &mut Vec<String>) -> Result<Mesh, MeshErrorKind> {
     let opts = tobj::LoadOptions { triangulate: true, single_index: true, ignore_points: true, ignore_lines: true };
-    let (models, materials) = tobj::load_obj(path, &opts).map_err(|e| MeshErrorKind::Parse(format!("OBJ: {e}")))?;
     let dir = path.parent().unwrap_or(Path::new("."));
+    let file = std::fs::File::open(path).map_err(|e| MeshErrorKind::Io(e.to_string()))?;
+    // `mtllib` is resolved inside the OBJ's folder like every other path the file names.
+    let refused = std::cell::RefCell::new(None);
+    let (models, materials) = tobj::load_obj_buf(&mut std::io::BufReader::new(file), &opts, |mtl| {
+        let name = mtl.to_string_lossy();
+        match paths::join_inside(dir, &name) {
+            Ok(p) => tobj::load_mtl(p),
+            Err(_) => {
+                *refused.borrow_mut() = Some(name.into_owned());
+                Err(tobj::LoadError::OpenFileFailed)
+            }
+        }
+    })
+    .map_err(|e| MeshErrorKind::Parse(format!("OBJ: {e}")))?;
+    if let Some(name) = refused.into_inner() {
+        return Err(MeshErrorKind::UnsafeUri(name));
+    }
     let mats = match materials {
         Ok(m) => m,
         Err(e) => {
@@ -284,7 +302,7 @@ fn load_obj(path: &Path, missing: &mut Vec<String>) -> Result<Mesh, MeshErrorKin
     for m in &mats {
         let texture = match &m.diffuse_texture {
             Some(name) => {
-                let tex_path = safe_join(dir, name).map_err(|_| MeshErrorKind::UnsafeUri(name.clone()))?;
+                let tex_path = paths::join_inside(dir, name).map_err(|_| MeshErrorKind::UnsafeUri(name.clone()))?;
                 match image::open(&tex_path) {
                     Ok(img) => Some(Arc::new(img.to_rgba8())),
                     Err(e) => {
@@ -440,25 +458,13 @@ fn srgb_to_linear(c: f32) -> f32 {
 // ------------------------------------------------------------------------------------------
 // glTF
 
-/// Resolve `rel` inside `dir`, refusing absolute paths, `..`, and URLs.
-fn safe_join(dir: &Path, rel: &str) -> Result<PathBuf, ()> {
-    if rel.contains("://") || rel.starts_with('/') || rel.starts_with('\\') || rel.get(1..2) == Some(":") {
-        return Err(());
-    }
-    let p = Path::new(rel);
-    if p.components().any(|c| !matches!(c, Component::Normal(_) | Component::CurDir)) {
-        return Err(());
-    }
-    Ok(dir.join(p))
-}
-
 fn check_gltf_uri(uri: &str) -> Result<(), MeshErrorKind> {
     if uri.starts_with("data:") {
         return Ok(());
     }
     let decoded = percent_decode(uri);
     for u in [uri, decoded.as_str()] {
-        safe_join(Path::new("."), u).map_err(|_| MeshErrorKind::UnsafeUri(uri.to_string()))?;
+        paths::join_inside(Path::new("."), u).map_err(|_| MeshErrorKind::UnsafeUri(uri.to_string()))?;
     }
     Ok(())
 }
@@ -523,12 +529,18 @@ fn load_gltf(path: &Path) -> Result<Mesh, MeshErrorKind> {
     let mut mesh = Mesh { materials, ..Default::default() };
     let (mut uvs, mut normals, mut colors) = (Vec::new(), Vec::new(), Vec::new());
     let (mut all_uv, mut all_n, mut any_c) = (true, true, false);
+    check_accessors(doc, &buffers)?;
+    check_node_graph(doc)?;
     let scene = doc.default_scene().or_else(|| doc.scenes().next());
     let mut stack: Vec<(gltf::Node, Mat4)> = match scene {
         Some(s) => s.nodes().map(|n| (n, Mat4::IDENTITY)).collect(),
         None => doc.nodes().map(|n| (n, Mat4::IDENTITY)).collect(),
     };
+    let mut instances = 0u64;
     while let Some((node, parent)) = stack.pop() {
+        instances += 1;
+        limits::check_limit("node instances of the scene graph", instances, "MAX_SCENE_NODES")
+            .map_err(|e| MeshErrorKind::TooLarge(e.to_string()))?;
         let world = parent * Mat4::from_cols_array_2d(&node.transform().matrix());
         for child in node.children() {
             stack.push((child, world));
@@ -541,6 +553,8 @@ fn load_gltf(path: &Path) -> Result<Mesh, MeshErrorKind> {
             let Some(pos) = reader.read_positions() else {
                 return Err(MeshErrorKind::Parse("primitive without POSITION".into()));
             };
+            limits::check_limit("vertices", (mesh.positions.len() + pos.len()) as u64, "MAX_VERTICES")
+                .map_err(|e| MeshErrorKind::TooLarge(e.to_string()))?;
             let base = mesh.positions.len() as u32;
             let pos: Vec<Vec3> = pos.map(|p| world.transform_point3(Vec3::from_array(p))).collect();
             let nv = pos.len();
@@ -576,6 +590,8 @@ fn load_gltf(path: &Path) -> Result<Mesh, MeshErrorKind> {
                         continue;
                     }
                 };
+            limits::check_limit("triangles", (mesh.triangles.len() + tris.len()) as u64, "MAX_TRIANGLES")
+                .map_err(|e| MeshErrorKind::TooLarge(e.to_string()))?;
             let start = mesh.triangles.len() as u32;
             for t in tris {
                 if let Some(&i) = t.iter().find(|&&i| i as usize >= nv) {
@@ -603,6 +619,72 @@ fn load_gltf(path: &Path) -> Result<Mesh, MeshErrorKind> {
         mesh.colors = Some(colors);
     }
     Ok(mesh)
+}
+
+/// Refuse accessors and buffer views that read past the end of their buffer (the reader
+/// would otherwise return nothing and the error would blame a missing attribute).
+fn check_accessors(doc: &gltf::Document, buffers: &[gltf::buffer::Data]) -> Result<(), MeshErrorKind> {
+    for view in doc.views() {
+        let have = buffers.get(view.buffer().index()).map_or(0, |b| b.len());
+        let end = view.offset() as u64 + view.length() as u64;
+        if end > have as u64 {
+            return Err(MeshErrorKind::Parse(format!(
+                "bufferViews[{}] reads bytes {}..{end} of buffers[{}], which holds {have}",
+                view.index(),
+                view.offset(),
+                view.buffer().index()
+            )));
+        }
+    }
+    for acc in doc.accessors() {
+        let Some(view) = acc.view() else { continue };
+        let elem = acc.size() as u64;
+        let stride = view.stride().map_or(elem, |s| s as u64);
+        let count = acc.count() as u64;
+        let end = if count == 0 { 0 } else { acc.offset() as u64 + (count - 1) * stride + elem };
+        if end > view.length() as u64 {
+            return Err(MeshErrorKind::Parse(format!(
+                "accessors[{}] ({count} elements of {elem} bytes) reads {end} bytes of bufferViews[{}], which holds {}",
+                acc.index(),
+                view.index(),
+                view.length()
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// Refuse a node graph with a cycle (a node that is its own ancestor), naming the node.
+fn check_node_graph(doc: &gltf::Document) -> Result<(), MeshErrorKind> {
+    // Iterative depth-first search: 0 unvisited, 1 on the current path, 2 done.
+    let mut state = vec![0u8; doc.nodes().len()];
+    let nodes: Vec<gltf::Node> = doc.nodes().collect();
+    for root in 0..nodes.len() {
+        if state[root] != 0 {
+            continue;
+        }
+        let mut stack: Vec<(usize, Vec<usize>)> = vec![(root, nodes[root].children().map(|c| c.index()).collect())];
+        state[root] = 1;
+        while let Some((n, children)) = stack.last_mut() {
+            match children.pop() {
+                Some(c) if state[c] == 1 => {
+                    return Err(MeshErrorKind::Parse(format!(
+                        "the node graph has a cycle: nodes[{c}] is a descendant of itself (through nodes[{n}])"
+                    )));
+                }
+                Some(c) if state[c] == 0 => {
+                    state[c] = 1;
+                    stack.push((c, nodes[c].children().map(|c| c.index()).collect()));
+                }
+                Some(_) => {}
+                None => {
+                    state[*n] = 2;
+                    stack.pop();
+                }
+            }
+        }
+    }
+    Ok(())
 }
 
 fn gltf_image_to_rgba(d: &gltf::image::Data) -> image::RgbaImage {

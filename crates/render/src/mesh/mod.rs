@@ -39,8 +39,9 @@ pub enum MeshErrorKind {
     /// The mesh exceeds the configured size limit.
     #[error("too large: {0}")]
     TooLarge(String),
-    /// A glTF URI that points outside the model's folder or to the network.
-    #[error("refusing URI `{0}`: glTF resources must be relative paths inside the model's folder")]
+    /// A path or URI the file names (glTF buffer or image, OBJ `mtllib` or `map_Kd`) that
+    /// points outside the file's folder or to the network.
+    #[error("refusing `{0}`: files a mesh names must be relative paths inside the mesh's folder")]
     UnsafeUri(String),
     /// A feature of the format photopose does not read.
     #[error("unsupported: {0}")]
@@ -257,30 +258,40 @@ impl Mesh {
     pub fn weld(&self) -> (Vec<DVec3>, Vec<u32>) {
         let (lo, hi) = self.bbox();
         let eps = ((hi - lo).length() * 1e-6).max(f64::MIN_POSITIVE);
-        let cell = |p: DVec3| ((p - lo) / eps).floor().as_i64vec3().to_array();
-        let mut grid: HashMap<[i64; 3], Vec<u32>> = HashMap::with_capacity(self.positions.len());
+        // Cells are 2 eps wide: a point's neighbours within eps lie in its own cell or in the
+        // cell across the nearer face on each axis, 8 cells in all.
+        let width = 2.0 * eps;
+        // Each cell holds the first unique position that fell in it; later ones chain on
+        // through `next` (chains are short).
+        let mut grid: rustc_hash::FxHashMap<[i64; 3], u32> = rustc_hash::FxHashMap::default();
+        grid.reserve(self.positions.len());
+        let mut next: Vec<u32> = Vec::new();
         let mut unique: Vec<DVec3> = Vec::new();
         let mut ids = Vec::with_capacity(self.positions.len());
         for p in &self.positions {
             let p = p.as_dvec3();
-            let c = cell(p);
+            let f = (p - lo) / width;
+            let c = f.floor().as_i64vec3().to_array();
+            let side = (f - f.floor()).to_array().map(|t| if t < 0.5 { -1 } else { 1 });
             let mut found = None;
-            'search: for dx in -1..=1 {
-                for dy in -1..=1 {
-                    for dz in -1..=1 {
-                        if let Some(list) = grid.get(&[c[0] + dx, c[1] + dy, c[2] + dz])
-                            && let Some(&id) = list.iter().find(|&&id| (unique[id as usize] - p).length() <= eps)
-                        {
-                            found = Some(id);
-                            break 'search;
+            'search: for dx in [0, side[0]] {
+                for dy in [0, side[1]] {
+                    for dz in [0, side[2]] {
+                        let mut at = grid.get(&[c[0] + dx, c[1] + dy, c[2] + dz]).copied();
+                        while let Some(id) = at {
+                            if (unique[id as usize] - p).length() <= eps {
+                                found = Some(id);
+                                break 'search;
+                            }
+                            at = (next[id as usize] != u32::MAX).then_some(next[id as usize]);
                         }
                     }
                 }
             }
             let id = found.unwrap_or_else(|| {
+                let id = unique.len() as u32;
                 unique.push(p);
-                let id = (unique.len() - 1) as u32;
-                grid.entry(c).or_default().push(id);
+                next.push(grid.insert(c, id).unwrap_or(u32::MAX));
                 id
             });
             ids.push(id);
@@ -454,21 +465,25 @@ impl Mesh {
 /// (boundary edges, bad edges) of a triangle list: an undirected edge is fine when used once
 /// in each direction, a boundary when used once, bad otherwise (non-manifold or flipped).
 fn edge_defects(tri: &[[u32; 3]]) -> (usize, usize) {
-    let mut edges: HashMap<(u32, u32), u32> = HashMap::with_capacity(tri.len() * 3);
-    for t in tri {
-        for k in 0..3 {
-            *edges.entry((t[k], t[(k + 1) % 3])).or_default() += 1;
-        }
-    }
+    use rayon::prelude::*;
+    // Every directed edge as (low vertex, high vertex, direction bit), sorted: the uses of
+    // one undirected edge are then adjacent. Vertex indices are below 2^31 (the vertex limit).
+    let mut keys: Vec<u64> = tri
+        .par_iter()
+        .flat_map_iter(|t| {
+            (0..3).map(move |k| {
+                let (a, b) = (t[k] as u64, t[(k + 1) % 3] as u64);
+                (a.min(b) << 32) | (a.max(b) << 1) | (a > b) as u64
+            })
+        })
+        .collect();
+    keys.par_sort_unstable();
     let (mut boundary, mut bad) = (0usize, 0usize);
-    for (&(a, b), &n) in &edges {
-        let back = edges.get(&(b, a)).copied().unwrap_or(0);
-        if back > 0 && a > b {
-            continue; // counted from the other direction
-        }
-        match (n, back) {
+    for run in keys.chunk_by(|x, y| x >> 1 == y >> 1) {
+        let back = run.iter().filter(|k| *k & 1 == 1).count();
+        match (run.len() - back, back) {
             (1, 1) => {}
-            (1, 0) => boundary += 1,
+            (1, 0) | (0, 1) => boundary += 1,
             _ => bad += 1,
         }
     }

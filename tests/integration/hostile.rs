@@ -3,7 +3,7 @@
 //! a half-written output.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 use serde::Deserialize;
@@ -37,6 +37,7 @@ fn one() -> i32 {
 /// What one run did.
 pub struct Run {
     pub status: Option<i32>,
+    /// Standard output and error, interleaved.
     pub stderr: String,
     pub peak_rss_kb: u64,
     pub timed_out: bool,
@@ -44,11 +45,13 @@ pub struct Run {
 
 /// Run `photopose args` with a timeout, sampling the child's peak resident memory (VmHWM).
 pub fn run_bounded(args: &[String], timeout: Duration) -> Run {
+    // Standard output and error into one file (one descriptor: no write overwrites another).
     let stderr_file = tempfile::NamedTempFile::new().unwrap();
+    let out = stderr_file.reopen().unwrap();
     let mut child = Command::new(env!("CARGO_BIN_EXE_photopose"))
         .args(args)
-        .stdout(Stdio::null())
-        .stderr(stderr_file.reopen().unwrap())
+        .stdout(out.try_clone().unwrap())
+        .stderr(out)
         .spawn()
         .expect("run photopose");
     let status_path = format!("/proc/{}/status", child.id());
@@ -150,5 +153,251 @@ fn the_corpus_generator_reproduces_the_committed_files() {
         let e = e.unwrap();
         let made = tests_dir.join("hostile/files").join(e.file_name());
         assert_eq!(std::fs::read(e.path()).unwrap(), std::fs::read(&made).unwrap_or_default(), "{:?}", e.file_name());
+    }
+}
+
+/// A finished dataset of 6 samples at 128 x 96 (pinhole, so that it exports to BOP), with masks.
+fn tiny_dataset(dir: &Path) -> PathBuf {
+    let rig = photopose_dataset::rig::DEFAULT_RIG
+        .replace("image_size = [640, 480]", "image_size = [128, 96]")
+        .replace("model = \"brown_conrady\"", "model = \"pinhole\"")
+        .replace("distortion = [-0.08, 0.12, 0.0002, -0.0001, 0.0]", "distortion = []")
+        .replace("size = 1024", "size = 64");
+    std::fs::write(dir.join("rig.toml"), rig).unwrap();
+    let d = dir.join("d");
+    crate::common::photopose_json(&[
+        "dataset", "generate", "--rig", dir.join("rig.toml").to_str().unwrap(), "--artefact", "pyramid",
+        "--count", "6", "--masks", "--json", "--out", d.to_str().unwrap(),
+    ]);
+    d
+}
+
+/// Copy a dataset folder (flat two levels, as datasets are).
+fn copy_tree(from: &Path, to: &Path) {
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        let dst = to.join(e.file_name());
+        if e.path().is_dir() {
+            std::fs::create_dir_all(&dst).unwrap();
+            copy_tree(&e.path(), &dst);
+        } else {
+            std::fs::copy(e.path(), dst).unwrap();
+        }
+    }
+}
+
+fn edit_json(path: &Path, f: impl FnOnce(&mut serde_json::Value)) {
+    let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap();
+    f(&mut v);
+    std::fs::write(path, serde_json::to_vec_pretty(&v).unwrap()).unwrap();
+}
+
+/// Run and check a refusal: exit 1, no panic, stderr or stdout naming what is wrong.
+fn refused(args: &[String], want: &[&str], case: &str) -> Option<String> {
+    let r = run_bounded(args, Duration::from_secs(120));
+    let mut why = Vec::new();
+    if r.timed_out || r.status != Some(1) || r.stderr.contains("panicked") {
+        why.push(format!("exit {:?} (timed out: {})", r.status, r.timed_out));
+    }
+    for w in want {
+        if !r.stderr.contains(w) {
+            why.push(format!("lacks `{w}`"));
+        }
+    }
+    (!why.is_empty()).then(|| format!("{case}: {}\n    stderr: {}", why.join("; "), r.stderr.trim()))
+}
+
+#[test]
+fn hostile_datasets_are_refused_by_verify_and_export() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = tiny_dataset(dir.path());
+    let s = |p: &Path| p.display().to_string();
+    // Each case: a name, how the copy is damaged, what verify must say.
+    type Damage = Box<dyn Fn(&Path)>;
+    let cases: Vec<(&str, Damage, Vec<&str>)> = vec![
+        ("manifest claiming 1e12 samples", Box::new(|d: &Path| edit_json(&d.join("manifest.json"), |m| m["count_per_artefact"] = 1_000_000_000_000u64.into())), vec!["manifest.json", "MAX_SAMPLES"]),
+        ("manifest listing no artefacts", Box::new(|d: &Path| edit_json(&d.join("manifest.json"), |m| m["artefacts"] = serde_json::json!([]))), vec!["manifest.json", "no artefact"]),
+        ("label image leaving the dataset", Box::new(|d: &Path| edit_json(&d.join("labels/000002.json"), |l| l["image"] = "../../etc/hostname".into())), vec!["000002.json", "`image`", "../../etc/hostname"]),
+        ("label that is not JSON", Box::new(|d: &Path| std::fs::write(d.join("labels/000001.json"), b"\x00garbage{").unwrap()), vec!["000001.json", "bad label"]),
+        ("garbage labels.jsonl", Box::new(|d: &Path| std::fs::write(d.join("labels.jsonl"), b"{\"id\": 0}\nnot json\n").unwrap()), vec!["labels.jsonl", "line 1"]),
+        ("labels.jsonl disagreeing with a label", Box::new(|d: &Path| {
+            let text = std::fs::read_to_string(d.join("labels.jsonl")).unwrap();
+            std::fs::write(d.join("labels.jsonl"), text.replacen("\"visib_fract\":", "\"visib_fract\":0.5,\"x\":", 1)).unwrap();
+        }), vec!["labels.jsonl"]),
+        ("unfinalised dataset", Box::new(|d: &Path| edit_json(&d.join("manifest.json"), |m| m["complete"] = false.into())), vec!["not finalised"]),
+        ("truncated image", Box::new(|d: &Path| {
+            let p = d.join("images/000003.png");
+            let b = std::fs::read(&p).unwrap();
+            std::fs::write(&p, &b[..b.len() / 2]).unwrap();
+        }), vec!["images/000003.png"]),
+        ("truncated mask", Box::new(|d: &Path| {
+            let p = d.join("mask/000004.png");
+            let b = std::fs::read(&p).unwrap();
+            std::fs::write(&p, &b[..b.len() / 2]).unwrap();
+        }), vec!["mask/000004.png"]),
+        ("stray labels the manifest does not list", Box::new(|d: &Path| {
+            std::fs::copy(d.join("labels/000000.json"), d.join("labels/000099.json")).unwrap();
+        }), vec!["labels/", "does not list"]),
+    ];
+    let mut failures = Vec::new();
+    assert!(crate::common::photopose(&["dataset", "verify", &s(&good)]).status.success(), "the undamaged copy verifies");
+    for (name, damage, want) in &cases {
+        let d = dir.path().join(name.replace(' ', "_"));
+        std::fs::create_dir_all(&d).unwrap();
+        copy_tree(&good, &d);
+        damage(&d);
+        let r = run_bounded(&["dataset".into(), "verify".into(), s(&d)], Duration::from_secs(120));
+        let text = format!("{}", r.stderr);
+        let bad = r.timed_out || r.status != Some(1) || text.contains("panicked") || want.iter().any(|w| !text.contains(w));
+        if bad {
+            failures.push(format!("{name}: exit {:?}, output: {}", r.status, text.trim()));
+        }
+    }
+    // The export refuses a truncated image and a truncated mask rather than copy them.
+    for (name, file, want) in [("export of a truncated image", "images/000003.png", "differs from the hash"), ("export of a truncated mask", "mask/000004.png", "does not decode")] {
+        let d = dir.path().join(name.replace(' ', "_"));
+        std::fs::create_dir_all(&d).unwrap();
+        copy_tree(&good, &d);
+        let p = d.join(file);
+        let b = std::fs::read(&p).unwrap();
+        std::fs::write(&p, &b[..b.len() / 2]).unwrap();
+        let args = vec!["dataset".into(), "export-bop".into(), s(&d), s(&dir.path().join(format!("bop_{}", name.len())))];
+        failures.extend(refused(&args, &[file, want], name));
+    }
+    assert!(failures.is_empty(), "{} of {} cases failed:\n{}", failures.len(), cases.len() + 2, failures.join("\n"));
+}
+
+#[test]
+fn hostile_bundles_are_refused_before_any_allocation() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = tiny_dataset(dir.path());
+    let run = dir.path().join("run");
+    let s = |p: &Path| p.display().to_string();
+    crate::common::photopose_json(&[
+        "train", "--data", &s(&d), "--out", &s(&run), "--input", "64x64", "--epochs", "1", "--batch", "4", "--json",
+    ]);
+    let good = run.join("bundle");
+    let image = d.join("images/000000.png");
+    let predict = |bundle: &Path, img: &Path| vec!["predict".to_string(), s(img), "--model".into(), s(bundle)];
+    assert!(crate::common::photopose(&predict(&good, &image).iter().map(|a| a.as_str()).collect::<Vec<_>>()).status.success());
+    type Damage = Box<dyn Fn(&Path)>;
+    let cases: Vec<(&str, Damage, Vec<&str>)> = vec![
+        ("fewer artefact files than artefacts", Box::new(|b: &Path| edit_json(&b.join("bundle.json"), |m| m["artefact_files"] = serde_json::json!([]))), vec!["bundle.json", "artefact_files"]),
+        ("artefact file outside the bundle", Box::new(|b: &Path| edit_json(&b.join("bundle.json"), |m| m["artefact_files"] = serde_json::json!(["../../etc/passwd"]))), vec!["bundle.json", "artefact_files[0]"]),
+        ("absurd layer widths", Box::new(|b: &Path| edit_json(&b.join("bundle.json"), |m| m["model"]["widths"] = serde_json::json!([100000, 100000, 100000, 100000, 100000, 100000]))), vec!["bundle.json", "MAX_NET_PARAMETERS"]),
+        ("normalisation with min = max", Box::new(|b: &Path| edit_json(&b.join("bundle.json"), |m| m["normalisation"]["max"] = m["normalisation"]["min"].clone())), vec!["bundle.json", "normalisation"]),
+        ("zero quaternion", Box::new(|b: &Path| edit_json(&b.join("bundle.json"), |m| m["cam_from_world_rotation"] = serde_json::json!([0.0, 0.0, 0.0, 0.0]))), vec!["bundle.json", "cam_from_world_rotation"]),
+        ("weights that are not safetensors", Box::new(|b: &Path| std::fs::write(b.join("weights.safetensors"), b"\xff\xff\xff\xff\xff\xff\xff\x7fnot a header").unwrap()), vec!["weights.safetensors"]),
+        ("weights of another model", Box::new(|b: &Path| edit_json(&b.join("bundle.json"), |m| m["model"]["widths"] = serde_json::json!([8, 8, 8, 8, 8, 8]))), vec!["weights.safetensors", "do not fit"]),
+    ];
+    let mut failures = Vec::new();
+    for (name, damage, want) in &cases {
+        let b = dir.path().join(name.replace(' ', "_"));
+        std::fs::create_dir_all(&b).unwrap();
+        copy_tree(&good, &b);
+        damage(&b);
+        failures.extend(refused(&predict(&b, &image), want, name));
+    }
+    // Images the network cannot take: 1 x 1, and another aspect.
+    for (name, w, h, want) in [("a 1 x 1 image", 1, 1, "smaller than"), ("an image of another aspect", 200, 100, "aspect")] {
+        let p = dir.path().join(format!("{w}x{h}.png"));
+        image::RgbImage::new(w, h).save(&p).unwrap();
+        failures.extend(refused(&predict(&good, &p), &[want], name));
+    }
+    assert!(failures.is_empty(), "{} of {} cases failed:\n{}", failures.len(), cases.len() + 2, failures.join("\n"));
+}
+
+/// Every file under `dir` (relative path -> bytes), for byte-identity comparisons.
+fn files_under(dir: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
+    let mut out = std::collections::BTreeMap::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.insert(p.strip_prefix(dir).unwrap().to_string_lossy().into_owned(), std::fs::read(&p).unwrap());
+            }
+        }
+    }
+    out
+}
+
+/// Start `photopose args`, kill it with SIGKILL after each delay in turn (restarting it each
+/// time), then let a last run finish. Returns how many runs were killed before finishing.
+fn kill_and_resume(args: &[String], delays_ms: &[u64]) -> usize {
+    let mut killed = 0;
+    for &ms in delays_ms {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_photopose"))
+            .args(args)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(Duration::from_millis(ms));
+        if child.try_wait().unwrap().is_none() {
+            child.kill().unwrap(); // SIGKILL
+            killed += 1;
+        }
+        child.wait().unwrap();
+    }
+    let last = crate::common::photopose(&args.iter().map(|a| a.as_str()).collect::<Vec<_>>());
+    assert!(last.status.success(), "{args:?}: {}", String::from_utf8_lossy(&last.stderr));
+    killed
+}
+
+#[test]
+fn training_killed_at_any_moment_resumes_byte_identical() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = tiny_dataset(dir.path());
+    let s = |p: &Path| p.display().to_string();
+    let args = |out: &Path| -> Vec<String> {
+        ["train", "--data", &s(&d), "--out", &s(out), "--input", "64x64", "--epochs", "8", "--batch", "2"]
+            .iter()
+            .map(|a| a.to_string())
+            .collect()
+    };
+    let reference = dir.path().join("reference");
+    let r = crate::common::photopose(&args(&reference).iter().map(|a| a.as_str()).collect::<Vec<_>>());
+    assert!(r.status.success());
+    let killed_dir = dir.path().join("killed");
+    // Kills land in start-up, in epochs and in the checkpoint writes between them.
+    let killed = kill_and_resume(&args(&killed_dir), &[300, 450, 600, 750, 900, 1050, 1200]);
+    assert!(killed >= 3, "only {killed} runs were killed before finishing");
+    for sub in ["last", "bundle"] {
+        let (a, b) = (files_under(&reference.join(sub)), files_under(&killed_dir.join(sub)));
+        let keep = |m: std::collections::BTreeMap<String, Vec<u8>>| -> std::collections::BTreeMap<String, Vec<u8>> {
+            // state.json and bundle.json carry per-epoch timings; the weights and optimiser
+            // state carry everything that training computes.
+            m.into_iter().filter(|(k, _)| k.ends_with(".safetensors")).collect()
+        };
+        assert_eq!(keep(a), keep(b), "{sub}/ differs after {killed} kills");
+    }
+}
+
+#[test]
+fn export_and_texture_synthesis_killed_at_any_moment_end_byte_identical() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = tiny_dataset(dir.path());
+    let s = |p: &Path| p.display().to_string();
+    let runs: Vec<(&str, Box<dyn Fn(&Path) -> Vec<String>>)> = vec![
+        ("export-bop", Box::new(|out: &Path| vec!["dataset".into(), "export-bop".into(), s(&d), s(out)])),
+        ("texture synth", Box::new(|out: &Path| {
+            ["texture", "synth", "--pbf", "--size", "256", "--texel", "0.008", "--out", &s(out)].iter().map(|a| a.to_string()).collect()
+        })),
+    ];
+    for (name, args) in &runs {
+        let reference = dir.path().join(format!("{}-ref", name.replace(' ', "_")));
+        let r = crate::common::photopose(&args(&reference).iter().map(|a| a.as_str()).collect::<Vec<_>>());
+        assert!(r.status.success(), "{name}: {}", String::from_utf8_lossy(&r.stderr));
+        let killed_dir = dir.path().join(format!("{}-killed", name.replace(' ', "_")));
+        kill_and_resume(&args(&killed_dir), &[40, 80, 120, 160, 200, 240]);
+        let strip_tmp = |m: std::collections::BTreeMap<String, Vec<u8>>| -> std::collections::BTreeMap<String, Vec<u8>> {
+            m.into_iter().filter(|(k, _)| !k.rsplit('/').next().unwrap_or("").starts_with('.')).collect()
+        };
+        let (a, b) = (files_under(&reference), strip_tmp(files_under(&killed_dir)));
+        assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>(), "{name}: other files");
+        assert!(a == b, "{name}: a file differs after kills");
     }
 }

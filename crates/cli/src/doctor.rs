@@ -9,6 +9,9 @@ pub struct Args {
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
+    /// Print the input limits every reader checks (a Markdown table) and exit.
+    #[arg(long)]
+    limits: bool,
 }
 
 #[derive(Serialize)]
@@ -18,6 +21,10 @@ struct Report {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    if args.limits {
+        print!("{}", photopose_io::limits::markdown());
+        return Ok(());
+    }
     let gpu = photopose_render::gpu::GpuContext::new().map(|c| c.report()).map_err(|e| e.to_string());
     let libtorch = photopose_net::libtorch_info()
         .map_err(|e| format!("{e}. Run scripts/bootstrap.sh, or point LIBTORCH at a libtorch 2.13.0 and rebuild"));

@@ -379,9 +379,8 @@ fn plot_radial(path: &std::path::Path, radial: &[(f64, f64)]) -> anyhow::Result<
     anyhow::ensure!(pts.len() >= 2, "the spectrum has fewer than two usable points");
     let (x0, x1) = pts.iter().fold((f64::MAX, f64::MIN), |(lo, hi), p| (lo.min(p.0), hi.max(p.0)));
     let (y0, y1) = pts.iter().fold((f64::MAX, f64::MIN), |(lo, hi), p| (lo.min(p.1), hi.max(p.1)));
-    let tmp = photopose_render::output::temp_path(path).with_extension("png");
-    {
-        let root = BitMapBackend::new(&tmp, (800, 500)).into_drawing_area();
+    photopose_io::atomic::write_with(path, |tmp| -> anyhow::Result<()> {
+        let root = BitMapBackend::new(tmp, (800, 500)).into_drawing_area();
         root.fill(&WHITE)?;
         let mut chart = ChartBuilder::on(&root)
             .caption("Radially averaged amplitude spectrum", ("sans-serif", 22))
@@ -396,7 +395,7 @@ fn plot_radial(path: &std::path::Path, radial: &[(f64, f64)]) -> anyhow::Result<
             .draw()?;
         chart.draw_series(LineSeries::new(pts, &BLUE))?;
         root.present()?;
-    }
-    std::fs::rename(&tmp, path)?;
+        Ok(())
+    })?;
     Ok(())
 }

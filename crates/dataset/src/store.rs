@@ -350,6 +350,21 @@ pub fn finalise(store: &Store) -> Result<bool, DatasetError> {
     Ok(true)
 }
 
+/// Whether two JSON values are equal, numbers to 1e-9 (a pose read back from its rotation
+/// matrix re-serialises with different last bits).
+fn json_close(a: &serde_json::Value, b: &serde_json::Value) -> bool {
+    use serde_json::Value as V;
+    match (a, b) {
+        (V::Number(x), V::Number(y)) => match (x.as_f64(), y.as_f64()) {
+            (Some(x), Some(y)) => (x - y).abs() <= 1e-9 * (1.0 + x.abs().max(y.abs())),
+            _ => x == y,
+        },
+        (V::Array(x), V::Array(y)) => x.len() == y.len() && x.iter().zip(y).all(|(x, y)| json_close(x, y)),
+        (V::Object(x), V::Object(y)) => x.len() == y.len() && x.iter().all(|(k, v)| y.get(k).is_some_and(|w| json_close(v, w))),
+        _ => a == b,
+    }
+}
+
 /// What `verify` found.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct VerifyReport {
@@ -470,7 +485,7 @@ pub fn verify(store: &Store) -> Result<VerifyReport, DatasetError> {
                 // labels.jsonl must say what the label files say.
                 for l in &all {
                     if let Ok(Some(one)) = store.label(l.id)
-                        && serde_json::to_value(&one).ok() != serde_json::to_value(l).ok()
+                        && !json_close(&serde_json::to_value(&one).unwrap_or_default(), &serde_json::to_value(l).unwrap_or_default())
                     {
                         r.problems.push(format!("labels.jsonl: sample {} differs from labels/{}.json", l.id, sample_stem(l.id)));
                     }

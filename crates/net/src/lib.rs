@@ -10,6 +10,7 @@
 pub mod bundle;
 pub mod eval;
 pub mod model;
+pub mod optim;
 pub mod overlay;
 pub mod plot;
 pub mod predict;

@@ -12,10 +12,7 @@ pub fn curves(path: &Path, epochs: &[EpochLog]) -> Result<(), String> {
     if epochs.is_empty() {
         return Err("no epochs to plot".into());
     }
-    let tmp =
-        path.with_file_name(format!(".{}.tmp.png", path.file_name().map(|n| n.to_string_lossy()).unwrap_or_default()));
-    draw(&tmp, epochs).map_err(|e| e.to_string())?;
-    std::fs::rename(&tmp, path).map_err(|e| e.to_string())
+    photopose_io::atomic::write_with(path, |tmp| draw(tmp, epochs).map_err(|e| e.to_string())).map_err(|e| e.to_string())
 }
 
 fn draw(path: &Path, epochs: &[EpochLog]) -> Result<(), Box<dyn std::error::Error>> {

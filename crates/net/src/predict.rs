@@ -57,18 +57,33 @@ pub struct Predictor {
     meta: BundleMeta,
 }
 
+/// Check a safetensors file in Rust before libtorch reads it: a well-formed header whose
+/// tensors lie inside the file, and at most [`photopose_io::limits::MAX_NET_PARAMETERS`]
+/// values in all.
+pub fn check_weights_file(path: &Path) -> Result<(), NetError> {
+    let cap = photopose_io::limits::MAX_NET_PARAMETERS * 4 + (100 << 20);
+    let bytes = photopose_io::bounded::read_file(path, cap).map_err(|e| NetError::file(path, e.to_string()))?;
+    let st = safetensors::SafeTensors::deserialize(&bytes)
+        .map_err(|e| NetError::file(path, format!("not a safetensors file: {e}")))?;
+    let values: u128 = st.tensors().iter().map(|(_, t)| t.shape().iter().map(|&d| d as u128).product::<u128>()).sum();
+    photopose_io::check_limit("values in the weights", values, "MAX_NET_PARAMETERS")
+        .map_err(|e| NetError::file(path, e.to_string()))
+}
+
 /// An image the network can take: at least its input size (upsampling invents detail the
-/// network never saw) and the input's aspect within 1 % (resizing to another aspect
-/// distorts the part, and the pose with it).
-pub fn check_image_size(w: u32, h: u32, in_w: u32, in_h: u32) -> Result<(), String> {
+/// network never saw) and the training images' aspect within 2 % (resizing another aspect
+/// distorts the part, and the pose with it). `aspect` is width over height of the training
+/// images: the input's aspect times `fy / fx` of the camera at the input size (square
+/// pixels in the training camera).
+pub fn check_image_size(w: u32, h: u32, in_w: u32, in_h: u32, aspect: f64) -> Result<(), String> {
     if w < in_w || h < in_h {
         return Err(format!("{w}x{h} px is smaller than the network's {in_w}x{in_h} input"));
     }
-    let (a, b) = (w as f64 / h as f64, in_w as f64 / in_h as f64);
-    if (a / b - 1.0).abs() > 0.01 {
+    let a = w as f64 / h as f64;
+    if !((a / aspect - 1.0).abs() <= 0.02) {
         return Err(format!(
-            "{w}x{h} px has aspect {a:.3}; the network was trained on {b:.3} ({in_w}x{in_h}): crop the image to the \
-             training camera's field of view"
+            "{w}x{h} px has aspect {a:.3}; the network was trained on images of aspect {aspect:.3}: give images \
+             of the training camera's field of view"
         ));
     }
     Ok(())
@@ -86,6 +101,7 @@ impl Predictor {
         let mut vs = nn::VarStore::new(Device::cuda_if_available());
         let net = PoseNet::new(&vs.root(), &meta.model);
         let w = dir.join("weights.safetensors");
+        check_weights_file(&w)?;
         vs.load(&w).map_err(|e| NetError::file(&w, format!("weights do not fit the model config: {e}")))?;
         vs.freeze();
         let device = vs.device();
@@ -115,8 +131,10 @@ impl Predictor {
         let t0 = std::time::Instant::now();
         let spec = self.meta.model.input;
         let mut bytes = Vec::with_capacity(images.len() * spec.len());
+        let cam = &self.meta.camera;
+        let aspect = spec.width as f64 / spec.height as f64 * cam.fy / cam.fx;
         for (i, img) in images.iter().enumerate() {
-            check_image_size(img.width(), img.height(), spec.width, spec.height)
+            check_image_size(img.width(), img.height(), spec.width, spec.height, aspect)
                 .map_err(|e| NetError::Invalid(format!("image {i}: {e}")))?;
             bytes.extend(to_input_bytes(img, &spec));
         }

@@ -13,7 +13,7 @@ use photopose_dataset::loader::CachedDataset;
 use photopose_dataset::sample::SixDof;
 use photopose_dataset::store::{Split, write_atomic};
 use serde::{Deserialize, Serialize};
-use tch::nn::{self, ModuleT, OptimizerConfig};
+use tch::nn::{self, ModuleT};
 use tch::{Device, Kind, Tensor};
 
 use crate::NetError;
@@ -120,6 +120,17 @@ struct State {
     epochs: Vec<EpochLog>,
     best_epoch: usize,
     best_val: f64,
+    /// The weights file of the last epoch in `last/` (written before this state, so a kill
+    /// between the two leaves the previous state naming the previous, still present, file).
+    #[serde(default = "legacy_weights")]
+    weights: String,
+    /// The optimiser state of the last epoch in `last/` (written with the weights).
+    #[serde(default)]
+    optimiser: String,
+}
+
+fn legacy_weights() -> String {
+    "weights.safetensors".into()
 }
 
 /// What a training run ended with.
@@ -235,12 +246,25 @@ pub fn save_weights(vs: &nn::VarStore, path: &Path) -> Result<(), NetError> {
     Ok(())
 }
 
+/// Remove the checkpoint files in `last/` other than `keep` (earlier epochs).
+fn remove_other_checkpoints(last: &Path, keep: &[&str]) {
+    let Ok(rd) = std::fs::read_dir(last) else { return };
+    for e in rd.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if !keep.contains(&name.as_str()) && !name.starts_with('.') && name.ends_with(".safetensors") {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
+}
+
+/// [`save_weights`] through a temporary sibling and a rename.
+fn save_weights_atomic(vs: &nn::VarStore, path: &Path) -> Result<(), NetError> {
+    photopose_io::atomic::write_with(path, |tmp| save_weights(vs, tmp)).map_err(|e| NetError::file(path, e.to_string()))
+}
+
 /// Write a bundle of `vs` at `dir` (weights first, then the metadata, each atomically).
 pub fn save_bundle(vs: &nn::VarStore, meta: &BundleMeta, dir: &Path) -> Result<(), NetError> {
-    std::fs::create_dir_all(dir).map_err(|e| NetError::file(dir, e.to_string()))?;
-    let tmp = dir.join(".weights.tmp.safetensors");
-    save_weights(vs, &tmp)?;
-    std::fs::rename(&tmp, dir.join("weights.safetensors")).map_err(|e| NetError::file(dir, e.to_string()))?;
+    save_weights_atomic(vs, &dir.join("weights.safetensors"))?;
     write_atomic(&dir.join("bundle.json"), &serde_json::to_vec_pretty(meta).expect("serialisable"))
         .map_err(|e| NetError::file(dir, e.to_string()))
 }
@@ -287,6 +311,8 @@ pub fn train(
         epochs: vec![],
         best_epoch: 0,
         best_val: f64::INFINITY,
+        weights: String::new(),
+        optimiser: String::new(),
     };
     if let Ok(text) = std::fs::read_to_string(&state_path) {
         let old: State = serde_json::from_str(&text).map_err(|e| NetError::file(&state_path, e.to_string()))?;
@@ -299,16 +325,18 @@ pub fn train(
                 "a run with other settings or another dataset is here; choose another --out or delete it",
             ));
         }
-        vs.load(out.join("last/weights.safetensors"))?;
+        let w = photopose_io::paths::join_inside(&out.join("last"), &old.weights)
+            .map_err(|e| NetError::file(&state_path, format!("`weights`: {e}")))?;
+        vs.load(&w).map_err(|e| NetError::file(&w, e.to_string()))?;
         state = State { train: cfg.clone(), ..old };
     }
     let resumed_from = state.epochs.len();
-    let mut opt = match cfg.optimiser {
-        Optimiser::Adam => nn::Adam { wd: cfg.weight_decay, ..Default::default() }.build(&vs, cfg.lr)?,
-        Optimiser::Sgd => {
-            nn::Sgd { momentum: cfg.momentum, wd: cfg.weight_decay, ..Default::default() }.build(&vs, cfg.lr)?
-        }
-    };
+    let mut opt = crate::optim::Optim::new(&vs, cfg.optimiser, cfg.lr, cfg.weight_decay, cfg.momentum);
+    if !state.optimiser.is_empty() {
+        let p = photopose_io::paths::join_inside(&out.join("last"), &state.optimiser)
+            .map_err(|e| NetError::file(&state_path, format!("`optimiser`: {e}")))?;
+        opt.load(&p)?;
+    }
     let camera = photopose_render::camera::CameraFile::from(&data.camera);
     let q = data.manifest.rig.cam_from_world_rotation();
     let meta = |epoch: usize, val_loss: f64| BundleMeta {
@@ -390,13 +418,18 @@ pub fn train(
                 }
             }
         }
-        // The latest weights and the state, for resuming (state last: it names the epoch).
-        std::fs::create_dir_all(out.join("last")).map_err(|e| NetError::file(out, e.to_string()))?;
-        let tmp = out.join("last/.weights.tmp.safetensors");
-        save_weights(&vs, &tmp)?;
-        std::fs::rename(&tmp, out.join("last/weights.safetensors")).map_err(|e| NetError::file(out, e.to_string()))?;
+        // The latest weights under a name of their own, then the state that names them (the
+        // commit point), then the older weights: whenever a kill lands, the state on disk
+        // names a complete weights file of its own epoch.
+        state.weights = format!("weights-{epoch:05}.safetensors");
+        state.optimiser = format!("optimiser-{epoch:05}.safetensors");
+        save_weights_atomic(&vs, &out.join("last").join(&state.weights))?;
+        let opt_path = out.join("last").join(&state.optimiser);
+        photopose_io::atomic::write_with(&opt_path, |tmp| opt.save(tmp))
+            .map_err(|e| NetError::file(&opt_path, e.to_string()))?;
         write_atomic(&state_path, &serde_json::to_vec_pretty(&state).expect("serialisable"))
             .map_err(|e| NetError::file(&state_path, e.to_string()))?;
+        remove_other_checkpoints(&out.join("last"), &[&state.weights, &state.optimiser]);
         write_logs(out, &state.epochs)?;
         progress(Progress::Epoch(&log));
     }

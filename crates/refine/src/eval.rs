@@ -470,9 +470,8 @@ pub fn plot_basin(path: &Path, points: &[BasinPoint], title: &str) -> Result<(),
         return Err(err(&"no points to plot"));
     }
     write_atomic(path, |tmp| -> Result<(), Box<dyn std::error::Error>> {
-        // The image encoder goes by the extension: draw to TMP.png, then move it to TMP.
-        let png = tmp.with_extension("tmp.png");
-        let root = BitMapBackend::new(&png, (800, 500)).into_drawing_area();
+        // The temporary path keeps the .png extension the encoder goes by.
+        let root = BitMapBackend::new(tmp, (800, 500)).into_drawing_area();
         root.fill(&WHITE)?;
         let xmax = points.iter().map(|p| p.perturbation.rotation_deg).fold(0.0f64, f64::max) * 1.05 + 1e-9;
         let mut c = ChartBuilder::on(&root)
@@ -512,9 +511,6 @@ pub fn plot_basin(path: &Path, points: &[BasinPoint], title: &str) -> Result<(),
         root.present()?;
         drop(c);
         drop(root);
-        std::fs::rename(&png, tmp).inspect_err(|_| {
-            let _ = std::fs::remove_file(&png);
-        })?;
         Ok(())
     })
     .map_err(|e| err(&e))

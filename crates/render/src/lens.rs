@@ -25,10 +25,14 @@ impl UndistortedView {
     /// read at the nearest texel are exact.
     pub fn plan(out: &Camera, supersample: f64, max_dim: u32) -> Result<Self, CameraError> {
         if out.distortion.is_identity() {
-            let mut k = supersample.round().max(1.0) as u32;
-            while k > 1 && (k * (out.width + 1) + 1 > max_dim || k * (out.height + 1) + 1 > max_dim) {
+            // In u64: `supersample` comes from the caller (the renderer bounds it, a library
+            // user might not).
+            let mut k = supersample.round().clamp(1.0, 64.0) as u64;
+            let fits = |k: u64| k * (out.width as u64 + 1) < max_dim as u64 && k * (out.height as u64 + 1) < max_dim as u64;
+            while k > 1 && !fits(k) {
                 k -= 1;
             }
+            let k = k as u32;
             if k == 1 {
                 return Ok(Self { camera: *out, supersample: 1.0 });
             }

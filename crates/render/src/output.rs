@@ -19,30 +19,14 @@ fn err(path: &Path, message: impl ToString) -> OutputError {
     OutputError { path: path.to_path_buf(), message: message.to_string() }
 }
 
-/// The temporary sibling a file is written to before the rename.
-pub fn temp_path(path: &Path) -> PathBuf {
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    path.with_file_name(format!(".{name}.{}.tmp", std::process::id()))
-}
-
-/// Write a file atomically with `write` (which writes to the path it is given).
+/// Write a file atomically with `write` (which writes to the temporary path it is given,
+/// with the final extension): [`photopose_io::atomic::write_with`].
 pub fn write_atomic<F, E>(path: &Path, write: F) -> Result<(), OutputError>
 where
     F: FnOnce(&Path) -> Result<(), E>,
     E: std::fmt::Display,
 {
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| err(path, format!("cannot create folder: {e}")))?;
-    }
-    let tmp = temp_path(path);
-    if let Err(e) = write(&tmp) {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(err(path, e));
-    }
-    std::fs::rename(&tmp, path).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        err(path, format!("cannot rename into place: {e}"))
-    })
+    photopose_io::atomic::write_with(path, write).map_err(|e| err(path, e.to_string()))
 }
 
 /// Save an image as PNG (8 or 16 bit, grey or RGB, as the image is).
@@ -145,7 +129,7 @@ mod tests {
         let (w, h, back) = read_depth_exr(&p).unwrap();
         assert_eq!((w, h), (4, 3));
         assert_eq!(back, depth);
-        assert!(!temp_path(&p).exists());
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1, "only d.exr: no temporary left");
     }
 
     #[test]

@@ -293,21 +293,9 @@ pub fn load_maps(dir: &Path) -> Result<(MapsManifest, Vec<MapSet>), SurfaceError
     Ok((m, sets))
 }
 
-/// Write bytes to a temporary file beside `path`, then rename it into place.
+/// Write bytes atomically ([`photopose_io::atomic::write_bytes`]), naming the file in errors.
 pub fn write_bytes_atomic(path: &Path, bytes: &[u8]) -> Result<(), SurfaceError> {
-    use std::io::Write;
-    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    std::fs::create_dir_all(dir).map_err(|e| err(path, format!("cannot create folder: {e}")))?;
-    let mut tmp = tempfile::NamedTempFile::new_in(dir).map_err(|e| err(path, format!("cannot write: {e}")))?;
-    tmp.write_all(bytes).map_err(|e| err(path, format!("cannot write: {e}")))?;
-    // Temporary files are private (0600); the result is an ordinary file.
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::PermissionsExt;
-        let _ = tmp.as_file().set_permissions(std::fs::Permissions::from_mode(0o644));
-    }
-    tmp.persist(path).map_err(|e| err(path, format!("cannot rename into place: {}", e.error)))?;
-    Ok(())
+    photopose_io::atomic::write_bytes(path, bytes).map_err(|e| err(path, e.to_string()))
 }
 
 #[cfg(test)]

@@ -150,9 +150,7 @@ pub fn save_camera(cam: &Camera, path: &Path, format: Option<CameraFormat>) -> R
         .or_else(|| CameraFormat::for_output(path))
         .ok_or_else(|| file_err(path, "cannot tell the output format from the extension"))?;
     let text = format_camera(cam, format).map_err(|e| file_err(path, e.to_string()))?;
-    let tmp = path.with_extension(format!("{}.tmp", path.extension().and_then(|e| e.to_str()).unwrap_or("")));
-    std::fs::write(&tmp, text).map_err(|e| file_err(path, format!("cannot write: {e}")))?;
-    std::fs::rename(&tmp, path).map_err(|e| file_err(path, format!("cannot rename into place: {e}")))
+    photopose_io::atomic::write_bytes(path, text.as_bytes()).map_err(|e| file_err(path, e.to_string()))
 }
 
 /// Render a camera as text in `format`.

@@ -1409,7 +1409,14 @@ impl Renderer {
             (false, false) => opts.supersample,
         };
         let max_dim = self.ctx.device.limits().max_texture_dimension_2d;
-        UndistortedView::plan(camera, s, max_dim).map_err(|e| GpuError::Operation(e.to_string()))
+        if camera.width.max(camera.height) > max_dim {
+            return Err(GpuError::Invalid(format!(
+                "the camera's {}x{} image exceeds this device's 2D texture limit of {max_dim} px",
+                camera.width, camera.height
+            )));
+        }
+        UndistortedView::plan(camera, s, max_dim)
+            .map_err(|e| GpuError::Invalid(format!("the camera's undistorted view: {e}")))
     }
 
     fn ensure_targets(&mut self, camera: &Camera, opts: &RenderOptions) -> Result<(), GpuError> {

@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """Write the hostile-input corpus (tests/hostile/files/) that cases.toml runs.
 
-Every file is small; the ones that claim or expand to huge sizes do so in their headers or
+Files named fuzz_* are not made here: they are inputs the fuzzers found (scripts/fuzz),
+committed as found. Every file is small; the ones that claim or expand to huge sizes do so in their headers or
 through compression. Rerun after changing a generator: python3 tests/hostile/make_corpus.py
 """
 import base64, io, json, os, struct, zipfile, zlib

@@ -1,6 +1,7 @@
 //! Shared helpers: where the real test data lives, and running the built binary.
 
-use std::path::PathBuf;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 /// The shared data folder (`PHOTOPOSE_TEST_DATA` or `<repo>/../shared/data`).
@@ -46,4 +47,22 @@ pub fn photopose_json(args: &[&str]) -> serde_json::Value {
     let out = photopose(args);
     assert!(out.status.success(), "photopose {args:?} failed:\n{}", String::from_utf8_lossy(&out.stderr));
     serde_json::from_slice(&out.stdout).expect("JSON output")
+}
+
+/// Every file under `dir` (relative path -> SHA-256).
+pub fn tree(dir: &Path) -> BTreeMap<String, String> {
+    let mut out = BTreeMap::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                let rel = p.strip_prefix(dir).unwrap().to_string_lossy().into_owned();
+                out.insert(rel, photopose_dataset::store::sha256_hex(&std::fs::read(&p).unwrap()));
+            }
+        }
+    }
+    out
 }

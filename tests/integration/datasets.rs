@@ -2,10 +2,9 @@
 //! files, verify catches tampering, the BOP export has BOP's layout and fields, labels agree
 //! with the rendered masks, and the bundled artefacts in assets/ are what the code makes.
 
-use std::collections::BTreeMap;
 use std::path::Path;
 
-use crate::common::{photopose, photopose_json, repo_root};
+use crate::common::{photopose, photopose_json, repo_root, tree};
 
 /// The default rig at 160 x 120 with a pinhole camera (BOP holds no distortion).
 fn small_rig(dir: &Path) -> std::path::PathBuf {
@@ -17,24 +16,6 @@ fn small_rig(dir: &Path) -> std::path::PathBuf {
     let p = dir.join("rig.toml");
     std::fs::write(&p, rig).unwrap();
     p
-}
-
-/// Every file under `dir` (relative path -> SHA-256), skipping `skip` names.
-fn tree(dir: &Path) -> BTreeMap<String, String> {
-    let mut out = BTreeMap::new();
-    let mut stack = vec![dir.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for e in std::fs::read_dir(&d).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                stack.push(p);
-            } else {
-                let rel = p.strip_prefix(dir).unwrap().to_string_lossy().into_owned();
-                out.insert(rel, photopose_dataset::store::sha256_hex(&std::fs::read(&p).unwrap()));
-            }
-        }
-    }
-    out
 }
 
 fn generate(rig: &Path, out: &Path, extra: &[&str]) -> serde_json::Value {

@@ -151,6 +151,9 @@ fn the_corpus_generator_reproduces_the_committed_files() {
     assert!(status.success());
     for e in std::fs::read_dir(root.join("tests/hostile/files")).unwrap() {
         let e = e.unwrap();
+        if e.file_name().to_string_lossy().starts_with("fuzz_") {
+            continue; // inputs the fuzzers found, committed as they were minimised
+        }
         let made = tests_dir.join("hostile/files").join(e.file_name());
         assert_eq!(std::fs::read(e.path()).unwrap(), std::fs::read(&made).unwrap_or_default(), "{:?}", e.file_name());
     }
@@ -307,23 +310,6 @@ fn hostile_bundles_are_refused_before_any_allocation() {
     assert!(failures.is_empty(), "{} of {} cases failed:\n{}", failures.len(), cases.len() + 2, failures.join("\n"));
 }
 
-/// Every file under `dir` (relative path -> bytes), for byte-identity comparisons.
-fn files_under(dir: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
-    let mut out = std::collections::BTreeMap::new();
-    let mut stack = vec![dir.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for e in std::fs::read_dir(&d).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                stack.push(p);
-            } else {
-                out.insert(p.strip_prefix(dir).unwrap().to_string_lossy().into_owned(), std::fs::read(&p).unwrap());
-            }
-        }
-    }
-    out
-}
-
 /// Start `photopose args`, kill it with SIGKILL after each delay in turn (restarting it each
 /// time), then let a last run finish. Returns how many runs were killed before finishing.
 fn kill_and_resume(args: &[String], delays_ms: &[u64]) -> usize {
@@ -366,8 +352,8 @@ fn training_killed_at_any_moment_resumes_byte_identical() {
     let killed = kill_and_resume(&args(&killed_dir), &[300, 450, 600, 750, 900, 1050, 1200]);
     assert!(killed >= 3, "only {killed} runs were killed before finishing");
     for sub in ["last", "bundle"] {
-        let (a, b) = (files_under(&reference.join(sub)), files_under(&killed_dir.join(sub)));
-        let keep = |m: std::collections::BTreeMap<String, Vec<u8>>| -> std::collections::BTreeMap<String, Vec<u8>> {
+        let (a, b) = (crate::common::tree(&reference.join(sub)), crate::common::tree(&killed_dir.join(sub)));
+        let keep = |m: std::collections::BTreeMap<String, String>| -> std::collections::BTreeMap<String, String> {
             // state.json and bundle.json carry per-epoch timings; the weights and optimiser
             // state carry everything that training computes.
             m.into_iter().filter(|(k, _)| k.ends_with(".safetensors")).collect()
@@ -393,10 +379,10 @@ fn export_and_texture_synthesis_killed_at_any_moment_end_byte_identical() {
         assert!(r.status.success(), "{name}: {}", String::from_utf8_lossy(&r.stderr));
         let killed_dir = dir.path().join(format!("{}-killed", name.replace(' ', "_")));
         kill_and_resume(&args(&killed_dir), &[40, 80, 120, 160, 200, 240]);
-        let strip_tmp = |m: std::collections::BTreeMap<String, Vec<u8>>| -> std::collections::BTreeMap<String, Vec<u8>> {
+        let strip_tmp = |m: std::collections::BTreeMap<String, String>| -> std::collections::BTreeMap<String, String> {
             m.into_iter().filter(|(k, _)| !k.rsplit('/').next().unwrap_or("").starts_with('.')).collect()
         };
-        let (a, b) = (files_under(&reference), strip_tmp(files_under(&killed_dir)));
+        let (a, b) = (crate::common::tree(&reference), strip_tmp(crate::common::tree(&killed_dir)));
         assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>(), "{name}: other files");
         assert!(a == b, "{name}: a file differs after kills");
     }

@@ -15,7 +15,7 @@ pub enum Command {
         /// The mesh (.stl, .obj, .ply, .gltf, .glb).
         file: PathBuf,
         /// The unit the file is drawn in (mm, cm, m, in); default: mm, or m for glTF.
-        #[arg(long, value_parser = parse_units)]
+        #[arg(long)]
         units: Option<Units>,
         /// Print JSON.
         #[arg(long)]
@@ -23,9 +23,6 @@ pub enum Command {
     },
 }
 
-fn parse_units(s: &str) -> Result<Units, String> {
-    Units::parse(s).ok_or_else(|| format!("unknown unit `{s}` (mm, cm, m, in)"))
-}
 
 #[derive(Serialize)]
 struct Info {

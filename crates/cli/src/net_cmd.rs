@@ -2,7 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, bail};
+use anyhow::Context;
 use photopose_dataset::loader::CachedDataset;
 use photopose_dataset::store::{Split, sha256_hex};
 use photopose_net::Predictor;
@@ -30,8 +30,8 @@ pub struct Overrides {
     #[arg(long)]
     grey: bool,
     /// Rotation head: euler (the paper's) or sixd.
-    #[arg(long)]
-    head: Option<String>,
+    #[arg(long, value_enum)]
+    head: Option<HeadArg>,
     /// At most this many epochs.
     #[arg(long)]
     epochs: Option<usize>,
@@ -57,6 +57,24 @@ fn parse_size(s: &str) -> anyhow::Result<(u32, u32)> {
     Ok((w.parse()?, h.parse()?))
 }
 
+/// `--head`.
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum HeadArg {
+    /// The paper's six values.
+    Euler,
+    /// Translation and the 6D rotation.
+    Sixd,
+}
+
+/// `--split` of `eval`.
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SplitArg {
+    /// The dataset's validation split.
+    Val,
+    /// Every sample (a held-out dataset).
+    All,
+}
+
 impl Overrides {
     fn apply(&self, c: &mut RunConfig) -> anyhow::Result<()> {
         if let Some(s) = &self.input {
@@ -67,11 +85,10 @@ impl Overrides {
         if self.grey {
             c.model.input.channels = 1;
         }
-        if let Some(h) = &self.head {
-            c.model.head = match h.as_str() {
-                "euler" => Head::Euler,
-                "sixd" => Head::SixD,
-                _ => bail!("--head `{h}`: euler or sixd"),
+        if let Some(h) = self.head {
+            c.model.head = match h {
+                HeadArg::Euler => Head::Euler,
+                HeadArg::Sixd => Head::SixD,
             };
         }
         if let Some(e) = self.epochs {
@@ -218,9 +235,9 @@ pub struct EvalArgs {
     /// Dataset folder.
     #[arg(long)]
     data: PathBuf,
-    /// Which samples: val (the dataset's validation split) or all (a held-out dataset).
-    #[arg(long, default_value = "val")]
-    split: String,
+    /// Which samples: the dataset's validation split, or all (a held-out dataset).
+    #[arg(long, value_enum, default_value_t = SplitArg::Val)]
+    split: SplitArg,
     /// Folder for report.json, report.md and results.csv (BOP).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -235,10 +252,9 @@ pub struct EvalArgs {
 
 pub fn run_eval(a: EvalArgs) -> anyhow::Result<()> {
     let p = Predictor::load(&a.model)?;
-    let split = match a.split.as_str() {
-        "val" => Some(Split::Val),
-        "all" => None,
-        s => bail!("--split `{s}`: val or all"),
+    let split = match a.split {
+        SplitArg::Val => Some(Split::Val),
+        SplitArg::All => None,
     };
     let data = CachedDataset::load(&a.data, p.meta().model.input)?;
     let (r, preds) = photopose_net::eval::evaluate(&p, &data, &a.data, split, None)?;

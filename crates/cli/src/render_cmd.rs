@@ -26,11 +26,12 @@ pub struct Args {
     #[arg(long)]
     mesh: PathBuf,
     /// The unit the mesh is drawn in (mm, cm, m, in); default mm, or m for glTF.
-    #[arg(long, value_parser = parse_units)]
+    #[arg(long)]
     units: Option<Units>,
-    /// Move the model origin before posing: `file` (as drawn), `bbox` or `com`.
-    #[arg(long, default_value = "file")]
-    origin: String,
+    /// Move the model origin before posing: as drawn, the bounding-box centre, or the centre
+    /// of mass.
+    #[arg(long, value_enum, default_value_t = OriginArg::File)]
+    origin: OriginArg,
     /// Calibration file (any format `photopose camera info` reads).
     #[arg(long)]
     camera: PathBuf,
@@ -55,9 +56,9 @@ pub struct Args {
     /// Camera-frame normals (EXR).
     #[arg(long)]
     normals: Option<PathBuf>,
-    /// Material: ti64 (as-built Ti-6Al-4V) or grey (matte plastic).
-    #[arg(long, default_value = "ti64")]
-    material: String,
+    /// Material: as-built Ti-6Al-4V, or matte grey plastic.
+    #[arg(long, value_enum, default_value_t = MaterialArg::Ti64)]
+    material: MaterialArg,
     /// Surface maps folder (from `photopose texture synth`), applied by triplanar
     /// projection at their physical size; replaces --material with a textured metal.
     #[arg(long)]
@@ -114,8 +115,24 @@ pub struct Args {
     background: String,
 }
 
-fn parse_units(s: &str) -> Result<Units, String> {
-    Units::parse(s).ok_or_else(|| format!("unknown unit `{s}` (mm, cm, m, in)"))
+/// `--origin`.
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum OriginArg {
+    /// As drawn in the file.
+    File,
+    /// The bounding-box centre.
+    Bbox,
+    /// The centre of mass (closed meshes).
+    Com,
+}
+
+/// `--material`.
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum MaterialArg {
+    /// As-built Ti-6Al-4V.
+    Ti64,
+    /// Matte grey plastic.
+    Grey,
 }
 
 fn parse_rgb(s: &str) -> anyhow::Result<[f32; 3]> {
@@ -130,15 +147,14 @@ fn parse_rgb(s: &str) -> anyhow::Result<[f32; 3]> {
 
 pub fn run(a: Args) -> anyhow::Result<()> {
     let (mut mesh, report) = load_mesh(&a.mesh, &LoadOptions { units: a.units, ..Default::default() })?;
-    match a.origin.as_str() {
-        "file" => {}
-        "bbox" => {
+    match a.origin {
+        OriginArg::File => {}
+        OriginArg::Bbox => {
             mesh.recentre(Origin::BboxCentre).map_err(anyhow::Error::msg)?;
         }
-        "com" => {
+        OriginArg::Com => {
             mesh.recentre(Origin::CentreOfMass).map_err(|e| anyhow::anyhow!("{}: {e}", a.mesh.display()))?;
         }
-        o => bail!("--origin: `{o}` is not one of file, bbox, com"),
     }
     tracing::debug!("{}: {} triangles ({:?})", a.mesh.display(), mesh.num_triangles(), report.units);
     let camera = load_camera(&a.camera)?;
@@ -146,14 +162,13 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if cam_from_model.translation.z <= 0.0 {
         bail!("--pose: the model origin is behind the camera (t.z = {} mm)", cam_from_model.translation.z);
     }
-    let material = match (a.material.as_str(), &a.maps) {
+    let material = match (a.material, &a.maps) {
         (_, Some(dir)) => {
             let (_, sets) = photopose_texture::maps::load_maps(dir)?;
             MaterialDesc::textured_metal(SurfaceMaps::from_texture(&sets)?)
         }
-        ("ti64", None) => MaterialDesc::ti64(),
-        ("grey", None) => MaterialDesc::matte([0.5, 0.5, 0.5], 0.6),
-        (m, None) => bail!("--material: `{m}` is not one of ti64, grey"),
+        (MaterialArg::Ti64, None) => MaterialDesc::ti64(),
+        (MaterialArg::Grey, None) => MaterialDesc::matte([0.5, 0.5, 0.5], 0.6),
     };
     let z = cam_from_model.translation.length();
     let intensity = a.intensity.unwrap_or((7.5 * z * z) as f32);

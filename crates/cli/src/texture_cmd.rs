@@ -193,7 +193,8 @@ fn synth(
     seed: u64,
     out: &std::path::Path,
 ) -> anyhow::Result<SynthReport> {
-    photopose_texture::pbf::check_tile(size, pitch.unwrap_or(0.004)).map_err(|e| anyhow::anyhow!("--size/--pitch: {e}"))?;
+    photopose_texture::pbf::check_tile(size, pitch.unwrap_or(0.004))
+        .map_err(|e| anyhow::anyhow!("--size/--pitch: {}", e.message))?;
     let (heights, source) = match &from {
         Some(path) => {
             let s = Surface::load_with(path, &raster.options()?)?;

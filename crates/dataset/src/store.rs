@@ -89,7 +89,7 @@ impl Manifest {
     }
     /// Check what reading cannot: the sample count within [`photopose_io::limits::MAX_SAMPLES`],
     /// at least one artefact, every artefact file inside the dataset, a percentage.
-    pub fn validate(&self) -> Result<(), String> {
+    fn validate(&self) -> Result<(), String> {
         if self.artefacts.is_empty() {
             return Err("`artefacts` is empty: the manifest lists no artefact".into());
         }
@@ -112,7 +112,7 @@ impl Manifest {
 impl Label {
     /// Refuse a label whose files (image, depth, masks) are not relative paths inside the
     /// dataset, naming the field.
-    pub fn check_paths(&self) -> Result<(), String> {
+    fn check_paths(&self) -> Result<(), String> {
         let fields = [("image", Some(&self.image)), ("depth", self.depth.as_ref()), ("mask", self.mask.as_ref()), ("mask_visib", self.mask_visib.as_ref())];
         for (name, v) in fields {
             if let Some(v) = v {

@@ -7,6 +7,7 @@
 //!   hostile file cannot make a large allocation;
 //! - [`paths`]: resolving a path a file names inside that file's own folder;
 //! - [`xml`]: the one XML reader (depth, size and node limits, no DTD, no unknown entities);
+//! - [`weights`]: a safetensors header checked in Rust before libtorch reads the file;
 //! - [`atomic`]: writing a file through a temporary sibling and a rename, so that a killed
 //!   process never leaves a half-written file under the final name.
 
@@ -14,6 +15,7 @@ pub mod atomic;
 pub mod bounded;
 pub mod limits;
 pub mod paths;
+pub mod weights;
 pub mod xml;
 
 pub use limits::{Exceeded, check_limit};

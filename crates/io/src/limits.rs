@@ -121,6 +121,12 @@ mod tests {
     }
 
     #[test]
+    fn the_documented_table_is_the_code_table() {
+        let doc = include_str!("../../../docs/hardening.md");
+        assert!(doc.contains(&markdown()), "docs/hardening.md: paste `photopose doctor --limits` into its table");
+    }
+
+    #[test]
     fn check_names_field_value_and_limit() {
         assert!(check_limit("ring_lamps", 32u64, "MAX_LIGHTS").is_ok());
         let e = check_limit("rig.toml: lights.ring_lamps", 1_000_000_000_000u64, "MAX_LIGHTS").unwrap_err();

@@ -63,11 +63,8 @@ pub struct Predictor {
 pub fn check_weights_file(path: &Path) -> Result<(), NetError> {
     let cap = photopose_io::limits::MAX_NET_PARAMETERS * 4 + (100 << 20);
     let bytes = photopose_io::bounded::read_file(path, cap).map_err(|e| NetError::file(path, e.to_string()))?;
-    let st = safetensors::SafeTensors::deserialize(&bytes)
-        .map_err(|e| NetError::file(path, format!("not a safetensors file: {e}")))?;
-    let values: u128 = st.tensors().iter().map(|(_, t)| t.shape().iter().map(|&d| d as u128).product::<u128>()).sum();
-    photopose_io::check_limit("values in the weights", values, "MAX_NET_PARAMETERS")
-        .map_err(|e| NetError::file(path, e.to_string()))
+    photopose_io::weights::check_safetensors(&bytes).map_err(|e| NetError::file(path, e.to_string()))?;
+    Ok(())
 }
 
 /// An image the network can take: at least its input size (upsampling invents detail the
@@ -75,7 +72,7 @@ pub fn check_weights_file(path: &Path) -> Result<(), NetError> {
 /// distorts the part, and the pose with it). `aspect` is width over height of the training
 /// images: the input's aspect times `fy / fx` of the camera at the input size (square
 /// pixels in the training camera).
-pub fn check_image_size(w: u32, h: u32, in_w: u32, in_h: u32, aspect: f64) -> Result<(), String> {
+fn check_image_size(w: u32, h: u32, in_w: u32, in_h: u32, aspect: f64) -> Result<(), String> {
     if w < in_w || h < in_h {
         return Err(format!("{w}x{h} px is smaller than the network's {in_w}x{in_h} input"));
     }

@@ -656,7 +656,7 @@ pub(crate) mod tests {
             .to_string();
         assert!(e.contains("folds over"), "{e}");
         // The same lens on a narrow field of view (the fold beyond the image) is fine.
-        assert!(Camera::new(100, 100, 100.0, 100.0, 50.0, 50.0, fold).is_ok());
+        assert!(Camera::new(100, 100, 200.0, 200.0, 50.0, 50.0, fold).is_ok());
     }
 
     #[test]

@@ -63,7 +63,7 @@ impl Light {
 
 impl Light {
     /// Check the light's numbers are finite and its cone is valid (names the field).
-    pub fn validate(&self) -> Result<(), String> {
+    pub(crate) fn validate(&self) -> Result<(), String> {
         let finite3 = |v: [f32; 3]| v.iter().all(|c| c.is_finite() && *c >= 0.0);
         match self {
             Light::Point { position, intensity } => {
@@ -92,7 +92,7 @@ impl Light {
 impl Scene<'_> {
     /// Check everything the frame takes from its caller before any GPU work: the camera,
     /// the number of lights and every light, ambient, background and poses.
-    pub fn validate(&self) -> Result<(), String> {
+    pub(crate) fn validate(&self) -> Result<(), String> {
         self.camera.validate().map_err(|e| format!("camera: {e}"))?;
         photopose_io::limits::check_limit("lights", self.lights.len() as u64, "MAX_LIGHTS").map_err(|e| e.to_string())?;
         for (i, l) in self.lights.iter().enumerate() {
@@ -206,7 +206,7 @@ impl Default for RenderOptions {
 
 impl RenderOptions {
     /// Check every option (names the field).
-    pub fn validate(&self) -> Result<(), String> {
+    pub(crate) fn validate(&self) -> Result<(), String> {
         self.sensor.validate()?;
         if self.msaa != 1 && self.msaa != 4 {
             return Err(format!("msaa must be 1 or 4, got {}", self.msaa));

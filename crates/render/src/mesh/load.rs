@@ -26,6 +26,14 @@ pub enum Units {
     In,
 }
 
+impl std::str::FromStr for Units {
+    type Err = String;
+    /// `mm`, `cm`, `m` or `in` (and their long names).
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::parse(s).ok_or_else(|| format!("unknown unit `{s}` (mm, cm, m, in)"))
+    }
+}
+
 impl Units {
     /// Millimetres per unit.
     pub fn to_mm(self) -> f64 {
@@ -95,7 +103,11 @@ pub struct LoadOptions {
 
 impl Default for LoadOptions {
     fn default() -> Self {
-        Self { units: None, max_triangles: 20_000_000, max_file_bytes: 2 << 30 }
+        Self {
+            units: None,
+            max_triangles: limits::MAX_TRIANGLES as usize,
+            max_file_bytes: limits::MAX_MESH_FILE_BYTES,
+        }
     }
 }
 
@@ -238,6 +250,11 @@ fn load_stl(path: &Path) -> Result<Mesh, MeshErrorKind> {
         let n = u32::from_le_bytes(bytes[80..84].try_into().expect("4 bytes")) as u64;
         84 + 50 * n == bytes.len() as u64
     };
+    if binary_ok && !looks_ascii {
+        let n = u32::from_le_bytes(bytes[80..84].try_into().expect("4 bytes")) as u64;
+        limits::check_limit("triangles (binary STL header)", n, "MAX_TRIANGLES")
+            .map_err(|e| MeshErrorKind::TooLarge(e.to_string()))?;
+    }
     if !looks_ascii && !binary_ok {
         if bytes.len() < 84 {
             return Err(MeshErrorKind::Parse(format!(
@@ -489,7 +506,9 @@ fn percent_decode(s: &str) -> String {
 }
 
 fn load_gltf(path: &Path) -> Result<Mesh, MeshErrorKind> {
-    let gltf = gltf::Gltf::open(path).map_err(|e| MeshErrorKind::Parse(format!("glTF: {e}")))?;
+    let bytes = std::fs::read(path).map_err(|e| MeshErrorKind::Io(e.to_string()))?;
+    check_position_indices(&bytes)?;
+    let gltf = gltf::Gltf::from_slice(&bytes).map_err(|e| MeshErrorKind::Parse(format!("glTF: {e}")))?;
     let doc = &gltf.document;
     for b in doc.buffers() {
         if let gltf::buffer::Source::Uri(uri) = b.source() {
@@ -619,6 +638,35 @@ fn load_gltf(path: &Path) -> Result<Mesh, MeshErrorKind> {
         mesh.colors = Some(colors);
     }
     Ok(mesh)
+}
+
+/// Refuse a primitive whose POSITION names an accessor that does not exist, before the
+/// glTF crate's own validation (which indexes that accessor unchecked, gltf-json 1.4.1).
+fn check_position_indices(bytes: &[u8]) -> Result<(), MeshErrorKind> {
+    let json: std::borrow::Cow<[u8]> = if bytes.starts_with(b"glTF") {
+        match gltf::Glb::from_slice(bytes) {
+            Ok(glb) => glb.json,
+            Err(_) => return Ok(()), // the crate reports the broken container itself
+        }
+    } else {
+        std::borrow::Cow::Borrowed(bytes)
+    };
+    let Ok(root) = gltf::json::Root::from_slice(&json) else { return Ok(()) };
+    for (m, mesh) in root.meshes.iter().enumerate() {
+        for (p, prim) in mesh.primitives.iter().enumerate() {
+            let pos = prim.attributes.get(&gltf::json::validation::Checked::Valid(gltf::Semantic::Positions));
+            if let Some(i) = pos
+                && i.value() >= root.accessors.len()
+            {
+                return Err(MeshErrorKind::Parse(format!(
+                    "meshes[{m}].primitives[{p}].attributes.POSITION = {} but there are {} accessors",
+                    i.value(),
+                    root.accessors.len()
+                )));
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Refuse accessors and buffer views that read past the end of their buffer (the reader

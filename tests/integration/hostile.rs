@@ -379,10 +379,8 @@ fn export_and_texture_synthesis_killed_at_any_moment_end_byte_identical() {
         assert!(r.status.success(), "{name}: {}", String::from_utf8_lossy(&r.stderr));
         let killed_dir = dir.path().join(format!("{}-killed", name.replace(' ', "_")));
         kill_and_resume(&args(&killed_dir), &[40, 80, 120, 160, 200, 240]);
-        let strip_tmp = |m: std::collections::BTreeMap<String, String>| -> std::collections::BTreeMap<String, String> {
-            m.into_iter().filter(|(k, _)| !k.rsplit('/').next().unwrap_or("").starts_with('.')).collect()
-        };
-        let (a, b) = (crate::common::tree(&reference), strip_tmp(crate::common::tree(&killed_dir)));
+        // The rerun removes the temporaries a kill left: the trees are the same, file for file.
+        let (a, b) = (crate::common::tree(&reference), crate::common::tree(&killed_dir));
         assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>(), "{name}: other files");
         assert!(a == b, "{name}: a file differs after kills");
     }

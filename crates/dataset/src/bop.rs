@@ -78,6 +78,7 @@ pub fn export_bop(store: &Store, out: &Path, opts: &BopOptions) -> Result<u64, D
             message: "the dataset is not complete yet".into(),
         });
     }
+    photopose_io::atomic::remove_temporaries(out, true); // left by an interrupted export
     let cam = m.camera.clone();
     if cam.distortion.iter().any(|&d| d != 0.0) && !opts.allow_distortion {
         return Err(DatasetError::Config {

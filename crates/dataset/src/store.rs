@@ -295,15 +295,7 @@ impl Store {
     }
     /// Remove temporary files an interrupted run left behind.
     pub fn clean_temporaries(&self) {
-        for sub in ["", "images", "depth", "mask", "mask_visib", "labels", "artefacts"] {
-            let Ok(rd) = std::fs::read_dir(self.dir.join(sub)) else { continue };
-            for e in rd.flatten() {
-                let name = e.file_name().to_string_lossy().into_owned();
-                if name.starts_with('.') && (name.ends_with(".tmp") || name.contains(".tmp")) {
-                    let _ = std::fs::remove_file(e.path());
-                }
-            }
-        }
+        photopose_io::atomic::remove_temporaries(&self.dir, true);
     }
 }
 

@@ -45,6 +45,25 @@ where
     Ok(())
 }
 
+/// Remove the temporaries that [`write_with`] leaves when a process is killed mid-write
+/// (`.NAME.*.tmp*`) from `dir` and, with `recursive`, its subfolders. A rerun of an
+/// interrupted job calls this first, so that it ends with the same files as an
+/// uninterrupted one.
+pub fn remove_temporaries(dir: &Path, recursive: bool) {
+    let Ok(rd) = std::fs::read_dir(dir) else { return };
+    for e in rd.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let path = e.path();
+        if path.is_dir() {
+            if recursive {
+                remove_temporaries(&path, true);
+            }
+        } else if name.starts_with('.') && name.contains(".tmp") {
+            let _ = std::fs::remove_file(path);
+        }
+    }
+}
+
 /// Write `bytes` to `path` atomically.
 pub fn write_bytes(path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
     write_with(path, |p| std::fs::OpenOptions::new().write(true).truncate(true).open(p)?.write_all(bytes))

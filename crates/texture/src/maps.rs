@@ -267,6 +267,7 @@ impl MapSet {
 /// Write a set of skins and their `maps.json` into `dir` (created if needed).
 pub fn save_maps(dir: &Path, sets: &[MapSet], source: serde_json::Value) -> Result<(), SurfaceError> {
     std::fs::create_dir_all(dir).map_err(|e| err(dir, format!("cannot create folder: {e}")))?;
+    photopose_io::atomic::remove_temporaries(dir, false); // left by an interrupted run
     let first = sets.first().ok_or_else(|| err(dir, "no maps to write"))?;
     for s in sets {
         s.save(dir)?;

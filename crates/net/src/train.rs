@@ -304,6 +304,9 @@ pub fn train(
     crate::model::vars_to_channels_last(&vs);
     let parameters = parameter_count(&vs);
     let state_path = out.join("last/state.json");
+    // Temporaries an interrupted run left beside its checkpoints.
+    photopose_io::atomic::remove_temporaries(&out.join("last"), false);
+    photopose_io::atomic::remove_temporaries(&out.join("bundle"), false);
     let mut state = State {
         model: model.clone(),
         train: cfg.clone(),

@@ -28,7 +28,8 @@ impl UndistortedView {
             // In u64: `supersample` comes from the caller (the renderer bounds it, a library
             // user might not).
             let mut k = supersample.round().clamp(1.0, 64.0) as u64;
-            let fits = |k: u64| k * (out.width as u64 + 1) < max_dim as u64 && k * (out.height as u64 + 1) < max_dim as u64;
+            let fits =
+                |k: u64| k * (out.width as u64 + 1) < max_dim as u64 && k * (out.height as u64 + 1) < max_dim as u64;
             while k > 1 && !fits(k) {
                 k -= 1;
             }

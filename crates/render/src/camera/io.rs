@@ -421,7 +421,8 @@ fn parse_opencv_xml(path: &Path, text: &str) -> Result<Camera, CameraError> {
         return Err(file_err(path, "no <opencv_storage> element"));
     }
     let int = |names: &[&str]| -> Result<u32, CameraError> {
-        let (name, n) = xml_child(storage, names).ok_or_else(|| file_err(path, format!("missing field `{}`", names[0])))?;
+        let (name, n) =
+            xml_child(storage, names).ok_or_else(|| file_err(path, format!("missing field `{}`", names[0])))?;
         let t = photopose_io::xml::text(n);
         t.parse().map_err(|_| file_err(path, format!("field `{name}`: `{t}` is not a positive integer")))
     };

@@ -15,8 +15,8 @@ mod io;
 
 pub use io::{CameraFile, CameraFormat, format_camera, load_camera, load_cameras, parse_cameras, save_camera};
 
-use photopose_io::limits;
 use glam::{DMat2, DMat3, DVec2, DVec3};
+use photopose_io::limits;
 use serde::{Deserialize, Serialize};
 
 /// Errors of camera construction, projection and undistortion.
@@ -651,9 +651,10 @@ pub(crate) mod tests {
         let fold = Distortion::brown_conrady(-0.3, 0.0, 0.0, 0.0, 0.0);
         let e = Camera::new(1000, 1000, 100.0, 100.0, 500.0, 500.0, fold).unwrap_err().to_string();
         assert!(e.contains("folds over") && e.contains("r = 1.05"), "{e}");
-        let e = Camera::new(640, 480, 500.0, 500.0, 320.0, 240.0, Distortion::brown_conrady(-100.0, 0.0, 0.0, 0.0, 0.0))
-            .unwrap_err()
-            .to_string();
+        let e =
+            Camera::new(640, 480, 500.0, 500.0, 320.0, 240.0, Distortion::brown_conrady(-100.0, 0.0, 0.0, 0.0, 0.0))
+                .unwrap_err()
+                .to_string();
         assert!(e.contains("folds over"), "{e}");
         // The same lens on a narrow field of view (the fold beyond the image) is fine.
         assert!(Camera::new(100, 100, 200.0, 200.0, 50.0, 50.0, fold).is_ok());

@@ -4,7 +4,7 @@ use std::sync::Arc;
 
 use glam::DVec3;
 
-use super::renderer::{GpuMaterial, GpuMesh};
+use super::resources::{GpuMaterial, GpuMesh};
 use crate::camera::Camera;
 use crate::pose::Isometry3;
 use crate::sensor::SensorModel;
@@ -68,20 +68,29 @@ impl Light {
         match self {
             Light::Point { position, intensity } => {
                 if !position.is_finite() || !finite3(*intensity) {
-                    return Err(format!("point light at {position}: position and intensity {intensity:?} must be finite, intensity not negative"));
+                    return Err(format!(
+                        "point light at {position}: position and intensity {intensity:?} must be finite, intensity not negative"
+                    ));
                 }
             }
             Light::Spot { position, direction, inner_deg, outer_deg, intensity } => {
-                if !position.is_finite() || !finite3(*intensity) || !(direction.length() > 0.0 && direction.is_finite()) {
-                    return Err(format!("spot light at {position}: position, direction {direction} and intensity {intensity:?} must be finite (direction not zero, intensity not negative)"));
+                if !position.is_finite() || !finite3(*intensity) || !(direction.length() > 0.0 && direction.is_finite())
+                {
+                    return Err(format!(
+                        "spot light at {position}: position, direction {direction} and intensity {intensity:?} must be finite (direction not zero, intensity not negative)"
+                    ));
                 }
                 if !(*inner_deg >= 0.0 && inner_deg <= outer_deg && *outer_deg <= 90.0) {
-                    return Err(format!("spot light: give 0 <= inner_deg ({inner_deg}) <= outer_deg ({outer_deg}) <= 90"));
+                    return Err(format!(
+                        "spot light: give 0 <= inner_deg ({inner_deg}) <= outer_deg ({outer_deg}) <= 90"
+                    ));
                 }
             }
             Light::Directional { direction, irradiance } => {
                 if !(direction.length() > 0.0 && direction.is_finite()) || !finite3(*irradiance) {
-                    return Err(format!("directional light: direction {direction} and irradiance {irradiance:?} must be finite (direction not zero, irradiance not negative)"));
+                    return Err(format!(
+                        "directional light: direction {direction} and irradiance {irradiance:?} must be finite (direction not zero, irradiance not negative)"
+                    ));
                 }
             }
         }
@@ -94,7 +103,8 @@ impl Scene<'_> {
     /// the number of lights and every light, ambient, background and poses.
     pub(crate) fn validate(&self) -> Result<(), String> {
         self.camera.validate().map_err(|e| format!("camera: {e}"))?;
-        photopose_io::limits::check_limit("lights", self.lights.len() as u64, "MAX_LIGHTS").map_err(|e| e.to_string())?;
+        photopose_io::limits::check_limit("lights", self.lights.len() as u64, "MAX_LIGHTS")
+            .map_err(|e| e.to_string())?;
         for (i, l) in self.lights.iter().enumerate() {
             l.validate().map_err(|e| format!("lights[{i}]: {e}"))?;
         }

@@ -103,11 +103,7 @@ pub struct LoadOptions {
 
 impl Default for LoadOptions {
     fn default() -> Self {
-        Self {
-            units: None,
-            max_triangles: limits::MAX_TRIANGLES as usize,
-            max_file_bytes: limits::MAX_MESH_FILE_BYTES,
-        }
+        Self { units: None, max_triangles: limits::MAX_TRIANGLES as usize, max_file_bytes: limits::MAX_MESH_FILE_BYTES }
     }
 }
 

@@ -284,7 +284,9 @@ impl<'a> DrawTable<'a> {
                 draws.push(DrawU {
                     rotation: [c[0], c[1], c[2]],
                     translation: c[3],
-                    material: [index as u32, o.id, 0, 0],
+                    material: index as u32,
+                    object_id: o.id,
+                    _pad: [0; 2],
                 });
             }
         }

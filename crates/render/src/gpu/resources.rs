@@ -365,8 +365,14 @@ impl Uploads {
         };
         let u = MaterialU {
             base_color: [desc.base_color[0], desc.base_color[1], desc.base_color[2], 1.0],
-            params: [desc.metallic, desc.roughness, tile_mm, maps.as_ref().map_or(1.0, |m| m.2)],
-            flags: [base_view.is_some() as u32, maps.is_some() as u32, layer_count, 0],
+            metallic: desc.metallic,
+            roughness: desc.roughness,
+            tile_mm,
+            normal_strength: maps.as_ref().map_or(1.0, |m| m.2),
+            uv_texture: base_view.is_some() as u32,
+            triplanar: maps.is_some() as u32,
+            layer_count,
+            _pad: 0,
         };
         let buf = ctx.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("material"),

@@ -126,14 +126,6 @@ pub(super) fn shadow_projection(scene: &Scene, shadow_size: u32) -> Option<(DMat
 /// the shadow), then the others by kind: points, spots, directional lights (the shader has
 /// one loop per kind).
 pub(super) fn frame_uniform(scene: &Scene, view: &Camera, shadow: Option<(DMat4, f32)>, shadow_size: u32) -> FrameU {
-    let mut fu = FrameU {
-        clip_from_cam: clip_from_cam(view, NEAR_MM, FAR_MM).as_mat4().to_cols_array_2d(),
-        light_clip_from_cam: shadow.map_or(DMat4::IDENTITY, |s| s.0).as_mat4().to_cols_array_2d(),
-        ambient: [scene.ambient[0], scene.ambient[1], scene.ambient[2], 0.0],
-        counts: [scene.lights.len() as u32, shadow.is_some() as u32, 0, 0],
-        shadow: [shadow.map_or(0.0, |s| s.1), 1.0 / shadow_size as f32, 0.0, 0.0],
-        lights: [LightU::zeroed(); MAX_LIGHTS],
-    };
     let kind = |l: &Light| match l {
         Light::Point { .. } => 0,
         Light::Spot { .. } => 1,
@@ -141,22 +133,34 @@ pub(super) fn frame_uniform(scene: &Scene, view: &Camera, shadow: Option<(DMat4,
     };
     let mut order: Vec<&Light> = scene.lights.iter().skip(1).collect();
     order.sort_by_key(|l| kind(l));
-    let first = scene.lights.first();
-    for (dst, l) in fu.lights.iter_mut().zip(first.into_iter().chain(order.iter().copied())) {
-        *dst = light_uniform(&scene.cam_from_world, l);
-    }
     let points = order.iter().filter(|l| kind(l) == 0).count() as u32;
     let spots = order.iter().filter(|l| kind(l) == 1).count() as u32;
-    fu.counts[2] = 1 + points;
-    fu.counts[3] = 1 + points + spots;
-    fu
+    let mut lights = [LightU::zeroed(); MAX_LIGHTS];
+    for (dst, l) in lights.iter_mut().zip(scene.lights.first().into_iter().chain(order.iter().copied())) {
+        *dst = light_uniform(&scene.cam_from_world, l);
+    }
+    FrameU {
+        clip_from_cam: clip_from_cam(view, NEAR_MM, FAR_MM).as_mat4().to_cols_array_2d(),
+        light_clip_from_cam: shadow.map_or(DMat4::IDENTITY, |s| s.0).as_mat4().to_cols_array_2d(),
+        ambient: [scene.ambient[0], scene.ambient[1], scene.ambient[2], 0.0],
+        light_count: scene.lights.len() as u32,
+        shadowed: shadow.is_some() as u32,
+        points_end: 1 + points,
+        spots_end: 1 + points + spots,
+        shadow_bias: shadow.map_or(0.0, |s| s.1),
+        shadow_texel: 1.0 / shadow_size as f32,
+        _pad: [0.0; 2],
+        lights,
+    }
 }
 
 /// The shading passes' view intrinsics and size; `half_rate`: one shading per 2 x 2 block.
 pub(super) fn pass_uniform(view: &Camera, half_rate: bool) -> PassU {
     PassU {
         intr: [view.fx as f32, view.fy as f32, view.cx as f32, view.cy as f32],
-        sizes: [view.width, view.height, 1 + half_rate as u32, 0],
+        view_size: [view.width, view.height],
+        rate: 1 + half_rate as u32,
+        _pad: 0,
     }
 }
 
@@ -166,14 +170,23 @@ pub(super) fn post_uniform(scene: &Scene, opts: &RenderOptions, view: &Undistort
     let view_cam = &view.camera;
     // A pinhole's view is aligned (output u is view k u + k, or u itself): no table.
     let pinhole_offset = if view.supersample > 1.0 { view.supersample as f32 } else { 0.0 };
+    let blur = blur_kernel(s.blur_sigma);
     PostU {
-        sizes: [scene.camera.width, scene.camera.height, view_cam.width, view_cam.height],
-        intr: [view_cam.fx as f32, view_cam.fy as f32, view_cam.cx as f32, view_cam.cy as f32],
-        sensor: [s.exposure, s.gain, s.full_well, s.read_noise],
-        sensor2: [s.vignetting, s.noise as u32 as f32, view.supersample as f32, pinhole_offset],
-        flags: [s.seed, s.grey as u32, s.max_dn(), s.srgb as u32],
-        flags2: [opts.normals as u32, !scene.camera.distortion.is_identity() as u32, 0, 0],
-        blur: blur_kernel(s.blur_sigma),
+        output_size: [scene.camera.width, scene.camera.height],
+        view_size: [view_cam.width, view_cam.height],
+        view_intrinsics: [view_cam.fx as f32, view_cam.fy as f32, view_cam.cx as f32, view_cam.cy as f32],
+        exposure: s.exposure,
+        gain: s.gain,
+        full_well: s.full_well,
+        read_noise: s.read_noise,
+        vignetting: s.vignetting,
+        view_per_output: view.supersample as f32,
+        pinhole_offset,
+        seed: s.seed,
+        max_dn: s.max_dn(),
+        blur_s: blur[0],
+        blur_radius: blur[1],
+        _pad: 0,
     }
 }
 
@@ -218,24 +231,25 @@ fn light_uniform(cam_from_world: &Isometry3, l: &Light) -> LightU {
         let v = v.as_vec3();
         [v.x, v.y, v.z, w]
     };
+    let not_a_spot = LightU { cos_outer: -2.0, ..LightU::zeroed() };
     match *l {
         Light::Point { position, intensity } => LightU {
             position: f4(cw.transform_point(position), 1.0),
             color: [intensity[0], intensity[1], intensity[2], 0.0],
-            spot: [0.0, 0.0, 0.0, -2.0],
-            spot2: [0.0; 4],
+            ..not_a_spot
         },
         Light::Spot { position, direction, inner_deg, outer_deg, intensity } => LightU {
             position: f4(cw.transform_point(position), 1.0),
             color: [intensity[0], intensity[1], intensity[2], 0.0],
-            spot: f4(cw.transform_vector(direction).normalize(), outer_deg.to_radians().cos() as f32),
-            spot2: [inner_deg.to_radians().cos() as f32, 0.0, 0.0, 0.0],
+            spot_axis: cw.transform_vector(direction).normalize().as_vec3().to_array(),
+            cos_outer: outer_deg.to_radians().cos() as f32,
+            cos_inner: inner_deg.to_radians().cos() as f32,
+            _pad: [0.0; 3],
         },
         Light::Directional { direction, irradiance } => LightU {
             position: f4(-cw.transform_vector(direction).normalize(), 0.0),
             color: [irradiance[0], irradiance[1], irradiance[2], 0.0],
-            spot: [0.0, 0.0, 0.0, -2.0],
-            spot2: [0.0; 4],
+            ..not_a_spot
         },
     }
 }

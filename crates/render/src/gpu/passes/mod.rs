@@ -61,7 +61,7 @@ fn draw_objects(pass: &mut wgpu::RenderPass, f: &FrameRefs, only: Option<usize>,
         pass.set_vertex_buffer(0, o.mesh.vertices.slice(..));
         pass.set_index_buffer(o.mesh.indices.slice(..), wgpu::IndexFormat::Uint32);
         for (range, _) in &o.mesh.groups {
-            pass.set_stencil_reference(f.plan.table.draws[slot as usize - 1].material[0] + 1);
+            pass.set_stencil_reference(f.plan.table.draws[slot as usize - 1].material + 1);
             pass.draw_indexed(range.clone(), 0, slot..slot + 1);
             slot += 1;
         }

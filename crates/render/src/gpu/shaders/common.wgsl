@@ -8,8 +8,10 @@ struct Draw {
     r1: vec4<f32>,
     r2: vec4<f32>,
     t: vec4<f32>,
-    // x: index of the draw's material in this frame, y: the object id
-    material: vec4<u32>,
+    // index of the draw's material in this frame
+    material: u32,
+    object_id: u32,
+    _pad: vec2<u32>,
 };
 
 // Vertex i (0, 1, 2) of a triangle covering the whole target, at depth z.

@@ -22,22 +22,31 @@ override NORMALS: bool = false;
 // post pass blurs along y with the same kernel.
 override BLURRED: bool = false;
 
+// buffer_types.rs `PostU`, field by field.
 struct Post {
-    // x, y: output size; z, w: view (input) size
-    sizes: vec4<u32>,
-    // fx_u, fy_u, cx_u, cy_u of the view camera
-    intr: vec4<f32>,
-    // x: exposure (radiance that fills the well), y: gain, z: full well (e-), w: read noise (e-)
-    sensor: vec4<f32>,
-    // x: vignetting strength (0 none, 1 full cos^4), y: noise on (1) / off (0),
-    // z: view pixels per output pixel, w: pinhole offset (below)
-    sensor2: vec4<f32>,
-    // x: seed, y: grey (1) / rgb (0), z: max DN (255 or 65535), w: sRGB encode (1) / linear (0)
-    flags: vec4<u32>,
-    // x: write normals (1/0), y: the lens table lands off texel centres (1/0)
-    flags2: vec4<u32>,
-    // The optical blur's kernel: x: parameter s (px; exp(-k^2 / 2 s^2)), y: radius (px)
-    blur: vec4<f32>,
+    output_size: vec2<u32>,
+    view_size: vec2<u32>,
+    // fx, fy, cx, cy of the view camera
+    view_intrinsics: vec4<f32>,
+    // radiance that fills the well
+    exposure: f32,
+    gain: f32,
+    // e-
+    full_well: f32,
+    // e-
+    read_noise: f32,
+    // 0 none, 1 full cos^4
+    vignetting: f32,
+    view_per_output: f32,
+    // the pinhole offset (see `lookup`)
+    pinhole_offset: f32,
+    seed: u32,
+    // 255 or 65535
+    max_dn: u32,
+    // The optical blur's kernel: parameter s (px; exp(-k^2 / 2 s^2)) and radius (px)
+    blur_s: f32,
+    blur_radius: f32,
+    _pad: u32,
 };
 
 @group(0) @binding(0) var<uniform> post: Post;
@@ -52,7 +61,7 @@ struct Post {
 @group(0) @binding(4) var dis_in: texture_2d<u32>;
 @group(0) @binding(5) var lin: sampler;
 
-// The frame's draw table: the object id of slot s is draws[s - 1].material.y.
+// The frame's draw table: the object id of slot s is draws[s - 1].object_id.
 @group(1) @binding(0) var<storage, read> draws: array<Draw>;
 
 // 8 bit: one RGBA8 word per pixel; 16 bit: two words (RG, BA).
@@ -92,10 +101,10 @@ fn lookup(p: vec2<u32>) -> Sample {
     if (!TABLE) {
         // Pinhole: the view is aligned, output u is view k u + offset (k = 1: u itself).
         s.valid = true;
-        s.uv_px = vec2<f32>(p) * post.sensor2.z + vec2<f32>(post.sensor2.w);
+        s.uv_px = vec2<f32>(p) * post.view_per_output + vec2<f32>(post.pinhole_offset);
         return s;
     }
-    let m = lut[p.y * post.sizes.x + p.x];
+    let m = lut[p.y * post.output_size.x + p.x];
     s.valid = m.x > -1.0e8;
     s.uv_px = m;
     return s;
@@ -104,7 +113,7 @@ fn lookup(p: vec2<u32>) -> Sample {
 // The view texel at `uv` of a valid lookup, or (-1, -1) outside the view.
 fn texel_at(s: Sample, uv: vec2<f32>) -> vec2<i32> {
     let t = vec2<i32>(round(uv));
-    if (!s.valid || t.x < 0 || t.y < 0 || t.x >= i32(post.sizes.z) || t.y >= i32(post.sizes.w)) {
+    if (!s.valid || t.x < 0 || t.y < 0 || t.x >= i32(post.view_size.x) || t.y >= i32(post.view_size.y)) {
         return vec2<i32>(-1);
     }
     return t;
@@ -138,7 +147,7 @@ fn label_texel(s: Sample, p: vec2<u32>) -> vec2<i32> {
 // The object id of a G-buffer texel.
 fn object_id(dis: vec2<u32>) -> u32 {
     let slot = gbuf_slot(dis.y);
-    return select(0u, draws[max(slot, 1u) - 1u].material.y, slot != 0u);
+    return select(0u, draws[max(slot, 1u) - 1u].object_id, slot != 0u);
 }
 
 fn labels(p: vec2<u32>, s: Sample, i: u32) {
@@ -168,8 +177,8 @@ fn labels(p: vec2<u32>, s: Sample, i: u32) {
         // normal: the G-buffer keeps no face normal, and the two agree on flat faces). Not
         // needed where the lens table lands on sample positions (pinhole views).
         if (TABLE && slot != 0u) {
-            let r_t = vec3<f32>((vec2<f32>(t) - post.intr.zw) / post.intr.xy, 1.0);
-            let r_o = vec3<f32>((s.uv_px - post.intr.zw) / post.intr.xy, 1.0);
+            let r_t = vec3<f32>((vec2<f32>(t) - post.view_intrinsics.zw) / post.view_intrinsics.xy, 1.0);
+            let r_o = vec3<f32>((s.uv_px - post.view_intrinsics.zw) / post.view_intrinsics.xy, 1.0);
             let denom = dot(n, r_o);
             if (abs(denom) > 1e-4) {
                 let z = d * dot(n, r_t) / denom;
@@ -186,9 +195,9 @@ fn labels(p: vec2<u32>, s: Sample, i: u32) {
 fn radiance(s: Sample) -> vec3<f32> {
     if (TENT) {
         // Tent filter over the output pixel: four bilinear taps a quarter pixel off centre.
-        let inv = 1.0 / vec2<f32>(post.sizes.zw);
+        let inv = 1.0 / vec2<f32>(post.view_size);
         let c = s.uv_px + vec2<f32>(0.5);
-        let o = 0.25 * post.sensor2.z;
+        let o = 0.25 * post.view_per_output;
         var acc = textureSampleLevel(hdr, lin, (c + vec2<f32>(-o, -o)) * inv, 0.0).rgb;
         acc = acc + textureSampleLevel(hdr, lin, (c + vec2<f32>(o, -o)) * inv, 0.0).rgb;
         acc = acc + textureSampleLevel(hdr, lin, (c + vec2<f32>(-o, o)) * inv, 0.0).rgb;
@@ -196,7 +205,7 @@ fn radiance(s: Sample) -> vec3<f32> {
         return 0.25 * acc;
     }
     if (!RESOLVED) {
-        let inv = 1.0 / vec2<f32>(post.sizes.zw);
+        let inv = 1.0 / vec2<f32>(post.view_size);
         return textureSampleLevel(hdr, lin, (s.uv_px + vec2<f32>(0.5)) * inv, 0.0).rgb;
     }
     // Block b covers view samples 2b and 2b + 1, so its centre is view coordinate 2b + 0.5:
@@ -207,17 +216,17 @@ fn radiance(s: Sample) -> vec3<f32> {
 }
 
 fn color(p: vec2<u32>, s: Sample, i: u32) {
-    let max_dn = post.flags.z;
+    let max_dn = post.max_dn;
     var q = vec3<u32>(0u);
     if (s.valid) {
         var rad: vec3<f32>;
         if (BLURRED) {
-            let r = i32(post.blur.y);
-            let last = i32(post.sizes.y) - 1;
+            let r = i32(post.blur_radius);
+            let last = i32(post.output_size.y) - 1;
             var acc = vec3<f32>(0.0);
             var wsum = 0.0;
             for (var k = -r; k <= r; k = k + 1) {
-                let w = exp(-0.5 * f32(k * k) / (post.blur.x * post.blur.x));
+                let w = exp(-0.5 * f32(k * k) / (post.blur_s * post.blur_s));
                 acc = acc + w * textureLoad(blurred_in, vec2<i32>(i32(p.x), clamp(i32(p.y) + k, 0, last)), 0).rgb;
                 wsum = wsum + w;
             }
@@ -226,28 +235,28 @@ fn color(p: vec2<u32>, s: Sample, i: u32) {
             rad = radiance(s);
         }
         // Natural vignetting: cos^4 of the ray angle, blended by strength.
-        let n = (s.uv_px - post.intr.zw) / post.intr.xy;
+        let n = (s.uv_px - post.view_intrinsics.zw) / post.view_intrinsics.xy;
         let c2 = 1.0 / (1.0 + dot(n, n));
-        rad = rad * mix(1.0, c2 * c2, post.sensor2.x);
+        rad = rad * mix(1.0, c2 * c2, post.vignetting);
         if (GREY) {
             rad = vec3<f32>(dot(rad, vec3<f32>(0.2126, 0.7152, 0.0722)));
         }
-        let full_well = post.sensor.z;
-        var e = max(rad, vec3<f32>(0.0)) * (full_well / post.sensor.x);
+        let full_well = post.full_well;
+        var e = max(rad, vec3<f32>(0.0)) * (full_well / post.exposure);
         if (NOISE) {
             // Shot noise (Gaussian approximation of Poisson, variance e) plus read noise
             // (variance r^2) are independent Gaussians: one normal per channel with
             // variance e + r^2.
-            let h1 = pcg3d(vec3<u32>(p.x, p.y, post.flags.x));
+            let h1 = pcg3d(vec3<u32>(p.x, p.y, post.seed));
             let g1 = gauss2(h1);
             var g = vec3<f32>(g1.x);
             if (!GREY) {
                 let g2 = gauss2(pcg3d(h1 ^ vec3<u32>(0x9e3779b9u)));
                 g = vec3<f32>(g1.x, g1.y, g2.x);
             }
-            e = e + sqrt(e + post.sensor.w * post.sensor.w) * g;
+            e = e + sqrt(e + post.read_noise * post.read_noise) * g;
         }
-        var dn = clamp(e / full_well * post.sensor.y, vec3<f32>(0.0), vec3<f32>(1.0));
+        var dn = clamp(e / full_well * post.gain, vec3<f32>(0.0), vec3<f32>(1.0));
         if (SRGB) {
             dn = vec3<f32>(srgb_encode(dn.x), srgb_encode(dn.y), srgb_encode(dn.z));
         }
@@ -265,7 +274,7 @@ fn color(p: vec2<u32>, s: Sample, i: u32) {
 @fragment
 fn fs_post(@builtin(position) frag: vec4<f32>) -> @location(0) u32 {
     let p = vec2<u32>(frag.xy);
-    let i = p.y * post.sizes.x + p.x;
+    let i = p.y * post.output_size.x + p.x;
     let s = lookup(p);
     color(p, s, i);
     labels(p, s, i);
@@ -288,6 +297,6 @@ fn fs_ids(@builtin(position) frag: vec4<f32>) -> @location(0) u32 {
     let t = label_texel(lookup(p), p);
     var id = 0u;
     if (t.x >= 0) { id = textureLoad(dis_in, t, 0).y; }
-    out_ids[p.y * post.sizes.x + p.x] = id;
+    out_ids[p.y * post.output_size.x + p.x] = id;
     return 0u;
 }

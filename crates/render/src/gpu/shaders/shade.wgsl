@@ -27,30 +27,48 @@ struct Light {
     position: vec4<f32>,
     // rgb: intensity (point/spot: per steradian, falls off with d^2; directional: irradiance)
     color: vec4<f32>,
-    // xyz: spot axis (camera frame, unit); w: cos of the outer cone angle (-2: not a spot)
-    spot: vec4<f32>,
-    // x: cos of the inner cone angle
-    spot2: vec4<f32>,
+    // spot axis (camera frame, unit)
+    spot_axis: vec3<f32>,
+    // cos of the outer cone angle (-2: not a spot)
+    cos_outer: f32,
+    cos_inner: f32,
+    _pad0: f32,
+    _pad1: f32,
+    _pad2: f32,
 };
 
 struct Frame {
     clip_from_cam: mat4x4<f32>,
     light_clip_from_cam: mat4x4<f32>,
     ambient: vec4<f32>,
-    // x: light count, y: shadow on light 0 (1/0); lights 1.. are sorted by kind: points up
-    // to z, spots up to w, then directional lights
-    counts: vec4<u32>,
-    // x: depth bias, y: shadow-map texel size
-    shadow: vec4<f32>,
+    light_count: u32,
+    // light 0 casts a shadow (1/0)
+    shadowed: u32,
+    // lights 1.. are sorted by kind: points up to points_end, spots up to spots_end, then
+    // directional lights
+    points_end: u32,
+    spots_end: u32,
+    shadow_bias: f32,
+    shadow_texel: f32,
+    _pad0: f32,
+    _pad1: f32,
     lights: array<Light, MAX_LIGHTS>,
 };
 
 struct Material {
     base_color: vec4<f32>,
-    // x: metallic, y: roughness, z: tile size in mm (triplanar), w: normal strength
-    params: vec4<f32>,
-    // x: has UV base-colour texture, y: has triplanar maps, z: layer count (1 or 3)
-    flags: vec4<u32>,
+    metallic: f32,
+    roughness: f32,
+    // triplanar tile size, mm
+    tile_mm: f32,
+    normal_strength: f32,
+    // has a UV base-colour texture (1/0)
+    uv_texture: u32,
+    // has triplanar maps (1/0)
+    triplanar: u32,
+    // 1 or 3
+    layer_count: u32,
+    _pad: u32,
 };
 
 fn cam_from_model_dir(d: Draw, v: vec3<f32>) -> vec3<f32> {
@@ -64,10 +82,11 @@ fn model_from_cam_dir(d: Draw, v: vec3<f32>) -> vec3<f32> {
 struct Pass {
     // fx, fy, cx, cy of the view
     intr: vec4<f32>,
-    // x, y: view size; z: view samples per shading pixel along x and y (1, or 2 when shading
-    // runs at half rate: one shading per 2 x 2 block of the supersampled view, at its
-    // top-left sample)
-    sizes: vec4<u32>,
+    view_size: vec2<u32>,
+    // view samples per shading pixel along x and y (1, or 2 when shading runs at half rate:
+    // one shading per 2 x 2 block of the supersampled view, at its top-left sample)
+    rate: u32,
+    _pad: u32,
 };
 
 @group(0) @binding(0) var<uniform> frame: Frame;
@@ -144,7 +163,7 @@ struct Pixel {
 fn surface(i: Pixel) -> Surface {
     var s: Surface;
     s.albedo = material.base_color.rgb;
-    s.roughness = material.params.y;
+    s.roughness = material.roughness;
     s.n_model = i.n_model;
     if (UV_TEXTURE) {
         s.albedo = s.albedo * textureSampleGrad(base_tex, tex_sampler, i.uv, i.duvx, i.duvy).rgb;
@@ -159,8 +178,8 @@ fn surface(i: Pixel) -> Surface {
         bw = bw / max(bw.x + bw.y + bw.z, 1e-6);
         bw = max(bw - vec3<f32>(0.1), vec3<f32>(0.0));
         bw = bw / max(bw.x + bw.y + bw.z, 1e-6);
-        let lw = layer_weights(n.z, material.flags.z);
-        let k_tile = 1.0 / material.params.z;
+        let lw = layer_weights(n.z, material.layer_count);
+        let k_tile = 1.0 / material.tile_mm;
         let p = i.p_model * k_tile;
         let gx = i.dpx_model * k_tile;
         let gy = i.dpy_model * k_tile;
@@ -168,7 +187,7 @@ fn surface(i: Pixel) -> Surface {
         var sx = array<vec4<f32>, 2>(vec4<f32>(0.0), vec4<f32>(0.5, 0.5, 1.0, 0.0));
         var sy = sx;
         var sz = sx;
-        let layers = material.flags.z;
+        let layers = material.layer_count;
         if (STOCHASTIC) {
             // One plane and one layer, chosen by a per-pixel hash against the weights;
             // branch-free, so exactly two texture fetches run.
@@ -184,7 +203,7 @@ fn surface(i: Pixel) -> Surface {
             s.albedo = s.albedo * surf.rgb;
             s.roughness = s.roughness * surf.a;
             // Whiteout blend onto the chosen projection axis.
-            let k = material.params.w;
+            let k = material.normal_strength;
             let t = (nm.xyz * 2.0 - 1.0) * vec3<f32>(k, k, 1.0);
             let n_in = select(select(n.xy, n.xz, on_y), n.zy, on_x);
             let n_ax = select(select(n.z, n.y, on_y), n.x, on_x);
@@ -201,7 +220,7 @@ fn surface(i: Pixel) -> Surface {
         s.albedo = s.albedo * albedo;
         s.roughness = s.roughness * rough;
         // Whiteout blend of tangent-space normals onto each projection axis.
-        let k = material.params.w;
+        let k = material.normal_strength;
         var tx = (sx[1].xyz * 2.0 - 1.0) * vec3<f32>(k, k, 1.0);
         var ty = (sy[1].xyz * 2.0 - 1.0) * vec3<f32>(k, k, 1.0);
         var tz = (sz[1].xyz * 2.0 - 1.0) * vec3<f32>(k, k, 1.0);
@@ -214,14 +233,14 @@ fn surface(i: Pixel) -> Surface {
 }
 
 fn shadow_factor(p_cam: vec3<f32>, n_cam: vec3<f32>, l: vec3<f32>) -> f32 {
-    if (!SHADOWS || frame.counts.y == 0u) { return 1.0; }
+    if (!SHADOWS || frame.shadowed == 0u) { return 1.0; }
     let c = frame.light_clip_from_cam * vec4<f32>(p_cam, 1.0);
     if (c.w <= 0.0) { return 1.0; }
     let ndc = c.xyz / c.w;
     let uv = vec2<f32>(ndc.x * 0.5 + 0.5, 0.5 - ndc.y * 0.5);
     if (any(uv < vec2<f32>(0.0)) || any(uv > vec2<f32>(1.0))) { return 1.0; }
     let slope = 1.0 - max(dot(n_cam, l), 0.0);
-    let ref_depth = ndc.z - frame.shadow.x * (1.0 + 4.0 * slope);
+    let ref_depth = ndc.z - frame.shadow_bias * (1.0 + 4.0 * slope);
     // One bilinear comparison tap: 2x2 percentage-closer filtering in hardware.
     return textureSampleCompareLevel(shadow_map, shadow_sampler, uv, ref_depth);
 }
@@ -265,7 +284,7 @@ fn shade(i: Pixel, draw: Draw) -> vec3<f32> {
     b.n = normalize(cam_from_model_dir(draw, s.n_model));
     b.n_geo = i.n_cam;
     b.v = normalize(-i.p_cam);
-    b.metallic = material.params.x;
+    b.metallic = material.metallic;
     let rough = clamp(s.roughness, 0.03, 1.0);
     let a = rough * rough;
     b.a2 = a * a;
@@ -275,7 +294,7 @@ fn shade(i: Pixel, draw: Draw) -> vec3<f32> {
     b.kk = (rough + 1.0) * (rough + 1.0) / 8.0;
     b.gv = nv * (1.0 - b.kk) + b.kk;
     var lo = frame.ambient.rgb * mix(s.albedo, b.f0, b.metallic);
-    let count = min(frame.counts.x, MAX_LIGHTS);
+    let count = min(frame.light_count, MAX_LIGHTS);
     // Light 0, of any kind, casts the shadow. llvmpipe runs every branch, so the other
     // lights come sorted by kind, each kind in its own loop without branches on the kind.
     if (count > 0u) {
@@ -287,14 +306,14 @@ fn shade(i: Pixel, draw: Draw) -> vec3<f32> {
             let dist2 = max(dot(lp, lp), 1e-6);
             l = lp * inverseSqrt(dist2);
             radiance = radiance / dist2;
-            if (light.spot.w > -1.5) {
-                radiance = radiance * smoothstep(light.spot.w, light.spot2.x, dot(-l, light.spot.xyz));
+            if (light.cos_outer > -1.5) {
+                radiance = radiance * smoothstep(light.cos_outer, light.cos_inner, dot(-l, light.spot_axis));
             }
         }
         lo = lo + reflect_light(b, l, radiance * shadow_factor(i.p_cam, b.n_geo, l));
     }
-    let points_end = min(frame.counts.z, count);
-    let spots_end = min(frame.counts.w, count);
+    let points_end = min(frame.points_end, count);
+    let spots_end = min(frame.spots_end, count);
     for (var k = 1u; k < points_end; k = k + 1u) {
         let light = frame.lights[k];
         let lp = light.position.xyz - i.p_cam;
@@ -306,7 +325,7 @@ fn shade(i: Pixel, draw: Draw) -> vec3<f32> {
         let lp = light.position.xyz - i.p_cam;
         let inv_d2 = 1.0 / max(dot(lp, lp), 1e-6);
         let l = lp * sqrt(inv_d2);
-        let cone = smoothstep(light.spot.w, light.spot2.x, dot(-l, light.spot.xyz));
+        let cone = smoothstep(light.cos_outer, light.cos_inner, dot(-l, light.spot_axis));
         lo = lo + reflect_light(b, l, light.color.rgb * (inv_d2 * cone));
     }
     for (var k = max(spots_end, 1u); k < count; k = k + 1u) {
@@ -317,7 +336,7 @@ fn shade(i: Pixel, draw: Draw) -> vec3<f32> {
 }
 
 fn inside(q: vec2<i32>) -> bool {
-    return q.x >= 0 && q.y >= 0 && q.x < i32(pass_.sizes.x) && q.y < i32(pass_.sizes.y);
+    return q.x >= 0 && q.y >= 0 && q.x < i32(pass_.view_size.x) && q.y < i32(pass_.view_size.y);
 }
 
 // UV change to the neighbour shading sample along `d` (one-sided where only one neighbour
@@ -344,7 +363,7 @@ fn shade_sample(frag: vec4<f32>) -> Shaded {
     // Texture footprints stay those of one view sample (at half rate the resolve and the
     // output resampling filter over the block; a block-sized footprint blurred textures
     // visibly).
-    let rate = i32(pass_.sizes.z);
+    let rate = i32(pass_.rate);
     let p = vec2<i32>(frag.xy) * rate;
     let dis = textureLoad(dis_in, p, 0);
     let slot = gbuf_slot(dis.y);
@@ -422,10 +441,10 @@ struct Classified {
 
 @fragment
 fn fs_classify(@builtin(position) frag: vec4<f32>) -> Classified {
-    let p = vec2<i32>(frag.xy) * i32(pass_.sizes.z);
+    let p = vec2<i32>(frag.xy) * i32(pass_.rate);
     let g = textureLoad(dis_in, p, 0);
     // Stretched over the view, as the full-rate background pass draws it.
-    let uv = (vec2<f32>(p) + vec2<f32>(0.5)) / vec2<f32>(pass_.sizes.xy);
+    let uv = (vec2<f32>(p) + vec2<f32>(0.5)) / vec2<f32>(pass_.view_size);
     let bg = textureSampleLevel(bg_tex, bg_sampler, uv, 0.0).rgb;
     var o: Classified;
     o.shading = pack_shading(bg, bitcast<f32>(g.x), gbuf_slot(g.y));
@@ -434,10 +453,10 @@ fn fs_classify(@builtin(position) frag: vec4<f32>) -> Classified {
 }
 
 fn block_code(slot: u32) -> f32 {
-    return select(material_code(draws[max(slot, 1u) - 1u].material.x), 1.0, slot == 0u);
+    return select(material_code(draws[max(slot, 1u) - 1u].material), 1.0, slot == 0u);
 }
 
 @fragment
 fn fs_classify_code(@builtin(position) frag: vec4<f32>) -> @builtin(frag_depth) f32 {
-    return block_code(gbuf_slot(textureLoad(dis_in, vec2<i32>(frag.xy) * i32(pass_.sizes.z), 0).y));
+    return block_code(gbuf_slot(textureLoad(dis_in, vec2<i32>(frag.xy) * i32(pass_.rate), 0).y));
 }

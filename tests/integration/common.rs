@@ -66,3 +66,17 @@ pub fn tree(dir: &Path) -> BTreeMap<String, String> {
     }
     out
 }
+
+/// The bundled rig with `edit` applied, as TOML: tests change the typed rig, not its text.
+pub fn rig_toml(edit: impl FnOnce(&mut photopose_dataset::rig::Rig)) -> String {
+    let mut rig = photopose_dataset::rig::Rig::default_rig();
+    edit(&mut rig);
+    rig.to_toml()
+}
+
+/// A pinhole version of a rig's inline camera (BOP holds no distortion).
+pub fn pinhole(rig: &mut photopose_dataset::rig::Rig) {
+    let cam = rig.camera.inline.as_mut().expect("the bundled rig has an inline camera");
+    cam.model = "pinhole".into();
+    cam.distortion.clear();
+}

@@ -4,15 +4,15 @@
 
 use std::path::Path;
 
-use crate::common::{photopose, photopose_json, repo_root, tree};
+use crate::common::{photopose, photopose_json, pinhole, repo_root, rig_toml, tree};
 
 /// The default rig at 160 x 120 with a pinhole camera (BOP holds no distortion).
 fn small_rig(dir: &Path) -> std::path::PathBuf {
-    let rig = photopose_dataset::rig::DEFAULT_RIG
-        .replace("image_size = [640, 480]", "image_size = [160, 120]")
-        .replace("model = \"brown_conrady\"", "model = \"pinhole\"")
-        .replace("distortion = [-0.08, 0.12, 0.0002, -0.0001, 0.0]", "distortion = []")
-        .replace("size = 1024", "size = 256");
+    let rig = rig_toml(|r| {
+        r.camera.image_size = Some([160, 120]);
+        pinhole(r);
+        r.texture.size = 256;
+    });
     let p = dir.join("rig.toml");
     std::fs::write(&p, rig).unwrap();
     p
@@ -193,7 +193,7 @@ fn bop_export_has_the_bop_layout() {
     }
     assert_eq!(images, 10);
     // A distorting camera is refused with a reason.
-    let rig2 = photopose_dataset::rig::DEFAULT_RIG.replace("image_size = [640, 480]", "image_size = [64, 48]");
+    let rig2 = rig_toml(|r| r.camera.image_size = Some([64, 48]));
     std::fs::write(dir.path().join("rig2.toml"), rig2).unwrap();
     let d2 = dir.path().join("d2");
     photopose_json(&[
@@ -250,8 +250,10 @@ fn bundled_artefacts_in_assets_are_what_the_code_makes() {
 fn broken_rigs_are_named_errors() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("bad.toml");
-    std::fs::write(&p, photopose_dataset::rig::DEFAULT_RIG.replace("roll_deg = 0.0", "roll_deg = 0.0\ntilt = 3"))
-        .unwrap();
+    // A key the rig does not know, added to its parsed tree.
+    let mut tree: toml::Table = toml::from_str(photopose_dataset::rig::DEFAULT_RIG).unwrap();
+    tree["linear_stage"].as_table_mut().unwrap().insert("tilt".into(), toml::Value::Integer(3));
+    std::fs::write(&p, toml::to_string(&tree).unwrap()).unwrap();
     let out = photopose(&[
         "dataset",
         "generate",
@@ -265,11 +267,7 @@ fn broken_rigs_are_named_errors() {
     assert_eq!(out.status.code(), Some(1));
     let e = String::from_utf8_lossy(&out.stderr);
     assert!(e.contains("bad.toml") && e.contains("tilt"), "{e}");
-    std::fs::write(
-        &p,
-        photopose_dataset::rig::DEFAULT_RIG.replace("travel_mm = [0.0, 200.0]", "travel_mm = [200.0, 0.0]"),
-    )
-    .unwrap();
+    std::fs::write(&p, rig_toml(|r| r.linear_stage.travel_mm = [200.0, 0.0])).unwrap();
     let out = photopose(&[
         "dataset",
         "generate",
@@ -327,8 +325,9 @@ fn loader_and_on_the_fly_source() {
 fn stable_resting_poses() {
     let dir = tempfile::tempdir().unwrap();
     let rig = small_rig(dir.path());
-    let text = std::fs::read_to_string(&rig).unwrap().replace("resting = \"as_modelled\"", "resting = \"stable\"");
-    std::fs::write(&rig, text).unwrap();
+    let (mut r, _) = photopose_dataset::rig::Rig::load(&rig).unwrap();
+    r.placement.resting = photopose_dataset::resting::Resting::Stable;
+    std::fs::write(&rig, r.to_toml()).unwrap();
     let d = dir.path().join("d");
     let out = photopose_json(&[
         "dataset",
@@ -372,10 +371,11 @@ fn stable_resting_poses() {
 fn rig_sample_shading_changes_shading_only() {
     let dir = tempfile::tempdir().unwrap();
     let rig = small_rig(dir.path());
-    let text = std::fs::read_to_string(&rig).unwrap().replace("sample_shading = false", "sample_shading = true");
-    assert!(text.contains("sample_shading = true"));
+    let (mut r, _) = photopose_dataset::rig::Rig::load(&rig).unwrap();
+    assert!(!r.render.sample_shading);
+    r.render.sample_shading = true;
     let per_sample = dir.path().join("per_sample.toml");
-    std::fs::write(&per_sample, text).unwrap();
+    std::fs::write(&per_sample, r.to_toml()).unwrap();
     let (a, b) = (dir.path().join("a"), dir.path().join("b"));
     generate(&rig, &a, &[]);
     generate(&per_sample, &b, &[]);

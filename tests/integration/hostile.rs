@@ -161,16 +161,26 @@ fn the_corpus_generator_reproduces_the_committed_files() {
 
 /// A finished dataset of 6 samples at 128 x 96 (pinhole, so that it exports to BOP), with masks.
 fn tiny_dataset(dir: &Path) -> PathBuf {
-    let rig = photopose_dataset::rig::DEFAULT_RIG
-        .replace("image_size = [640, 480]", "image_size = [128, 96]")
-        .replace("model = \"brown_conrady\"", "model = \"pinhole\"")
-        .replace("distortion = [-0.08, 0.12, 0.0002, -0.0001, 0.0]", "distortion = []")
-        .replace("size = 1024", "size = 64");
+    let rig = crate::common::rig_toml(|r| {
+        r.camera.image_size = Some([128, 96]);
+        crate::common::pinhole(r);
+        r.texture.size = 64;
+    });
     std::fs::write(dir.join("rig.toml"), rig).unwrap();
     let d = dir.join("d");
     crate::common::photopose_json(&[
-        "dataset", "generate", "--rig", dir.join("rig.toml").to_str().unwrap(), "--artefact", "pyramid",
-        "--count", "6", "--masks", "--json", "--out", d.to_str().unwrap(),
+        "dataset",
+        "generate",
+        "--rig",
+        dir.join("rig.toml").to_str().unwrap(),
+        "--artefact",
+        "pyramid",
+        "--count",
+        "6",
+        "--masks",
+        "--json",
+        "--out",
+        d.to_str().unwrap(),
     ]);
     d
 }
@@ -218,32 +228,81 @@ fn hostile_datasets_are_refused_by_verify_and_export() {
     // Each case: a name, how the copy is damaged, what verify must say.
     type Damage = Box<dyn Fn(&Path)>;
     let cases: Vec<(&str, Damage, Vec<&str>)> = vec![
-        ("manifest claiming 1e12 samples", Box::new(|d: &Path| edit_json(&d.join("manifest.json"), |m| m["count_per_artefact"] = 1_000_000_000_000u64.into())), vec!["manifest.json", "MAX_SAMPLES"]),
-        ("manifest listing no artefacts", Box::new(|d: &Path| edit_json(&d.join("manifest.json"), |m| m["artefacts"] = serde_json::json!([]))), vec!["manifest.json", "no artefact"]),
-        ("label image leaving the dataset", Box::new(|d: &Path| edit_json(&d.join("labels/000002.json"), |l| l["image"] = "../../etc/hostname".into())), vec!["000002.json", "`image`", "../../etc/hostname"]),
-        ("label that is not JSON", Box::new(|d: &Path| std::fs::write(d.join("labels/000001.json"), b"\x00garbage{").unwrap()), vec!["000001.json", "bad label"]),
-        ("garbage labels.jsonl", Box::new(|d: &Path| std::fs::write(d.join("labels.jsonl"), b"{\"id\": 0}\nnot json\n").unwrap()), vec!["labels.jsonl", "line 1"]),
-        ("labels.jsonl disagreeing with a label", Box::new(|d: &Path| {
-            let text = std::fs::read_to_string(d.join("labels.jsonl")).unwrap();
-            std::fs::write(d.join("labels.jsonl"), text.replacen("\"visib_fract\":", "\"visib_fract\":0.5,\"x\":", 1)).unwrap();
-        }), vec!["labels.jsonl"]),
-        ("unfinalised dataset", Box::new(|d: &Path| edit_json(&d.join("manifest.json"), |m| m["complete"] = false.into())), vec!["not finalised"]),
-        ("truncated image", Box::new(|d: &Path| {
-            let p = d.join("images/000003.png");
-            let b = std::fs::read(&p).unwrap();
-            std::fs::write(&p, &b[..b.len() / 2]).unwrap();
-        }), vec!["images/000003.png"]),
-        ("truncated mask", Box::new(|d: &Path| {
-            let p = d.join("mask/000004.png");
-            let b = std::fs::read(&p).unwrap();
-            std::fs::write(&p, &b[..b.len() / 2]).unwrap();
-        }), vec!["mask/000004.png"]),
-        ("stray labels the manifest does not list", Box::new(|d: &Path| {
-            std::fs::copy(d.join("labels/000000.json"), d.join("labels/000099.json")).unwrap();
-        }), vec!["labels/", "does not list"]),
+        (
+            "manifest claiming 1e12 samples",
+            Box::new(|d: &Path| {
+                edit_json(&d.join("manifest.json"), |m| m["count_per_artefact"] = 1_000_000_000_000u64.into())
+            }),
+            vec!["manifest.json", "MAX_SAMPLES"],
+        ),
+        (
+            "manifest listing no artefacts",
+            Box::new(|d: &Path| edit_json(&d.join("manifest.json"), |m| m["artefacts"] = serde_json::json!([]))),
+            vec!["manifest.json", "no artefact"],
+        ),
+        (
+            "label image leaving the dataset",
+            Box::new(|d: &Path| edit_json(&d.join("labels/000002.json"), |l| l["image"] = "../../etc/hostname".into())),
+            vec!["000002.json", "`image`", "../../etc/hostname"],
+        ),
+        (
+            "label that is not JSON",
+            Box::new(|d: &Path| std::fs::write(d.join("labels/000001.json"), b"\x00garbage{").unwrap()),
+            vec!["000001.json", "bad label"],
+        ),
+        (
+            "garbage labels.jsonl",
+            Box::new(|d: &Path| std::fs::write(d.join("labels.jsonl"), b"{\"id\": 0}\nnot json\n").unwrap()),
+            vec!["labels.jsonl", "line 1"],
+        ),
+        (
+            "labels.jsonl disagreeing with a label",
+            Box::new(|d: &Path| {
+                let text = std::fs::read_to_string(d.join("labels.jsonl")).unwrap();
+                std::fs::write(
+                    d.join("labels.jsonl"),
+                    text.replacen("\"visib_fract\":", "\"visib_fract\":0.5,\"x\":", 1),
+                )
+                .unwrap();
+            }),
+            vec!["labels.jsonl"],
+        ),
+        (
+            "unfinalised dataset",
+            Box::new(|d: &Path| edit_json(&d.join("manifest.json"), |m| m["complete"] = false.into())),
+            vec!["not finalised"],
+        ),
+        (
+            "truncated image",
+            Box::new(|d: &Path| {
+                let p = d.join("images/000003.png");
+                let b = std::fs::read(&p).unwrap();
+                std::fs::write(&p, &b[..b.len() / 2]).unwrap();
+            }),
+            vec!["images/000003.png"],
+        ),
+        (
+            "truncated mask",
+            Box::new(|d: &Path| {
+                let p = d.join("mask/000004.png");
+                let b = std::fs::read(&p).unwrap();
+                std::fs::write(&p, &b[..b.len() / 2]).unwrap();
+            }),
+            vec!["mask/000004.png"],
+        ),
+        (
+            "stray labels the manifest does not list",
+            Box::new(|d: &Path| {
+                std::fs::copy(d.join("labels/000000.json"), d.join("labels/000099.json")).unwrap();
+            }),
+            vec!["labels/", "does not list"],
+        ),
     ];
     let mut failures = Vec::new();
-    assert!(crate::common::photopose(&["dataset", "verify", &s(&good)]).status.success(), "the undamaged copy verifies");
+    assert!(
+        crate::common::photopose(&["dataset", "verify", &s(&good)]).status.success(),
+        "the undamaged copy verifies"
+    );
     for (name, damage, want) in &cases {
         let d = dir.path().join(name.replace(' ', "_"));
         std::fs::create_dir_all(&d).unwrap();
@@ -251,20 +310,25 @@ fn hostile_datasets_are_refused_by_verify_and_export() {
         damage(&d);
         let r = run_bounded(&["dataset".into(), "verify".into(), s(&d)], Duration::from_secs(120));
         let text = format!("{}", r.stderr);
-        let bad = r.timed_out || r.status != Some(1) || text.contains("panicked") || want.iter().any(|w| !text.contains(w));
+        let bad =
+            r.timed_out || r.status != Some(1) || text.contains("panicked") || want.iter().any(|w| !text.contains(w));
         if bad {
             failures.push(format!("{name}: exit {:?}, output: {}", r.status, text.trim()));
         }
     }
     // The export refuses a truncated image and a truncated mask rather than copy them.
-    for (name, file, want) in [("export of a truncated image", "images/000003.png", "differs from the hash"), ("export of a truncated mask", "mask/000004.png", "does not decode")] {
+    for (name, file, want) in [
+        ("export of a truncated image", "images/000003.png", "differs from the hash"),
+        ("export of a truncated mask", "mask/000004.png", "does not decode"),
+    ] {
         let d = dir.path().join(name.replace(' ', "_"));
         std::fs::create_dir_all(&d).unwrap();
         copy_tree(&good, &d);
         let p = d.join(file);
         let b = std::fs::read(&p).unwrap();
         std::fs::write(&p, &b[..b.len() / 2]).unwrap();
-        let args = vec!["dataset".into(), "export-bop".into(), s(&d), s(&dir.path().join(format!("bop_{}", name.len())))];
+        let args =
+            vec!["dataset".into(), "export-bop".into(), s(&d), s(&dir.path().join(format!("bop_{}", name.len())))];
         failures.extend(refused(&args, &[file, want], name));
     }
     assert!(failures.is_empty(), "{} of {} cases failed:\n{}", failures.len(), cases.len() + 2, failures.join("\n"));
@@ -277,21 +341,80 @@ fn hostile_bundles_are_refused_before_any_allocation() {
     let run = dir.path().join("run");
     let s = |p: &Path| p.display().to_string();
     crate::common::photopose_json(&[
-        "train", "--data", &s(&d), "--out", &s(&run), "--input", "64x64", "--epochs", "1", "--batch", "4", "--json",
+        "train",
+        "--data",
+        &s(&d),
+        "--out",
+        &s(&run),
+        "--input",
+        "64x64",
+        "--epochs",
+        "1",
+        "--batch",
+        "4",
+        "--json",
     ]);
     let good = run.join("bundle");
     let image = d.join("images/000000.png");
     let predict = |bundle: &Path, img: &Path| vec!["predict".to_string(), s(img), "--model".into(), s(bundle)];
-    assert!(crate::common::photopose(&predict(&good, &image).iter().map(|a| a.as_str()).collect::<Vec<_>>()).status.success());
+    assert!(
+        crate::common::photopose(&predict(&good, &image).iter().map(|a| a.as_str()).collect::<Vec<_>>())
+            .status
+            .success()
+    );
     type Damage = Box<dyn Fn(&Path)>;
     let cases: Vec<(&str, Damage, Vec<&str>)> = vec![
-        ("fewer artefact files than artefacts", Box::new(|b: &Path| edit_json(&b.join("bundle.json"), |m| m["artefact_files"] = serde_json::json!([]))), vec!["bundle.json", "artefact_files"]),
-        ("artefact file outside the bundle", Box::new(|b: &Path| edit_json(&b.join("bundle.json"), |m| m["artefact_files"] = serde_json::json!(["../../etc/passwd"]))), vec!["bundle.json", "artefact_files[0]"]),
-        ("absurd layer widths", Box::new(|b: &Path| edit_json(&b.join("bundle.json"), |m| m["model"]["widths"] = serde_json::json!([100000, 100000, 100000, 100000, 100000, 100000]))), vec!["bundle.json", "MAX_NET_PARAMETERS"]),
-        ("normalisation with min = max", Box::new(|b: &Path| edit_json(&b.join("bundle.json"), |m| m["normalisation"]["max"] = m["normalisation"]["min"].clone())), vec!["bundle.json", "normalisation"]),
-        ("zero quaternion", Box::new(|b: &Path| edit_json(&b.join("bundle.json"), |m| m["cam_from_world_rotation"] = serde_json::json!([0.0, 0.0, 0.0, 0.0]))), vec!["bundle.json", "cam_from_world_rotation"]),
-        ("weights that are not safetensors", Box::new(|b: &Path| std::fs::write(b.join("weights.safetensors"), b"\xff\xff\xff\xff\xff\xff\xff\x7fnot a header").unwrap()), vec!["weights.safetensors"]),
-        ("weights of another model", Box::new(|b: &Path| edit_json(&b.join("bundle.json"), |m| m["model"]["widths"] = serde_json::json!([8, 8, 8, 8, 8, 8]))), vec!["weights.safetensors", "do not fit"]),
+        (
+            "fewer artefact files than artefacts",
+            Box::new(|b: &Path| edit_json(&b.join("bundle.json"), |m| m["artefact_files"] = serde_json::json!([]))),
+            vec!["bundle.json", "artefact_files"],
+        ),
+        (
+            "artefact file outside the bundle",
+            Box::new(|b: &Path| {
+                edit_json(&b.join("bundle.json"), |m| m["artefact_files"] = serde_json::json!(["../../etc/passwd"]))
+            }),
+            vec!["bundle.json", "artefact_files[0]"],
+        ),
+        (
+            "absurd layer widths",
+            Box::new(|b: &Path| {
+                edit_json(&b.join("bundle.json"), |m| {
+                    m["model"]["widths"] = serde_json::json!([100000, 100000, 100000, 100000, 100000, 100000])
+                })
+            }),
+            vec!["bundle.json", "MAX_NET_PARAMETERS"],
+        ),
+        (
+            "normalisation with min = max",
+            Box::new(|b: &Path| {
+                edit_json(&b.join("bundle.json"), |m| m["normalisation"]["max"] = m["normalisation"]["min"].clone())
+            }),
+            vec!["bundle.json", "normalisation"],
+        ),
+        (
+            "zero quaternion",
+            Box::new(|b: &Path| {
+                edit_json(&b.join("bundle.json"), |m| {
+                    m["cam_from_world_rotation"] = serde_json::json!([0.0, 0.0, 0.0, 0.0])
+                })
+            }),
+            vec!["bundle.json", "cam_from_world_rotation"],
+        ),
+        (
+            "weights that are not safetensors",
+            Box::new(|b: &Path| {
+                std::fs::write(b.join("weights.safetensors"), b"\xff\xff\xff\xff\xff\xff\xff\x7fnot a header").unwrap()
+            }),
+            vec!["weights.safetensors"],
+        ),
+        (
+            "weights of another model",
+            Box::new(|b: &Path| {
+                edit_json(&b.join("bundle.json"), |m| m["model"]["widths"] = serde_json::json!([8, 8, 8, 8, 8, 8]))
+            }),
+            vec!["weights.safetensors", "do not fit"],
+        ),
     ];
     let mut failures = Vec::new();
     for (name, damage, want) in &cases {
@@ -302,7 +425,9 @@ fn hostile_bundles_are_refused_before_any_allocation() {
         failures.extend(refused(&predict(&b, &image), want, name));
     }
     // Images the network cannot take: 1 x 1, and another aspect.
-    for (name, w, h, want) in [("a 1 x 1 image", 1, 1, "smaller than"), ("an image of another aspect", 200, 100, "aspect")] {
+    for (name, w, h, want) in
+        [("a 1 x 1 image", 1, 1, "smaller than"), ("an image of another aspect", 200, 100, "aspect")]
+    {
         let p = dir.path().join(format!("{w}x{h}.png"));
         image::RgbImage::new(w, h).save(&p).unwrap();
         failures.extend(refused(&predict(&good, &p), &[want], name));
@@ -369,9 +494,15 @@ fn export_and_texture_synthesis_killed_at_any_moment_end_byte_identical() {
     let s = |p: &Path| p.display().to_string();
     let runs: Vec<(&str, Box<dyn Fn(&Path) -> Vec<String>>)> = vec![
         ("export-bop", Box::new(|out: &Path| vec!["dataset".into(), "export-bop".into(), s(&d), s(out)])),
-        ("texture synth", Box::new(|out: &Path| {
-            ["texture", "synth", "--pbf", "--size", "256", "--texel", "0.008", "--out", &s(out)].iter().map(|a| a.to_string()).collect()
-        })),
+        (
+            "texture synth",
+            Box::new(|out: &Path| {
+                ["texture", "synth", "--pbf", "--size", "256", "--texel", "0.008", "--out", &s(out)]
+                    .iter()
+                    .map(|a| a.to_string())
+                    .collect()
+            }),
+        ),
     ];
     for (name, args) in &runs {
         let reference = dir.path().join(format!("{}-ref", name.replace(' ', "_")));

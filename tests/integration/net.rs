@@ -7,9 +7,10 @@ use std::path::Path;
 use crate::common::{photopose, photopose_json};
 
 fn small_dataset(dir: &Path) -> std::path::PathBuf {
-    let rig = photopose_dataset::rig::DEFAULT_RIG
-        .replace("image_size = [640, 480]", "image_size = [128, 96]")
-        .replace("size = 1024", "size = 256");
+    let rig = crate::common::rig_toml(|r| {
+        r.camera.image_size = Some([128, 96]);
+        r.texture.size = 256;
+    });
     std::fs::write(dir.join("rig.toml"), rig).unwrap();
     let d = dir.join("d");
     photopose_json(&[

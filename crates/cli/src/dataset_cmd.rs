@@ -4,11 +4,9 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, bail};
-use photopose_dataset::generate::{ArtefactSource, GenerateSpec, bundled_sources, file_source, generate};
-use photopose_dataset::rig::{DEFAULT_RIG, Rig};
+use photopose_dataset::generate::{GenerateSpec, generate, resolve_sources};
+use photopose_dataset::rig::Rig;
 use photopose_dataset::store::{Outputs, Store, verify};
-
-const BUNDLED: [&str; 4] = ["pyramid", "am_artefact", "freeform", "thin_wall"];
 
 #[derive(clap::Subcommand)]
 pub enum Command {
@@ -125,31 +123,8 @@ pub fn run(cmd: Command) -> anyhow::Result<()> {
             anyhow::ensure!(count > 0, "--count must be at least 1");
             anyhow::ensure!(val_percent <= 50, "--val-percent {val_percent}: at most 50");
             let shard = parse_shard(&shard)?;
-            let (rig, camera, rig_dir) = match &rig {
-                Some(p) => {
-                    let (r, c) = Rig::load(p)?;
-                    (r, c, p.parent().map(|d| d.to_path_buf()).unwrap_or_default())
-                }
-                None => {
-                    let r: Rig = toml::from_str(DEFAULT_RIG).expect("bundled rig");
-                    let c = r.validate(std::path::Path::new("default.toml"))?;
-                    (r, c, PathBuf::from("."))
-                }
-            };
-            let names: Vec<String> =
-                if artefact.is_empty() { BUNDLED.iter().map(|s| s.to_string()).collect() } else { artefact };
-            let mut sources: Vec<ArtefactSource> = Vec::new();
-            for a in &names {
-                if BUNDLED.contains(&a.as_str()) {
-                    sources.extend(bundled_sources(&[a.as_str()])?);
-                } else {
-                    sources.push(file_source(std::path::Path::new(a))?);
-                }
-            }
-            let mut seen = std::collections::HashSet::new();
-            for s in &sources {
-                anyhow::ensure!(seen.insert(s.info.name.clone()), "artefact `{}` given twice", s.info.name);
-            }
+            let (rig, camera, rig_dir) = Rig::load_or_default(rig.as_deref())?;
+            let sources = resolve_sources(&artefact)?;
             let spec = GenerateSpec {
                 rig,
                 rig_dir,
@@ -238,7 +213,7 @@ pub fn run(cmd: Command) -> anyhow::Result<()> {
             Ok(())
         }
         Command::Rig => {
-            print!("{DEFAULT_RIG}");
+            print!("{}", photopose_dataset::rig::DEFAULT_RIG);
             Ok(())
         }
         Command::Artefacts { out } => {

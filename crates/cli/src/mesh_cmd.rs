@@ -23,7 +23,6 @@ pub enum Command {
     },
 }
 
-
 #[derive(Serialize)]
 struct Info {
     file: String,

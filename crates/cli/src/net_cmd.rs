@@ -4,21 +4,14 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use photopose_dataset::loader::CachedDataset;
-use photopose_dataset::store::{Split, sha256_hex};
+use photopose_dataset::store::Split;
 use photopose_net::Predictor;
-use photopose_net::model::{Block, Head, ModelConfig};
-use photopose_net::train::{Optimiser, Progress, TrainConfig, train};
-use serde::{Deserialize, Serialize};
-
-/// A training config file: `[model]` and `[train]` tables.
-#[derive(Debug, Clone, Default, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct RunConfig {
-    /// The network.
-    pub model: ModelConfig,
-    /// The training.
-    pub train: TrainConfig,
-}
+use photopose_net::config::RunConfig;
+use photopose_net::log::TrainReport;
+use photopose_net::model::Head;
+use photopose_net::sweep::{TABLE1, sweep, tables};
+use photopose_net::train::{Progress, train_run};
+use serde::Serialize;
 
 /// Flags shared by train and sweep that override the config.
 #[derive(clap::Args, Clone, Default)]
@@ -114,60 +107,67 @@ impl Overrides {
 }
 
 fn load_config(path: Option<&PathBuf>) -> anyhow::Result<RunConfig> {
-    match path {
-        None => Ok(RunConfig::default()),
-        Some(p) => {
-            let t = std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
-            let c: RunConfig = toml::from_str(&t).with_context(|| format!("{}: not a training config", p.display()))?;
-            c.model.validate().map_err(|e| anyhow::anyhow!("{}: [model] {e}", p.display()))?;
-            Ok(c)
-        }
-    }
-}
-
-fn dataset_hash(dir: &Path) -> anyhow::Result<String> {
-    let p = dir.join("manifest.json");
-    Ok(sha256_hex(&std::fs::read(&p).with_context(|| format!("{}: cannot read", p.display()))?))
+    Ok(match path {
+        None => RunConfig::default(),
+        Some(p) => RunConfig::load(p)?,
+    })
 }
 
 /// Train one configuration with a progress bar; returns the report.
-pub fn train_one(
+fn train_one(
     data_dir: &Path,
     data: &CachedDataset,
     cfg: &RunConfig,
     out: &Path,
     quiet: bool,
-) -> anyhow::Result<photopose_net::train::TrainReport> {
-    let bar = indicatif::ProgressBar::new(0);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{spinner} epoch {msg} {bar:30} {pos}/{len} batches, {per_sec}, ETA {eta}",
-        )
-        .expect("template"),
-    );
-    if quiet {
-        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
-    }
-    let hash = dataset_hash(data_dir)?;
-    let r = train(data, data_dir, &hash, &cfg.model, &cfg.train, out, &mut |p| match p {
-        Progress::Batch { epoch, batch, batches, loss } => {
-            bar.set_length(batches as u64);
-            bar.set_position(batch as u64);
-            bar.set_message(format!("{epoch} loss {loss:.4}"));
-        }
-        Progress::Epoch(e) => {
-            if !quiet {
-                bar.suspend(|| {
-                    eprintln!(
-                        "epoch {:3}  train {:.5}  val {:.5}  MAE {:.4}  ({:.1} s, {:.1} img/s)",
-                        e.epoch, e.train_loss, e.val_loss, e.mae_norm_mean, e.seconds, e.train_images_per_s
-                    )
-                });
-            }
-        }
-    })?;
-    bar.finish_and_clear();
+) -> anyhow::Result<TrainReport> {
+    let bar = TrainBar::new(quiet);
+    let r = train_run(data_dir, data, cfg, out, &mut |p| bar.show(p))?;
+    bar.finish();
     Ok(r)
+}
+
+/// A progress bar over a run's batches, with a line per epoch.
+pub(crate) struct TrainBar {
+    bar: indicatif::ProgressBar,
+    quiet: bool,
+}
+
+impl TrainBar {
+    pub(crate) fn new(quiet: bool) -> Self {
+        let bar = indicatif::ProgressBar::new(0);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{spinner} epoch {msg} {bar:30} {pos}/{len} batches, {per_sec}, ETA {eta}",
+            )
+            .expect("template"),
+        );
+        if quiet {
+            bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+        }
+        Self { bar, quiet }
+    }
+
+    pub(crate) fn show(&self, p: Progress) {
+        match p {
+            Progress::Batch { epoch, batch, batches, loss } => {
+                self.bar.set_length(batches as u64);
+                self.bar.set_position(batch as u64);
+                self.bar.set_message(format!("{epoch} loss {loss:.4}"));
+            }
+            Progress::Epoch(e) if !self.quiet => self.bar.suspend(|| {
+                eprintln!(
+                    "epoch {:3}  train {:.5}  val {:.5}  MAE {:.4}  ({:.1} s, {:.1} img/s)",
+                    e.epoch, e.train_loss, e.val_loss, e.mae_norm_mean, e.seconds, e.train_images_per_s
+                )
+            }),
+            Progress::Epoch(_) => {}
+        }
+    }
+
+    pub(crate) fn finish(&self) {
+        self.bar.finish_and_clear();
+    }
 }
 
 /// Arguments of `photopose train`.
@@ -204,7 +204,7 @@ pub fn run_train(a: TrainArgs) -> anyhow::Result<()> {
     let (data_dir, out) = (a.data.expect("clap"), a.out.expect("clap"));
     let mut cfg = load_config(a.config.as_ref())?;
     a.overrides.apply(&mut cfg)?;
-    cfg.model.validate().map_err(anyhow::Error::msg)?;
+    cfg.model.validate()?;
     let data = CachedDataset::load(&data_dir, cfg.model.input)?;
     let r = train_one(&data_dir, &data, &cfg, &out, a.json)?;
     if a.json {
@@ -415,40 +415,13 @@ pub fn run_predict(a: PredictArgs) -> anyhow::Result<()> {
                 o.join(format!("{}_pose.png", path.file_stem().map(|s| s.to_string_lossy()).unwrap_or_default()))
             };
             let (mesh, _) = photopose_render::mesh::load_mesh(&mesh_path, &Default::default())?;
-            let props = mesh.properties();
-            let com = glam::DVec3::from(props.center_of_mass.unwrap_or([0.0; 3]));
             let cam = meta.camera.clone().into_camera()?.scaled(img.width(), img.height())?;
-            let edges = photopose_net::overlay::feature_edges(&mesh, 30.0);
-            photopose_net::overlay::draw_overlay(
-                &img,
-                &cam,
-                &edges,
-                com,
-                0.3 * props.diameter,
-                &drawn,
-                truth.as_ref().filter(|_| k == 0),
-                &out,
-            )
-            .map_err(|e| anyhow::anyhow!("{}: {e}", out.display()))?;
+            let outline = photopose_net::overlay::PartOutline::new(&mesh);
+            outline.draw(&img, &cam, &drawn, truth.as_ref().filter(|_| k == 0), &out)?;
         }
     }
     Ok(())
 }
-
-/// The ten networks of the paper's Table 1: (dense layers, learning rate, optimiser, block,
-/// batch size).
-pub const TABLE1: [(u32, f64, Optimiser, Block, usize); 10] = [
-    (1, 1e-4, Optimiser::Adam, Block::Simple, 64),
-    (2, 1e-4, Optimiser::Adam, Block::Simple, 64),
-    (1, 1e-5, Optimiser::Adam, Block::Simple, 64),
-    (2, 1e-5, Optimiser::Adam, Block::Simple, 64),
-    (1, 1e-4, Optimiser::Adam, Block::Residual, 64),
-    (2, 1e-4, Optimiser::Adam, Block::Residual, 64),
-    (2, 1e-4, Optimiser::Sgd, Block::Simple, 64),
-    (2, 1e-5, Optimiser::Sgd, Block::Simple, 64),
-    (1, 1e-4, Optimiser::Sgd, Block::Residual, 64),
-    (2, 1e-4, Optimiser::Sgd, Block::Simple, 32),
-];
 
 /// Arguments of `photopose sweep`.
 #[derive(clap::Args)]
@@ -492,45 +465,17 @@ pub fn run_sweep(a: SweepArgs) -> anyhow::Result<()> {
         None => (1..=10).collect(),
     };
     let data = CachedDataset::load(&a.data, base.model.input)?;
-    let mut md = String::from(
-        "| Network | Dense layers | Learning rate (1e-4) | Optimiser | Block | Batch | Model loss | Prediction MAE | Epochs | s/epoch |\n|---|---|---|---|---|---|---|---|---|---|\n",
-    );
-    let mut csv = String::from(
-        "network,dense_layers,learning_rate,optimiser,block,batch,model_loss,prediction_mae,epochs,seconds_per_epoch\n",
-    );
-    for n in only {
-        anyhow::ensure!((1..=10).contains(&n), "--only: network {n} is not in 1-10");
-        let (dense, lr, opt, block, batch) = TABLE1[n - 1];
-        let mut c = base.clone();
-        c.model.dense_layers = dense;
-        c.model.block = block;
-        c.train.lr = lr;
-        c.train.optimiser = opt;
-        c.train.batch = batch;
-        eprintln!("network {n}: {dense} dense, lr {lr}, {opt:?}, {block:?}, batch {batch}");
-        let r = train_one(&a.data, &data, &c, &a.out.join(format!("net{n}")), false)?;
-        let log = std::fs::read_to_string(a.out.join(format!("net{n}/log.jsonl")))?;
-        let secs: Vec<f64> = log
-            .lines()
-            .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok()?["seconds"].as_f64())
-            .collect();
-        let spe = secs.iter().sum::<f64>() / secs.len().max(1) as f64;
-        let (o, b) = (format!("{opt:?}"), format!("{block:?}"));
-        md += &format!(
-            "| {n} | {dense} | {} | {o} | {b} | {batch} | {:.4} | {:.3} | {} | {:.0} |\n",
-            lr / 1e-4,
-            r.best.val_loss,
-            r.best.mae_norm_mean,
-            r.epochs,
-            spe
-        );
-        csv += &format!(
-            "{n},{dense},{lr},{o},{b},{batch},{},{},{},{spe}\n",
-            r.best.val_loss, r.best.mae_norm_mean, r.epochs
-        );
-        photopose_dataset::store::write_atomic(&a.out.join("sweep.md"), md.as_bytes())?;
-        photopose_dataset::store::write_atomic(&a.out.join("sweep.csv"), csv.as_bytes())?;
-    }
-    print!("{md}");
+    let bar = TrainBar::new(false);
+    let mut current = 0;
+    let rows = sweep(&a.data, &data, &base, &only, &a.out, &mut |n, p| {
+        if n != current {
+            current = n;
+            let (dense, lr, opt, block, batch) = TABLE1[n - 1];
+            bar.bar.suspend(|| eprintln!("network {n}: {dense} dense, lr {lr}, {opt:?}, {block:?}, batch {batch}"));
+        }
+        bar.show(p)
+    })?;
+    bar.finish();
+    print!("{}", tables(&rows).0);
     Ok(())
 }

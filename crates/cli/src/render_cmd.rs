@@ -150,7 +150,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     match a.origin {
         OriginArg::File => {}
         OriginArg::Bbox => {
-            mesh.recentre(Origin::BboxCentre).map_err(anyhow::Error::msg)?;
+            mesh.recentre(Origin::BboxCentre)?;
         }
         OriginArg::Com => {
             mesh.recentre(Origin::CentreOfMass).map_err(|e| anyhow::anyhow!("{}: {e}", a.mesh.display()))?;
@@ -184,7 +184,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         grey: a.grey,
         ..SensorModel::default()
     };
-    sensor.validate().map_err(anyhow::Error::msg)?;
+    sensor.validate()?;
     let opts = RenderOptions {
         msaa: a.msaa,
         sample_shading: a.sample_shading,

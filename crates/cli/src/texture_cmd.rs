@@ -6,9 +6,8 @@ use anyhow::{Context, bail};
 use photopose_texture::Surface;
 use photopose_texture::formats::RasterOptions;
 use photopose_texture::iso::{IsoParameters, SpatialParameters, parameters, spatial};
-use photopose_texture::maps::{MapParams, maps_from_height, save_maps};
-use photopose_texture::pbf::{PbfParams, Skin, synthesize_pbf};
-use photopose_texture::spectrum::{Peak, SynthParams, analyse, synthesize_matched};
+use photopose_texture::spectrum::{Peak, analyse};
+use photopose_texture::synth::{SynthSpec, pbf_defaults_toml, synthesize_maps};
 use serde::Serialize;
 
 /// How to read surfaces that carry no sampling of their own (grids and images).
@@ -128,122 +127,6 @@ pub enum Command {
     },
 }
 
-#[derive(Serialize, serde::Deserialize, Default)]
-#[serde(deny_unknown_fields)]
-struct PbfConfig {
-    up: Option<toml::Table>,
-    wall: Option<toml::Table>,
-    down: Option<toml::Table>,
-}
-
-fn pbf_params(config: Option<&PathBuf>, seed: u64) -> anyhow::Result<Vec<PbfParams>> {
-    let cfg: PbfConfig = match config {
-        None => PbfConfig::default(),
-        Some(p) => {
-            let t = std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
-            toml::from_str(&t).with_context(|| format!("{}: not a PBF model config", p.display()))?
-        }
-    };
-    Skin::ALL
-        .iter()
-        .map(|&skin| {
-            let over = match skin {
-                Skin::Up => &cfg.up,
-                Skin::Wall => &cfg.wall,
-                Skin::Down => &cfg.down,
-            };
-            let mut table = toml::Table::try_from(PbfParams { seed, ..PbfParams::preset(skin) })?;
-            for (k, v) in over.iter().flatten() {
-                table.insert(k.clone(), v.clone());
-            }
-            let p: PbfParams = table.try_into().with_context(|| {
-                format!("{}: [{}]", config.map(|c| c.display().to_string()).unwrap_or_default(), skin.name())
-            })?;
-            anyhow::ensure!(p.skin == skin, "[{}]: skin must be {}", skin.name(), skin.name());
-            Ok(p)
-        })
-        .collect()
-}
-
-#[derive(Serialize)]
-struct SynthReport {
-    out: String,
-    size: usize,
-    pitch_mm: f64,
-    texel_mm: f64,
-    maps_size: usize,
-    skins: Vec<SkinReport>,
-}
-
-#[derive(Serialize)]
-struct SkinReport {
-    skin: Skin,
-    iso: IsoParameters,
-    spatial: SpatialParameters,
-}
-
-fn synth(
-    from: Option<PathBuf>,
-    raster: &RasterArgs,
-    config: Option<&PathBuf>,
-    form: usize,
-    size: usize,
-    pitch: Option<f64>,
-    texel: Option<f64>,
-    seed: u64,
-    out: &std::path::Path,
-) -> anyhow::Result<SynthReport> {
-    photopose_texture::pbf::check_tile(size, pitch.unwrap_or(0.004))
-        .map_err(|e| anyhow::anyhow!("--size/--pitch: {}", e.message))?;
-    let (heights, source) = match &from {
-        Some(path) => {
-            let s = Surface::load_with(path, &raster.options()?)?;
-            let pitch = pitch.unwrap_or(s.dx_mm);
-            let a = analyse(&s, form, 8, 6.0);
-            let mut reference = s.clone();
-            reference.remove_polynomial(form);
-            reference.fill_missing();
-            let h = synthesize_matched(&a, &SynthParams { size, pitch_mm: pitch, seed }, &reference, 8);
-            let src = serde_json::json!({"from": path.display().to_string(), "form": form, "seed": seed,
-                "peaks": a.peaks});
-            (vec![(Skin::Up, h)], src)
-        }
-        None => {
-            let pitch = pitch.unwrap_or(0.004);
-            let params = pbf_params(config, seed)?;
-            for p in &params {
-                p.validate(size, pitch).with_context(|| {
-                    config.map_or("--size/--pitch".to_string(), |c| format!("{}: [{}]", c.display(), p.skin.name()))
-                })?;
-            }
-            let hs = params.iter().map(|p| (p.skin, synthesize_pbf(p, size, pitch))).collect();
-            (hs, serde_json::json!({"pbf": params}))
-        }
-    };
-    let pitch = heights[0].1.dx_mm;
-    anyhow::ensure!(pitch > 0.0 && pitch.is_finite(), "--pitch must be positive");
-    let texel = texel.unwrap_or(pitch);
-    let factor = (texel / pitch).round();
-    anyhow::ensure!(
-        factor >= 1.0 && (factor * pitch - texel).abs() < 1e-6 * texel && heights[0].1.nx % factor as usize == 0,
-        "--texel {texel} mm must be a whole multiple of the pitch {pitch} mm that divides --size {size}"
-    );
-    let mp = MapParams { texel_mm: texel, ..MapParams::default() };
-    let sets = heights.iter().map(|(skin, h)| maps_from_height(h, *skin, &mp)).collect::<Result<Vec<_>, _>>()?;
-    save_maps(out, &sets, source)?;
-    Ok(SynthReport {
-        out: out.display().to_string(),
-        size: heights[0].1.nx,
-        pitch_mm: pitch,
-        texel_mm: sets[0].texel_mm,
-        maps_size: sets[0].size,
-        skins: heights
-            .iter()
-            .map(|(skin, h)| SkinReport { skin: *skin, iso: parameters(h), spatial: spatial(h, true, 0.2) })
-            .collect(),
-    })
-}
-
 #[derive(Serialize)]
 struct Report {
     file: String,
@@ -263,11 +146,7 @@ pub fn run(cmd: Command) -> anyhow::Result<()> {
             analyse_cmd(surface, &raster, form, peaks, prominence, plot, json)
         }
         Command::Synth { print_defaults: true, .. } => {
-            let mut t = toml::Table::new();
-            for skin in Skin::ALL {
-                t.insert(skin.name().into(), toml::Value::try_from(PbfParams::preset(skin))?);
-            }
-            print!("{}", toml::to_string_pretty(&t)?);
+            print!("{}", pbf_defaults_toml());
             Ok(())
         }
         Command::Synth {
@@ -285,7 +164,17 @@ pub fn run(cmd: Command) -> anyhow::Result<()> {
             json,
         } => {
             let out = out.expect("clap requires --out");
-            let r = synth(from, &raster, pbf_config.as_ref(), form, size, pitch, texel, seed, &out)?;
+            let spec = SynthSpec {
+                from,
+                raster: raster.options()?,
+                pbf_config,
+                form,
+                size,
+                pitch_mm: pitch,
+                texel_mm: texel,
+                seed,
+            };
+            let r = synthesize_maps(&spec, &out)?;
             if json {
                 return crate::print_json(&r);
             }

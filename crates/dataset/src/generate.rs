@@ -138,14 +138,16 @@ fn preflight(spec: &GenerateSpec) -> Result<(), DatasetError> {
         return Err(cfg("--count 0: nothing to render".into()));
     }
     let total = spec.count as u128 * spec.artefacts.len() as u128;
-    photopose_io::check_limit(format!("samples (--count {} x {} artefacts)", spec.count, spec.artefacts.len()), total, "MAX_SAMPLES")
-        .map_err(|e| cfg(e.to_string()))?;
+    photopose_io::check_limit(
+        format!("samples (--count {} x {} artefacts)", spec.count, spec.artefacts.len()),
+        total,
+        "MAX_SAMPLES",
+    )
+    .map_err(|e| cfg(e.to_string()))?;
     let [t0, t1] = spec.rig.linear_stage.travel_mm;
     // The farthest camera position gives the smallest image of the part.
-    let far = [t0, t1]
-        .iter()
-        .map(|&t| spec.rig.cam_from_world(t).transform_point(DVec3::ZERO).z)
-        .fold(0.0f64, f64::max);
+    let far =
+        [t0, t1].iter().map(|&t| spec.rig.cam_from_world(t).transform_point(DVec3::ZERO).z).fold(0.0f64, f64::max);
     for a in &spec.artefacts {
         let d = a.mesh.properties().diameter;
         let px = spec.camera.fx * d / far.max(1e-9);
@@ -376,6 +378,29 @@ pub fn bundled_sources(names: &[&str]) -> Result<Vec<ArtefactSource>, DatasetErr
             Ok(ArtefactSource { bytes: crate::artefacts::stl_bytes(&mesh), info, mesh, ext: "stl".into() })
         })
         .collect()
+}
+
+/// The sources that `names` give: a bundled artefact's name (see [`crate::artefacts`]) or a
+/// mesh file; every bundled artefact when `names` is empty. Refuses a name given twice.
+pub fn resolve_sources(names: &[String]) -> Result<Vec<ArtefactSource>, DatasetError> {
+    let bundled: Vec<String> = crate::artefacts::all().into_iter().map(|(i, _)| i.name).collect();
+    let names: Vec<String> = if names.is_empty() { bundled.clone() } else { names.to_vec() };
+    let mut sources = Vec::new();
+    for n in &names {
+        if bundled.contains(n) {
+            sources.extend(bundled_sources(&[n.as_str()])?);
+        } else {
+            sources.push(file_source(Path::new(n))?);
+        }
+    }
+    let mut seen = std::collections::HashSet::new();
+    for s in &sources {
+        if !seen.insert(s.info.name.clone()) {
+            let message = format!("artefact `{}` given twice", s.info.name);
+            return Err(DatasetError::Config { path: PathBuf::from(&s.info.name), message });
+        }
+    }
+    Ok(sources)
 }
 
 /// A mesh file as a generation source (its name from the file stem).

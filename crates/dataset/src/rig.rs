@@ -248,6 +248,27 @@ impl Rig {
         toml::from_str(DEFAULT_RIG).expect("the bundled rig parses")
     }
 
+    /// The rig of `path` (validated), or the bundled default; with its camera and the folder
+    /// its relative paths are resolved in.
+    pub fn load_or_default(path: Option<&Path>) -> Result<(Self, Camera, PathBuf), DatasetError> {
+        match path {
+            Some(p) => {
+                let (rig, cam) = Rig::load(p)?;
+                Ok((rig, cam, p.parent().map(Path::to_path_buf).unwrap_or_default()))
+            }
+            None => {
+                let rig = Rig::default_rig();
+                let cam = rig.validate(Path::new("default.toml"))?;
+                Ok((rig, cam, PathBuf::from(".")))
+            }
+        }
+    }
+
+    /// The rig as a TOML file (reads back equal).
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).expect("a rig serialises")
+    }
+
     /// Check ranges and resolve the camera (files relative to `path`'s folder).
     pub fn validate(&self, path: &Path) -> Result<Camera, DatasetError> {
         // Every number finite first: NaN passes every `<` and `>` check below.
@@ -324,7 +345,10 @@ impl Rig {
         let lights = l.ring_lamps as u64 + l.key_direction.is_some() as u64;
         photopose_io::check_limit("lights.ring_lamps (+ 1 for the key light)", lights, "MAX_LIGHTS")
             .map_err(|e| bad(path, e.to_string()))?;
-        if l.ring_radius_mm < 0.0 || l.ring_intensity < 0.0 || l.key_irradiance < 0.0 || l.ambient.iter().any(|a| *a < 0.0)
+        if l.ring_radius_mm < 0.0
+            || l.ring_intensity < 0.0
+            || l.key_irradiance < 0.0
+            || l.ambient.iter().any(|a| *a < 0.0)
         {
             return Err(bad(path, "lights: radius, intensities and ambient must not be negative"));
         }
@@ -348,7 +372,10 @@ impl Rig {
             if !(factor >= 1.0 && (factor - factor.round()).abs() < 1e-6 && t.size % factor.round() as usize == 0) {
                 return Err(bad(
                     path,
-                    format!("texture.texel_mm = {} must be a whole multiple of pitch_mm = {} that divides size = {}", t.texel_mm, t.pitch_mm, t.size),
+                    format!(
+                        "texture.texel_mm = {} must be a whole multiple of pitch_mm = {} that divides size = {}",
+                        t.texel_mm, t.pitch_mm, t.size
+                    ),
                 ));
             }
         }
@@ -428,3 +455,18 @@ fn first_non_finite(v: &toml::Value, key: &str) -> Option<(String, f64)> {
 
 /// The bundled default rig.
 pub const DEFAULT_RIG: &str = include_str!("../../../assets/rig/default.toml");
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_rig_reads_back_equal_from_its_toml() {
+        let mut rig = Rig::default_rig();
+        rig.camera.image_size = Some([128, 96]);
+        rig.texture.size = 64;
+        let back: Rig = toml::from_str(&rig.to_toml()).unwrap();
+        assert_eq!(back, rig);
+        assert_ne!(back, Rig::default_rig());
+    }
+}

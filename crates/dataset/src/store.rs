@@ -94,7 +94,8 @@ impl Manifest {
             return Err("`artefacts` is empty: the manifest lists no artefact".into());
         }
         let total = self.count_per_artefact as u128 * self.artefacts.len() as u128;
-        photopose_io::check_limit("`count_per_artefact` x artefacts", total, "MAX_SAMPLES").map_err(|e| e.to_string())?;
+        photopose_io::check_limit("`count_per_artefact` x artefacts", total, "MAX_SAMPLES")
+            .map_err(|e| e.to_string())?;
         if self.count_per_artefact == 0 {
             return Err("`count_per_artefact` is 0".into());
         }
@@ -113,7 +114,12 @@ impl Label {
     /// Refuse a label whose files (image, depth, masks) are not relative paths inside the
     /// dataset, naming the field.
     fn check_paths(&self) -> Result<(), String> {
-        let fields = [("image", Some(&self.image)), ("depth", self.depth.as_ref()), ("mask", self.mask.as_ref()), ("mask_visib", self.mask_visib.as_ref())];
+        let fields = [
+            ("image", Some(&self.image)),
+            ("depth", self.depth.as_ref()),
+            ("mask", self.mask.as_ref()),
+            ("mask_visib", self.mask_visib.as_ref()),
+        ];
         for (name, v) in fields {
             if let Some(v) = v {
                 photopose_io::paths::join_inside(Path::new(""), v).map_err(|e| format!("`{name}`: {e}"))?;
@@ -274,7 +280,10 @@ impl Store {
                 .lines()
                 .enumerate()
                 .map(|(i, line)| {
-                    let bad = |message: String| DatasetError::Config { path: jsonl.clone(), message: format!("line {}: {message}", i + 1) };
+                    let bad = |message: String| DatasetError::Config {
+                        path: jsonl.clone(),
+                        message: format!("line {}: {message}", i + 1),
+                    };
                     let l: Label = serde_json::from_str(line).map_err(|e| bad(e.to_string()))?;
                     l.check_paths().map_err(bad)?;
                     if l.id != i as u64 {
@@ -352,7 +361,9 @@ fn json_close(a: &serde_json::Value, b: &serde_json::Value) -> bool {
             _ => x == y,
         },
         (V::Array(x), V::Array(y)) => x.len() == y.len() && x.iter().zip(y).all(|(x, y)| json_close(x, y)),
-        (V::Object(x), V::Object(y)) => x.len() == y.len() && x.iter().all(|(k, v)| y.get(k).is_some_and(|w| json_close(v, w))),
+        (V::Object(x), V::Object(y)) => {
+            x.len() == y.len() && x.iter().all(|(k, v)| y.get(k).is_some_and(|w| json_close(v, w)))
+        }
         _ => a == b,
     }
 }
@@ -387,7 +398,9 @@ pub fn verify(store: &Store) -> Result<VerifyReport, DatasetError> {
     if let Ok(rd) = std::fs::read_dir(store.dir.join("labels")) {
         let stray = rd
             .flatten()
-            .filter_map(|e| e.file_name().to_str().and_then(|n| n.strip_suffix(".json")).and_then(|n| n.parse::<u64>().ok()))
+            .filter_map(|e| {
+                e.file_name().to_str().and_then(|n| n.strip_suffix(".json")).and_then(|n| n.parse::<u64>().ok())
+            })
             .filter(|&id| id >= m.total())
             .count();
         if stray > 0 {
@@ -430,7 +443,9 @@ pub fn verify(store: &Store) -> Result<VerifyReport, DatasetError> {
         match std::fs::read(store.dir.join(&l.image)) {
             Ok(b) if sha256_hex(&b) == l.image_sha256 => match image::load_from_memory(&b) {
                 Ok(img) if (img.width(), img.height()) == (cam_w, cam_h) => {}
-                Ok(img) => bad(format!("{}: {}x{} image; the camera is {cam_w}x{cam_h}", l.image, img.width(), img.height())),
+                Ok(img) => {
+                    bad(format!("{}: {}x{} image; the camera is {cam_w}x{cam_h}", l.image, img.width(), img.height()))
+                }
                 Err(e) => bad(format!("{}: does not decode: {e}", l.image)),
             },
             Ok(_) => bad(format!("{}: hash differs from the label", l.image)),
@@ -477,9 +492,16 @@ pub fn verify(store: &Store) -> Result<VerifyReport, DatasetError> {
                 // labels.jsonl must say what the label files say.
                 for l in &all {
                     if let Ok(Some(one)) = store.label(l.id)
-                        && !json_close(&serde_json::to_value(&one).unwrap_or_default(), &serde_json::to_value(l).unwrap_or_default())
+                        && !json_close(
+                            &serde_json::to_value(&one).unwrap_or_default(),
+                            &serde_json::to_value(l).unwrap_or_default(),
+                        )
                     {
-                        r.problems.push(format!("labels.jsonl: sample {} differs from labels/{}.json", l.id, sample_stem(l.id)));
+                        r.problems.push(format!(
+                            "labels.jsonl: sample {} differs from labels/{}.json",
+                            l.id,
+                            sample_stem(l.id)
+                        ));
                     }
                 }
             }

@@ -1,6 +1,7 @@
 //! What every photopose reader and writer shares, so that each concern has one
 //! implementation:
 //!
+//! - [`Invalid`]: the input-validation error, naming the field;
 //! - [`limits`]: the input limits, defined and documented in one table, and the check that
 //!   names the field and the limit;
 //! - [`bounded`]: reading files and decompressing streams with a byte cap, so that a small
@@ -13,9 +14,11 @@
 
 pub mod atomic;
 pub mod bounded;
+mod invalid;
 pub mod limits;
 pub mod paths;
 pub mod weights;
 pub mod xml;
 
+pub use invalid::Invalid;
 pub use limits::{Exceeded, check_limit};

@@ -13,8 +13,7 @@ pub struct Outside(pub String);
 pub fn join_inside(dir: &Path, rel: &str) -> Result<PathBuf, Outside> {
     let refuse = || Outside(rel.to_string());
     let lower = rel.to_ascii_lowercase();
-    if rel.is_empty() || rel.contains('\0') || lower.contains("://") || lower.contains("%2e") || lower.contains("%2f")
-    {
+    if rel.is_empty() || rel.contains('\0') || lower.contains("://") || lower.contains("%2e") || lower.contains("%2f") {
         return Err(refuse());
     }
     let rel_norm = rel.replace('\\', "/");
@@ -53,7 +52,16 @@ mod tests {
         let d = Path::new("/data/parts");
         assert_eq!(join_inside(d, "tex/a.png").unwrap(), Path::new("/data/parts/tex/a.png"));
         assert_eq!(join_inside(d, "a/../b.mtl").unwrap(), Path::new("/data/parts/b.mtl"));
-        for bad in ["../../../../etc/passwd", "/etc/passwd", "a/../../b", "file:///etc/passwd", "%2e%2e/x", "C:/x", "..\\x", ""] {
+        for bad in [
+            "../../../../etc/passwd",
+            "/etc/passwd",
+            "a/../../b",
+            "file:///etc/passwd",
+            "%2e%2e/x",
+            "C:/x",
+            "..\\x",
+            "",
+        ] {
             assert!(join_inside(d, bad).is_err(), "{bad}");
         }
     }

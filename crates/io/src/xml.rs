@@ -41,8 +41,7 @@ pub fn parse(text: &str) -> Result<roxmltree::Document<'_>, XmlError> {
             Err(e) => return Err(XmlError::Invalid(format!("at byte {}: {e}", reader.buffer_position()))),
         }
     }
-    let opts =
-        roxmltree::ParsingOptions { allow_dtd: false, nodes_limit: MAX_XML_NODES as u32, ..Default::default() };
+    let opts = roxmltree::ParsingOptions { allow_dtd: false, nodes_limit: MAX_XML_NODES as u32, ..Default::default() };
     roxmltree::Document::parse_with_options(text, opts).map_err(|e| XmlError::Invalid(e.to_string()))
 }
 
@@ -87,7 +86,10 @@ mod tests {
 
     #[test]
     fn namespaced_elements_are_found_by_local_name() {
-        let d = parse("<p:ISO5436_2 xmlns:p=\"http://www.opengps.eu/2008/ISO5436_2\"><Record1><F>SUR</F></Record1></p:ISO5436_2>").unwrap();
+        let d = parse(
+            "<p:ISO5436_2 xmlns:p=\"http://www.opengps.eu/2008/ISO5436_2\"><Record1><F>SUR</F></Record1></p:ISO5436_2>",
+        )
+        .unwrap();
         assert_eq!(d.root_element().tag_name().name(), "ISO5436_2");
         assert_eq!(text(path(d.root_element(), &["Record1", "F"]).unwrap()), "SUR");
     }

@@ -2,17 +2,20 @@
 //! (model config, label normalisation, camera at the input size, the rig's camera
 //! orientation, the dataset's hash, the training config and how far it got).
 
+use photopose_io::Invalid;
 use std::path::Path;
 
 use glam::DQuat;
 use photopose_dataset::sample::{Normalisation, SixDof};
+use photopose_dataset::store::write_atomic;
 use photopose_render::camera::CameraFile;
 use photopose_render::pose::{rotation_from_6d, rotation_to_6d};
 use serde::{Deserialize, Serialize};
+use tch::{Tensor, nn};
 
 use crate::NetError;
+use crate::config::TrainConfig;
 use crate::model::{Head, ModelConfig};
-use crate::train::TrainConfig;
 
 /// Format tag of `bundle.json`.
 pub const FORMAT: &str = "photopose-model/1";
@@ -63,40 +66,44 @@ impl BundleMeta {
         if m.format != FORMAT {
             return Err(NetError::file(&p, format!("format `{}`, expected `{FORMAT}`", m.format)));
         }
-        m.validate().map_err(|e| NetError::file(&p, e))?;
+        m.validate().map_err(|e| NetError::file(&p, e.to_string()))?;
         Ok(m)
     }
 
     /// Check every field a prediction depends on (names the field).
-    pub fn validate(&self) -> Result<(), String> {
-        self.model.validate().map_err(|e| format!("`model`: {e}"))?;
+    pub fn validate(&self) -> Result<(), Invalid> {
+        self.model.validate().map_err(|e| e.within("model"))?;
         if self.artefacts.is_empty() || self.artefact_files.len() != self.artefacts.len() {
-            return Err(format!(
+            let message = format!(
                 "`artefact_files` lists {} files for {} `artefacts` (one each, at least one)",
                 self.artefact_files.len(),
                 self.artefacts.len()
-            ));
+            );
+            return Err(Invalid::new("artefact_files", message));
         }
         for (i, f) in self.artefact_files.iter().enumerate() {
-            photopose_io::paths::join_inside(Path::new(""), f).map_err(|e| format!("`artefact_files[{i}]`: {e}"))?;
+            photopose_io::paths::join_inside(Path::new(""), f)
+                .map_err(|e| Invalid::new(format!("artefact_files[{i}]"), format!("`artefact_files[{i}]`: {e}")))?;
         }
         let n = &self.normalisation;
         for k in 0..6 {
             if !(n.min[k].is_finite() && n.max[k].is_finite() && n.max[k] > n.min[k]) {
-                return Err(format!(
+                let message = format!(
                     "`normalisation`: {} maps [{}, {}]; min must be below max, both finite",
                     SixDof::NAMES[k],
                     n.min[k],
                     n.max[k]
-                ));
+                );
+                return Err(Invalid::new(format!("normalisation.{}", SixDof::NAMES[k]), message));
             }
         }
         let q = self.cam_from_world_rotation;
         let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
         if !((norm - 1.0).abs() < 1e-6) {
-            return Err(format!("`cam_from_world_rotation` {q:?} is not a unit quaternion (norm {norm})"));
+            let message = format!("`cam_from_world_rotation` {q:?} is not a unit quaternion (norm {norm})");
+            return Err(Invalid::new("cam_from_world_rotation", message));
         }
-        self.camera.clone().into_camera().map_err(|e| format!("`camera`: {e}"))?;
+        self.camera.clone().into_camera().map_err(|e| Invalid::new("camera", format!("`camera`: {e}")))?;
         Ok(())
     }
 }
@@ -125,4 +132,24 @@ pub fn decode(head: Head, out: &[f32], norm: &Normalisation) -> SixDof {
             SixDof { pitch, roll, yaw, ..t }
         }
     }
+}
+
+/// Write every variable of `vs` to a safetensors file, in standard (NCHW) layout whatever
+/// the layout the variables have in memory.
+pub fn save_weights(vs: &nn::VarStore, path: &Path) -> Result<(), NetError> {
+    let named: Vec<(String, Tensor)> = vs.variables().into_iter().map(|(k, v)| (k, v.contiguous())).collect();
+    Tensor::write_safetensors(&named, path)?;
+    Ok(())
+}
+
+/// [`save_weights`] through a temporary sibling and a rename.
+pub(crate) fn save_weights_atomic(vs: &nn::VarStore, path: &Path) -> Result<(), NetError> {
+    photopose_io::atomic::write_with(path, |tmp| save_weights(vs, tmp)).map_err(|e| NetError::file(path, e.to_string()))
+}
+
+/// Write a bundle of `vs` at `dir` (weights first, then the metadata, each atomically).
+pub fn save_bundle(vs: &nn::VarStore, meta: &BundleMeta, dir: &Path) -> Result<(), NetError> {
+    save_weights_atomic(vs, &dir.join("weights.safetensors"))?;
+    write_atomic(&dir.join("bundle.json"), &serde_json::to_vec_pretty(meta).expect("serialisable"))
+        .map_err(|e| NetError::file(dir, e.to_string()))
 }

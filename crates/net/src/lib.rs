@@ -1,20 +1,26 @@
 //! photopose-net: pose-regression networks on libtorch (through tch).
 //!
 //! - [`model`]: the paper's CNN family (simple/residual blocks, 1-2 dense layers), LogCosh.
-//! - [`bundle`]: the self-describing model bundle; targets per head.
+//! - [`bundle`]: the self-describing model bundle and its persistence; targets per head.
+//! - [`config`]: training settings and the `[model]`/`[train]` config file.
+//! - [`log`]: the per-epoch log and the report a run ends with.
 //! - [`train`]: training with early stopping, logs, checkpoints, resume.
+//! - [`sweep`]: the paper's Table 1, trained on one dataset.
 //! - [`predict`]: the embeddable [`Predictor`].
 //! - [`plot`]: training curves.
 //! - [`runtime`]: what libtorch this process runs on (version, threads, devices).
 
 pub mod bundle;
+pub mod config;
 pub mod eval;
+pub mod log;
 pub mod model;
 pub mod optim;
 pub mod overlay;
 pub mod plot;
 pub mod predict;
 pub mod runtime;
+pub mod sweep;
 pub mod train;
 
 pub use predict::{Precision, Prediction, Predictor, PredictorOptions};

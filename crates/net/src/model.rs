@@ -5,6 +5,7 @@
 //! before the ReLU, so the pooling downsamples both), then one or two dense layers
 //! regressing the pose.
 
+use photopose_io::Invalid;
 use serde::{Deserialize, Serialize};
 use tch::nn::{self, ModuleT};
 use tch::{Kind, Tensor};
@@ -78,23 +79,35 @@ impl Default for ModelConfig {
 
 impl ModelConfig {
     /// Check the configuration.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), Invalid> {
         if self.widths.len() != 6 || self.widths.iter().any(|&w| w < 1) {
-            return Err(format!("widths: six positive channel counts, got {:?}", self.widths));
+            return Err(Invalid::new("widths", format!("widths: six positive channel counts, got {:?}", self.widths)));
         }
         let min = 64;
         if self.input.width < min || self.input.height < min || ![1, 3].contains(&self.input.channels) {
-            return Err(format!("input: at least {min} x {min} px (six 2x poolings) and 1 or 3 channels"));
+            let message = format!("input: at least {min} x {min} px (six 2x poolings) and 1 or 3 channels");
+            return Err(Invalid::new("input", message));
         }
-        if !(1..=2).contains(&self.dense_layers) || self.hidden < 1 || !(0.0..1.0).contains(&self.dropout) {
-            return Err("dense_layers 1 or 2, hidden >= 1, dropout in [0, 1)".into());
+        if !(1..=2).contains(&self.dense_layers) {
+            return Err(Invalid::new("dense_layers", format!("dense_layers: 1 or 2, got {}", self.dense_layers)));
+        }
+        if self.hidden < 1 {
+            return Err(Invalid::new("hidden", "hidden: at least 1"));
+        }
+        if !(0.0..1.0).contains(&self.dropout) {
+            return Err(Invalid::new("dropout", format!("dropout: in [0, 1), got {}", self.dropout)));
         }
         if self.input.width > 4096 || self.input.height > 4096 {
-            return Err(format!("input: {} x {} px; at most 4096 x 4096", self.input.width, self.input.height));
+            let message = format!("input: {} x {} px; at most 4096 x 4096", self.input.width, self.input.height);
+            return Err(Invalid::new("input", message));
         }
         // Checked before any layer is allocated: a small bundle.json must not ask for gigabytes.
-        photopose_io::check_limit("parameters (upper bound from widths, hidden and input)", self.parameter_bound(), "MAX_NET_PARAMETERS")
-            .map_err(|e| e.to_string())
+        photopose_io::check_limit(
+            "parameters (upper bound from widths, hidden and input)",
+            self.parameter_bound(),
+            "MAX_NET_PARAMETERS",
+        )
+        .map_err(|e| Invalid::new("widths", e.to_string()))
     }
 
     /// An upper bound of the trainable parameters (every block counted with a skip

@@ -8,7 +8,7 @@ use std::path::Path;
 use tch::{Tensor, nn};
 
 use crate::NetError;
-use crate::train::Optimiser;
+use crate::config::Optimiser;
 
 /// An optimiser over the trainable variables of a store.
 pub struct Optim {
@@ -65,7 +65,11 @@ impl Optim {
                     }
                     Optimiser::Sgd => {
                         let d = if self.momentum != 0.0 {
-                            if self.step == 1 { m.copy_(&g) } else { m.copy_(&(&*m * self.momentum + &g)) }
+                            if self.step == 1 {
+                                m.copy_(&g)
+                            } else {
+                                m.copy_(&(&*m * self.momentum + &g))
+                            }
                             m.shallow_clone()
                         } else {
                             g

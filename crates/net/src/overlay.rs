@@ -10,6 +10,8 @@ use photopose_render::mesh::Mesh;
 use photopose_render::pose::Isometry3;
 use plotters::prelude::*;
 
+use crate::NetError;
+
 /// Edges where the surface folds by more than `crease_deg` (or open edges).
 pub fn feature_edges(mesh: &Mesh, crease_deg: f64) -> Vec<(DVec3, DVec3)> {
     use std::collections::HashMap;
@@ -31,9 +33,46 @@ pub fn feature_edges(mesh: &Mesh, crease_deg: f64) -> Vec<(DVec3, DVec3)> {
     edges.into_values().filter(|(_, _, ns)| ns.len() != 2 || ns[0].dot(ns[1]) < cos).map(|(a, b, _)| (a, b)).collect()
 }
 
-/// Draw the overlay onto `image` and write it to `out` (PNG). `camera` must be the camera of
-/// `image` (scale the bundle's with [`Camera::scaled`]).
-pub fn draw_overlay(
+/// What an overlay draws of a part: its feature edges (folds over 30 degrees), and its
+/// axes at the centre of mass (the bounding-box centre of an open mesh), 0.3 diameters long.
+pub struct PartOutline {
+    edges: Vec<(DVec3, DVec3)>,
+    centre_of_mass: DVec3,
+    axis_mm: f64,
+}
+
+impl PartOutline {
+    /// The outline of `mesh` (model frame, mm).
+    pub fn new(mesh: &Mesh) -> Self {
+        let props = mesh.properties();
+        let centre_of_mass = match props.center_of_mass {
+            Some(c) => DVec3::from(c),
+            None => {
+                let (lo, hi) = mesh.bbox();
+                (lo + hi) * 0.5
+            }
+        };
+        Self { edges: feature_edges(mesh, 30.0), centre_of_mass, axis_mm: 0.3 * props.diameter }
+    }
+
+    /// Draw the outline at `predicted` (orange, with axes) and at `truth` (green) over
+    /// `image`, and write it to `out` (PNG, atomically). `camera` must be the camera of
+    /// `image` (scale the bundle's with [`Camera::scaled`]).
+    pub fn draw(
+        &self,
+        image: &image::DynamicImage,
+        camera: &Camera,
+        predicted: &Isometry3,
+        truth: Option<&Isometry3>,
+        out: &Path,
+    ) -> Result<(), NetError> {
+        draw_overlay(image, camera, &self.edges, self.centre_of_mass, self.axis_mm, predicted, truth, out)
+            .map_err(|e| NetError::file(out, e))
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn draw_overlay(
     image: &image::DynamicImage,
     camera: &Camera,
     edges: &[(DVec3, DVec3)],

@@ -5,14 +5,16 @@ use std::path::Path;
 
 use plotters::prelude::*;
 
-use crate::train::EpochLog;
+use crate::NetError;
+use crate::log::EpochLog;
 
 /// Write `curves.png` (1200 x 450: losses left, per-DOF MAE right).
-pub fn curves(path: &Path, epochs: &[EpochLog]) -> Result<(), String> {
+pub fn curves(path: &Path, epochs: &[EpochLog]) -> Result<(), NetError> {
     if epochs.is_empty() {
-        return Err("no epochs to plot".into());
+        return Err(NetError::file(path, "no epochs to plot"));
     }
-    photopose_io::atomic::write_with(path, |tmp| draw(tmp, epochs).map_err(|e| e.to_string())).map_err(|e| e.to_string())
+    photopose_io::atomic::write_with(path, |tmp| draw(tmp, epochs).map_err(|e| e.to_string()))
+        .map_err(|e| NetError::file(path, e.to_string()))
 }
 
 fn draw(path: &Path, epochs: &[EpochLog]) -> Result<(), Box<dyn std::error::Error>> {

@@ -4,113 +4,22 @@
 //!
 //! Output folder: `bundle/` (best weights so far, a [`crate::bundle`]), `last/` (the latest
 //! epoch's weights and `state.json`, for resuming), `log.jsonl`, `log.csv`, `curves.png`.
-//! Optimiser moments are not saved: a resumed run restarts them from zero.
+//! A resumed run restores the optimiser state too, so it ends as an uninterrupted run does.
 
 use std::path::Path;
 use std::sync::mpsc;
 
 use photopose_dataset::loader::CachedDataset;
-use photopose_dataset::sample::SixDof;
 use photopose_dataset::store::{Split, write_atomic};
 use serde::{Deserialize, Serialize};
 use tch::nn::{self, ModuleT};
 use tch::{Device, Kind, Tensor};
 
 use crate::NetError;
-use crate::bundle::{BundleMeta, FORMAT, decode, target};
+use crate::bundle::{BundleMeta, FORMAT, decode, save_bundle, save_weights_atomic, target};
+use crate::config::{Augment, RunConfig, TrainConfig};
+use crate::log::{EpochLog, TrainReport, write_logs};
 use crate::model::{ModelConfig, PoseNet, log_cosh, parameter_count};
-
-/// The optimiser.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Optimiser {
-    /// Adam.
-    Adam,
-    /// Stochastic gradient descent with momentum.
-    Sgd,
-}
-
-/// Label-preserving augmentation of the training images.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Augment {
-    /// Brightness factor uniform in [1 - b, 1 + b].
-    pub brightness: f64,
-    /// Contrast factor about the image mean, uniform in [1 - c, 1 + c].
-    pub contrast: f64,
-    /// Standard deviation of added Gaussian noise (images in [0, 1]).
-    pub noise: f64,
-}
-
-impl Default for Augment {
-    fn default() -> Self {
-        Self { brightness: 0.2, contrast: 0.2, noise: 0.02 }
-    }
-}
-
-/// Training settings.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct TrainConfig {
-    /// Optimiser.
-    pub optimiser: Optimiser,
-    /// Learning rate.
-    pub lr: f64,
-    /// Momentum (SGD).
-    pub momentum: f64,
-    /// Batch size.
-    pub batch: usize,
-    /// L2 weight decay.
-    pub weight_decay: f64,
-    /// Stop after this many epochs without a better validation loss.
-    pub patience: usize,
-    /// At most this many epochs.
-    pub max_epochs: usize,
-    /// Seed of initialisation, shuffling, augmentation and dropout.
-    pub seed: u64,
-    /// Augmentation.
-    pub augment: Augment,
-    /// libtorch intra-op threads (0: libtorch's default).
-    pub threads: i32,
-}
-
-impl Default for TrainConfig {
-    fn default() -> Self {
-        Self {
-            optimiser: Optimiser::Adam,
-            lr: 1e-4,
-            momentum: 0.9,
-            batch: 64,
-            weight_decay: 0.0,
-            patience: 10,
-            max_epochs: 100,
-            seed: 1,
-            augment: Augment::default(),
-            threads: 0,
-        }
-    }
-}
-
-/// One epoch of the log.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct EpochLog {
-    /// 1-based.
-    pub epoch: usize,
-    /// Mean training LogCosh.
-    pub train_loss: f64,
-    /// Validation LogCosh.
-    pub val_loss: f64,
-    /// Validation MAE per DOF, normalised (x, y, z, pitch, roll, yaw).
-    pub mae_norm: [f64; 6],
-    /// Mean of `mae_norm` (the paper's "prediction MAE").
-    pub mae_norm_mean: f64,
-    /// Validation MAE per DOF in mm and degrees (angles wrapped to +-180).
-    pub mae_phys: [f64; 6],
-    /// Seconds of the epoch (training and validation).
-    pub seconds: f64,
-    /// Training images per second.
-    pub train_images_per_s: f64,
-}
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 struct State {
@@ -131,23 +40,6 @@ struct State {
 
 fn legacy_weights() -> String {
     "weights.safetensors".into()
-}
-
-/// What a training run ended with.
-#[derive(Debug, Clone, Serialize)]
-pub struct TrainReport {
-    /// Trainable parameters.
-    pub parameters: i64,
-    /// Epochs in the log.
-    pub epochs: usize,
-    /// Best epoch (its weights are in `bundle/`).
-    pub best_epoch: usize,
-    /// Its log line.
-    pub best: EpochLog,
-    /// Whether early stopping ended it.
-    pub early_stopped: bool,
-    /// Epochs resumed from an earlier run.
-    pub resumed_from: usize,
 }
 
 /// Progress of a run.
@@ -238,14 +130,6 @@ pub fn evaluate(
     Ok((loss / n, mae.map(|v| v / n), phys.map(|v| v / n)))
 }
 
-/// Write every variable of `vs` to a safetensors file, in standard (NCHW) layout whatever
-/// the layout the variables have in memory.
-pub fn save_weights(vs: &nn::VarStore, path: &Path) -> Result<(), NetError> {
-    let named: Vec<(String, Tensor)> = vs.variables().into_iter().map(|(k, v)| (k, v.contiguous())).collect();
-    Tensor::write_safetensors(&named, path)?;
-    Ok(())
-}
-
 /// Remove the checkpoint files in `last/` other than `keep` (earlier epochs).
 fn remove_other_checkpoints(last: &Path, keep: &[&str]) {
     let Ok(rd) = std::fs::read_dir(last) else { return };
@@ -257,16 +141,19 @@ fn remove_other_checkpoints(last: &Path, keep: &[&str]) {
     }
 }
 
-/// [`save_weights`] through a temporary sibling and a rename.
-fn save_weights_atomic(vs: &nn::VarStore, path: &Path) -> Result<(), NetError> {
-    photopose_io::atomic::write_with(path, |tmp| save_weights(vs, tmp)).map_err(|e| NetError::file(path, e.to_string()))
-}
-
-/// Write a bundle of `vs` at `dir` (weights first, then the metadata, each atomically).
-pub fn save_bundle(vs: &nn::VarStore, meta: &BundleMeta, dir: &Path) -> Result<(), NetError> {
-    save_weights_atomic(vs, &dir.join("weights.safetensors"))?;
-    write_atomic(&dir.join("bundle.json"), &serde_json::to_vec_pretty(meta).expect("serialisable"))
-        .map_err(|e| NetError::file(dir, e.to_string()))
+/// [`train`] with the model and training settings of `cfg`, and the dataset's hash taken
+/// from `dataset_dir/manifest.json`.
+pub fn train_run(
+    dataset_dir: &Path,
+    data: &CachedDataset,
+    cfg: &RunConfig,
+    out: &Path,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<TrainReport, NetError> {
+    let manifest = dataset_dir.join("manifest.json");
+    let text = photopose_io::bounded::read_text(&manifest).map_err(|e| NetError::file(&manifest, e.to_string()))?;
+    let hash = photopose_dataset::store::sha256_hex(text.as_bytes());
+    train(data, dataset_dir, &hash, &cfg.model, &cfg.train, out, progress)
 }
 
 /// Train `model` on `data` into `out`, resuming a run found there with the same settings.
@@ -439,8 +326,7 @@ pub fn train(
     if state.epochs.len() - state.best_epoch >= cfg.patience {
         early_stopped = true;
     }
-    crate::plot::curves(&out.join("curves.png"), &state.epochs)
-        .map_err(|e| NetError::file(out.join("curves.png"), e))?;
+    crate::plot::curves(&out.join("curves.png"), &state.epochs)?;
     Ok(TrainReport {
         parameters,
         epochs: state.epochs.len(),
@@ -448,34 +334,6 @@ pub fn train(
         best: state.epochs[state.best_epoch - 1].clone(),
         early_stopped,
         resumed_from,
+        seconds_per_epoch: state.epochs.iter().map(|e| e.seconds).sum::<f64>() / state.epochs.len().max(1) as f64,
     })
-}
-
-fn write_logs(out: &Path, epochs: &[EpochLog]) -> Result<(), NetError> {
-    let mut jsonl = Vec::new();
-    for e in epochs {
-        serde_json::to_writer(&mut jsonl, e).expect("serialisable");
-        jsonl.push(b'\n');
-    }
-    write_atomic(&out.join("log.jsonl"), &jsonl).map_err(|e| NetError::file(out, e.to_string()))?;
-    let names = SixDof::NAMES;
-    let mut csv = format!(
-        "epoch,train_loss,val_loss,mae_norm_mean,{},{},seconds,train_images_per_s\n",
-        names.map(|n| format!("mae_norm_{n}")).join(","),
-        ["x_mm", "y_mm", "z_mm", "pitch_deg", "roll_deg", "yaw_deg"].map(|n| format!("mae_{n}")).join(",")
-    );
-    for e in epochs {
-        csv += &format!(
-            "{},{},{},{},{},{},{},{}\n",
-            e.epoch,
-            e.train_loss,
-            e.val_loss,
-            e.mae_norm_mean,
-            e.mae_norm.map(|v| v.to_string()).join(","),
-            e.mae_phys.map(|v| v.to_string()).join(","),
-            e.seconds,
-            e.train_images_per_s
-        );
-    }
-    write_atomic(&out.join("log.csv"), csv.as_bytes()).map_err(|e| NetError::file(out, e.to_string()))
 }

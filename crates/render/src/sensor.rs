@@ -2,6 +2,7 @@
 //! Poisson-Gaussian noise, gain, tone encoding and quantisation. The GPU applies it in the
 //! post pass; this module holds its parameters and their meaning.
 
+use photopose_io::Invalid;
 use serde::{Deserialize, Serialize};
 
 /// Sensor parameters. Signal chain per pixel and channel:
@@ -79,8 +80,9 @@ impl SensorModel {
         Self::default()
     }
 
-    /// Check the parameters.
-    pub fn validate(&self) -> Result<(), String> {
+    /// Check the parameters (the error names the field, `sensor.<name>`).
+    pub fn validate(&self) -> Result<(), Invalid> {
+        let bad = |name: &str, message: String| Err(Invalid::new(format!("sensor.{name}"), message));
         for (name, v) in [
             ("exposure", self.exposure),
             ("gain", self.gain),
@@ -93,29 +95,41 @@ impl SensorModel {
             ("pixel_pitch_um", self.pixel_pitch_um),
         ] {
             if !v.is_finite() {
-                return Err(format!("sensor.{name} = {v} is not a finite number"));
+                return bad(name, format!("sensor.{name} = {v} is not a finite number"));
             }
         }
-        if !(self.exposure > 0.0 && self.exposure.is_finite()) {
-            return Err(format!("sensor.exposure must be positive, got {}", self.exposure));
+        if !(self.exposure > 0.0) {
+            return bad("exposure", format!("sensor.exposure must be positive, got {}", self.exposure));
         }
-        if !(self.gain > 0.0 && self.full_well > 0.0 && self.read_noise >= 0.0) {
-            return Err("sensor.gain and sensor.full_well must be positive, sensor.read_noise non-negative".into());
+        for (name, v) in [("gain", self.gain), ("full_well", self.full_well)] {
+            if !(v > 0.0) {
+                return bad(name, format!("sensor.{name} must be positive, got {v}"));
+            }
+        }
+        if !(self.read_noise >= 0.0) {
+            return bad("read_noise", format!("sensor.read_noise must not be negative, got {}", self.read_noise));
         }
         if !(0.0..=1.0).contains(&self.vignetting) {
-            return Err(format!("sensor.vignetting must be in [0, 1], got {}", self.vignetting));
+            return bad("vignetting", format!("sensor.vignetting must be in [0, 1], got {}", self.vignetting));
         }
         if !(0.0..=16.0).contains(&self.blur_sigma) {
-            return Err(format!("sensor.blur_sigma must be in [0, 16] px, got {}", self.blur_sigma));
+            return bad("blur_sigma", format!("sensor.blur_sigma must be in [0, 16] px, got {}", self.blur_sigma));
         }
-        if !(self.f_number >= 0.0 && self.f_number.is_finite()) {
-            return Err(format!("sensor.f_number must be 0 (no defocus) or positive, got {}", self.f_number));
+        if !(self.f_number >= 0.0) {
+            return bad(
+                "f_number",
+                format!("sensor.f_number must be 0 (no defocus) or positive, got {}", self.f_number),
+            );
         }
-        if self.f_number > 0.0 && !(self.focus_mm > 0.0 && self.pixel_pitch_um > 0.0) {
-            return Err("sensor.focus_mm and sensor.pixel_pitch_um must be positive with sensor.f_number".into());
+        if self.f_number > 0.0 {
+            for (name, v) in [("focus_mm", self.focus_mm), ("pixel_pitch_um", self.pixel_pitch_um)] {
+                if !(v > 0.0) {
+                    return bad(name, format!("sensor.{name} must be positive with sensor.f_number, got {v}"));
+                }
+            }
         }
         if self.bit_depth != 8 && self.bit_depth != 16 {
-            return Err(format!("sensor.bit_depth must be 8 or 16, got {}", self.bit_depth));
+            return bad("bit_depth", format!("sensor.bit_depth must be 8 or 16, got {}", self.bit_depth));
         }
         Ok(())
     }

@@ -472,3 +472,17 @@ pub fn read_x3p(path: &Path) -> Result<Surface, SurfaceError> {
     let z_um = (0..n).map(|i| raw(i) * 1e6).collect();
     finish(path, nx, ny, dx_m * 1e3, dy_m * 1e3, z_um)
 }
+
+impl Surface {
+    /// Read a self-describing surface file by extension (see [`load`]); grids and
+    /// images without their own pitch need [`Surface::load_with`].
+    pub fn load(path: &Path) -> Result<Self, SurfaceError> {
+        load(path, &RasterOptions::default())
+    }
+
+    /// Read any supported surface file; `raster` gives the sampling of formats that do not
+    /// carry it (CSV/ASCII grids, PNG, TIFF, EXR).
+    pub fn load_with(path: &Path, raster: &RasterOptions) -> Result<Self, SurfaceError> {
+        load(path, raster)
+    }
+}

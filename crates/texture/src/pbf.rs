@@ -26,8 +26,8 @@ use serde::{Deserialize, Serialize};
 
 use photopose_io::limits;
 
-use crate::{Surface, SurfaceError};
 use crate::spectrum::{Analysis, SynthParams, synthesize};
+use crate::{Surface, SurfaceError};
 
 /// Which face of a PBF part a map is for, by its normal against the build direction.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -196,8 +196,12 @@ impl PbfParams {
             return Err(bad(format!("powder_coverage = {}: give 0 to 1", self.powder_coverage)));
         }
         let particles = powder_count(self, n, pitch_mm);
-        limits::check_limit(format!("powder particles on a {n} x {n} tile at {pitch_mm} mm"), particles as u128, "MAX_POWDER_PARTICLES")
-            .map_err(|e| bad(e.to_string()))
+        limits::check_limit(
+            format!("powder particles on a {n} x {n} tile at {pitch_mm} mm"),
+            particles as u128,
+            "MAX_POWDER_PARTICLES",
+        )
+        .map_err(|e| bad(e.to_string()))
     }
 }
 

@@ -127,18 +127,6 @@ impl Surface {
         fill_level(&mut self.z_um, self.nx, self.ny);
         missing
     }
-
-    /// Read a self-describing surface file by extension (see [`crate::formats`]); grids and
-    /// images without their own pitch need [`Surface::load_with`].
-    pub fn load(path: &Path) -> Result<Self, SurfaceError> {
-        crate::formats::load(path, &crate::formats::RasterOptions::default())
-    }
-
-    /// Read any supported surface file; `raster` gives the sampling of formats that do not
-    /// carry it (CSV/ASCII grids, PNG, TIFF, EXR).
-    pub fn load_with(path: &Path, raster: &crate::formats::RasterOptions) -> Result<Self, SurfaceError> {
-        crate::formats::load(path, raster)
-    }
 }
 
 /// Push-pull hole filling of one pyramid level (recursive).

@@ -176,20 +176,14 @@ impl Distortion {
     }
 
     /// Apply distortion to a normalised point (x/z, y/z).
+    #[inline]
     pub fn distort(&self, p: DVec2) -> DVec2 {
-        let [k1, k2, p1, p2, k3, k4, k5, k6] = self.coeffs;
-        let (x, y) = (p.x, p.y);
-        let r2 = x * x + y * y;
-        let num = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
-        let den = 1.0 + r2 * (k4 + r2 * (k5 + r2 * k6));
-        let radial = num / den;
-        DVec2::new(
-            x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
-            y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y,
-        )
+        // One formula: inlined, the unused Jacobian terms are optimised away.
+        self.distort_with_jacobian(p).0
     }
 
     /// The distorted point and the Jacobian d(distorted)/d(undistorted).
+    #[inline]
     pub fn distort_with_jacobian(&self, p: DVec2) -> (DVec2, DMat2) {
         let [k1, k2, p1, p2, k3, k4, k5, k6] = self.coeffs;
         let (x, y) = (p.x, p.y);
@@ -212,6 +206,31 @@ impl Distortion {
         // glam matrices are column-major: columns are d/dx and d/dy.
         (d, DMat2::from_cols(DVec2::new(dxdx, dydx), DVec2::new(dxdy, dydy)))
     }
+}
+
+/// The lens-model walks go out to this undistorted, normalised radius (84 degrees off axis:
+/// far enough for any lens the model describes), in this many steps, in this many evenly
+/// spaced directions.
+const WALK_RADIUS: f64 = 10.0;
+const WALK_STEPS: usize = 4000;
+const WALK_DIRECTIONS: usize = 32;
+
+fn walk_directions() -> impl Iterator<Item = DVec2> {
+    (0..WALK_DIRECTIONS).map(|k| {
+        let a = k as f64 * std::f64::consts::TAU / WALK_DIRECTIONS as f64;
+        DVec2::new(a.cos(), a.sin())
+    })
+}
+
+/// What a walk out along one direction of the lens model found ([`Camera::walk`]).
+enum Walk {
+    /// A distorted point left the region of interest while the mapping still grew.
+    Left,
+    /// The mapping stopped growing (or its Jacobian turned) at undistorted radius `r`;
+    /// `radial` is the last distorted radius that grew.
+    Fold { r: f64, radial: f64 },
+    /// The walk reached its end without leaving or folding.
+    Reached,
 }
 
 /// A calibrated camera: image size, pinhole intrinsics and lens distortion.
@@ -291,23 +310,33 @@ impl Camera {
         if self.distortion.is_identity() {
             return f64::INFINITY;
         }
-        let (r_max, steps) = (10.0, 4000);
-        let mut best = r_max;
-        for k in 0..32 {
-            let a = k as f64 * std::f64::consts::TAU / 32.0;
-            let dir = DVec2::new(a.cos(), a.sin());
-            let mut prev = 0.0;
-            for i in 1..=steps {
-                let r = r_max * i as f64 / steps as f64;
-                let (d, j) = self.distortion.distort_with_jacobian(dir * r);
-                if !(j.determinant() > 0.0) || !(d.dot(dir) > prev) {
-                    best = best.min(r - r_max / steps as f64);
-                    break;
-                }
-                prev = d.dot(dir);
+        let mut best = WALK_RADIUS;
+        for dir in walk_directions() {
+            if let Walk::Fold { r, .. } = self.walk(dir, WALK_RADIUS, WALK_STEPS, |_| false) {
+                best = best.min(r - WALK_RADIUS / WALK_STEPS as f64);
             }
         }
         best
+    }
+
+    /// Walk the lens model out from the principal axis along `dir` in `steps` steps up to
+    /// the undistorted radius `r_max`, until `leaves` says a distorted point is off the
+    /// region of interest (while still growing) or the mapping folds.
+    fn walk(&self, dir: DVec2, r_max: f64, steps: usize, leaves: impl Fn(DVec2) -> bool) -> Walk {
+        let mut prev = 0.0;
+        for i in 1..=steps {
+            let r = r_max * i as f64 / steps as f64;
+            let (d, j) = self.distortion.distort_with_jacobian(dir * r);
+            let radial = d.dot(dir);
+            if leaves(d) && d.is_finite() && radial > prev {
+                return Walk::Left;
+            }
+            if !(j.determinant() > 0.0) || !(radial > prev) {
+                return Walk::Fold { r, radial: prev };
+            }
+            prev = radial;
+        }
+        Walk::Reached
     }
 
     /// Project like [`Camera::project`], but refuse points beyond
@@ -334,38 +363,24 @@ impl Camera {
         if !inside(DVec2::ZERO) {
             return Ok(()); // principal point outside the image: nothing to walk from
         }
-        // Far enough for any lens this model describes (r = 10 is 84 degrees off axis).
-        let (r_max, steps) = (10.0, 4000);
-        for k in 0..32 {
-            let a = k as f64 * std::f64::consts::TAU / 32.0;
-            let dir = DVec2::new(a.cos(), a.sin());
-            let mut prev = 0.0;
-            let mut left = false;
-            for i in 1..=steps {
-                let r = r_max * i as f64 / steps as f64;
-                let (d, j) = self.distortion.distort_with_jacobian(dir * r);
-                if !inside(d) && d.is_finite() && d.dot(dir) > prev {
-                    left = true;
-                    break;
-                }
-                let radial = d.dot(dir);
-                if !(j.determinant() > 0.0) || !(radial > prev) {
-                    let px = (DVec2::new(self.fx, self.fy) * dir * prev).length();
+        for dir in walk_directions() {
+            let degrees = dir.y.atan2(dir.x).to_degrees().rem_euclid(360.0);
+            match self.walk(dir, WALK_RADIUS, WALK_STEPS, |d| !inside(d)) {
+                Walk::Left => {}
+                Walk::Fold { r, radial } => {
+                    let px = (DVec2::new(self.fx, self.fy) * dir * radial).length();
                     return Err(CameraError::Invalid(format!(
-                        "the lens model folds over inside the image: towards {:.0} degrees its distorted \
+                        "the lens model folds over inside the image: towards {degrees:.0} degrees its distorted \
                          radius stops growing at r = {r:.3} (undistorted, normalised), {px:.0} px from the \
-                         principal point",
-                        a.to_degrees()
+                         principal point"
                     )));
                 }
-                prev = radial;
-            }
-            if !left {
-                return Err(CameraError::Invalid(format!(
-                    "the lens model does not reach the image border towards {:.0} degrees within r = {r_max} \
-                     (normalised): it folds or saturates inside the image",
-                    a.to_degrees()
-                )));
+                Walk::Reached => {
+                    return Err(CameraError::Invalid(format!(
+                        "the lens model does not reach the image border towards {degrees:.0} degrees within r = \
+                         {WALK_RADIUS} (normalised): it folds or saturates inside the image"
+                    )));
+                }
             }
         }
         Ok(())
@@ -456,22 +471,7 @@ impl Camera {
         if r == 0.0 {
             return true;
         }
-        let dir = x / r;
-        let steps = 16;
-        let mut prev = 0.0;
-        for i in 1..=steps {
-            let p = dir * (r * i as f64 / steps as f64);
-            let (_, j) = self.distortion.distort_with_jacobian(p);
-            if j.determinant() <= 0.0 {
-                return false;
-            }
-            let radial = self.distortion.distort(p).dot(dir);
-            if radial <= prev {
-                return false;
-            }
-            prev = radial;
-        }
-        true
+        matches!(self.walk(x / r, r, 16, |_| false), Walk::Reached)
     }
 
     /// The camera for the image resized to `width` x `height` (scales focal lengths and the

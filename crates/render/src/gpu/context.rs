@@ -19,8 +19,8 @@ pub enum GpuError {
     Operation(String),
     /// What was asked of the renderer is invalid (a scene or option value, named); nothing
     /// was submitted.
-    #[error("{0}")]
-    Invalid(String),
+    #[error(transparent)]
+    Invalid(#[from] photopose_io::Invalid),
 }
 
 /// What the chosen adapter is, for `photopose doctor` and logs.

@@ -5,6 +5,7 @@
 use std::sync::Arc;
 
 use glam::{DVec2, DVec3};
+use photopose_io::Invalid;
 
 use super::binding::res_view;
 use super::buffer_types::{DrawU, FrameU, ObjectU, PassU};
@@ -291,16 +292,15 @@ impl<'a> DrawTable<'a> {
             }
         }
         if draws.len() > MAX_DRAWS {
-            return Err(GpuError::Invalid(format!(
+            let message = format!(
                 "{} draws (objects times their material groups) in one frame; at most {MAX_DRAWS}",
                 draws.len()
-            )));
+            );
+            return Err(Invalid::new("objects", message).into());
         }
         if materials.len() > MAX_MATERIALS {
-            return Err(GpuError::Invalid(format!(
-                "{} materials in one frame; at most {MAX_MATERIALS}",
-                materials.len()
-            )));
+            let message = format!("{} materials in one frame; at most {MAX_MATERIALS}", materials.len());
+            return Err(Invalid::new("materials", message).into());
         }
         Ok(Self { materials, draws })
     }

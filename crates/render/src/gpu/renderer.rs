@@ -139,8 +139,8 @@ impl Renderer {
     /// uniforms written and its passes recorded in order.
     pub fn submit(&mut self, scene: &Scene, opts: &RenderOptions) -> Result<FrameTicket, GpuError> {
         // Validate.
-        opts.validate().map_err(GpuError::Invalid)?;
-        scene.validate().map_err(GpuError::Invalid)?;
+        opts.validate()?;
+        scene.validate()?;
         uniforms::check_focus(&scene.camera, &opts.sensor)?;
         let table = DrawTable::new(scene)?;
         let view = match &self.targets {

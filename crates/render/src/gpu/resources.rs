@@ -5,6 +5,7 @@
 use std::sync::Arc;
 
 use glam::DVec3;
+use photopose_io::Invalid;
 use wgpu::util::DeviceExt;
 
 use super::binding::res_view;
@@ -42,9 +43,8 @@ impl SurfaceMaps {
             _ => false,
         };
         if !ok || sets.iter().any(|s| s.size != sets[0].size || s.texel_mm != sets[0].texel_mm) {
-            return Err(GpuError::Invalid(
-                "surface maps: give one set, or up, wall and down sets of one size and texel".into(),
-            ));
+            let message = "surface maps: give one set, or up, wall and down sets of one size and texel";
+            return Err(Invalid::new("surface maps", message).into());
         }
         let layers = sets
             .iter()
@@ -325,7 +325,11 @@ impl Uploads {
         let maps = match &desc.maps {
             Some(m) => {
                 if m.layers.len() != 1 && m.layers.len() != 3 {
-                    return Err(GpuError::Invalid(format!("surface maps need 1 or 3 layers, got {}", m.layers.len())));
+                    return Err(Invalid::new(
+                        "maps.layers",
+                        format!("surface maps need 1 or 3 layers, got {}", m.layers.len()),
+                    )
+                    .into());
                 }
                 let (w, h) = m.layers[0].albedo.dimensions();
                 for l in &m.layers {
@@ -333,11 +337,17 @@ impl Uploads {
                         || l.roughness.dimensions() != (w, h)
                         || l.normal.dimensions() != (w, h)
                     {
-                        return Err(GpuError::Invalid("every surface map of a set must have the same size".into()));
+                        return Err(
+                            Invalid::new("maps.layers", "every surface map of a set must have the same size").into()
+                        );
                     }
                 }
                 if !(m.mm_per_texel > 0.0) {
-                    return Err(GpuError::Invalid(format!("mm_per_texel must be positive, got {}", m.mm_per_texel)));
+                    return Err(Invalid::new(
+                        "maps.mm_per_texel",
+                        format!("mm_per_texel must be positive, got {}", m.mm_per_texel),
+                    )
+                    .into());
                 }
                 tile_mm = (m.mm_per_texel * w as f64) as f32;
                 layer_count = m.layers.len() as u32;

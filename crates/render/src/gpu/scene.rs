@@ -3,6 +3,7 @@
 use std::sync::Arc;
 
 use glam::DVec3;
+use photopose_io::Invalid;
 
 use super::resources::{GpuMaterial, GpuMesh};
 use crate::camera::Camera;
@@ -63,33 +64,43 @@ impl Light {
 
 impl Light {
     /// Check the light's numbers are finite and its cone is valid (names the field).
-    pub(crate) fn validate(&self) -> Result<(), String> {
+    pub(crate) fn validate(&self) -> Result<(), Invalid> {
         let finite3 = |v: [f32; 3]| v.iter().all(|c| c.is_finite() && *c >= 0.0);
         match self {
             Light::Point { position, intensity } => {
                 if !position.is_finite() || !finite3(*intensity) {
-                    return Err(format!(
-                        "point light at {position}: position and intensity {intensity:?} must be finite, intensity not negative"
+                    return Err(Invalid::new(
+                        "light",
+                        format!(
+                            "point light at {position}: position and intensity {intensity:?} must be finite, intensity not negative"
+                        ),
                     ));
                 }
             }
             Light::Spot { position, direction, inner_deg, outer_deg, intensity } => {
                 if !position.is_finite() || !finite3(*intensity) || !(direction.length() > 0.0 && direction.is_finite())
                 {
-                    return Err(format!(
-                        "spot light at {position}: position, direction {direction} and intensity {intensity:?} must be finite (direction not zero, intensity not negative)"
+                    return Err(Invalid::new(
+                        "light",
+                        format!(
+                            "spot light at {position}: position, direction {direction} and intensity {intensity:?} must be finite (direction not zero, intensity not negative)"
+                        ),
                     ));
                 }
                 if !(*inner_deg >= 0.0 && inner_deg <= outer_deg && *outer_deg <= 90.0) {
-                    return Err(format!(
-                        "spot light: give 0 <= inner_deg ({inner_deg}) <= outer_deg ({outer_deg}) <= 90"
+                    return Err(Invalid::new(
+                        "light",
+                        format!("spot light: give 0 <= inner_deg ({inner_deg}) <= outer_deg ({outer_deg}) <= 90"),
                     ));
                 }
             }
             Light::Directional { direction, irradiance } => {
                 if !(direction.length() > 0.0 && direction.is_finite()) || !finite3(*irradiance) {
-                    return Err(format!(
-                        "directional light: direction {direction} and irradiance {irradiance:?} must be finite (direction not zero, irradiance not negative)"
+                    return Err(Invalid::new(
+                        "light",
+                        format!(
+                            "directional light: direction {direction} and irradiance {irradiance:?} must be finite (direction not zero, irradiance not negative)"
+                        ),
                     ));
                 }
             }
@@ -101,27 +112,30 @@ impl Light {
 impl Scene<'_> {
     /// Check everything the frame takes from its caller before any GPU work: the camera,
     /// the number of lights and every light, ambient, background and poses.
-    pub(crate) fn validate(&self) -> Result<(), String> {
-        self.camera.validate().map_err(|e| format!("camera: {e}"))?;
+    pub(crate) fn validate(&self) -> Result<(), Invalid> {
+        self.camera.validate().map_err(|e| Invalid::new("camera", format!("camera: {e}")))?;
         photopose_io::limits::check_limit("lights", self.lights.len() as u64, "MAX_LIGHTS")
-            .map_err(|e| e.to_string())?;
+            .map_err(|e| Invalid::new("lights", e.to_string()))?;
         for (i, l) in self.lights.iter().enumerate() {
-            l.validate().map_err(|e| format!("lights[{i}]: {e}"))?;
+            l.validate().map_err(|e| e.within(&format!("lights[{i}]")))?;
         }
         if !self.ambient.iter().all(|c| c.is_finite() && *c >= 0.0) {
-            return Err(format!("ambient {:?} must be finite and not negative", self.ambient));
+            return Err(Invalid::new("ambient", format!("ambient {:?} must be finite and not negative", self.ambient)));
         }
         if let Background::Color(c) = &self.background
             && !c.iter().all(|c| c.is_finite() && *c >= 0.0)
         {
-            return Err(format!("background colour {c:?} must be finite and not negative"));
+            return Err(Invalid::new("background", format!("background colour {c:?} must be finite and not negative")));
         }
         if !self.cam_from_world.is_finite() {
-            return Err("cam_from_world is not finite".into());
+            return Err(Invalid::new("cam_from_world", "cam_from_world is not finite"));
         }
         for o in &self.objects {
             if !o.world_from_model.is_finite() {
-                return Err(format!("object {}: world_from_model is not finite", o.id));
+                return Err(Invalid::new(
+                    format!("objects[{}].world_from_model", o.id),
+                    format!("object {}: world_from_model is not finite", o.id),
+                ));
             }
         }
         Ok(())
@@ -216,17 +230,23 @@ impl Default for RenderOptions {
 
 impl RenderOptions {
     /// Check every option (names the field).
-    pub(crate) fn validate(&self) -> Result<(), String> {
+    pub(crate) fn validate(&self) -> Result<(), Invalid> {
         self.sensor.validate()?;
         if self.msaa != 1 && self.msaa != 4 {
-            return Err(format!("msaa must be 1 or 4, got {}", self.msaa));
+            return Err(Invalid::new("msaa", format!("msaa must be 1 or 4, got {}", self.msaa)));
         }
         let max = photopose_io::limits::MAX_SUPERSAMPLE as f64;
         if !(self.supersample >= 0.25 && self.supersample <= max) {
-            return Err(format!("supersample = {}: give 0.25 to {max} (MAX_SUPERSAMPLE)", self.supersample));
+            return Err(Invalid::new(
+                "supersample",
+                format!("supersample = {}: give 0.25 to {max} (MAX_SUPERSAMPLE)", self.supersample),
+            ));
         }
         if !(64..=8192).contains(&self.shadow_map_size) {
-            return Err(format!("shadow_map_size = {}: give 64 to 8192 px", self.shadow_map_size));
+            return Err(Invalid::new(
+                "shadow_map_size",
+                format!("shadow_map_size = {}: give 64 to 8192 px", self.shadow_map_size),
+            ));
         }
         Ok(())
     }

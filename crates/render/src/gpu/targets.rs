@@ -1,6 +1,7 @@
 //! The render targets of one (camera, anti-aliasing) configuration, the texture formats
 //! they use, and the shadow map.
 
+use photopose_io::Invalid;
 use wgpu::util::DeviceExt;
 
 use super::binding::res_view;
@@ -131,13 +132,14 @@ impl Targets {
         };
         let max_dim = ctx.device.limits().max_texture_dimension_2d;
         if camera.width.max(camera.height) > max_dim {
-            return Err(GpuError::Invalid(format!(
+            let message = format!(
                 "the camera's {}x{} image exceeds this device's 2D texture limit of {max_dim} px",
                 camera.width, camera.height
-            )));
+            );
+            return Err(Invalid::new("camera", message).into());
         }
         UndistortedView::plan(camera, s, max_dim)
-            .map_err(|e| GpuError::Invalid(format!("the camera's undistorted view: {e}")))
+            .map_err(|e| Invalid::new("camera", format!("the camera's undistorted view: {e}")).into())
     }
 
     /// Make the targets of `view` (from [`Targets::plan_view`]) for `camera`.

@@ -4,6 +4,8 @@
 use bytemuck::Zeroable;
 use glam::{DMat3, DMat4, DQuat, DVec3};
 
+use photopose_io::Invalid;
+
 use super::GpuError;
 use super::buffer_types::{FrameU, LightU, MAX_LIGHTS, PassU, PostU};
 use super::scene::{Light, RenderOptions, Scene};
@@ -206,10 +208,11 @@ pub(super) fn blur_kernel(sigma: f32) -> [f32; 4] {
 pub(super) fn check_focus(camera: &Camera, s: &SensorModel) -> Result<(), GpuError> {
     let f_mm = (camera.fx * s.pixel_pitch_um as f64 * 1e-3) as f32;
     if s.f_number > 0.0 && s.focus_mm <= f_mm * 1.01 {
-        return Err(GpuError::Invalid(format!(
+        let message = format!(
             "sensor.focus_mm {} must be beyond the focal length ({f_mm:.2} mm = fx times the pixel pitch)",
             s.focus_mm
-        )));
+        );
+        return Err(Invalid::new("sensor.focus_mm", message).into());
     }
     Ok(())
 }

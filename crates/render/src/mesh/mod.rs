@@ -360,7 +360,7 @@ impl Mesh {
 
     /// Translate the mesh so that `origin` is at (0, 0, 0). Returns the translation applied
     /// (`recentred_from_original`); errors when the centre of mass is asked of an open mesh.
-    pub fn recentre(&mut self, origin: Origin) -> Result<DVec3, String> {
+    pub fn recentre(&mut self, origin: Origin) -> Result<DVec3, photopose_io::Invalid> {
         let centre = match origin {
             Origin::BboxCentre => {
                 let (lo, hi) = self.bbox();
@@ -368,7 +368,9 @@ impl Mesh {
             }
             Origin::CentreOfMass => {
                 let p = self.properties();
-                DVec3::from_array(p.center_of_mass.ok_or("the mesh is not closed, so it has no centre of mass")?)
+                let open =
+                    || photopose_io::Invalid::new("origin", "the mesh is not closed, so it has no centre of mass");
+                DVec3::from_array(p.center_of_mass.ok_or_else(open)?)
             }
         };
         let shift = -centre;

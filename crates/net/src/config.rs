@@ -1,0 +1,101 @@
+//! Configuration of a training run: the optimiser, augmentation and schedule
+//! ([`TrainConfig`]), and the TOML file that pairs them with a network ([`RunConfig`]).
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::NetError;
+use crate::model::ModelConfig;
+
+/// The optimiser.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Optimiser {
+    /// Adam.
+    Adam,
+    /// Stochastic gradient descent with momentum.
+    Sgd,
+}
+
+/// Label-preserving augmentation of the training images.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Augment {
+    /// Brightness factor uniform in [1 - b, 1 + b].
+    pub brightness: f64,
+    /// Contrast factor about the image mean, uniform in [1 - c, 1 + c].
+    pub contrast: f64,
+    /// Standard deviation of added Gaussian noise (images in [0, 1]).
+    pub noise: f64,
+}
+
+impl Default for Augment {
+    fn default() -> Self {
+        Self { brightness: 0.2, contrast: 0.2, noise: 0.02 }
+    }
+}
+
+/// Training settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    /// Optimiser.
+    pub optimiser: Optimiser,
+    /// Learning rate.
+    pub lr: f64,
+    /// Momentum (SGD).
+    pub momentum: f64,
+    /// Batch size.
+    pub batch: usize,
+    /// L2 weight decay.
+    pub weight_decay: f64,
+    /// Stop after this many epochs without a better validation loss.
+    pub patience: usize,
+    /// At most this many epochs.
+    pub max_epochs: usize,
+    /// Seed of initialisation, shuffling, augmentation and dropout.
+    pub seed: u64,
+    /// Augmentation.
+    pub augment: Augment,
+    /// libtorch intra-op threads (0: libtorch's default).
+    pub threads: i32,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            optimiser: Optimiser::Adam,
+            lr: 1e-4,
+            momentum: 0.9,
+            batch: 64,
+            weight_decay: 0.0,
+            patience: 10,
+            max_epochs: 100,
+            seed: 1,
+            augment: Augment::default(),
+            threads: 0,
+        }
+    }
+}
+
+/// A training config file: `[model]` and `[train]` tables.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RunConfig {
+    /// The network.
+    pub model: ModelConfig,
+    /// The training.
+    pub train: TrainConfig,
+}
+
+impl RunConfig {
+    /// Read a config file (TOML) and check its model.
+    pub fn load(path: &Path) -> Result<Self, NetError> {
+        let text = photopose_io::bounded::read_text(path).map_err(|e| NetError::file(path, e.to_string()))?;
+        let c: RunConfig =
+            toml::from_str(&text).map_err(|e| NetError::file(path, format!("not a training config: {e}")))?;
+        c.model.validate().map_err(|e| NetError::file(path, format!("[model] {e}")))?;
+        Ok(c)
+    }
+}

@@ -185,20 +185,6 @@ fn tiny_dataset(dir: &Path) -> PathBuf {
     d
 }
 
-/// Copy a dataset folder (flat two levels, as datasets are).
-fn copy_tree(from: &Path, to: &Path) {
-    for e in std::fs::read_dir(from).unwrap() {
-        let e = e.unwrap();
-        let dst = to.join(e.file_name());
-        if e.path().is_dir() {
-            std::fs::create_dir_all(&dst).unwrap();
-            copy_tree(&e.path(), &dst);
-        } else {
-            std::fs::copy(e.path(), dst).unwrap();
-        }
-    }
-}
-
 fn edit_json(path: &Path, f: impl FnOnce(&mut serde_json::Value)) {
     let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap();
     f(&mut v);
@@ -306,7 +292,7 @@ fn hostile_datasets_are_refused_by_verify_and_export() {
     for (name, damage, want) in &cases {
         let d = dir.path().join(name.replace(' ', "_"));
         std::fs::create_dir_all(&d).unwrap();
-        copy_tree(&good, &d);
+        crate::common::copy_dir(&good, &d);
         damage(&d);
         let r = run_bounded(&["dataset".into(), "verify".into(), s(&d)], Duration::from_secs(120));
         let text = format!("{}", r.stderr);
@@ -323,7 +309,7 @@ fn hostile_datasets_are_refused_by_verify_and_export() {
     ] {
         let d = dir.path().join(name.replace(' ', "_"));
         std::fs::create_dir_all(&d).unwrap();
-        copy_tree(&good, &d);
+        crate::common::copy_dir(&good, &d);
         let p = d.join(file);
         let b = std::fs::read(&p).unwrap();
         std::fs::write(&p, &b[..b.len() / 2]).unwrap();
@@ -420,7 +406,7 @@ fn hostile_bundles_are_refused_before_any_allocation() {
     for (name, damage, want) in &cases {
         let b = dir.path().join(name.replace(' ', "_"));
         std::fs::create_dir_all(&b).unwrap();
-        copy_tree(&good, &b);
+        crate::common::copy_dir(&good, &b);
         damage(&b);
         failures.extend(refused(&predict(&b, &image), want, name));
     }

@@ -1,11 +1,16 @@
-//! The networks end to end at a tiny size: training writes logs, curves and a bundle, beats
-//! predicting the mean, resumes; the Predictor reproduces the evaluation from any thread;
-//! eval writes its reports; predict prints poses and draws overlays; bad bundles are errors.
+//! The networks end to end at a tiny size, on one network trained once for all of these
+//! tests: training writes logs, curves and a bundle and resumes; evaluation beats
+//! predicting the mean; the Predictor gives the same pose from two threads and in bf16;
+//! eval writes its reports and refines; predict prints poses and draws overlays; a broken
+//! bundle is a named error.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use photopose_dataset::loader::CachedDataset;
+use photopose_net::Predictor;
 
 use crate::common::{photopose, photopose_json};
-
 fn small_dataset(dir: &Path) -> std::path::PathBuf {
     let rig = crate::common::rig_toml(|r| {
         r.camera.image_size = Some([128, 96]);
@@ -31,35 +36,71 @@ fn small_dataset(dir: &Path) -> std::path::PathBuf {
     d
 }
 
+/// The trained network every test here reads: a dataset, then 6 epochs, then the same
+/// run resumed with a budget of 30.
+struct Trained {
+    data: PathBuf,
+    run: PathBuf,
+    /// `train --json` of the first 6 epochs and of the resumed run.
+    first: serde_json::Value,
+    resumed: serde_json::Value,
+}
+
+fn trained() -> &'static Trained {
+    static TRAINED: OnceLock<Trained> = OnceLock::new();
+    TRAINED.get_or_init(|| {
+        // Under the target folder (Cargo's scratch space for integration tests), made
+        // afresh by each run of this test binary.
+        let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("net");
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let data = small_dataset(&dir);
+        let run = dir.join("run");
+        let train = |epochs: &str| {
+            photopose_json(&[
+                "train",
+                "--data",
+                data.to_str().unwrap(),
+                "--out",
+                run.to_str().unwrap(),
+                "--input",
+                "64x64",
+                "--lr",
+                "1e-3",
+                "--batch",
+                "16",
+                "--epochs",
+                epochs,
+                "--json",
+            ])
+        };
+        let first = train("6");
+        let resumed = train("30");
+        Trained { data, run, first, resumed }
+    })
+}
+
+fn predictor(t: &Trained) -> (Predictor, CachedDataset) {
+    let p = Predictor::load(&t.run.join("bundle")).unwrap();
+    let data = CachedDataset::load(&t.data, p.meta().model.input).unwrap();
+    (p, data)
+}
+
+/// The image of the first validation sample and the pose the evaluation predicted for it.
+fn first_validation_prediction(t: &Trained) -> (Predictor, image::DynamicImage, photopose_net::Prediction, usize) {
+    let (p, data) = predictor(t);
+    let (_, preds) =
+        photopose_net::eval::evaluate(&p, &data, &t.data, Some(photopose_dataset::store::Split::Val), None).unwrap();
+    let (i, pred) = preds[0];
+    let img = image::open(t.data.join(&data.labels[i].image)).unwrap();
+    (p, img, pred, i)
+}
+
 #[test]
-fn train_resume_predict_eval() {
-    let dir = tempfile::tempdir().unwrap();
-    let d = small_dataset(dir.path());
-    let run = dir.path().join("run");
-    let args = |epochs: &str| {
-        vec![
-            "train".to_string(),
-            "--data".into(),
-            d.display().to_string(),
-            "--out".into(),
-            run.display().to_string(),
-            "--input".into(),
-            "64x64".into(),
-            "--lr".into(),
-            "1e-3".into(),
-            "--batch".into(),
-            "16".into(),
-            "--epochs".into(),
-            epochs.into(),
-            "--json".into(),
-        ]
-    };
-    let a: Vec<String> = args("6");
-    let r = photopose_json(&a.iter().map(|s| s.as_str()).collect::<Vec<_>>());
-    assert_eq!(r["epochs"].as_u64(), Some(6));
-    // Resume: the same settings with more epochs continue from epoch 6.
-    let a: Vec<String> = args("30");
-    let r = photopose_json(&a.iter().map(|s| s.as_str()).collect::<Vec<_>>());
+fn a_resumed_run_continues_from_its_last_epoch_and_logs_every_epoch() {
+    let t = trained();
+    assert_eq!(t.first["epochs"].as_u64(), Some(6));
+    let r = &t.resumed;
     // Resumed at 6; it runs to 30 epochs or stops early after 10 without improvement.
     let epochs = r["epochs"].as_u64().unwrap() as usize;
     assert_eq!(r["resumed_from"].as_u64(), Some(6));
@@ -68,22 +109,23 @@ fn train_resume_predict_eval() {
         assert_eq!(r["early_stopped"].as_bool(), Some(true));
         assert_eq!(epochs - r["best_epoch"].as_u64().unwrap() as usize, 10);
     }
-    let log = std::fs::read_to_string(run.join("log.jsonl")).unwrap();
+    let log = std::fs::read_to_string(t.run.join("log.jsonl")).unwrap();
     assert_eq!(log.lines().count(), epochs);
-    let csv = std::fs::read_to_string(run.join("log.csv")).unwrap();
+    let csv = std::fs::read_to_string(t.run.join("log.csv")).unwrap();
     assert!(csv.starts_with("epoch,train_loss,val_loss,mae_norm_mean,mae_norm_x") && csv.lines().count() == epochs + 1);
-    let curves = image::open(run.join("curves.png")).unwrap();
+    let curves = image::open(t.run.join("curves.png")).unwrap();
     assert_eq!((curves.width(), curves.height()), (1200, 450));
     let first: serde_json::Value = serde_json::from_str(log.lines().next().unwrap()).unwrap();
     let best = r["best"]["val_loss"].as_f64().unwrap();
     assert!(best < 0.5 * first["val_loss"].as_f64().unwrap(), "loss {best} vs first {}", first["val_loss"]);
+}
 
-    // Evaluation beats predicting the mean; the Predictor gives the same from two threads.
-    let bundle = run.join("bundle");
-    let p = photopose_net::Predictor::load(&bundle).unwrap();
-    let data = photopose_dataset::loader::CachedDataset::load(&d, p.meta().model.input).unwrap();
-    let (rep, preds) =
-        photopose_net::eval::evaluate(&p, &data, &d, Some(photopose_dataset::store::Split::Val), None).unwrap();
+#[test]
+fn evaluation_beats_predicting_the_mean() {
+    let t = trained();
+    let (p, data) = predictor(t);
+    let (rep, _) =
+        photopose_net::eval::evaluate(&p, &data, &t.data, Some(photopose_dataset::store::Split::Val), None).unwrap();
     assert_eq!(rep.images, 12);
     assert!(
         rep.mae_norm_mean < 0.8 * rep.baseline_mae_norm_mean,
@@ -92,8 +134,11 @@ fn train_resume_predict_eval() {
         rep.baseline_mae_norm_mean
     );
     assert!(rep.mae_norm_mean.is_finite() && rep.add[0].is_finite() && rep.rotation_error_deg[0].is_finite());
-    let (i, first_pred) = preds[0];
-    let img = image::open(d.join(&data.labels[i].image)).unwrap();
+}
+
+#[test]
+fn the_predictor_gives_the_evaluation_pose_from_two_threads_at_once() {
+    let (p, img, first_pred, _) = first_validation_prediction(trained());
     // Both threads are spawned before either is joined, so they predict at the same time.
     let threads: Vec<_> = std::thread::scope(|s| {
         let handles: Vec<_> = (0..2)
@@ -110,7 +155,13 @@ fn train_resume_predict_eval() {
             "{t:?} vs {first_pred:?}"
         );
     }
+}
 
+#[test]
+fn bf16_predictions_stay_close_to_f32() {
+    let t = trained();
+    let (_, img, first_pred, _) = first_validation_prediction(t);
+    let bundle = t.run.join("bundle");
     // bf16 inference stays close to f32 (and is not bit-identical, so it really ran bf16).
     let pb = photopose_net::Predictor::load_with(
         &bundle,
@@ -120,8 +171,13 @@ fn train_resume_predict_eval() {
     let b = pb.predict(&img).unwrap();
     let worst = b.normalised.iter().zip(first_pred.normalised).map(|(a, c)| (a - c).abs()).fold(0.0, f64::max);
     assert!(worst < 2e-2 && worst > 0.0, "bf16 vs f32: {worst}");
+}
 
-    // CLI eval and predict with an overlay.
+#[test]
+fn cli_eval_writes_its_reports_and_refines_every_prediction() {
+    let t = trained();
+    let dir = tempfile::tempdir().unwrap();
+    let (bundle, d) = (t.run.join("bundle"), &t.data);
     let ev = dir.path().join("eval");
     let v = photopose_json(&[
         "eval",
@@ -149,6 +205,15 @@ fn train_resume_predict_eval() {
     let csv = std::fs::read_to_string(ev.join("results.csv")).unwrap();
     assert!(csv.starts_with("scene_id,im_id,obj_id,score,R,t,time") && csv.lines().count() == 13);
     assert!(std::fs::read_to_string(ev.join("report.md")).unwrap().contains("ADD-S"));
+}
+
+#[test]
+fn cli_predict_prints_the_pose_and_draws_an_overlay() {
+    let t = trained();
+    let dir = tempfile::tempdir().unwrap();
+    let (_, img, _, i) = first_validation_prediction(t);
+    let (_, data) = predictor(t);
+    let (bundle, d) = (t.run.join("bundle"), &t.data);
     let ov = dir.path().join("overlay.png");
     let label = d.join(format!("labels/{:06}.json", data.labels[i].id));
     let out = photopose(&[
@@ -175,8 +240,17 @@ fn train_resume_predict_eval() {
     // Orange prediction outline and green truth both present.
     assert!(a.pixels().any(|p| p[0] > 240 && (120..160).contains(&p[1]) && p[2] < 30));
     assert!(a.pixels().any(|p| p[0] < 80 && p[1] > 200 && p[2] < 80));
+}
 
-    // A broken bundle is a named error.
+#[test]
+fn a_broken_bundle_is_a_named_error() {
+    let t = trained();
+    let dir = tempfile::tempdir().unwrap();
+    let bundle = dir.path().join("bundle");
+    crate::common::copy_dir(&t.run.join("bundle"), &bundle);
+    let (_, data) = predictor(t);
+    let d = &t.data;
+    let i = 0;
     std::fs::write(bundle.join("weights.safetensors"), b"not weights").unwrap();
     let out =
         photopose(&["predict", "--model", bundle.to_str().unwrap(), d.join(&data.labels[i].image).to_str().unwrap()]);

@@ -761,10 +761,26 @@ fn frames_in_flight_match_frames_rendered_one_at_a_time() {
     }
     // Different poses and seeds give different frames (the comparison above can fail).
     assert_ne!(alone[0].color.as_bytes(), alone[2].color.as_bytes());
-    // Pass timing names every stage and leaves the frame as it was.
+}
+
+/// Pass timing names every stage, the stages together take no longer than the call, and
+/// the frame is the one rendered without timing.
+#[test]
+fn pass_timing_names_every_stage_and_changes_nothing() {
+    use photopose_render::sensor::SensorModel;
+    let cam = Camera::pinhole(160, 120, 350.0, 350.0, 79.5, 59.5).unwrap();
+    let (mut r, g, mat) = ti64_part(&nist());
+    let pose = Isometry3::new(EulerAngles::from_degrees(30.0, -95.0, 20.0).to_quat(), DVec3::new(0.0, 0.0, 460.0));
+    let scene = one_object(cam, &g, &mat, pose, 1.2e6);
+    let opts = RenderOptions {
+        instance_masks: true,
+        sensor: SensorModel { noise: true, seed: 3, ..SensorModel::default() },
+        ..RenderOptions::default()
+    };
+    let plain = r.render(&scene, &opts).unwrap();
     r.set_pass_timing(true);
     let t0 = std::time::Instant::now();
-    let timed = r.render(&scenes[3], &opts(3)).unwrap();
+    let timed = r.render(&scene, &opts).unwrap();
     let wall_ms = t0.elapsed().as_secs_f64() * 1e3;
     r.set_pass_timing(false);
     let names: Vec<&str> = r.last_pass_ms().iter().map(|p| p.0).collect();
@@ -787,12 +803,23 @@ fn frames_in_flight_match_frames_rendered_one_at_a_time() {
     assert!(ms["g-buffer"] > 0.0 && ms["post"] > 0.0 && ms["prepare"] > 0.0, "{ms:?}");
     let total: f64 = ms.values().sum();
     assert!(total <= wall_ms + 0.5, "stages {total:.2} ms within a {wall_ms:.2} ms call: {ms:?}");
-    assert_eq!(timed.color.as_bytes(), alone[3].color.as_bytes());
-    // A ticket is collected by the renderer that submitted it, and nobody else.
+    assert_eq!(timed.color.as_bytes(), plain.color.as_bytes());
+    assert_eq!(timed.instance_masks, plain.instance_masks);
+}
+
+/// A ticket is collected by the renderer that submitted it, and nobody else.
+#[test]
+fn a_ticket_is_collected_only_by_its_renderer() {
+    let cam = Camera::pinhole(160, 120, 350.0, 350.0, 79.5, 59.5).unwrap();
+    let (mut r, g, mat) = ti64_part(&nist());
+    let pose = Isometry3::new(EulerAngles::from_degrees(30.0, -95.0, 20.0).to_quat(), DVec3::new(0.0, 0.0, 460.0));
+    let scene = one_object(cam, &g, &mat, pose, 1.2e6);
     let mut other = Renderer::new().unwrap();
-    let t = r.submit(&scenes[0], &opts(0)).unwrap();
+    let t = r.submit(&scene, &RenderOptions::default()).unwrap();
     let e = other.collect(t).err().expect("another renderer's ticket is refused").to_string();
     assert!(e.contains("another renderer"), "{e}");
+    let t = r.submit(&scene, &RenderOptions::default()).unwrap();
+    assert!(r.collect(t).is_ok());
 }
 
 /// Thin-lens defocus: an edge between a dark and a bright plane at depth z spreads into the

@@ -41,7 +41,7 @@ pub struct DemoPlan {
 }
 
 impl DemoPlan {
-    /// The full demo: the four bundled artefacts, 96 px input (about 15 minutes here).
+    /// The full demo: the four bundled artefacts, 96 px input.
     pub fn full() -> Self {
         Self {
             artefacts: ["pyramid", "am_artefact", "freeform", "thin_wall"].map(String::from).to_vec(),
@@ -53,7 +53,7 @@ impl DemoPlan {
         }
     }
 
-    /// The quick demo: the pyramid only, 64 px input (about 2 minutes here).
+    /// The quick demo: the pyramid only, 64 px input.
     pub fn quick() -> Self {
         Self { artefacts: vec!["pyramid".into()], input: 64, ..Self::full() }
     }

@@ -163,7 +163,7 @@ impl PbfParams {
     /// powder particles within [`limits::MAX_POWDER_PARTICLES`] (it grows with the tile area).
     pub fn validate(&self, n: usize, pitch_mm: f64) -> Result<(), SurfaceError> {
         let bad = |m: String| SurfaceError { path: format!("pbf.{}", self.skin.name()), message: m };
-        check_tile(n, pitch_mm).map_err(|e| bad(e.message))?;
+        crate::surface::check_tile(n, pitch_mm).map_err(|e| bad(e.message))?;
         let positive = [
             ("layer_mm", self.layer_mm),
             ("hatch_mm", self.hatch_mm),
@@ -203,19 +203,6 @@ impl PbfParams {
         )
         .map_err(|e| bad(e.to_string()))
     }
-}
-
-/// Check a tile of `n x n` samples at `pitch_mm` (shared by every synthesis).
-pub fn check_tile(n: usize, pitch_mm: f64) -> Result<(), SurfaceError> {
-    let bad = |message: String| SurfaceError { path: "texture".into(), message };
-    if n < 8 {
-        return Err(bad(format!("size {n}: give at least 8 samples")));
-    }
-    limits::check_limit("texture size", n as u64, "MAX_TEXTURE_SIDE").map_err(|e| bad(e.to_string()))?;
-    if !(pitch_mm > 0.0 && pitch_mm.is_finite()) {
-        return Err(bad(format!("pitch {pitch_mm} mm: must be a positive number")));
-    }
-    Ok(())
 }
 
 /// Powder particles placed on an `n x n` tile: the covered area over the mean particle area.

@@ -263,10 +263,10 @@ fn phase(seed: u64, kx: i64, ky: i64) -> f64 {
 /// parallel complex-to-real FFTs along x.
 ///
 /// # Panics
-/// If [`crate::pbf::check_tile`] refuses the size or pitch (check them where they are read).
+/// If [`crate::surface::check_tile`] refuses the size or pitch (check them where they are read).
 pub fn synthesize(a: &Analysis, p: &SynthParams) -> Surface {
     use rayon::prelude::*;
-    if let Err(e) = crate::pbf::check_tile(p.size, p.pitch_mm) {
+    if let Err(e) = crate::surface::check_tile(p.size, p.pitch_mm) {
         panic!("synthesize called with an invalid tile: {e}");
     }
     let n = p.size & !1; // even, so the Nyquist bin is well defined

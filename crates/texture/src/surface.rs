@@ -5,6 +5,8 @@
 
 use std::path::Path;
 
+use photopose_io::limits;
+
 /// Errors reading or processing a surface.
 #[derive(Debug, thiserror::Error)]
 #[error("{path}: {message}")]
@@ -17,6 +19,19 @@ pub struct SurfaceError {
 
 pub(crate) fn err(path: &Path, message: impl Into<String>) -> SurfaceError {
     SurfaceError { path: path.display().to_string(), message: message.into() }
+}
+
+/// Check a tile of `n x n` samples at `pitch_mm` (shared by every synthesis).
+pub fn check_tile(n: usize, pitch_mm: f64) -> Result<(), SurfaceError> {
+    let bad = |message: String| SurfaceError { path: "texture".into(), message };
+    if n < 8 {
+        return Err(bad(format!("size {n}: give at least 8 samples")));
+    }
+    limits::check_limit("texture size", n as u64, "MAX_TEXTURE_SIDE").map_err(|e| bad(e.to_string()))?;
+    if !(pitch_mm > 0.0 && pitch_mm.is_finite()) {
+        return Err(bad(format!("pitch {pitch_mm} mm: must be a positive number")));
+    }
+    Ok(())
 }
 
 /// A measured or synthetic height map.

@@ -121,7 +121,7 @@ pub struct SynthSpec {
 pub fn synthesize_maps(spec: &SynthSpec, out: &Path) -> Result<SynthReport, SurfaceError> {
     let SynthSpec { from, raster, pbf_config, form, size, pitch_mm: pitch, texel_mm: texel, seed } = spec.clone();
     let config = pbf_config.as_deref();
-    crate::pbf::check_tile(size, pitch.unwrap_or(0.004))
+    crate::surface::check_tile(size, pitch.unwrap_or(0.004))
         .map_err(|e| SurfaceError { path: "size/pitch".into(), message: e.message })?;
     let (heights, source) = match &from {
         Some(path) => {

@@ -202,33 +202,11 @@ pub(super) struct Fallbacks {
 
 impl Fallbacks {
     pub(super) fn new(ctx: &GpuContext) -> Self {
-        let one = |label, format, px: &[u8]| {
-            ctx.device.create_texture_with_data(
-                &ctx.queue,
-                &wgpu::TextureDescriptor {
-                    label: Some(label),
-                    size: wgpu::Extent3d { width: 1, height: 1, depth_or_array_layers: 1 },
-                    mip_level_count: 1,
-                    sample_count: 1,
-                    dimension: wgpu::TextureDimension::D2,
-                    format,
-                    usage: wgpu::TextureUsages::TEXTURE_BINDING,
-                    view_formats: &[],
-                },
-                wgpu::util::TextureDataOrder::LayerMajor,
-                px,
-            )
-        };
-        let arr_view = |t: wgpu::Texture| {
-            t.create_view(&wgpu::TextureViewDescriptor {
-                dimension: Some(wgpu::TextureViewDimension::D2Array),
-                ..Default::default()
-            })
-        };
+        let one = |label, format, px: &[u8], array| upload_mipmapped(ctx, label, format, &[px], 1, 1, 4, array);
         Self {
-            white: one("white", wgpu::TextureFormat::Rgba8UnormSrgb, &[255; 4]).create_view(&Default::default()),
-            white_array: arr_view(one("white arr", wgpu::TextureFormat::Rgba8UnormSrgb, &[255; 4])),
-            flat_normal_array: arr_view(one("normal arr", wgpu::TextureFormat::Rgba8Unorm, &[128, 128, 255, 255])),
+            white: one("white", wgpu::TextureFormat::Rgba8UnormSrgb, &[255; 4], false),
+            white_array: one("white arr", wgpu::TextureFormat::Rgba8UnormSrgb, &[255; 4], true),
+            flat_normal_array: one("normal arr", wgpu::TextureFormat::Rgba8Unorm, &[128, 128, 255, 255], true),
         }
     }
 }

@@ -406,29 +406,34 @@ mod tests {
         assert!((&after - &before).abs().max().double_value(&[]) < 1e-5);
     }
 
+    /// Output shapes, and trainable-parameter counts equal to libtorch's own count of the
+    /// same networks built from torch::nn modules (tests/reference/net_reference.cpp, run
+    /// by scripts/net-reference).
     #[test]
-    fn shapes_and_parameter_counts() {
-        for (block, dense, head) in [(Block::Simple, 1, Head::Euler), (Block::Residual, 2, Head::SixD)] {
-            let cfg = ModelConfig { block, dense_layers: dense, head, ..ModelConfig::default() };
+    fn shapes_and_parameter_counts_match_the_libtorch_reference() {
+        let reference: serde_json::Value =
+            serde_json::from_str(include_str!("../../../tests/reference/parameter_counts.json")).unwrap();
+        let networks = reference["networks"].as_array().unwrap();
+        assert_eq!(networks.len(), 4);
+        for r in networks {
+            let cfg = ModelConfig {
+                block: if r["block"] == "residual" { Block::Residual } else { Block::Simple },
+                dense_layers: r["dense_layers"].as_u64().unwrap() as u32,
+                head: if r["head"] == "sixd" { Head::SixD } else { Head::Euler },
+                input: InputSpec {
+                    width: r["width"].as_u64().unwrap() as u32,
+                    height: r["height"].as_u64().unwrap() as u32,
+                    channels: r["channels"].as_u64().unwrap() as u32,
+                },
+                ..ModelConfig::default()
+            };
             let vs = nn::VarStore::new(Device::Cpu);
             let net = PoseNet::new(&vs.root(), &cfg);
-            let x = Tensor::rand([2, 3, 128, 128], (Kind::Float, Device::Cpu));
-            let y = net.forward_t(&x, false);
-            assert_eq!(y.size(), vec![2, head.outputs()]);
-            // By hand: conv 3x3 (no bias) + BN (2 per channel) per block, the dense layers.
-            let w = &cfg.widths;
-            let mut n = 0i64;
-            let mut cin = 3;
-            for &c in w {
-                n += cin * c * 9 + 2 * c;
-                if block == Block::Residual {
-                    n += cin * c + 2 * c;
-                }
-                cin = c;
-            }
-            let flat = 128 * 2 * 2;
-            n += if dense == 2 { flat * 256 + 256 + 256 * 9 + 9 } else { flat * 6 + 6 };
-            assert_eq!(parameter_count(&vs), n);
+            let (w, h, c) = (cfg.input.width as i64, cfg.input.height as i64, cfg.input.channels as i64);
+            let y = net.forward_t(&Tensor::rand([2, c, h, w], (Kind::Float, Device::Cpu)), false);
+            assert_eq!(y.size(), vec![2, cfg.head.outputs()], "{r}");
+            assert_eq!(parameter_count(&vs), r["parameters"].as_i64().unwrap(), "{r}");
+            assert!(cfg.parameter_bound() >= parameter_count(&vs) as u128, "{r}");
         }
     }
 }

@@ -399,3 +399,107 @@ fn rig_sample_shading_changes_shading_only() {
     assert!(differ > 0, "per-sample shading changed no image");
     assert!(sum / n < 1.5, "mean |diff| {} DN", sum / n);
 }
+
+/// `[randomise]`: each sample's appearance is drawn and recorded in its label; the same seed
+/// gives the same images and labels; geometry (depth, masks) is untouched; background
+/// photographs from the rig's folder show; and bad folders or ranges are named errors
+/// before anything is rendered.
+#[test]
+fn randomised_appearance_is_recorded_deterministic_and_leaves_geometry() {
+    let dir = tempfile::tempdir().unwrap();
+    let rig = small_rig(dir.path());
+    let bg = dir.path().join("backgrounds");
+    std::fs::create_dir_all(&bg).unwrap();
+    // Two photographs nothing else in the scene looks like: saturated red and green noise.
+    for (k, c) in [[220u8, 20, 20], [20, 220, 20]].iter().enumerate() {
+        let img = image::RgbImage::from_fn(64, 48, |x, y| {
+            let v = ((x * 7 + y * 13) % 5) as u8 * 6;
+            image::Rgb([c[0].saturating_sub(v), c[1].saturating_sub(v), c[2]])
+        });
+        img.save(bg.join(format!("bg{k}.png"))).unwrap();
+    }
+    let (mut r, _) = photopose_dataset::rig::Rig::load(&rig).unwrap();
+    r.randomise = photopose_dataset::randomise::Randomise {
+        background_color: Some([[0.0; 3], [0.6; 3]]),
+        background_images: Some("backgrounds".into()),
+        background_image_probability: Some(0.5),
+        stage_color: Some([[0.0; 3], [0.5; 3]]),
+        ring_intensity_scale: Some([0.5, 1.5]),
+        color_temperature_k: Some([3000.0, 8000.0]),
+        exposure_scale: Some([0.8, 1.25]),
+        read_noise: Some([2.0, 10.0]),
+        blur_sigma: Some([0.0, 0.8]),
+        ..Default::default()
+    };
+    let randomised = dir.path().join("randomised.toml");
+    std::fs::write(&randomised, r.to_toml()).unwrap();
+    let (plain, a, b) = (dir.path().join("plain"), dir.path().join("a"), dir.path().join("b"));
+    generate(&rig, &plain, &[]);
+    generate(&randomised, &a, &[]);
+    generate(&randomised, &b, &[]);
+    let (tp, ta) = (tree(&plain), tree(&a));
+    assert_eq!(ta, tree(&b), "the same seed gives the same dataset");
+    // Geometry is the plain rig's, appearance is not.
+    for k in ta.keys().filter(|k| ["depth/", "mask/", "mask_visib/"].iter().any(|d| k.starts_with(d))) {
+        assert_eq!(ta.get(k), tp.get(k), "{k}");
+    }
+    let labels: Vec<serde_json::Value> = std::fs::read_to_string(a.join("labels.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(labels.len(), 10);
+    let mut photos = 0;
+    for l in &labels {
+        let d = &l["randomised"];
+        let s = d["ring_intensity_scale"].as_f64().unwrap();
+        assert!((0.5..=1.5).contains(&s), "{d}");
+        assert!(d["blur_sigma"].as_f64().unwrap() <= 0.8 && d["read_noise"].as_f64().unwrap() >= 2.0);
+        assert_ne!(ta.get(l["image"].as_str().unwrap()), tp.get(l["image"].as_str().unwrap()));
+        if let Some(name) = d["background_image"].as_str() {
+            photos += 1;
+            // The image's top-left corner (above the stage) shows the photograph's colour.
+            let img = image::open(a.join(l["image"].as_str().unwrap())).unwrap().to_rgb8();
+            let p = img.get_pixel(2, 2);
+            let (red, green) = (p[0] > 2 * p[1].max(10), p[1] > 2 * p[0].max(10));
+            assert!(if name == "bg0.png" { red } else { green }, "{name}: corner {p:?}");
+        } else {
+            assert!(d["background_color"].is_array(), "{d}");
+        }
+    }
+    assert!((1..10).contains(&photos), "{photos} of 10 samples show a photograph");
+    // The plain rig's labels hold no `randomised`.
+    let plain_label = std::fs::read_to_string(plain.join("labels.jsonl")).unwrap();
+    assert!(!plain_label.contains("randomised"));
+
+    // Bad input: an empty folder, an unreadable image, a reversed range.
+    let fail = |edit: &dyn Fn(&mut photopose_dataset::rig::Rig), name: &str| {
+        let mut bad = r.clone();
+        edit(&mut bad);
+        let p = dir.path().join(name);
+        std::fs::write(&p, bad.to_toml()).unwrap();
+        let out_dir = dir.path().join(format!("{name}.out"));
+        let out = photopose(&[
+            "dataset",
+            "generate",
+            "--rig",
+            p.to_str().unwrap(),
+            "--count",
+            "1",
+            "--out",
+            out_dir.to_str().unwrap(),
+        ]);
+        assert_eq!(out.status.code(), Some(1), "{name}");
+        assert!(!out_dir.join("images").exists() || std::fs::read_dir(out_dir.join("images")).unwrap().count() == 0);
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    std::fs::create_dir_all(dir.path().join("empty")).unwrap();
+    let e = fail(&|r| r.randomise.background_images = Some("empty".into()), "empty.toml");
+    assert!(e.contains("randomise.background_images") && e.contains("empty"), "{e}");
+    std::fs::create_dir_all(dir.path().join("broken")).unwrap();
+    std::fs::write(dir.path().join("broken/bad.png"), b"not a png").unwrap();
+    let e = fail(&|r| r.randomise.background_images = Some("broken".into()), "broken.toml");
+    assert!(e.contains("bad.png") && e.contains("randomise.background_images"), "{e}");
+    let e = fail(&|r| r.randomise.exposure_scale = Some([1.5, 0.5]), "reversed.toml");
+    assert!(e.contains("randomise.exposure_scale") && e.contains("reversed.toml"), "{e}");
+}

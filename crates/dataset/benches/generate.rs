@@ -17,11 +17,11 @@ fn bench(c: &mut Criterion) {
     let src = bundled_sources(&["pyramid"]).unwrap();
     let mut rr = RigRenderer::new(&rig, camera, &[src[0].mesh.clone()], std::path::Path::new("."), false).unwrap();
     let mut i = 0;
-    rr.render(0, &draw(&rig, 1, 0)).unwrap();
+    rr.render(0, &draw(&rig, 1, 0), &Default::default()).unwrap();
     g.bench_function("render one sample", |b| {
         b.iter(|| {
             i += 1;
-            rr.render(0, &draw(&rig, 1, i)).unwrap()
+            rr.render(0, &draw(&rig, 1, i), &Default::default()).unwrap()
         })
     });
     drop(rr);

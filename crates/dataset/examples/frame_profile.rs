@@ -18,16 +18,16 @@ fn main() {
     };
     let (_, mesh) = photopose_dataset::artefacts::all().remove(0);
     let mut rr = RigRenderer::new(&rig, cam, &[mesh], std::path::Path::new("."), false).unwrap();
-    rr.render(0, &draw(&rig, 1, 0)).unwrap();
+    rr.render(0, &draw(&rig, 1, 0), &Default::default()).unwrap();
     let t = std::time::Instant::now();
     for i in 0..n {
-        rr.render(0, &draw(&rig, 1, i)).unwrap();
+        rr.render(0, &draw(&rig, 1, i), &Default::default()).unwrap();
     }
     println!("{:.1} ms/frame", t.elapsed().as_secs_f64() * 1000.0 / n as f64);
     rr.renderer_mut().set_pass_timing(true);
     let runs: Vec<Vec<(&'static str, f64)>> = (0..n)
         .map(|i| {
-            rr.render(0, &draw(&rig, 1, i)).unwrap();
+            rr.render(0, &draw(&rig, 1, i), &Default::default()).unwrap();
             rr.renderer_mut().last_pass_ms().to_vec()
         })
         .collect();

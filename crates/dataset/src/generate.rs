@@ -257,8 +257,9 @@ pub fn generate(spec: &GenerateSpec, progress: &dyn Fn(u64, u64)) -> Result<Gene
                 Some(id) => {
                     let (ai, _) = manifest.locate(id);
                     let s = draw(&spec.rig, spec.seed, id);
-                    match rr.submit(ai, &s) {
-                        Ok((ticket, poses)) => Some((id, ai, s, ticket, poses)),
+                    let a = rr.appearance(spec.seed, id);
+                    match rr.submit(ai, &s, &a) {
+                        Ok((ticket, poses)) => Some((id, ai, s, a, ticket, poses)),
                         Err(e) => {
                             result = Err(e);
                             break;
@@ -267,7 +268,7 @@ pub fn generate(spec: &GenerateSpec, progress: &dyn Fn(u64, u64)) -> Result<Gene
                 }
                 None => None,
             };
-            let Some((id, ai, s, ticket, poses)) = std::mem::replace(&mut in_flight, submitted) else {
+            let Some((id, ai, s, appearance, ticket, poses)) = std::mem::replace(&mut in_flight, submitted) else {
                 if next.is_none() {
                     break;
                 }
@@ -322,6 +323,7 @@ pub fn generate(spec: &GenerateSpec, progress: &dyn Fn(u64, u64)) -> Result<Gene
                 px_count_all: px_all,
                 px_count_visib: px_visib,
                 visib_fract: if px_all > 0 { px_visib as f64 / px_all as f64 } else { 0.0 },
+                randomised: appearance,
             };
             if px_visib == 0 {
                 empty += 1;

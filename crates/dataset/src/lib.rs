@@ -7,6 +7,7 @@ pub mod bop;
 pub mod generate;
 pub mod loader;
 pub mod preview;
+pub mod randomise;
 pub mod resting;
 pub mod rig;
 pub mod sample;

@@ -170,7 +170,8 @@ impl OnTheFly {
         let id = self.next;
         self.next += 1;
         let s = crate::sample::draw(&self.rig, self.seed, id);
-        let (frame, poses) = self.rr.render((id % self.parts as u64) as usize, &s)?;
+        let a = self.rr.appearance(self.seed, id);
+        let (frame, poses) = self.rr.render((id % self.parts as u64) as usize, &s, &a)?;
         let six = crate::sample::SixDof::from_pose(&poses.cam_from_model, self.rig.cam_from_world_rotation());
         let t = self.normalisation.apply(&six).map(|v| v as f32);
         Ok((to_input_bytes(&frame.color, &self.spec), t, poses.cam_from_model))

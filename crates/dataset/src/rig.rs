@@ -50,6 +50,9 @@ pub struct Rig {
     /// Renderer settings.
     #[serde(default)]
     pub render: RenderConfig,
+    /// Domain randomisation: per-sample appearance ranges (none by default).
+    #[serde(default, skip_serializing_if = "crate::randomise::Randomise::is_empty")]
+    pub randomise: crate::randomise::Randomise,
 }
 
 /// The camera: a calibration file (any format photopose reads) or an inline calibration.
@@ -338,6 +341,7 @@ impl Rig {
         if !(0.0..=1.0).contains(&p.min_resting_probability) {
             return Err(bad(path, "placement.min_resting_probability must be in [0, 1]"));
         }
+        self.randomise.validate(path)?;
         let l = &self.lights;
         if l.ring_lamps == 0 || !(0.0..1.0).contains(&l.intensity_jitter) {
             return Err(bad(path, "lights: ring_lamps must be >= 1 and intensity_jitter in [0, 1)"));

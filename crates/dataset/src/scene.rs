@@ -16,6 +16,7 @@ use photopose_texture::maps::{MapParams, load_maps, maps_from_height};
 use photopose_texture::pbf::{PbfParams, Skin, synthesize_pbf};
 
 use crate::DatasetError;
+use crate::randomise::Randomised;
 use crate::resting::{RestingPose, pick};
 use crate::rig::Rig;
 use crate::sample::{SamplePoses, StageSample, poses, resting_poses};
@@ -53,6 +54,8 @@ pub struct RigRenderer {
     disc_mat: GpuMaterial,
     part_mat: GpuMaterial,
     background: Background,
+    /// The `[randomise]` background photographs (file name, image at the output size).
+    backgrounds: Vec<(String, Arc<image::RgbaImage>)>,
     opts: RenderOptions,
 }
 
@@ -90,6 +93,16 @@ impl RigRenderer {
             }
             None => Background::Color(rig.background.color),
         };
+        let mut backgrounds = Vec::new();
+        for path in rig.randomise.background_files(rig_dir)? {
+            let img = image::open(&path).map_err(|e| DatasetError::Config {
+                path: path.clone(),
+                message: format!("randomise.background_images: cannot read the image: {e}"),
+            })?;
+            let img = img.resize_exact(camera.width, camera.height, image::imageops::FilterType::Triangle).to_rgba8();
+            let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+            backgrounds.push((name, Arc::new(img)));
+        }
         let opts = RenderOptions {
             msaa: rig.render.msaa,
             sample_shading: rig.render.sample_shading,
@@ -100,7 +113,18 @@ impl RigRenderer {
             sensor: rig.sensor,
             ..RenderOptions::default()
         };
-        Ok(Self { renderer, rig: rig.clone(), camera, parts: uploaded, disc, disc_mat, part_mat, background, opts })
+        Ok(Self {
+            renderer,
+            rig: rig.clone(),
+            camera,
+            parts: uploaded,
+            disc,
+            disc_mat,
+            part_mat,
+            background,
+            backgrounds,
+            opts,
+        })
     }
 
     /// The camera images are rendered with.
@@ -118,9 +142,21 @@ impl RigRenderer {
         self.parts.iter().map(|p| p.1.clone()).collect()
     }
 
-    /// Render part `part` at sample `s` (its resting pose picked by `s.rest_u`).
-    pub fn render(&mut self, part: usize, s: &StageSample) -> Result<(Frame, SamplePoses), DatasetError> {
-        let (ticket, poses) = self.submit(part, s)?;
+    /// The appearance of sample `index` under `seed`, drawn from the rig's `[randomise]`.
+    pub fn appearance(&self, seed: u64, index: u64) -> Randomised {
+        let names: Vec<String> = self.backgrounds.iter().map(|(n, _)| n.clone()).collect();
+        crate::randomise::draw(&self.rig.randomise, seed, index, &names)
+    }
+
+    /// Render part `part` at sample `s` (its resting pose picked by `s.rest_u`) with the
+    /// appearance `a`.
+    pub fn render(
+        &mut self,
+        part: usize,
+        s: &StageSample,
+        a: &Randomised,
+    ) -> Result<(Frame, SamplePoses), DatasetError> {
+        let (ticket, poses) = self.submit(part, s, a)?;
         Ok((self.collect(ticket)?, poses))
     }
 
@@ -131,16 +167,23 @@ impl RigRenderer {
 
     /// Start rendering part `part` at sample `s`; the frame renders while the caller works
     /// (see [`Renderer::submit`]).
-    pub fn submit(&mut self, part: usize, s: &StageSample) -> Result<(FrameTicket, SamplePoses), DatasetError> {
+    pub fn submit(
+        &mut self,
+        part: usize,
+        s: &StageSample,
+        a: &Randomised,
+    ) -> Result<(FrameTicket, SamplePoses), DatasetError> {
         let (mesh, rests) = &self.parts[part];
         let rest = pick(rests, s.rest_u);
         let p = SamplePoses { rest, ..poses(&self.rig, &rests[rest].world_from_model, s) };
         let l = &self.rig.lights;
         let world_from_cam = p.cam_from_world.inverse();
         let mut lights = Vec::new();
+        let tint = a.light_tint();
+        let scaled = |v: f32| tint.map(|t| t * v);
         if let Some(d) = l.key_direction {
-            lights
-                .push(Light::Directional { direction: DVec3::from(d).normalize(), irradiance: [l.key_irradiance; 3] });
+            let irradiance = scaled(l.key_irradiance * a.key_irradiance_scale.unwrap_or(1.0));
+            lights.push(Light::Directional { direction: DVec3::from(d).normalize(), irradiance });
         }
         let phase = Isometry3::from_rotation(DQuat::from_rotation_z(s.ring_phase_deg.to_radians()));
         lights.extend(Light::ring(
@@ -148,8 +191,20 @@ impl RigRenderer {
             l.ring_lamps,
             l.ring_radius_mm,
             0.0,
-            [l.ring_intensity * s.light_gain; 3],
+            scaled(l.ring_intensity * s.light_gain * a.ring_intensity_scale.unwrap_or(1.0)),
         ));
+        let stage_mat = match a.stage_color {
+            Some(c) => Some(self.renderer.upload_material(&MaterialDesc::matte(c, 0.7))?),
+            None => None,
+        };
+        let background = match (&a.background_image, a.background_color) {
+            (Some(name), _) => match self.backgrounds.iter().find(|(n, _)| n == name) {
+                Some((_, img)) => Background::Image(img.clone()),
+                None => self.background.clone(),
+            },
+            (None, Some(c)) => Background::Color(c),
+            (None, None) => self.background.clone(),
+        };
         let scene = Scene {
             camera: self.camera,
             cam_from_world: p.cam_from_world,
@@ -158,18 +213,23 @@ impl RigRenderer {
                 DrawObject {
                     mesh: &self.disc,
                     world_from_model: p.world_from_stage,
-                    material: Some(&self.disc_mat),
+                    material: Some(stage_mat.as_ref().unwrap_or(&self.disc_mat)),
                     id: 2,
                 },
             ],
             lights,
-            ambient: l.ambient,
-            background: self.background.clone(),
+            ambient: a.ambient.unwrap_or(l.ambient),
+            background,
         };
-        let opts = RenderOptions {
-            sensor: photopose_render::sensor::SensorModel { seed: s.noise_seed, ..self.opts.sensor },
-            ..self.opts
+        let base = &self.opts.sensor;
+        let sensor = photopose_render::sensor::SensorModel {
+            seed: s.noise_seed,
+            exposure: base.exposure * a.exposure_scale.unwrap_or(1.0),
+            read_noise: a.read_noise.unwrap_or(base.read_noise),
+            blur_sigma: a.blur_sigma.unwrap_or(base.blur_sigma),
+            ..*base
         };
+        let opts = RenderOptions { sensor, ..self.opts };
         Ok((self.renderer.submit(&scene, &opts)?, p))
     }
 }

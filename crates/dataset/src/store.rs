@@ -195,6 +195,9 @@ pub struct Label {
     pub px_count_visib: u64,
     /// px_count_visib / px_count_all (0 if not in view).
     pub visib_fract: f64,
+    /// The appearance drawn by the rig's `[randomise]` (absent without one).
+    #[serde(default, skip_serializing_if = "crate::randomise::Randomised::is_empty")]
+    pub randomised: crate::randomise::Randomised,
 }
 
 /// File names of a sample.

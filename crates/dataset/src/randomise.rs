@@ -1,0 +1,362 @@
+//! Domain randomisation: per-sample appearance drawn from the rig's `[randomise]` ranges
+//! (background colour or photograph, stage disc colour, light intensities, ambient, colour
+//! temperature, exposure, read noise, optical blur), so that a network learns the part and
+//! not one rig's look. Each sample draws from its own stream keyed by (seed, index), apart
+//! from the stage sampling's, so a rig without `[randomise]` renders exactly what it did
+//! before, and the values drawn are recorded in the sample's label.
+
+use std::path::{Path, PathBuf};
+
+use rand::{RngExt, SeedableRng};
+use serde::{Deserialize, Serialize};
+
+use crate::DatasetError;
+
+/// At most this many background photographs are read from a folder (each is resized to the
+/// output image once, when the renderer is made).
+pub const MAX_BACKGROUND_IMAGES: usize = 256;
+
+/// The `[randomise]` section of a rig: each range is `[min, max]` (colours: `[[r, g, b],
+/// [r, g, b]]`, linear); a missing entry keeps the rig's own value.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Randomise {
+    /// Background colour, per channel uniform in the range.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub background_color: Option<[[f32; 3]; 2]>,
+    /// A folder of background photographs (`.png`, `.jpg`, `.jpeg`, `.tif`, `.tiff`),
+    /// relative to the rig file; a sample shows one, stretched over the frame, with
+    /// probability `background_image_probability`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub background_images: Option<PathBuf>,
+    /// Probability of a photograph rather than a colour (default 0.5 with a folder).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub background_image_probability: Option<f64>,
+    /// Stage disc colour, per channel.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stage_color: Option<[[f32; 3]; 2]>,
+    /// Factor on the ring light's intensity.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ring_intensity_scale: Option<[f32; 2]>,
+    /// Factor on the key light's irradiance.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub key_irradiance_scale: Option<[f32; 2]>,
+    /// Ambient radiance, per channel.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ambient: Option<[[f32; 3]; 2]>,
+    /// Colour temperature of every lamp, K (1,000 to 40,000): tints the lights at equal
+    /// luminance.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub color_temperature_k: Option<[f32; 2]>,
+    /// Factor on the sensor's exposure.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub exposure_scale: Option<[f32; 2]>,
+    /// Read noise, electrons.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub read_noise: Option<[f32; 2]>,
+    /// Optical blur, px (at most 16).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub blur_sigma: Option<[f32; 2]>,
+}
+
+/// What one sample drew (its label's `randomised`); `None`: the rig's own value.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Randomised {
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub background_color: Option<[f32; 3]>,
+    /// The photograph's file name in the background folder.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub background_image: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stage_color: Option<[f32; 3]>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ring_intensity_scale: Option<f32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub key_irradiance_scale: Option<f32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ambient: Option<[f32; 3]>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub color_temperature_k: Option<f32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub exposure_scale: Option<f32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub read_noise: Option<f32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub blur_sigma: Option<f32>,
+}
+
+impl Randomised {
+    /// Whether nothing was drawn (a rig without `[randomise]`).
+    pub fn is_empty(&self) -> bool {
+        *self == Self::default()
+    }
+
+    /// The linear RGB tint of the drawn colour temperature (white without one).
+    pub fn light_tint(&self) -> [f32; 3] {
+        self.color_temperature_k.map_or([1.0; 3], tint)
+    }
+}
+
+impl Randomise {
+    /// Check every range (the error names `randomise.<field>`); `rig` is the rig file, for
+    /// the message and the background folder.
+    pub fn validate(&self, rig: &Path) -> Result<(), DatasetError> {
+        let bad = |field: &str, m: String| DatasetError::Config {
+            path: rig.to_path_buf(),
+            message: format!("randomise.{field}: {m}"),
+        };
+        let range = |field: &str, r: [f32; 2], lo: f32, hi: f32| {
+            if !(r[0].is_finite() && r[1].is_finite() && r[0] <= r[1] && r[0] >= lo && r[1] <= hi) {
+                return Err(bad(field, format!("{r:?}: give [min, max] with {lo} <= min <= max <= {hi}")));
+            }
+            Ok(())
+        };
+        let colour = |field: &str, r: [[f32; 3]; 2]| {
+            for c in 0..3 {
+                range(field, [r[0][c], r[1][c]], 0.0, 1.0e6)?;
+            }
+            Ok::<(), DatasetError>(())
+        };
+        let big = f32::MAX;
+        if let Some(r) = self.background_color {
+            colour("background_color", r)?;
+        }
+        if let Some(r) = self.stage_color {
+            colour("stage_color", r)?;
+        }
+        if let Some(r) = self.ambient {
+            colour("ambient", r)?;
+        }
+        for (field, r) in [
+            ("ring_intensity_scale", self.ring_intensity_scale),
+            ("key_irradiance_scale", self.key_irradiance_scale),
+            ("read_noise", self.read_noise),
+        ] {
+            if let Some(r) = r {
+                range(field, r, 0.0, big)?;
+            }
+        }
+        if let Some(r) = self.exposure_scale {
+            range("exposure_scale", r, 1e-6, big)?;
+        }
+        if let Some(r) = self.blur_sigma {
+            range("blur_sigma", r, 0.0, 16.0)?;
+        }
+        if let Some(r) = self.color_temperature_k {
+            range("color_temperature_k", r, 1000.0, 40000.0)?;
+        }
+        if let Some(p) = self.background_image_probability {
+            if !(0.0..=1.0).contains(&p) {
+                return Err(bad("background_image_probability", format!("{p}: give 0 to 1")));
+            }
+            if self.background_images.is_none() {
+                return Err(bad("background_image_probability", "needs randomise.background_images".into()));
+            }
+        }
+        if self.background_images.is_some() {
+            self.background_files(rig.parent().unwrap_or(Path::new(".")))?;
+        }
+        Ok(())
+    }
+
+    /// The background photographs of the folder (relative to `rig_dir`), sorted by name;
+    /// empty without a folder. Refuses a folder that cannot be listed or holds no image.
+    pub fn background_files(&self, rig_dir: &Path) -> Result<Vec<PathBuf>, DatasetError> {
+        let Some(dir) = &self.background_images else { return Ok(Vec::new()) };
+        let dir = rig_dir.join(dir);
+        let field = |m: String| DatasetError::Config {
+            path: dir.clone(),
+            message: format!("randomise.background_images: {m}"),
+        };
+        let entries = std::fs::read_dir(&dir).map_err(|e| field(format!("cannot list the folder: {e}")))?;
+        let mut files = Vec::new();
+        for e in entries {
+            let p = e.map_err(|e| field(e.to_string()))?.path();
+            let ext = p.extension().map(|x| x.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+            if p.is_file() && ["png", "jpg", "jpeg", "tif", "tiff"].contains(&ext.as_str()) {
+                files.push(p);
+            }
+        }
+        files.sort();
+        if files.is_empty() {
+            return Err(field("the folder holds no .png, .jpg or .tif image".into()));
+        }
+        if files.len() > MAX_BACKGROUND_IMAGES {
+            return Err(field(format!("{} images; at most {MAX_BACKGROUND_IMAGES}", files.len())));
+        }
+        Ok(files)
+    }
+
+    /// Whether anything is randomised.
+    pub fn is_empty(&self) -> bool {
+        *self == Self::default()
+    }
+}
+
+/// The appearance of sample `index` of a dataset with `seed`; `backgrounds` are the names of
+/// the background photographs (see [`Randomise::background_files`]).
+pub fn draw(r: &Randomise, seed: u64, index: u64, backgrounds: &[String]) -> Randomised {
+    if r.is_empty() {
+        return Randomised::default();
+    }
+    let mut key = [0u8; 32];
+    key[..8].copy_from_slice(&seed.to_le_bytes());
+    key[8..16].copy_from_slice(&index.to_le_bytes());
+    key[16..24].copy_from_slice(b"randomis");
+    let mut rng = rand_chacha::ChaCha8Rng::from_seed(key);
+    let mut u = move || rng.random::<f32>();
+    // Every field draws its numbers whether or not it is set, so that adding one range to a
+    // rig leaves the others' draws as they were.
+    let mut scalar = |r: Option<[f32; 2]>| {
+        let t = u();
+        r.map(|[a, b]| a + (b - a) * t)
+    };
+    let mut colour3 = |r: Option<[[f32; 3]; 2]>| {
+        let t =
+            [scalar(Some([0.0, 1.0])).unwrap(), scalar(Some([0.0, 1.0])).unwrap(), scalar(Some([0.0, 1.0])).unwrap()];
+        r.map(|[a, b]| [0, 1, 2].map(|c| a[c] + (b[c] - a[c]) * t[c]))
+    };
+    let background_color = colour3(r.background_color);
+    let stage_color = colour3(r.stage_color);
+    let ambient = colour3(r.ambient);
+    let pick = scalar(Some([0.0, 1.0])).unwrap();
+    let which = scalar(Some([0.0, 1.0])).unwrap();
+    let p = r.background_image_probability.unwrap_or(0.5) as f32;
+    let background_image = (!backgrounds.is_empty() && pick < p)
+        .then(|| backgrounds[((which * backgrounds.len() as f32) as usize).min(backgrounds.len() - 1)].clone());
+    Randomised {
+        background_color: if background_image.is_some() { None } else { background_color },
+        background_image,
+        stage_color,
+        ring_intensity_scale: scalar(r.ring_intensity_scale),
+        key_irradiance_scale: scalar(r.key_irradiance_scale),
+        ambient,
+        color_temperature_k: scalar(r.color_temperature_k),
+        exposure_scale: scalar(r.exposure_scale),
+        read_noise: scalar(r.read_noise),
+        blur_sigma: scalar(r.blur_sigma),
+    }
+}
+
+/// The linear-RGB colour of a black body at `kelvin`, scaled to luminance 1 (Rec. 709
+/// weights): CIE 1931 chromaticity of the Planckian locus (Kim et al.'s cubic spline fit,
+/// 1,667 to 25,000 K, clamped), converted through XYZ to linear sRGB.
+pub fn tint(kelvin: f32) -> [f32; 3] {
+    let t = (kelvin as f64).clamp(1667.0, 25000.0);
+    let x = if t <= 4000.0 {
+        -0.2661239e9 / t.powi(3) - 0.2343589e6 / t.powi(2) + 0.8776956e3 / t + 0.179910
+    } else {
+        -3.0258469e9 / t.powi(3) + 2.1070379e6 / t.powi(2) + 0.2226347e3 / t + 0.240390
+    };
+    let y = if t <= 2222.0 {
+        -1.1063814 * x.powi(3) - 1.34811020 * x.powi(2) + 2.18555832 * x - 0.20219683
+    } else if t <= 4000.0 {
+        -0.9549476 * x.powi(3) - 1.37418593 * x.powi(2) + 2.09137015 * x - 0.16748867
+    } else {
+        3.0817580 * x.powi(3) - 5.87338670 * x.powi(2) + 3.75112997 * x - 0.37001483
+    };
+    let (xx, zz) = (x / y, (1.0 - x - y) / y);
+    let r = 3.2404542 * xx - 1.5371385 - 0.4985314 * zz;
+    let g = -0.9692660 * xx + 1.8760108 + 0.0415560 * zz;
+    let b = 0.0556434 * xx - 0.2040259 + 1.0572252 * zz;
+    let rgb = [r.max(0.0), g.max(0.0), b.max(0.0)];
+    let lum = 0.2126 * rgb[0] + 0.7152 * rgb[1] + 0.0722 * rgb[2];
+    rgb.map(|c| (c / lum) as f32)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn full() -> Randomise {
+        Randomise {
+            background_color: Some([[0.0; 3], [0.5; 3]]),
+            stage_color: Some([[0.1; 3], [0.3; 3]]),
+            ring_intensity_scale: Some([0.5, 1.5]),
+            key_irradiance_scale: Some([0.0, 2.0]),
+            ambient: Some([[0.0; 3], [0.05; 3]]),
+            color_temperature_k: Some([3000.0, 6500.0]),
+            exposure_scale: Some([0.7, 1.4]),
+            read_noise: Some([2.0, 12.0]),
+            blur_sigma: Some([0.0, 1.0]),
+            ..Randomise::default()
+        }
+    }
+
+    #[test]
+    fn draws_are_pure_functions_of_seed_and_index_within_their_ranges() {
+        let r = full();
+        let a = draw(&r, 7, 3, &[]);
+        assert_eq!(a, draw(&r, 7, 3, &[]));
+        assert_ne!(a, draw(&r, 7, 4, &[]));
+        assert_ne!(a, draw(&r, 8, 3, &[]));
+        for i in 0..200 {
+            let d = draw(&r, 1, i, &[]);
+            let s = d.ring_intensity_scale.unwrap();
+            assert!((0.5..=1.5).contains(&s));
+            assert!(d.background_color.unwrap().iter().all(|c| (0.0..=0.5).contains(c)));
+            assert!((3000.0..=6500.0).contains(&d.color_temperature_k.unwrap()));
+        }
+        assert!(draw(&Randomise::default(), 1, 0, &[]).is_empty());
+    }
+
+    #[test]
+    fn adding_a_range_leaves_the_other_draws_unchanged() {
+        let mut r = full();
+        r.blur_sigma = None;
+        let (a, b) = (draw(&r, 1, 5, &[]), draw(&full(), 1, 5, &[]));
+        assert_eq!(a.ring_intensity_scale, b.ring_intensity_scale);
+        assert_eq!(a.background_color, b.background_color);
+        assert_eq!(a.blur_sigma, None);
+    }
+
+    #[test]
+    fn backgrounds_are_drawn_with_their_probability() {
+        let names: Vec<String> = (0..4).map(|k| format!("bg{k}.png")).collect();
+        let r = Randomise { background_images: Some("bg".into()), background_image_probability: Some(0.25), ..full() };
+        let shown: Vec<_> = (0..2000).filter_map(|i| draw(&r, 2, i, &names).background_image).collect();
+        let share = shown.len() as f64 / 2000.0;
+        assert!((share - 0.25).abs() < 0.04, "{share}");
+        assert!(names.iter().all(|n| shown.contains(n)));
+    }
+
+    #[test]
+    fn tints_have_unit_luminance_and_warm_lamps_are_red() {
+        for k in [2000.0, 3200.0, 5500.0, 6500.0, 10000.0] {
+            let t = tint(k);
+            let lum = 0.2126 * t[0] + 0.7152 * t[1] + 0.0722 * t[2];
+            assert!((lum - 1.0).abs() < 1e-5, "{k} K: {t:?}");
+        }
+        let (warm, cold) = (tint(2800.0), tint(9000.0));
+        assert!(warm[0] > warm[2] && cold[2] > cold[0], "{warm:?} {cold:?}");
+        let d65 = tint(6504.0);
+        assert!(d65.iter().all(|c| (c - 1.0).abs() < 0.1), "D65 is about white: {d65:?}");
+    }
+
+    #[test]
+    fn bad_ranges_and_folders_name_the_field() {
+        let rig = Path::new("/tmp/rig.toml");
+        let cases: Vec<(Randomise, &str)> = vec![
+            (Randomise { ring_intensity_scale: Some([2.0, 1.0]), ..Default::default() }, "ring_intensity_scale"),
+            (Randomise { read_noise: Some([-1.0, 1.0]), ..Default::default() }, "read_noise"),
+            (Randomise { exposure_scale: Some([f32::NAN, 1.0]), ..Default::default() }, "exposure_scale"),
+            (Randomise { background_color: Some([[0.5; 3], [0.1; 3]]), ..Default::default() }, "background_color"),
+            (Randomise { blur_sigma: Some([0.0, 40.0]), ..Default::default() }, "blur_sigma"),
+            (
+                Randomise { background_image_probability: Some(0.5), ..Default::default() },
+                "background_image_probability",
+            ),
+        ];
+        for (r, field) in cases {
+            let e = r.validate(rig).unwrap_err().to_string();
+            assert!(e.contains(&format!("randomise.{field}")) && e.contains("rig.toml"), "{e}");
+        }
+        let empty = tempfile::tempdir().unwrap();
+        std::fs::write(empty.path().join("notes.txt"), "x").unwrap();
+        let r = Randomise { background_images: Some(empty.path().to_path_buf()), ..Default::default() };
+        let e = r.validate(rig).unwrap_err().to_string();
+        assert!(e.contains("background_images") && e.contains("no .png"), "{e}");
+        assert!(full().validate(rig).is_ok());
+    }
+}

@@ -257,3 +257,28 @@ fn a_broken_bundle_is_a_named_error() {
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stderr).contains("weights"), "{}", String::from_utf8_lossy(&out.stderr));
 }
+
+/// A photograph from another camera (here: the training image on a wider sensor behind the
+/// same lens, a black border around it) is predicted through its calibration as the
+/// training image itself is; resized without it (same aspect, so accepted) the pose is off;
+/// a calibration of another size than the image is refused.
+#[test]
+fn a_photograph_from_another_camera_is_predicted_through_its_calibration() {
+    let (p, img, pred, _) = first_validation_prediction(trained());
+    let cam = p.meta().camera.clone().into_camera().unwrap().scaled(img.width(), img.height()).unwrap();
+    let (pw, ph) = (img.width() + 32, img.height() + 24);
+    let mut padded = image::RgbImage::new(pw, ph);
+    image::imageops::replace(&mut padded, &img.to_rgb8(), 16, 12);
+    let padded = image::DynamicImage::ImageRgb8(padded);
+    let wide = photopose_render::Camera { width: pw, height: ph, cx: cam.cx + 16.0, cy: cam.cy + 12.0, ..cam };
+    let off = |q: &photopose_net::Prediction| {
+        q.normalised.iter().zip(pred.normalised).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max)
+    };
+    let through = p.predict_calibrated(&padded, &wide).unwrap();
+    let resized = p.predict(&padded).unwrap();
+    eprintln!("through the calibration {:.4}, resized {:.4}", off(&through), off(&resized));
+    assert!(off(&through) < 0.02, "through the calibration: {through:?} vs {pred:?}");
+    assert!(off(&resized) > 3.0 * off(&through).max(0.01), "resized: {resized:?} vs {pred:?}");
+    let e = p.predict_calibrated(&img, &wide).unwrap_err().to_string();
+    assert!(e.contains("calibration describes 160x120"), "{e}");
+}

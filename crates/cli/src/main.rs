@@ -68,6 +68,8 @@ enum Command {
     Refine(refine_cmd::Args),
     /// Train the ten networks of the paper's Table 1 and tabulate them.
     Sweep(net_cmd::SweepArgs),
+    /// Evaluate a model on its in-domain test set and on shifted ones, side by side.
+    Robustness(net_cmd::RobustnessArgs),
     /// Print shell completions.
     ///
     /// Example: photopose completions bash > /etc/bash_completion.d/photopose
@@ -109,6 +111,7 @@ fn main() -> ExitCode {
         Command::Eval(a) => net_cmd::run_eval(a),
         Command::Predict(a) => net_cmd::run_predict(a),
         Command::Sweep(a) => net_cmd::run_sweep(a),
+        Command::Robustness(a) => net_cmd::run_robustness(a),
         Command::Refine(a) => refine_cmd::run(a),
         Command::Completions { shell } => {
             clap_complete::generate(shell, &mut Cli::command(), "photopose", &mut std::io::stdout());

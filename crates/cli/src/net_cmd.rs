@@ -307,7 +307,10 @@ pub fn run_eval(a: EvalArgs) -> anyhow::Result<()> {
 #[derive(clap::Args)]
 #[command(after_help = "\
 Prints one JSON object per image: cam_from_model (R row-major, t mm), the six values and
-the time. The image should come from the rig's camera (it is resized to the network input).
+the time. Without --camera an image must have the training camera's field of view (it is
+resized to the network input; another aspect is refused). With --camera, the calibration of
+the photographs (any size, aspect, focal length or lens), each is resampled into the
+training camera's geometry first.
 
 Example:
   photopose predict --model runs/net3/bundle photo.png --overlay photo_pose.png")]
@@ -328,6 +331,10 @@ pub struct PredictArgs {
     /// Which of the bundle's artefacts the image shows (default: the first).
     #[arg(long)]
     artefact: Option<String>,
+    /// The calibration of the images (any format photopose reads), when they do not come
+    /// from the training camera.
+    #[arg(long)]
+    camera: Option<PathBuf>,
     /// Refine each prediction against the image (CAD contour alignment through the bundle's
     /// calibrated camera); the JSON gets a `refined` object.
     #[arg(long)]
@@ -381,12 +388,18 @@ pub fn run_predict(a: PredictArgs) -> anyhow::Result<()> {
         None => 0,
     };
     let mesh_path = a.model.join(&meta.artefact_files[art]);
+    let photo_camera = match &a.camera {
+        Some(c) => Some(photopose_render::camera::load_camera(c)?),
+        None => None,
+    };
     let mut refiner: Option<photopose_refine::Refiner> = None;
     for (k, path) in a.images.iter().enumerate() {
         let img = image::open(path).with_context(|| format!("{}: cannot read the image", path.display()))?;
-        let pr = p.predict(&img)?;
+        let (pr, cam) = match &photo_camera {
+            Some(c) => (p.predict_calibrated(&img, c).with_context(|| path.display().to_string())?, *c),
+            None => (p.predict(&img)?, meta.camera.clone().into_camera()?.scaled(img.width(), img.height())?),
+        };
         let refined = if a.refine {
-            let cam = meta.camera.clone().into_camera()?.scaled(img.width(), img.height())?;
             if refiner.as_ref().is_none_or(|r| *r.camera() != cam) {
                 let (mesh, _) = photopose_render::mesh::load_mesh(&mesh_path, &Default::default())?;
                 refiner = Some(photopose_refine::Refiner::new(&mesh, cam, Default::default())?);
@@ -415,7 +428,6 @@ pub fn run_predict(a: PredictArgs) -> anyhow::Result<()> {
                 o.join(format!("{}_pose.png", path.file_stem().map(|s| s.to_string_lossy()).unwrap_or_default()))
             };
             let (mesh, _) = photopose_render::mesh::load_mesh(&mesh_path, &Default::default())?;
-            let cam = meta.camera.clone().into_camera()?.scaled(img.width(), img.height())?;
             let outline = photopose_net::overlay::PartOutline::new(&mesh);
             outline.draw(&img, &cam, &drawn, truth.as_ref().filter(|_| k == 0), &out)?;
         }
@@ -477,5 +489,58 @@ pub fn run_sweep(a: SweepArgs) -> anyhow::Result<()> {
     })?;
     bar.finish();
     print!("{}", tables(&rows).0);
+    Ok(())
+}
+
+/// Arguments of `photopose robustness`.
+#[derive(clap::Args)]
+#[command(after_help = "\
+Evaluates every sample of each test set (each a photopose dataset) and prints one row per
+set: MAE (normalised), its ratio to the in-domain MAE, the constant baseline (predicting
+the in-domain set's mean label), and the mean rotation and translation errors.
+
+Example:
+  photopose robustness --model runs/net3/bundle --data test --shifted 'light background=test_light' \\
+      --shifted cycles=test_cycles --out runs/net3/robustness")]
+pub struct RobustnessArgs {
+    /// Model bundle folder.
+    #[arg(long)]
+    model: PathBuf,
+    /// The in-domain test set (rendered like the training set, another seed).
+    #[arg(long)]
+    data: PathBuf,
+    /// A shifted test set, NAME=FOLDER (repeat for more).
+    #[arg(long, value_parser = parse_named)]
+    shifted: Vec<(String, PathBuf)>,
+    /// Folder for robustness.md and robustness.json.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+fn parse_named(s: &str) -> Result<(String, PathBuf), String> {
+    match s.split_once('=') {
+        Some((name, dir)) if !name.trim().is_empty() && !dir.is_empty() => Ok((name.trim().to_string(), dir.into())),
+        _ => Err(format!("`{s}`: expected NAME=FOLDER")),
+    }
+}
+
+pub fn run_robustness(a: RobustnessArgs) -> anyhow::Result<()> {
+    let p = Predictor::load(&a.model)?;
+    let mut sets = vec![("in-domain".to_string(), a.data.clone())];
+    sets.extend(a.shifted.iter().cloned());
+    let rows = photopose_net::eval::robustness(&p, &sets)?;
+    let md = photopose_net::eval::robustness_markdown(&rows);
+    if let Some(out) = &a.out {
+        std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
+        photopose_dataset::store::write_atomic(&out.join("robustness.md"), md.as_bytes())?;
+        photopose_dataset::store::write_atomic(&out.join("robustness.json"), &serde_json::to_vec_pretty(&rows)?)?;
+    }
+    if a.json {
+        return crate::print_json(&rows);
+    }
+    print!("{md}");
     Ok(())
 }

@@ -57,6 +57,9 @@ pub struct Randomise {
     /// Optical blur, px (at most 16).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub blur_sigma: Option<[f32; 2]>,
+    /// Probability that a sample keeps the rig's own appearance (default 0).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub unchanged_probability: Option<f64>,
 }
 
 /// What one sample drew (its label's `randomised`); `None`: the rig's own value.
@@ -146,6 +149,11 @@ impl Randomise {
         if let Some(r) = self.color_temperature_k {
             range("color_temperature_k", r, 1000.0, 40000.0)?;
         }
+        if let Some(p) = self.unchanged_probability
+            && !(0.0..=1.0).contains(&p)
+        {
+            return Err(bad("unchanged_probability", format!("{p}: give 0 to 1")));
+        }
         if let Some(p) = self.background_image_probability {
             if !(0.0..=1.0).contains(&p) {
                 return Err(bad("background_image_probability", format!("{p}: give 0 to 1")));
@@ -222,10 +230,11 @@ pub fn draw(r: &Randomise, seed: u64, index: u64, backgrounds: &[String]) -> Ran
     let ambient = colour3(r.ambient);
     let pick = scalar(Some([0.0, 1.0])).unwrap();
     let which = scalar(Some([0.0, 1.0])).unwrap();
+    let unchanged = scalar(Some([0.0, 1.0])).unwrap() < r.unchanged_probability.unwrap_or(0.0) as f32;
     let p = r.background_image_probability.unwrap_or(0.5) as f32;
     let background_image = (!backgrounds.is_empty() && pick < p)
         .then(|| backgrounds[((which * backgrounds.len() as f32) as usize).min(backgrounds.len() - 1)].clone());
-    Randomised {
+    let drawn = Randomised {
         background_color: if background_image.is_some() { None } else { background_color },
         background_image,
         stage_color,
@@ -236,7 +245,8 @@ pub fn draw(r: &Randomise, seed: u64, index: u64, backgrounds: &[String]) -> Ran
         exposure_scale: scalar(r.exposure_scale),
         read_noise: scalar(r.read_noise),
         blur_sigma: scalar(r.blur_sigma),
-    }
+    };
+    if unchanged { Randomised::default() } else { drawn }
 }
 
 /// The linear-RGB colour of a black body at `kelvin`, scaled to luminance 1 (Rec. 709
@@ -309,6 +319,15 @@ mod tests {
         assert_eq!(a.ring_intensity_scale, b.ring_intensity_scale);
         assert_eq!(a.background_color, b.background_color);
         assert_eq!(a.blur_sigma, None);
+    }
+
+    #[test]
+    fn a_share_of_samples_keeps_the_rig_appearance() {
+        let r = Randomise { unchanged_probability: Some(0.3), ..full() };
+        let kept = (0..2000).filter(|&i| draw(&r, 3, i, &[]).is_empty()).count() as f64 / 2000.0;
+        assert!((kept - 0.3).abs() < 0.04, "{kept}");
+        let changed = (0..50).find(|&i| !draw(&r, 3, i, &[]).is_empty()).unwrap();
+        assert_eq!(draw(&r, 3, changed, &[]), draw(&full(), 3, changed, &[]));
     }
 
     #[test]

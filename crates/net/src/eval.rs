@@ -192,3 +192,57 @@ pub fn bop_csv(data: &CachedDataset, preds: &[(usize, crate::Prediction)]) -> St
     }
     s
 }
+
+/// One test set of a robustness report.
+#[derive(Debug, Clone, Serialize)]
+pub struct RobustnessRow {
+    /// The set's name (`in-domain` for the first).
+    pub name: String,
+    /// Its folder.
+    pub dir: String,
+    /// The evaluation on every sample of it.
+    pub report: EvalReport,
+    /// Its MAE (normalised) over the first set's.
+    pub mae_ratio: f64,
+}
+
+/// Evaluate `model` on every sample of each set; the first is the in-domain reference, and
+/// the constant baseline of every row predicts the first set's mean label (so a network
+/// worse than a constant on a shifted set shows as MAE above the baseline).
+pub fn robustness(model: &Predictor, sets: &[(String, std::path::PathBuf)]) -> Result<Vec<RobustnessRow>, NetError> {
+    let Some((_, first)) = sets.first() else {
+        return Err(NetError::Invalid("robustness: give at least the in-domain test set".into()));
+    };
+    let input = model.meta().model.input;
+    let reference = CachedDataset::load(first, input)?;
+    let mean = reference.mean_target(&(0..reference.labels.len()).collect::<Vec<_>>());
+    let mut rows: Vec<RobustnessRow> = Vec::new();
+    for (name, dir) in sets {
+        let data = CachedDataset::load(dir, input)?;
+        let (report, _) = evaluate(model, &data, dir, None, Some(mean))?;
+        let mae_ratio = rows.first().map_or(1.0, |r| report.mae_norm_mean / r.report.mae_norm_mean);
+        rows.push(RobustnessRow { name: name.clone(), dir: dir.display().to_string(), report, mae_ratio });
+    }
+    Ok(rows)
+}
+
+/// The robustness report as a Markdown table.
+pub fn robustness_markdown(rows: &[RobustnessRow]) -> String {
+    let mut s = String::from(
+        "| test images | images | MAE (normalised) | x in-domain | constant baseline | rotation error mean (deg) | translation error mean (mm) |\n|---|---|---|---|---|---|---|\n",
+    );
+    for r in rows {
+        let e = &r.report;
+        s += &format!(
+            "| {} | {} | {:.4} | {:.2} | {:.4} | {:.1} | {:.1} |\n",
+            r.name,
+            e.images,
+            e.mae_norm_mean,
+            r.mae_ratio,
+            e.baseline_mae_norm_mean,
+            e.rotation_error_deg[0],
+            e.translation_error_mm[0]
+        );
+    }
+    s
+}

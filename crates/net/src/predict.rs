@@ -7,6 +7,7 @@ use std::sync::Mutex;
 
 use photopose_dataset::loader::to_input_bytes;
 use photopose_dataset::sample::SixDof;
+use photopose_render::Camera;
 use photopose_render::pose::Isometry3;
 use serde::Serialize;
 use tch::nn;
@@ -141,6 +142,38 @@ impl Predictor {
         Ok(out)
     }
 
+    /// Predict the pose in a photograph taken with another camera than the training one
+    /// (another size, aspect, focal length or lens), given its calibration `camera`: the
+    /// photograph is resampled into the training camera's geometry (each ray of the
+    /// training camera, at up to 8 times the input size, takes the photograph's colour where
+    /// that ray lands through `camera`'s lens; rays that miss it are black), then predicted.
+    /// The two share the optical centre and axes, so the pose is in `camera`'s frame.
+    pub fn predict_calibrated(&self, image: &image::DynamicImage, camera: &Camera) -> Result<Prediction, NetError> {
+        if (image.width(), image.height()) != (camera.width, camera.height) {
+            return Err(NetError::Invalid(format!(
+                "the image is {}x{} px but its calibration describes {}x{}",
+                image.width(),
+                image.height(),
+                camera.width,
+                camera.height
+            )));
+        }
+        let t0 = std::time::Instant::now();
+        let spec = self.meta.model.input;
+        let k = (camera.width as f64 / spec.width as f64).max(camera.height as f64 / spec.height as f64);
+        let k = k.ceil().clamp(1.0, 8.0) as u32;
+        let training =
+            self.meta.camera.clone().into_camera().map_err(|e| NetError::Invalid(format!("bundle camera: {e}")))?;
+        let target = training
+            .scaled(spec.width * k, spec.height * k)
+            .map_err(|e| NetError::Invalid(format!("bundle camera: {e}")))?;
+        let resampled = resample_into(&image.to_rgb8(), camera, &target);
+        let mut p =
+            self.predict_inputs(&to_input_bytes(&image::DynamicImage::ImageRgb8(resampled), &spec), 1)?.remove(0);
+        p.seconds = t0.elapsed().as_secs_f64();
+        Ok(p)
+    }
+
     /// Predict from images already at the input size: `n` images of C x H x W bytes
     /// concatenated (as [`photopose_dataset::loader`] caches them).
     pub fn predict_inputs(&self, bytes: &[u8], n: usize) -> Result<Vec<Prediction>, NetError> {
@@ -171,4 +204,34 @@ impl Predictor {
             })
             .collect())
     }
+}
+
+/// `photo` (taken through `from`) as `to` would see it from the same place: for each pixel
+/// of `to`, its ray projected through `from` and the photograph sampled there bilinearly;
+/// black where the ray misses the photograph, lies beyond `from`'s one-to-one radius, or
+/// does not invert through `to`'s lens.
+fn resample_into(photo: &image::RgbImage, from: &Camera, to: &Camera) -> image::RgbImage {
+    let max_radius = from.max_valid_radius();
+    let (w, h) = (photo.width() as f64, photo.height() as f64);
+    image::RgbImage::from_fn(to.width, to.height, |u, v| {
+        let Ok(n) = to.undistort(glam::DVec2::new(u as f64, v as f64)) else { return image::Rgb([0; 3]) };
+        let Ok(q) = from.project_within(glam::DVec3::new(n.x, n.y, 1.0), max_radius) else {
+            return image::Rgb([0; 3]);
+        };
+        if !(q.x >= -0.5 && q.y >= -0.5 && q.x <= w - 0.5 && q.y <= h - 0.5) {
+            return image::Rgb([0; 3]);
+        }
+        let (x0, y0) = (q.x.floor(), q.y.floor());
+        let (fx, fy) = (q.x - x0, q.y - y0);
+        let px = |x: f64, y: f64| {
+            let (x, y) = (x.clamp(0.0, w - 1.0) as u32, y.clamp(0.0, h - 1.0) as u32);
+            photo.get_pixel(x, y).0.map(|c| c as f64)
+        };
+        let (a, b, c, d) = (px(x0, y0), px(x0 + 1.0, y0), px(x0, y0 + 1.0), px(x0 + 1.0, y0 + 1.0));
+        image::Rgb([0, 1, 2].map(|i| {
+            let top = a[i] + (b[i] - a[i]) * fx;
+            let bottom = c[i] + (d[i] - c[i]) * fx;
+            (top + (bottom - top) * fy).round().clamp(0.0, 255.0) as u8
+        }))
+    })
 }

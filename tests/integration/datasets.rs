@@ -460,7 +460,7 @@ fn randomised_appearance_is_recorded_deterministic_and_leaves_geometry() {
             photos += 1;
             // The image's top-left corner (above the stage) shows the photograph's colour.
             let img = image::open(a.join(l["image"].as_str().unwrap())).unwrap().to_rgb8();
-            let p = img.get_pixel(2, 2);
+            let p = img.get_pixel(2, 2).0.map(u32::from);
             let (red, green) = (p[0] > 2 * p[1].max(10), p[1] > 2 * p[0].max(10));
             assert!(if name == "bg0.png" { red } else { green }, "{name}: corner {p:?}");
         } else {

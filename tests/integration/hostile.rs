@@ -144,10 +144,10 @@ fn the_corpus_generator_reproduces_the_committed_files() {
     let tests_dir = out.path().join("tests");
     std::fs::create_dir_all(&tests_dir).unwrap();
     std::fs::rename(&copy, tests_dir.join("hostile")).unwrap();
-    let Ok(status) = Command::new("python3").arg(tests_dir.join("hostile/make_corpus.py")).status() else {
-        eprintln!("python3 not found: skipping the generator check");
-        return;
-    };
+    let status = Command::new("python3")
+        .arg(tests_dir.join("hostile/make_corpus.py"))
+        .status()
+        .expect("python3 (standard library only) runs the corpus generator");
     assert!(status.success());
     for e in std::fs::read_dir(root.join("tests/hostile/files")).unwrap() {
         let e = e.unwrap();

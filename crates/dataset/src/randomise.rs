@@ -12,10 +12,6 @@ use serde::{Deserialize, Serialize};
 
 use crate::DatasetError;
 
-/// At most this many background photographs are read from a folder (each is resized to the
-/// output image once, when the renderer is made).
-pub const MAX_BACKGROUND_IMAGES: usize = 256;
-
 /// The `[randomise]` section of a rig: each range is `[min, max]` (colours: `[[r, g, b],
 /// [r, g, b]]`, linear); a missing entry keeps the rig's own value.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -190,9 +186,8 @@ impl Randomise {
         if files.is_empty() {
             return Err(field("the folder holds no .png, .jpg or .tif image".into()));
         }
-        if files.len() > MAX_BACKGROUND_IMAGES {
-            return Err(field(format!("{} images; at most {MAX_BACKGROUND_IMAGES}", files.len())));
-        }
+        photopose_io::check_limit("randomise.background_images", files.len() as u64, "MAX_BACKGROUND_IMAGES")
+            .map_err(|e| field(e.to_string()))?;
         Ok(files)
     }
 

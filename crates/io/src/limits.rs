@@ -18,6 +18,8 @@ pub const MAX_MESH_FILE_BYTES: u64 = 2 << 30;
 pub const MAX_SCENE_NODES: u64 = 100_000;
 /// Lights in one frame (key, fill, ring lamps and extra lights together).
 pub const MAX_LIGHTS: u64 = 32;
+/// Background photographs one rig's `[randomise]` folder may hold.
+pub const MAX_BACKGROUND_IMAGES: u64 = 256;
 /// Samples in one dataset.
 pub const MAX_SAMPLES: u64 = 10_000_000;
 /// Points of a measured or synthesised surface.
@@ -50,6 +52,12 @@ pub const TABLE: &[(&str, u64, &str, &str)] = &[
     ("MAX_MESH_FILE_BYTES", MAX_MESH_FILE_BYTES, "bytes", "size of a mesh file"),
     ("MAX_SCENE_NODES", MAX_SCENE_NODES, "nodes", "glTF node instances after flattening"),
     ("MAX_LIGHTS", MAX_LIGHTS, "lights", "lights in one frame"),
+    (
+        "MAX_BACKGROUND_IMAGES",
+        MAX_BACKGROUND_IMAGES,
+        "images",
+        "background photographs in a rig's `[randomise]` folder",
+    ),
     ("MAX_SAMPLES", MAX_SAMPLES, "samples", "samples in one dataset"),
     ("MAX_SURFACE_POINTS", MAX_SURFACE_POINTS, "points", "points of a surface"),
     ("MAX_TEXTURE_SIDE", MAX_TEXTURE_SIDE, "texels", "side of a synthesised texture"),

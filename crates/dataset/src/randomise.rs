@@ -37,6 +37,10 @@ pub struct Randomise {
     /// Factor on the key light's irradiance.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub key_irradiance_scale: Option<[f32; 2]>,
+    /// Turn of the key light's direction about the world's vertical, degrees (within
+    /// -180 to 180): the key light comes from another side.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub key_azimuth_deg: Option<[f32; 2]>,
     /// Ambient radiance, per channel.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub ambient: Option<[[f32; 3]; 2]>,
@@ -73,6 +77,8 @@ pub struct Randomised {
     pub ring_intensity_scale: Option<f32>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub key_irradiance_scale: Option<f32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub key_azimuth_deg: Option<f32>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub ambient: Option<[f32; 3]>,
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -141,6 +147,9 @@ impl Randomise {
         }
         if let Some(r) = self.blur_sigma {
             range("blur_sigma", r, 0.0, 16.0)?;
+        }
+        if let Some(r) = self.key_azimuth_deg {
+            range("key_azimuth_deg", r, -180.0, 180.0)?;
         }
         if let Some(r) = self.color_temperature_k {
             range("color_temperature_k", r, 1000.0, 40000.0)?;
@@ -240,6 +249,7 @@ pub fn draw(r: &Randomise, seed: u64, index: u64, backgrounds: &[String]) -> Ran
         exposure_scale: scalar(r.exposure_scale),
         read_noise: scalar(r.read_noise),
         blur_sigma: scalar(r.blur_sigma),
+        key_azimuth_deg: scalar(r.key_azimuth_deg),
     };
     if unchanged { Randomised::default() } else { drawn }
 }
@@ -357,6 +367,7 @@ mod tests {
             (Randomise { exposure_scale: Some([f32::NAN, 1.0]), ..Default::default() }, "exposure_scale"),
             (Randomise { background_color: Some([[0.5; 3], [0.1; 3]]), ..Default::default() }, "background_color"),
             (Randomise { blur_sigma: Some([0.0, 40.0]), ..Default::default() }, "blur_sigma"),
+            (Randomise { key_azimuth_deg: Some([0.0, 270.0]), ..Default::default() }, "key_azimuth_deg"),
             (
                 Randomise { background_image_probability: Some(0.5), ..Default::default() },
                 "background_image_probability",

@@ -183,7 +183,8 @@ impl RigRenderer {
         let scaled = |v: f32| tint.map(|t| t * v);
         if let Some(d) = l.key_direction {
             let irradiance = scaled(l.key_irradiance * a.key_irradiance_scale.unwrap_or(1.0));
-            lights.push(Light::Directional { direction: DVec3::from(d).normalize(), irradiance });
+            let turn = DQuat::from_rotation_z((a.key_azimuth_deg.unwrap_or(0.0) as f64).to_radians());
+            lights.push(Light::Directional { direction: turn * DVec3::from(d).normalize(), irradiance });
         }
         let phase = Isometry3::from_rotation(DQuat::from_rotation_z(s.ring_phase_deg.to_radians()));
         lights.extend(Light::ring(

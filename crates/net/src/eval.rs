@@ -211,7 +211,7 @@ pub struct RobustnessRow {
 /// worse than a constant on a shifted set shows as MAE above the baseline).
 pub fn robustness(model: &Predictor, sets: &[(String, std::path::PathBuf)]) -> Result<Vec<RobustnessRow>, NetError> {
     let Some((_, first)) = sets.first() else {
-        return Err(NetError::Invalid("robustness: give at least the in-domain test set".into()));
+        return Err(photopose_io::Invalid::new("sets", "robustness: give at least the in-domain test set").into());
     };
     let input = model.meta().model.input;
     let reference = CachedDataset::load(first, input)?;

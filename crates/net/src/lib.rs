@@ -44,10 +44,10 @@ pub enum NetError {
     /// A dataset problem.
     #[error(transparent)]
     Dataset(#[from] photopose_dataset::DatasetError),
-    /// An argument of a call is invalid (an image of the wrong size, a byte count); the
-    /// message names it.
-    #[error("{0}")]
-    Invalid(String),
+    /// An argument of a call is invalid (an image of the wrong size, a byte count); it
+    /// names the field.
+    #[error(transparent)]
+    Invalid(#[from] photopose_io::Invalid),
     /// A previous prediction panicked while holding the network.
     #[error("the predictor is unusable: a previous prediction panicked")]
     Poisoned,

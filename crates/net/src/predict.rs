@@ -7,6 +7,7 @@ use std::sync::Mutex;
 
 use photopose_dataset::loader::to_input_bytes;
 use photopose_dataset::sample::SixDof;
+use photopose_io::Invalid;
 use photopose_render::Camera;
 use photopose_render::pose::Isometry3;
 use serde::Serialize;
@@ -133,7 +134,7 @@ impl Predictor {
         let aspect = spec.width as f64 / spec.height as f64 * cam.fy / cam.fx;
         for (i, img) in images.iter().enumerate() {
             check_image_size(img.width(), img.height(), spec.width, spec.height, aspect)
-                .map_err(|e| NetError::Invalid(format!("image {i}: {e}")))?;
+                .map_err(|e| Invalid::new(format!("images[{i}]"), format!("image {i}: {e}")))?;
             bytes.extend(to_input_bytes(img, &spec));
         }
         let mut out = self.predict_inputs(&bytes, images.len())?;
@@ -150,23 +151,28 @@ impl Predictor {
     /// The two share the optical centre and axes, so the pose is in `camera`'s frame.
     pub fn predict_calibrated(&self, image: &image::DynamicImage, camera: &Camera) -> Result<Prediction, NetError> {
         if (image.width(), image.height()) != (camera.width, camera.height) {
-            return Err(NetError::Invalid(format!(
+            let message = format!(
                 "the image is {}x{} px but its calibration describes {}x{}",
                 image.width(),
                 image.height(),
                 camera.width,
                 camera.height
-            )));
+            );
+            return Err(Invalid::new("camera", message).into());
         }
         let t0 = std::time::Instant::now();
         let spec = self.meta.model.input;
         let k = (camera.width as f64 / spec.width as f64).max(camera.height as f64 / spec.height as f64);
         let k = k.ceil().clamp(1.0, 8.0) as u32;
-        let training =
-            self.meta.camera.clone().into_camera().map_err(|e| NetError::Invalid(format!("bundle camera: {e}")))?;
+        let training = self
+            .meta
+            .camera
+            .clone()
+            .into_camera()
+            .map_err(|e| Invalid::new("camera", format!("bundle camera: {e}")))?;
         let target = training
             .scaled(spec.width * k, spec.height * k)
-            .map_err(|e| NetError::Invalid(format!("bundle camera: {e}")))?;
+            .map_err(|e| Invalid::new("camera", format!("bundle camera: {e}")))?;
         let resampled = resample_into(&image.to_rgb8(), camera, &target);
         let mut p =
             self.predict_inputs(&to_input_bytes(&image::DynamicImage::ImageRgb8(resampled), &spec), 1)?.remove(0);
@@ -180,7 +186,8 @@ impl Predictor {
         let t0 = std::time::Instant::now();
         let spec = self.meta.model.input;
         if Some(bytes.len()) != n.checked_mul(spec.len()) {
-            return Err(NetError::Invalid(format!("{} bytes for {n} inputs of {}", bytes.len(), spec.len())));
+            let message = format!("{} bytes for {n} inputs of {}", bytes.len(), spec.len());
+            return Err(Invalid::new("bytes", message).into());
         }
         let x = input_tensor(bytes, n, &spec).to_kind(self.kind);
         let out = {

@@ -43,7 +43,7 @@ pub struct SweepRow {
 /// The configuration of network `n` (1 to 10): `base` with the table's columns.
 pub fn network_config(base: &RunConfig, n: usize) -> Result<RunConfig, NetError> {
     if !(1..=10).contains(&n) {
-        return Err(NetError::Invalid(format!("network {n}: Table 1 has networks 1 to 10")));
+        return Err(photopose_io::Invalid::new("network", format!("network {n}: Table 1 has networks 1 to 10")).into());
     }
     let (dense, lr, opt, block, batch) = TABLE1[n - 1];
     let mut c = base.clone();

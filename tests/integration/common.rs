@@ -93,3 +93,16 @@ pub fn copy_dir(from: &Path, to: &Path) {
         }
     }
 }
+
+/// A dataset of the bundled `pyramid` in `dir/d`, rendered on `rig` (TOML, written as
+/// `dir/rig.toml`) with `dataset generate` and the extra `args` (count, seed, outputs).
+pub fn pyramid_dataset(dir: &Path, rig: &str, args: &[&str]) -> PathBuf {
+    let rig_path = dir.join("rig.toml");
+    std::fs::write(&rig_path, rig).unwrap();
+    let d = dir.join("d");
+    let mut all = vec!["dataset", "generate", "--rig", rig_path.to_str().unwrap(), "--artefact", "pyramid"];
+    all.extend_from_slice(args);
+    all.extend_from_slice(&["--json", "--out", d.to_str().unwrap()]);
+    photopose_json(&all);
+    d
+}

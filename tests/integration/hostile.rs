@@ -166,23 +166,7 @@ fn tiny_dataset(dir: &Path) -> PathBuf {
         crate::common::pinhole(r);
         r.texture.size = 64;
     });
-    std::fs::write(dir.join("rig.toml"), rig).unwrap();
-    let d = dir.join("d");
-    crate::common::photopose_json(&[
-        "dataset",
-        "generate",
-        "--rig",
-        dir.join("rig.toml").to_str().unwrap(),
-        "--artefact",
-        "pyramid",
-        "--count",
-        "6",
-        "--masks",
-        "--json",
-        "--out",
-        d.to_str().unwrap(),
-    ]);
-    d
+    crate::common::pyramid_dataset(dir, &rig, &["--count", "6", "--masks"])
 }
 
 fn edit_json(path: &Path, f: impl FnOnce(&mut serde_json::Value)) {

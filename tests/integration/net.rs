@@ -16,24 +16,7 @@ fn small_dataset(dir: &Path) -> std::path::PathBuf {
         r.camera.image_size = Some([128, 96]);
         r.texture.size = 256;
     });
-    std::fs::write(dir.join("rig.toml"), rig).unwrap();
-    let d = dir.join("d");
-    photopose_json(&[
-        "dataset",
-        "generate",
-        "--rig",
-        dir.join("rig.toml").to_str().unwrap(),
-        "--artefact",
-        "pyramid",
-        "--count",
-        "120",
-        "--seed",
-        "4",
-        "--json",
-        "--out",
-        d.to_str().unwrap(),
-    ]);
-    d
+    crate::common::pyramid_dataset(dir, &rig, &["--count", "120", "--seed", "4"])
 }
 
 /// The trained network every test here reads: a dataset, then 6 epochs, then the same

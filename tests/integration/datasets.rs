@@ -246,6 +246,22 @@ fn bundled_artefacts_in_assets_are_what_the_code_makes() {
     assert_eq!(meta.len(), 4);
 }
 
+/// `dataset generate` of one sample on `rig`, which must fail with exit code 1; its stderr.
+fn generate_refused(rig: &Path, out: &Path) -> String {
+    let r = photopose(&[
+        "dataset",
+        "generate",
+        "--rig",
+        rig.to_str().unwrap(),
+        "--count",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(r.status.code(), Some(1), "{}: {}", rig.display(), String::from_utf8_lossy(&r.stderr));
+    String::from_utf8_lossy(&r.stderr).into_owned()
+}
+
 #[test]
 fn broken_rigs_are_named_errors() {
     let dir = tempfile::tempdir().unwrap();
@@ -254,31 +270,11 @@ fn broken_rigs_are_named_errors() {
     let mut tree: toml::Table = toml::from_str(photopose_dataset::rig::DEFAULT_RIG).unwrap();
     tree["linear_stage"].as_table_mut().unwrap().insert("tilt".into(), toml::Value::Integer(3));
     std::fs::write(&p, toml::to_string(&tree).unwrap()).unwrap();
-    let out = photopose(&[
-        "dataset",
-        "generate",
-        "--rig",
-        p.to_str().unwrap(),
-        "--count",
-        "1",
-        "--out",
-        dir.path().join("o").to_str().unwrap(),
-    ]);
-    assert_eq!(out.status.code(), Some(1));
-    let e = String::from_utf8_lossy(&out.stderr);
-    assert!(e.contains("bad.toml") && e.contains("tilt"), "{e}");
+    let out = generate_refused(&p, &dir.path().join("o"));
+    assert!(out.contains("bad.toml") && out.contains("tilt"), "{out}");
     std::fs::write(&p, rig_toml(|r| r.linear_stage.travel_mm = [200.0, 0.0])).unwrap();
-    let out = photopose(&[
-        "dataset",
-        "generate",
-        "--rig",
-        p.to_str().unwrap(),
-        "--count",
-        "1",
-        "--out",
-        dir.path().join("o").to_str().unwrap(),
-    ]);
-    assert!(String::from_utf8_lossy(&out.stderr).contains("travel_mm"));
+    let out = generate_refused(&p, &dir.path().join("o"));
+    assert!(out.contains("travel_mm"), "{out}");
     assert!(!dir.path().join("o").exists(), "nothing is written for a bad rig");
 }
 
@@ -479,19 +475,9 @@ fn randomised_appearance_is_recorded_deterministic_and_leaves_geometry() {
         let p = dir.path().join(name);
         std::fs::write(&p, bad.to_toml()).unwrap();
         let out_dir = dir.path().join(format!("{name}.out"));
-        let out = photopose(&[
-            "dataset",
-            "generate",
-            "--rig",
-            p.to_str().unwrap(),
-            "--count",
-            "1",
-            "--out",
-            out_dir.to_str().unwrap(),
-        ]);
-        assert_eq!(out.status.code(), Some(1), "{name}");
+        let e = generate_refused(&p, &out_dir);
         assert!(!out_dir.join("images").exists() || std::fs::read_dir(out_dir.join("images")).unwrap().count() == 0);
-        String::from_utf8_lossy(&out.stderr).into_owned()
+        e
     };
     std::fs::create_dir_all(dir.path().join("empty")).unwrap();
     let e = fail(&|r| r.randomise.background_images = Some("empty".into()), "empty.toml");

@@ -265,3 +265,24 @@ fn a_photograph_from_another_camera_is_predicted_through_its_calibration() {
     let e = p.predict_calibrated(&img, &wide).unwrap_err().to_string();
     assert!(e.contains("calibration describes 160x120"), "{e}");
 }
+
+/// The robustness report: a "shifted" set that is the in-domain set itself has ratio 1 and
+/// the same figures; every row's constant baseline is the in-domain set's; no set at all is
+/// a named error, not an empty table.
+#[test]
+fn the_robustness_report_compares_each_set_with_the_in_domain_one() {
+    let t = trained();
+    let (p, _) = predictor(t);
+    let sets = vec![("in-domain".to_string(), t.data.clone()), ("again".to_string(), t.data.clone())];
+    let rows = photopose_net::eval::robustness(&p, &sets).unwrap();
+    assert_eq!(rows.len(), 2);
+    assert_eq!(rows[0].mae_ratio, 1.0);
+    assert!((rows[1].mae_ratio - 1.0).abs() < 1e-9, "{}", rows[1].mae_ratio);
+    assert_eq!(rows[0].report.images, 120);
+    assert_eq!(rows[0].report.baseline_mae_norm_mean, rows[1].report.baseline_mae_norm_mean);
+    assert!(rows[0].report.mae_norm_mean < rows[0].report.baseline_mae_norm_mean);
+    let md = photopose_net::eval::robustness_markdown(&rows);
+    assert_eq!(md.lines().count(), 4, "{md}");
+    assert!(md.contains("| again | 120 |"), "{md}");
+    assert!(photopose_net::eval::robustness(&p, &[]).unwrap_err().to_string().contains("in-domain"));
+}

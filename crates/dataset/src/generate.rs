@@ -367,30 +367,31 @@ pub fn generate(spec: &GenerateSpec, progress: &dyn Fn(u64, u64)) -> Result<Gene
 /// The bundled artefacts as generation sources (STL bytes made by [`crate::artefacts`]).
 pub fn bundled_sources(names: &[&str]) -> Result<Vec<ArtefactSource>, DatasetError> {
     let all = crate::artefacts::all();
-    names
-        .iter()
-        .map(|&n| {
-            let (info, mesh) = all.iter().find(|(i, _)| i.name == n).cloned().ok_or_else(|| DatasetError::Config {
-                path: PathBuf::from(n),
-                message: format!(
-                    "no bundled artefact `{n}` (have: {})",
-                    all.iter().map(|(i, _)| i.name.as_str()).collect::<Vec<_>>().join(", ")
-                ),
-            })?;
-            Ok(ArtefactSource { bytes: crate::artefacts::stl_bytes(&mesh), info, mesh, ext: "stl".into() })
-        })
-        .collect()
+    names.iter().map(|&n| bundled_source(&all, n)).collect()
+}
+
+/// Bundled artefact `n` out of `all` (from [`crate::artefacts::all`]).
+fn bundled_source(all: &[(ArtefactInfo, Mesh)], n: &str) -> Result<ArtefactSource, DatasetError> {
+    let (info, mesh) = all.iter().find(|(i, _)| i.name == n).cloned().ok_or_else(|| DatasetError::Config {
+        path: PathBuf::from(n),
+        message: format!(
+            "no bundled artefact `{n}` (have: {})",
+            all.iter().map(|(i, _)| i.name.as_str()).collect::<Vec<_>>().join(", ")
+        ),
+    })?;
+    Ok(ArtefactSource { bytes: crate::artefacts::stl_bytes(&mesh), info, mesh, ext: "stl".into() })
 }
 
 /// The sources that `names` give: a bundled artefact's name (see [`crate::artefacts`]) or a
 /// mesh file; every bundled artefact when `names` is empty. Refuses a name given twice.
 pub fn resolve_sources(names: &[String]) -> Result<Vec<ArtefactSource>, DatasetError> {
-    let bundled: Vec<String> = crate::artefacts::all().into_iter().map(|(i, _)| i.name).collect();
-    let names: Vec<String> = if names.is_empty() { bundled.clone() } else { names.to_vec() };
+    let all = crate::artefacts::all();
+    let names: Vec<String> =
+        if names.is_empty() { all.iter().map(|(i, _)| i.name.clone()).collect() } else { names.to_vec() };
     let mut sources = Vec::new();
     for n in &names {
-        if bundled.contains(n) {
-            sources.extend(bundled_sources(&[n.as_str()])?);
+        if all.iter().any(|(i, _)| i.name == *n) {
+            sources.push(bundled_source(&all, n)?);
         } else {
             sources.push(file_source(Path::new(n))?);
         }

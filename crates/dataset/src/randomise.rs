@@ -217,41 +217,33 @@ pub fn draw(r: &Randomise, seed: u64, index: u64, backgrounds: &[String]) -> Ran
     key[8..16].copy_from_slice(&index.to_le_bytes());
     key[16..24].copy_from_slice(b"randomis");
     let mut rng = rand_chacha::ChaCha8Rng::from_seed(key);
-    let mut u = move || rng.random::<f32>();
-    // Every field draws its numbers whether or not it is set, so that adding one range to a
-    // rig leaves the others' draws as they were.
-    let mut scalar = |r: Option<[f32; 2]>| {
-        let t = u();
-        r.map(|[a, b]| a + (b - a) * t)
-    };
-    let mut colour3 = |r: Option<[[f32; 3]; 2]>| {
-        let t =
-            [scalar(Some([0.0, 1.0])).unwrap(), scalar(Some([0.0, 1.0])).unwrap(), scalar(Some([0.0, 1.0])).unwrap()];
-        r.map(|[a, b]| [0, 1, 2].map(|c| a[c] + (b[c] - a[c]) * t[c]))
-    };
-    let background_color = colour3(r.background_color);
-    let stage_color = colour3(r.stage_color);
-    let ambient = colour3(r.ambient);
-    let pick = scalar(Some([0.0, 1.0])).unwrap();
-    let which = scalar(Some([0.0, 1.0])).unwrap();
-    let unchanged = scalar(Some([0.0, 1.0])).unwrap() < r.unchanged_probability.unwrap_or(0.0) as f32;
+    // Every field has its own uniforms whether or not it is set, so that adding one range to
+    // a rig leaves the others' draws as they were: background colour 0..3, stage colour
+    // 3..6, ambient 6..9, photograph or not 9, which photograph 10, unchanged or not 11,
+    // then the scalars in field order.
+    let t: [f32; 19] = std::array::from_fn(|_| rng.random::<f32>());
+    let scalar = |r: Option<[f32; 2]>, k: usize| r.map(|[a, b]| a + (b - a) * t[k]);
+    let colour =
+        |r: Option<[[f32; 3]; 2]>, k: usize| r.map(|[a, b]| [0, 1, 2].map(|c| a[c] + (b[c] - a[c]) * t[k + c]));
+    if t[11] < r.unchanged_probability.unwrap_or(0.0) as f32 {
+        return Randomised::default();
+    }
     let p = r.background_image_probability.unwrap_or(0.5) as f32;
-    let background_image = (!backgrounds.is_empty() && pick < p)
-        .then(|| backgrounds[((which * backgrounds.len() as f32) as usize).min(backgrounds.len() - 1)].clone());
-    let drawn = Randomised {
-        background_color: if background_image.is_some() { None } else { background_color },
+    let background_image = (!backgrounds.is_empty() && t[9] < p)
+        .then(|| backgrounds[((t[10] * backgrounds.len() as f32) as usize).min(backgrounds.len() - 1)].clone());
+    Randomised {
+        background_color: if background_image.is_some() { None } else { colour(r.background_color, 0) },
         background_image,
-        stage_color,
-        ring_intensity_scale: scalar(r.ring_intensity_scale),
-        key_irradiance_scale: scalar(r.key_irradiance_scale),
-        ambient,
-        color_temperature_k: scalar(r.color_temperature_k),
-        exposure_scale: scalar(r.exposure_scale),
-        read_noise: scalar(r.read_noise),
-        blur_sigma: scalar(r.blur_sigma),
-        key_azimuth_deg: scalar(r.key_azimuth_deg),
-    };
-    if unchanged { Randomised::default() } else { drawn }
+        stage_color: colour(r.stage_color, 3),
+        ring_intensity_scale: scalar(r.ring_intensity_scale, 12),
+        key_irradiance_scale: scalar(r.key_irradiance_scale, 13),
+        ambient: colour(r.ambient, 6),
+        color_temperature_k: scalar(r.color_temperature_k, 14),
+        exposure_scale: scalar(r.exposure_scale, 15),
+        read_noise: scalar(r.read_noise, 16),
+        blur_sigma: scalar(r.blur_sigma, 17),
+        key_azimuth_deg: scalar(r.key_azimuth_deg, 18),
+    }
 }
 
 /// The linear-RGB colour of a black body at `kelvin`, scaled to luminance 1 (Rec. 709

@@ -214,11 +214,13 @@ pub fn robustness(model: &Predictor, sets: &[(String, std::path::PathBuf)]) -> R
         return Err(photopose_io::Invalid::new("sets", "robustness: give at least the in-domain test set").into());
     };
     let input = model.meta().model.input;
-    let reference = CachedDataset::load(first, input)?;
-    let mean = reference.mean_target(&(0..reference.labels.len()).collect::<Vec<_>>());
+    let mut data = CachedDataset::load(first, input)?;
+    let mean = data.mean_target(&(0..data.labels.len()).collect::<Vec<_>>());
     let mut rows: Vec<RobustnessRow> = Vec::new();
-    for (name, dir) in sets {
-        let data = CachedDataset::load(dir, input)?;
+    for (k, (name, dir)) in sets.iter().enumerate() {
+        if k > 0 {
+            data = CachedDataset::load(dir, input)?;
+        }
         let (report, _) = evaluate(model, &data, dir, None, Some(mean))?;
         let mae_ratio = rows.first().map_or(1.0, |r| report.mae_norm_mean / r.report.mae_norm_mean);
         rows.push(RobustnessRow { name: name.clone(), dir: dir.display().to_string(), report, mae_ratio });

@@ -179,8 +179,8 @@ pub fn run(plan: &DemoPlan, out: &Path, events: &dyn Fn(DemoEvent)) -> Result<De
     let overlays = draw_overlays(&model, &test_data, &test_dir, &preds, &out.join("overlays"))?;
 
     events(DemoEvent::Stage { n: 4, what: "report".into() });
-    let report = DemoReport { plan: plan.clone(), train, validation, test, overlays, seconds: 0.0 };
-    let report = DemoReport { seconds: t0.elapsed().as_secs_f64(), ..report };
+    let seconds = t0.elapsed().as_secs_f64();
+    let report = DemoReport { plan: plan.clone(), train, validation, test, overlays, seconds };
     write_report(&report, out)?;
     Ok(report)
 }

@@ -41,7 +41,7 @@ pub struct Renderer {
     ctx: GpuContext,
     layouts: Layouts,
     pipelines: Pipelines,
-    /// The material layout, samplers and fallback textures uploads bind.
+    /// The samplers and fallback textures uploads bind.
     uploads: Uploads,
     /// Per-frame uniform buffers and the bind groups over them.
     bindings: FrameBindings,
@@ -77,7 +77,7 @@ impl Renderer {
             let key = super::pipelines::ShadeKey { kind, shadows: true, stochastic: true, half_rate: true };
             pipelines.ensure_shade(d, key);
         }
-        let uploads = Uploads { material_layout: layouts.material.clone(), samplers, fallbacks };
+        let uploads = Uploads { samplers, fallbacks };
         Ok(Self {
             ctx,
             layouts,
@@ -100,13 +100,13 @@ impl Renderer {
 
     /// Upload a material (textures with mip chains); reuse it across frames and meshes.
     pub fn upload_material(&self, desc: &MaterialDesc) -> Result<GpuMaterial, GpuError> {
-        self.uploads.upload_material(&self.ctx, desc)
+        self.uploads.upload_material(&self.ctx, &self.layouts.material, desc)
     }
 
     /// Upload a mesh with its own materials. Meshes without normals get crease-angle
     /// (30 degree) normals, so CAD edges stay sharp.
     pub fn upload(&self, mesh: &Mesh) -> Result<GpuMesh, GpuError> {
-        self.uploads.upload_mesh(&self.ctx, mesh)
+        self.uploads.upload_mesh(&self.ctx, &self.layouts.material, mesh)
     }
 
     /// Profiling: submit and wait for each stage of the following frames on its own and

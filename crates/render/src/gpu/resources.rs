@@ -275,17 +275,21 @@ pub(super) fn upload_mipmapped(
     })
 }
 
-/// Uploads meshes and materials: the material layout, samplers and fallbacks their bind
-/// groups use.
+/// Uploads meshes and materials: the samplers and fallbacks their bind groups use (with
+/// the material layout of [`super::pipelines::Layouts`]).
 pub(super) struct Uploads {
-    pub(super) material_layout: wgpu::BindGroupLayout,
     pub(super) samplers: Samplers,
     pub(super) fallbacks: Fallbacks,
 }
 
 impl Uploads {
     /// Upload a material (textures with mip chains); reuse it across frames and meshes.
-    pub(super) fn upload_material(&self, ctx: &GpuContext, desc: &MaterialDesc) -> Result<GpuMaterial, GpuError> {
+    pub(super) fn upload_material(
+        &self,
+        ctx: &GpuContext,
+        layout: &wgpu::BindGroupLayout,
+        desc: &MaterialDesc,
+    ) -> Result<GpuMaterial, GpuError> {
         let base_view = desc.base_color_texture.as_ref().map(|t| {
             upload_mipmapped(
                 ctx,
@@ -373,7 +377,7 @@ impl Uploads {
         };
         let bind_group = ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("material"),
-            layout: &self.material_layout,
+            layout,
             entries: &[
                 wgpu::BindGroupEntry { binding: 0, resource: buf.as_entire_binding() },
                 wgpu::BindGroupEntry {
@@ -393,7 +397,12 @@ impl Uploads {
 
     /// Upload a mesh with its own materials. Meshes without normals get crease-angle
     /// (30 degree) normals, so CAD edges stay sharp.
-    pub(super) fn upload_mesh(&self, ctx: &GpuContext, mesh: &Mesh) -> Result<GpuMesh, GpuError> {
+    pub(super) fn upload_mesh(
+        &self,
+        ctx: &GpuContext,
+        layout: &wgpu::BindGroupLayout,
+        mesh: &Mesh,
+    ) -> Result<GpuMesh, GpuError> {
         let owned;
         let mesh = if mesh.normals.is_some() {
             mesh
@@ -416,7 +425,7 @@ impl Uploads {
         let materials = mesh
             .materials
             .iter()
-            .map(|m| self.upload_material(ctx, &MaterialDesc::from_mesh_material(m, mesh.uvs.is_some())))
+            .map(|m| self.upload_material(ctx, layout, &MaterialDesc::from_mesh_material(m, mesh.uvs.is_some())))
             .collect::<Result<Vec<_>, _>>()?;
         let groups = mesh.groups.iter().map(|g| (g.start * 3..(g.start + g.count) * 3, g.material)).collect();
         let shadow_proxy = shadow_proxy(mesh).map(|(v, i)| {

@@ -203,10 +203,15 @@ pub(super) fn blur_kernel(sigma: f32) -> [f32; 4] {
     }
 }
 
+/// The focal length in mm: fx times the pixel pitch.
+fn focal_mm(camera: &Camera, s: &SensorModel) -> f32 {
+    (camera.fx * s.pixel_pitch_um as f64 * 1e-3) as f32
+}
+
 /// Refuse a defocusing sensor focused no farther than its focal length (fx times the
 /// pixel pitch).
 pub(super) fn check_focus(camera: &Camera, s: &SensorModel) -> Result<(), GpuError> {
-    let f_mm = (camera.fx * s.pixel_pitch_um as f64 * 1e-3) as f32;
+    let f_mm = focal_mm(camera, s);
     if s.f_number > 0.0 && s.focus_mm <= f_mm * 1.01 {
         let message = format!(
             "sensor.focus_mm {} must be beyond the focal length ({f_mm:.2} mm = fx times the pixel pitch)",
@@ -222,7 +227,7 @@ pub(super) fn check_focus(camera: &Camera, s: &SensorModel) -> Result<(), GpuErr
 /// (`px_per_output` of them per output pixel), halved for the radius; then the focused
 /// distance and the largest radius.
 pub(super) fn defocus_uniform(camera: &Camera, s: &SensorModel, px_per_output: f32) -> [f32; 4] {
-    let f_mm = (camera.fx * s.pixel_pitch_um as f64 * 1e-3) as f32;
+    let f_mm = focal_mm(camera, s);
     let k = 0.5 * f_mm * f_mm / (s.f_number * (s.focus_mm - f_mm)) / (s.pixel_pitch_um * 1e-3) * px_per_output;
     [k, s.focus_mm, 16.0 * px_per_output, 0.0]
 }

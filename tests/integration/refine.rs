@@ -198,7 +198,9 @@ fn cli_evaluates_a_bop_scene() {
     assert!(lines.len() >= 20 && lines.iter().all(|r| r["obj_id"] == 10 && r["symmetric"] == true));
     for r in lines.iter().filter(|r| r["add_after"].as_f64().unwrap() >= 0.1 * r["diameter"].as_f64().unwrap()) {
         let png = dir.path().join(format!("fail_{:06}_10.png", r["im_id"].as_u64().unwrap()));
-        assert!(image::open(&png).unwrap().width() >= 400, "{}", png.display());
+        // Enlarged to 480 px on its longer side (the crop is clipped at the image border).
+        let img = image::open(&png).unwrap();
+        assert!(img.width().max(img.height()) >= 400, "{}", png.display());
     }
     assert!(dir.path().join("table.md").is_file());
 }
@@ -224,4 +226,30 @@ fn flips_recover_an_upside_down_start() {
     let d = pose_diff(&r.cam_from_model, &gt);
     assert!(d.rotation_deg < 0.5 && d.across_mm.hypot(d.along_mm) < 1.0, "{d:?}");
     assert!(r.support > plain.support);
+}
+
+/// From a far start (20 degrees, 20 mm and 40 mm along the line of sight off), a run from
+/// the automatic coarsest level can end far off and unconverged; the retry from a level
+/// twice as coarse (on by default, only when nothing converged) recovers the pose.
+#[test]
+fn a_coarser_retry_recovers_a_far_start() {
+    let mesh = nist();
+    let cam = Camera::pinhole(640, 480, 900.0, 900.0, 319.5, 239.5).unwrap();
+    let gt = Isometry3::new(EulerAngles::from_degrees(25.0, -150.0, 30.0).to_quat(), DVec3::new(5.0, -3.0, 420.0));
+    let img = rendered(&mesh, cam, gt);
+    let once = Refiner::new(&mesh, cam, Options { retry_coarser: false, ..Default::default() }).unwrap();
+    let retry = Refiner::new(&mesh, cam, Options::default()).unwrap();
+    for seed in [28, 34] {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let start =
+            Perturbation { rotation_deg: 20.0, offset_mm: 20.0, los_mm: 40.0 }.apply(&gt, DVec3::ZERO, &mut rng);
+        let a = once.refine(&img, &start).unwrap();
+        let d = pose_diff(&a.cam_from_model, &gt);
+        assert!(!a.converged && d.rotation_deg > 5.0, "seed {seed}: one run already succeeds: {d:?}");
+        let b = retry.refine(&img, &start).unwrap();
+        let d = pose_diff(&b.cam_from_model, &gt);
+        assert!(b.converged, "seed {seed}: {:?}", b.reason);
+        assert!(d.rotation_deg < 0.2 && d.across_mm.hypot(d.along_mm) < 0.2, "seed {seed}: {d:?}");
+        assert!(b.iterations > a.iterations, "the retry's iterations are counted");
+    }
 }

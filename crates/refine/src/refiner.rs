@@ -66,6 +66,10 @@ pub struct Options {
     pub flips: bool,
     /// Weight of the newly sampled colour histograms against the previous level's.
     pub histogram_rate: f32,
+    /// When no start converges, run them again from a pyramid level twice as coarse (a
+    /// wider basin at the cost of detail early on; only failures pay for it) and keep the
+    /// best-supported result of all runs.
+    pub retry_coarser: bool,
 }
 
 impl Default for Options {
@@ -86,6 +90,7 @@ impl Default for Options {
             min_support: 0.4,
             flips: false,
             histogram_rate: 0.5,
+            retry_coarser: true,
         }
     }
 }
@@ -243,24 +248,33 @@ impl Refiner {
                 return Err(RefineError::invalid(format!("initial pose {i}"), "not a finite rigid transform"));
             }
         }
-        // Levels up to the coarsest stride any start can ask for (automatic: at most 16).
-        let strides = if self.options.coarsest_stride > 0 { self.options.coarsest_stride } else { 16 };
+        // Levels up to the coarsest stride any start can ask for (automatic: at most 16), twice that for a retry.
+        let retry = if self.options.retry_coarser { 2 } else { 1 };
+        let strides = retry * if self.options.coarsest_stride > 0 { self.options.coarsest_stride } else { 16 };
         let pyr = Pyramid::new(image, strides.trailing_zeros() as usize + 1, self.options.srgb);
         let mut best: Option<Refined> = None;
         let mut iterations = 0;
-        for s in starts {
-            let r = self.refine_one(&pyr, s)?;
-            iterations += r.iterations;
-            // Region support plus edge support; within 0.005 of each other, the smaller residual.
-            let score = |r: &Refined| r.support + r.edge_support;
-            let better = match &best {
-                None => true,
-                Some(b) => {
-                    score(&r) > score(b) + 0.005 || (score(&r) >= score(b) - 0.005 && r.residual_px < b.residual_px)
+        let coarsening = if self.options.retry_coarser { &[1, 2][..] } else { &[1][..] };
+        for &coarser in coarsening {
+            if best.as_ref().is_some_and(|b| b.converged) {
+                break;
+            }
+            for s in starts {
+                let r = self.refine_one(&pyr, s, coarser)?;
+                iterations += r.iterations;
+                // Converged first; then region support plus edge support; within 0.005 of
+                // each other, the smaller residual.
+                let score = |r: &Refined| r.support + r.edge_support;
+                let better = match &best {
+                    None => true,
+                    Some(b) if r.converged != b.converged => r.converged,
+                    Some(b) => {
+                        score(&r) > score(b) + 0.005 || (score(&r) >= score(b) - 0.005 && r.residual_px < b.residual_px)
+                    }
+                };
+                if better {
+                    best = Some(r);
                 }
-            };
-            if better {
-                best = Some(r);
             }
         }
         let mut best = best.expect("at least one start");
@@ -371,7 +385,8 @@ impl Refiner {
         Ok(Ok(motion))
     }
 
-    fn refine_one(&self, pyr: &Pyramid, start: &Isometry3) -> Result<Refined, RefineError> {
+    /// One refinement from `start`; `coarser` multiplies the coarsest stride (a power of two).
+    fn refine_one(&self, pyr: &Pyramid, start: &Isometry3, coarser: u32) -> Result<Refined, RefineError> {
         let o = &self.options;
         let mut pose = *start;
         let Some(extent0) = self.extent_px(&pose) else {
@@ -383,6 +398,7 @@ impl Refiner {
             let s = (extent0 / self.options.stride_divisor).clamp(1.0, 16.0);
             1u32 << (s.log2().floor() as u32)
         };
+        let coarsest = coarsest * coarser;
         let top = coarsest.trailing_zeros() as usize;
         let mut colors: Option<ColorModel> = None;
         let mut iterations = 0u32;

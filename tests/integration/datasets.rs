@@ -488,4 +488,169 @@ fn randomised_appearance_is_recorded_deterministic_and_leaves_geometry() {
     assert!(e.contains("bad.png") && e.contains("randomise.background_images"), "{e}");
     let e = fail(&|r| r.randomise.exposure_scale = Some([1.5, 0.5]), "reversed.toml");
     assert!(e.contains("randomise.exposure_scale") && e.contains("reversed.toml"), "{e}");
+    let e = fail(&|r| r.randomise.part_roughness_scale = Some([f32::NAN, 1.0]), "nan_roughness.toml");
+    assert!(e.contains("randomise.part_roughness_scale") && e.contains("nan_roughness.toml"), "{e}");
+}
+
+/// Another renderer's pinhole view comes back through the rig's lens and sensor: a spot
+/// painted where the view sees a camera-frame direction lands where the distorting
+/// calibration projects that direction, at the brightness the sensor gives its radiance;
+/// missing or mis-sized renders are refused with the file named.
+#[test]
+fn renders_from_another_renderer_come_back_through_the_lens() {
+    use glam::{DVec2, DVec3};
+    use photopose_dataset::external::SceneDescription;
+    let dir = tempfile::tempdir().unwrap();
+    let rig = rig_toml(|r| {
+        r.camera.image_size = Some([320, 240]);
+        r.sensor.noise = false;
+        r.sensor.blur_sigma = 0.0;
+        r.sensor.vignetting = 0.0;
+        r.camera.inline.as_mut().unwrap().distortion = vec![-0.3, 0.12, 0.0002, -0.0001, 0.0];
+    });
+    let data = crate::common::pyramid_dataset(dir.path(), &rig, &["--count", "2", "--masks"]);
+    let scenes = dir.path().join("scenes");
+    let out = photopose(&["dataset", "describe", data.to_str().unwrap(), "--out", scenes.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let store = photopose_dataset::store::Store::new(&data);
+    let camera = store.manifest().unwrap().camera.into_camera().unwrap();
+    assert!(!camera.distortion.is_identity(), "the test needs a distorting lens");
+    let labels = store.labels().unwrap();
+    // The spot: a direction well off the axis, where the lens moves it by pixels.
+    let dir_cam = DVec3::new(0.13, -0.09, 1.0);
+    let spot = camera.project(dir_cam * 300.0).unwrap();
+    let straight = DVec2::new(camera.fx * dir_cam.x + camera.cx, camera.fy * dir_cam.y + camera.cy);
+    assert!((spot - straight).length() > 1.0, "the lens moves the spot by {}", (spot - straight).length());
+    let renders = dir.path().join("renders");
+    std::fs::create_dir_all(&renders).unwrap();
+    let radiance = 0.2f32;
+    for l in &labels {
+        let text = std::fs::read_to_string(scenes.join(format!("scene_{:06}.json", l.id))).unwrap();
+        let d: SceneDescription = serde_json::from_str(&text).unwrap();
+        assert_eq!(d.part.cam_from_model.translation, l.cam_from_model.translation);
+        assert!(scenes.join(&d.part.mesh).is_file() && scenes.join(&d.stage.mesh).is_file());
+        assert!(d.lights.len() > 1, "ring and key lights: {:?}", d.lights);
+        let centre = d.view.pixel(DVec2::new(dir_cam.x, dir_cam.y));
+        let (w, h) = (d.view.width as usize, d.view.height as usize);
+        exr::prelude::write_rgb_file(renders.join(format!("{:06}.exr", l.id)), w, h, |x, y| {
+            let inside = (DVec2::new(x as f64, y as f64) - centre).length() <= 3.0;
+            let v = if inside { radiance } else { 0.0 };
+            (v, v, v)
+        })
+        .unwrap();
+    }
+    let imported = dir.path().join("imported");
+    let args = |r: &Path| {
+        vec![
+            "dataset".to_string(),
+            "import-render".into(),
+            data.to_str().unwrap().into(),
+            "--renders".into(),
+            r.to_str().unwrap().into(),
+            "--out".into(),
+            imported.to_str().unwrap().into(),
+        ]
+    };
+    let run = |r: &Path| photopose(&args(r).iter().map(String::as_str).collect::<Vec<_>>());
+    // One render missing: refused, the file named.
+    let partial = dir.path().join("partial");
+    std::fs::create_dir_all(&partial).unwrap();
+    std::fs::copy(renders.join("000000.exr"), partial.join("000000.exr")).unwrap();
+    let out = run(&partial);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("000001.exr") && err.contains("missing"), "{err}");
+    // A render of the wrong size: refused with both sizes.
+    exr::prelude::write_rgb_file(partial.join("000001.exr"), 10, 10, |_, _| (0.0f32, 0.0f32, 0.0f32)).unwrap();
+    let out = run(&partial);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("000001.exr") && err.contains("10 x 10"), "{err}");
+    std::fs::remove_dir_all(&imported).ok();
+    let out = run(&renders);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v = photopose(&["dataset", "verify", imported.to_str().unwrap()]);
+    assert!(v.status.success(), "{}", String::from_utf8_lossy(&v.stdout));
+    for l in &labels {
+        let img = image::open(imported.join(&l.image)).unwrap().to_rgb8();
+        let (mut sum, mut at, mut peak) = (0.0, DVec2::ZERO, 0u8);
+        for (x, y, p) in img.enumerate_pixels() {
+            let g = f64::from(p[1]);
+            sum += g;
+            at += DVec2::new(f64::from(x), f64::from(y)) * g;
+            peak = peak.max(p[1]);
+        }
+        let at = at / sum;
+        assert!((at - spot).length() < 0.25, "sample {}: spot at {at}, the lens puts it at {spot}", l.id);
+        // sRGB of 0.2 is 0.484: DN 124 (interpolation may soften the peak by a little).
+        assert!((120..=125).contains(&peak), "peak DN {peak}");
+        // The labels and masks are the original's; the image is new.
+        let orig = labels.iter().find(|o| o.id == l.id).unwrap();
+        assert_ne!(
+            store.label(l.id).unwrap().unwrap().image_sha256,
+            photopose_dataset::store::sha256_hex(&std::fs::read(imported.join(&l.image)).unwrap())
+        );
+        assert_eq!(orig.bbox_obj, l.bbox_obj);
+    }
+}
+
+/// `part_roughness_scale` changes the part and nothing else: outside the part's visible mask
+/// every pixel is the plain rig's, inside some differ, and each label records one of the
+/// prepared levels.
+#[test]
+fn randomised_roughness_changes_only_the_part() {
+    let dir = tempfile::tempdir().unwrap();
+    let rig = small_rig(dir.path());
+    let (mut r, _) = photopose_dataset::rig::Rig::load(&rig).unwrap();
+    r.sensor.noise = false;
+    let plain_rig = dir.path().join("plain.toml");
+    std::fs::write(&plain_rig, r.to_toml()).unwrap();
+    r.randomise.part_roughness_scale = Some([0.3, 1.5]);
+    let levels = r.randomise.roughness_levels();
+    let rough_rig = dir.path().join("rough.toml");
+    std::fs::write(&rough_rig, r.to_toml()).unwrap();
+    let (plain, rough) = (dir.path().join("plain"), dir.path().join("rough"));
+    generate(&plain_rig, &plain, &[]);
+    generate(&rough_rig, &rough, &[]);
+    let labels: Vec<serde_json::Value> = std::fs::read_to_string(rough.join("labels.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let mut changed = 0;
+    for l in &labels {
+        let k = l["randomised"]["part_roughness_scale"].as_f64().unwrap() as f32;
+        assert!(levels.contains(&k), "{k} not one of {levels:?}");
+        let image = l["image"].as_str().unwrap();
+        let (a, b) =
+            (image::open(plain.join(image)).unwrap().to_rgb8(), image::open(rough.join(image)).unwrap().to_rgb8());
+        let mask = image::open(rough.join(l["mask_visib"].as_str().unwrap())).unwrap().to_luma8();
+        let mut inside = 0;
+        for ((pa, pb), m) in a.pixels().zip(b.pixels()).zip(mask.pixels()) {
+            if m[0] == 0 {
+                // Outside the part (a pixel's width from its edge, where the resolve mixes).
+                continue;
+            }
+            inside += usize::from(pa != pb);
+        }
+        let outside_far = a
+            .enumerate_pixels()
+            .filter(|(x, y, _)| {
+                let near = |dx: i64, dy: i64| {
+                    let (u, v) = (*x as i64 + dx, *y as i64 + dy);
+                    u >= 0
+                        && v >= 0
+                        && u < mask.width() as i64
+                        && v < mask.height() as i64
+                        && mask.get_pixel(u as u32, v as u32)[0] > 0
+                };
+                !(-3..=3).any(|dx| (-3..=3).any(|dy| near(dx, dy)))
+            })
+            .filter(|(x, y, p)| *p != b.get_pixel(*x, *y))
+            .count();
+        assert_eq!(outside_far, 0, "{image}: pixels away from the part changed");
+        if (k - 1.0).abs() > 0.05 {
+            assert!(inside > 20, "{image}: roughness {k} changed {inside} part pixels");
+            changed += 1;
+        }
+    }
+    assert!(changed >= 3, "{changed}");
 }

@@ -94,6 +94,33 @@ pub enum Command {
         #[arg(long, default_value_t = 4)]
         columns: usize,
     },
+    /// Describe every sample for another renderer (scripts/cycles-render): scene_ID.json
+    /// with the camera's pinhole view, the part, the stage, the lights, ambient and
+    /// background, all in the camera's OpenCV frame, and the meshes as STL.
+    ///
+    /// Example: photopose dataset describe data/test --out cycles/scenes
+    Describe {
+        /// The dataset folder.
+        dir: PathBuf,
+        /// The folder to write the descriptions to.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Make a copy of a dataset whose images come from another renderer: each sample's
+    /// linear-light view (RENDERS/ID.exr, as `describe` asks for) passed through the rig's
+    /// lens and sensor; labels and masks are kept.
+    ///
+    /// Example: photopose dataset import-render data/test --renders cycles/exr --out data/test_cycles
+    ImportRender {
+        /// The dataset folder the descriptions came from.
+        dir: PathBuf,
+        /// The folder of renders (ID.exr).
+        #[arg(long)]
+        renders: PathBuf,
+        /// The dataset folder to write.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Print the bundled default rig (TOML) to start your own from.
     ///
     /// Example: photopose dataset rig > my_rig.toml
@@ -210,6 +237,16 @@ pub fn run(cmd: Command) -> anyhow::Result<()> {
         Command::Preview { dir, out, count, columns } => {
             let n = photopose_dataset::preview::contact_sheet(&Store::new(&dir), &out, count, columns, 320)?;
             println!("wrote {} ({n} samples)", out.display());
+            Ok(())
+        }
+        Command::Describe { dir, out } => {
+            let n = photopose_dataset::external::describe(&Store::new(&dir), &out)?;
+            println!("described {n} samples in {}", out.display());
+            Ok(())
+        }
+        Command::ImportRender { dir, renders, out } => {
+            let n = photopose_dataset::external::import_renders(&Store::new(&dir), &renders, &out)?;
+            println!("wrote {n} samples rendered elsewhere to {}", out.display());
             Ok(())
         }
         Command::Rig => {

@@ -4,6 +4,8 @@
 pub mod artefacts;
 pub mod bop;
 #[cfg(feature = "gpu")]
+pub mod external;
+#[cfg(feature = "gpu")]
 pub mod generate;
 pub mod loader;
 pub mod preview;

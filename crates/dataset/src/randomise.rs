@@ -57,10 +57,19 @@ pub struct Randomise {
     /// Optical blur, px (at most 16).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub blur_sigma: Option<[f32; 2]>,
+    /// Factor on the part's roughness (0.05 to 4; on its surface maps' roughness where it
+    /// has maps), from the machined-looking to the matt as-built; drawn from
+    /// [`ROUGHNESS_LEVELS`] evenly spaced values across the range (each is a material of its
+    /// own on the GPU).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub part_roughness_scale: Option<[f32; 2]>,
     /// Probability that a sample keeps the rig's own appearance (default 0).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub unchanged_probability: Option<f64>,
 }
+
+/// How many values `part_roughness_scale` is drawn from.
+pub const ROUGHNESS_LEVELS: usize = 4;
 
 /// What one sample drew (its label's `randomised`); `None`: the rig's own value.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -89,6 +98,8 @@ pub struct Randomised {
     pub read_noise: Option<f32>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub blur_sigma: Option<f32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub part_roughness_scale: Option<f32>,
 }
 
 impl Randomised {
@@ -154,6 +165,9 @@ impl Randomise {
         if let Some(r) = self.color_temperature_k {
             range("color_temperature_k", r, 1000.0, 40000.0)?;
         }
+        if let Some(r) = self.part_roughness_scale {
+            range("part_roughness_scale", r, 0.05, 4.0)?;
+        }
         if let Some(p) = self.unchanged_probability
             && !(0.0..=1.0).contains(&p)
         {
@@ -204,6 +218,13 @@ impl Randomise {
     pub fn is_empty(&self) -> bool {
         *self == Self::default()
     }
+
+    /// The part roughness factors a renderer prepares (empty without the range).
+    pub fn roughness_levels(&self) -> Vec<f32> {
+        self.part_roughness_scale.map_or(Vec::new(), |[a, b]| {
+            (0..ROUGHNESS_LEVELS).map(|k| a + (b - a) * k as f32 / (ROUGHNESS_LEVELS - 1) as f32).collect()
+        })
+    }
 }
 
 /// The appearance of sample `index` of a dataset with `seed`; `backgrounds` are the names of
@@ -220,8 +241,8 @@ pub fn draw(r: &Randomise, seed: u64, index: u64, backgrounds: &[String]) -> Ran
     // Every field has its own uniforms whether or not it is set, so that adding one range to
     // a rig leaves the others' draws as they were: background colour 0..3, stage colour
     // 3..6, ambient 6..9, photograph or not 9, which photograph 10, unchanged or not 11,
-    // then the scalars in field order.
-    let t: [f32; 19] = std::array::from_fn(|_| rng.random::<f32>());
+    // then the scalars in field order (the part's roughness last, 19).
+    let t: [f32; 20] = std::array::from_fn(|_| rng.random::<f32>());
     let scalar = |r: Option<[f32; 2]>, k: usize| r.map(|[a, b]| a + (b - a) * t[k]);
     let colour =
         |r: Option<[[f32; 3]; 2]>, k: usize| r.map(|[a, b]| [0, 1, 2].map(|c| a[c] + (b[c] - a[c]) * t[k + c]));
@@ -243,6 +264,10 @@ pub fn draw(r: &Randomise, seed: u64, index: u64, backgrounds: &[String]) -> Ran
         read_noise: scalar(r.read_noise, 16),
         blur_sigma: scalar(r.blur_sigma, 17),
         key_azimuth_deg: scalar(r.key_azimuth_deg, 18),
+        part_roughness_scale: r.part_roughness_scale.map(|_| {
+            let levels = r.roughness_levels();
+            levels[((t[19] * levels.len() as f32) as usize).min(levels.len() - 1)]
+        }),
     }
 }
 
@@ -287,6 +312,7 @@ mod tests {
             exposure_scale: Some([0.7, 1.4]),
             read_noise: Some([2.0, 12.0]),
             blur_sigma: Some([0.0, 1.0]),
+            part_roughness_scale: Some([0.3, 1.5]),
             ..Randomise::default()
         }
     }
@@ -304,6 +330,7 @@ mod tests {
             assert!((0.5..=1.5).contains(&s));
             assert!(d.background_color.unwrap().iter().all(|c| (0.0..=0.5).contains(c)));
             assert!((3000.0..=6500.0).contains(&d.color_temperature_k.unwrap()));
+            assert!(r.roughness_levels().contains(&d.part_roughness_scale.unwrap()));
         }
         assert!(draw(&Randomise::default(), 1, 0, &[]).is_empty());
     }

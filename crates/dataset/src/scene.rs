@@ -12,6 +12,7 @@ use photopose_render::gpu::{
 };
 use photopose_render::mesh::Mesh;
 use photopose_render::pose::Isometry3;
+use photopose_render::sensor::SensorModel;
 use photopose_texture::maps::{MapParams, load_maps, maps_from_height};
 use photopose_texture::pbf::{PbfParams, Skin, synthesize_pbf};
 
@@ -53,6 +54,8 @@ pub struct RigRenderer {
     disc: GpuMesh,
     disc_mat: GpuMaterial,
     part_mat: GpuMaterial,
+    /// The part's material at each `[randomise]` roughness level (factor, material).
+    part_mats: Vec<(f32, GpuMaterial)>,
     background: Background,
     /// The `[randomise]` background photographs (file name, image at the output size).
     backgrounds: Vec<(String, Arc<image::RgbaImage>)>,
@@ -82,6 +85,15 @@ impl RigRenderer {
             None => MaterialDesc::ti64(),
         };
         let part_mat = renderer.upload_material(&part_desc)?;
+        let part_mats = rig
+            .randomise
+            .roughness_levels()
+            .into_iter()
+            .map(|k| {
+                let desc = MaterialDesc { roughness: part_desc.roughness * k, ..part_desc.clone() };
+                Ok((k, renderer.upload_material(&desc)?))
+            })
+            .collect::<Result<Vec<_>, DatasetError>>()?;
         let background = match &rig.background.image {
             Some(p) => {
                 let path = rig_dir.join(p);
@@ -121,6 +133,7 @@ impl RigRenderer {
             disc,
             disc_mat,
             part_mat,
+            part_mats,
             background,
             backgrounds,
             opts,
@@ -176,24 +189,11 @@ impl RigRenderer {
         let (mesh, rests) = &self.parts[part];
         let rest = pick(rests, s.rest_u);
         let p = SamplePoses { rest, ..poses(&self.rig, &rests[rest].world_from_model, s) };
-        let l = &self.rig.lights;
-        let world_from_cam = p.cam_from_world.inverse();
-        let mut lights = Vec::new();
-        let tint = a.light_tint();
-        let scaled = |v: f32| tint.map(|t| t * v);
-        if let Some(d) = l.key_direction {
-            let irradiance = scaled(l.key_irradiance * a.key_irradiance_scale.unwrap_or(1.0));
-            let turn = DQuat::from_rotation_z((a.key_azimuth_deg.unwrap_or(0.0) as f64).to_radians());
-            lights.push(Light::Directional { direction: turn * DVec3::from(d).normalize(), irradiance });
-        }
-        let phase = Isometry3::from_rotation(DQuat::from_rotation_z(s.ring_phase_deg.to_radians()));
-        lights.extend(Light::ring(
-            &(world_from_cam * phase),
-            l.ring_lamps,
-            l.ring_radius_mm,
-            0.0,
-            scaled(l.ring_intensity * s.light_gain * a.ring_intensity_scale.unwrap_or(1.0)),
-        ));
+        let lights = sample_lights(&self.rig, &p.cam_from_world, s, a);
+        let part_mat = match a.part_roughness_scale {
+            Some(k) => self.part_mats.iter().find(|(level, _)| *level == k).map(|(_, m)| m).unwrap_or(&self.part_mat),
+            None => &self.part_mat,
+        };
         let stage_mat = match a.stage_color {
             Some(c) => Some(self.renderer.upload_material(&MaterialDesc::matte(c, 0.7))?),
             None => None,
@@ -210,7 +210,7 @@ impl RigRenderer {
             camera: self.camera,
             cam_from_world: p.cam_from_world,
             objects: vec![
-                DrawObject { mesh, world_from_model: p.world_from_model, material: Some(&self.part_mat), id: PART_ID },
+                DrawObject { mesh, world_from_model: p.world_from_model, material: Some(part_mat), id: PART_ID },
                 DrawObject {
                     mesh: &self.disc,
                     world_from_model: p.world_from_stage,
@@ -219,18 +219,47 @@ impl RigRenderer {
                 },
             ],
             lights,
-            ambient: a.ambient.unwrap_or(l.ambient),
+            ambient: a.ambient.unwrap_or(self.rig.lights.ambient),
             background,
         };
-        let base = &self.opts.sensor;
-        let sensor = photopose_render::sensor::SensorModel {
-            seed: s.noise_seed,
-            exposure: base.exposure * a.exposure_scale.unwrap_or(1.0),
-            read_noise: a.read_noise.unwrap_or(base.read_noise),
-            blur_sigma: a.blur_sigma.unwrap_or(base.blur_sigma),
-            ..*base
-        };
+        let sensor = sample_sensor(&self.opts.sensor, s, a);
         let opts = RenderOptions { sensor, ..self.opts };
         Ok((self.renderer.submit(&scene, &opts)?, p))
+    }
+}
+
+/// The lights of sample `s` with appearance `a` (world frame): the key light turned and
+/// scaled as drawn, the ring around the camera at `cam_from_world`, both tinted.
+pub fn sample_lights(rig: &Rig, cam_from_world: &Isometry3, s: &StageSample, a: &Randomised) -> Vec<Light> {
+    let l = &rig.lights;
+    let world_from_cam = cam_from_world.inverse();
+    let mut lights = Vec::new();
+    let tint = a.light_tint();
+    let scaled = |v: f32| tint.map(|t| t * v);
+    if let Some(d) = l.key_direction {
+        let irradiance = scaled(l.key_irradiance * a.key_irradiance_scale.unwrap_or(1.0));
+        let turn = DQuat::from_rotation_z((a.key_azimuth_deg.unwrap_or(0.0) as f64).to_radians());
+        lights.push(Light::Directional { direction: turn * DVec3::from(d).normalize(), irradiance });
+    }
+    let phase = Isometry3::from_rotation(DQuat::from_rotation_z(s.ring_phase_deg.to_radians()));
+    lights.extend(Light::ring(
+        &(world_from_cam * phase),
+        l.ring_lamps,
+        l.ring_radius_mm,
+        0.0,
+        scaled(l.ring_intensity * s.light_gain * a.ring_intensity_scale.unwrap_or(1.0)),
+    ));
+    lights
+}
+
+/// The sensor of sample `s` with appearance `a`: the rig's, with the sample's noise seed and
+/// the exposure, read noise and blur drawn.
+pub fn sample_sensor(base: &SensorModel, s: &StageSample, a: &Randomised) -> SensorModel {
+    SensorModel {
+        seed: s.noise_seed,
+        exposure: base.exposure * a.exposure_scale.unwrap_or(1.0),
+        read_noise: a.read_noise.unwrap_or(base.read_noise),
+        blur_sigma: a.blur_sigma.unwrap_or(base.blur_sigma),
+        ..*base
     }
 }

@@ -66,9 +66,9 @@ pub struct Options {
     pub flips: bool,
     /// Weight of the newly sampled colour histograms against the previous level's.
     pub histogram_rate: f32,
-    /// When no start converges, run them again from a pyramid level twice as coarse (a
-    /// wider basin at the cost of detail early on; only failures pay for it) and keep the
-    /// best-supported result of all runs.
+    /// When no start ends with enough support (`min_support`), run them again from a
+    /// pyramid level twice as coarse (a wider basin at the cost of detail early on; only
+    /// such failures pay for it) and keep the best result of all runs, a converged one first.
     pub retry_coarser: bool,
 }
 
@@ -256,7 +256,9 @@ impl Refiner {
         let mut iterations = 0;
         let coarsening = if self.options.retry_coarser { &[1, 2][..] } else { &[1][..] };
         for &coarser in coarsening {
-            if best.as_ref().is_some_and(|b| b.converged) {
+            // Retry only where the photograph does not support the result: one that merely
+            // did not settle (support enough) is not helped by a wider basin.
+            if best.as_ref().is_some_and(|b| b.converged || b.support >= self.options.min_support) {
                 break;
             }
             for s in starts {

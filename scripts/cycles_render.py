@@ -2,6 +2,8 @@
 #
 #   blender -b --factory-startup -P scripts/cycles_render.py -- SCENES_DIR OUT_DIR [SAMPLES [BOUNCES]]
 #
+# CYCLES_PART_SURFACE (environment, JSON like the descriptions' "surface") replaces the
+# part's surface, for measuring what the material changes.
 # BOUNCES (default 12) limits the light paths: 0 renders direct light only (no
 # interreflection between the part's faces), for measuring what interreflection changes.
 # Writes OUT_DIR/ID.exr per scene_ID.json: linear light, no tone mapping, the description's
@@ -27,6 +29,7 @@ if len(argv) < 2:
 scenes_dir, out_dir = argv[0], argv[1]
 samples = int(argv[2]) if len(argv) > 2 else 128
 bounces = int(argv[3]) if len(argv) > 3 else 12
+part_surface = json.loads(os.environ["CYCLES_PART_SURFACE"]) if os.environ.get("CYCLES_PART_SURFACE") else None
 os.makedirs(out_dir, exist_ok=True)
 
 
@@ -159,7 +162,8 @@ for name in files:
         obj = bodies[d[key]["mesh"]]
         obj.matrix_world = matrix(d[key]["cam_from_model"])
         obj.data.materials.clear()
-        obj.data.materials.append(material(key, d[key]["surface"]))
+        surface = part_surface if key == "part" and part_surface else d[key]["surface"]
+        obj.data.materials.append(material(key, surface))
     for light in lights:
         bpy.data.objects.remove(light, do_unlink=True)
     lights = []

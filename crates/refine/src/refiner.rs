@@ -15,6 +15,9 @@ use crate::pyramid::Pyramid;
 use crate::silhouette::{ContourPoint, PreparedMesh, Silhouette};
 
 type M6 = SMatrix<f64, 6, 6>;
+/// Most rotation (degrees) from its start a result of the coarser retry may end at and
+/// still be called converged.
+const MAX_RETRY_TURN_DEG: f64 = 25.0;
 /// Measured edge offsets beyond this (px) are down-weighted (Huber) in the edge stage.
 const EDGE_HUBER_PX: f64 = 1.0;
 type V6 = SVector<f64, 6>;
@@ -248,7 +251,8 @@ impl Refiner {
                 return Err(RefineError::invalid(format!("initial pose {i}"), "not a finite rigid transform"));
             }
         }
-        // Levels up to the coarsest stride any start can ask for (automatic: at most 16), twice that for a retry.
+        // Levels up to the coarsest stride any start can ask for (automatic: at most 16),
+        // twice that for a retry.
         let retry = if self.options.retry_coarser { 2 } else { 1 };
         let strides = retry * if self.options.coarsest_stride > 0 { self.options.coarsest_stride } else { 16 };
         let pyr = Pyramid::new(image, strides.trailing_zeros() as usize + 1, self.options.srgb);
@@ -262,8 +266,18 @@ impl Refiner {
                 break;
             }
             for s in starts {
-                let r = self.refine_one(&pyr, s, coarser)?;
+                let mut r = self.refine_one(&pyr, s, coarser)?;
                 iterations += r.iterations;
+                // The wider basin is for starts a few tens of degrees off; a retry that
+                // turns the part further has found a near-symmetric twin, not the pose.
+                let turned = photopose_render::pose::rotation_distance_deg(r.cam_from_model.rotation, s.rotation);
+                if coarser > 1 && r.converged && turned > MAX_RETRY_TURN_DEG {
+                    r.converged = false;
+                    r.reason = Some(format!(
+                        "the coarser retry turned the part {turned:.0} degrees from its start (more than \
+                         {MAX_RETRY_TURN_DEG}): a near-symmetric pose, not trusted"
+                    ));
+                }
                 // Converged first; then region support plus edge support; within 0.005 of
                 // each other, the smaller residual.
                 let score = |r: &Refined| r.support + r.edge_support;

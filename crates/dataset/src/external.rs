@@ -27,8 +27,6 @@ use crate::store::{Label, Manifest, Store, finalise, sample_stem, sha256_hex, wr
 
 /// Format tag of a scene description.
 pub const SCENE_FORMAT: &str = "photopose-scene/1";
-/// Largest side of a described view, px.
-pub const MAX_VIEW_SIDE: u32 = 16_384;
 
 /// The pinhole view another renderer draws: square pixels, principal point at the centre
 /// (`cx = (width - 1) / 2`, `cy = (height - 1) / 2` in OpenCV pixel coordinates).
@@ -43,19 +41,19 @@ pub struct ViewCamera {
 }
 
 impl ViewCamera {
-    /// The view covering `camera`'s undistorted field (plus 2 px) at its horizontal focal
-    /// length.
+    /// The view covering `camera`'s undistorted field (plus 2 px) at its larger focal
+    /// length; refused beyond the image limits (`MAX_IMAGE_SIDE`, `MAX_IMAGE_PIXELS`).
     pub fn for_camera(camera: &Camera) -> Result<Self, DatasetError> {
         let (lo, hi) = camera.undistorted_bounds()?;
         let f = camera.fx.max(camera.fy);
         let side = |a: f64, b: f64| 2 * ((a.abs().max(b.abs()) * f).ceil() as u64 + 2);
         let (w, h) = (side(lo.x, hi.x), side(lo.y, hi.y));
-        if w > u64::from(MAX_VIEW_SIDE) || h > u64::from(MAX_VIEW_SIDE) {
-            return Err(DatasetError::Config {
-                path: PathBuf::from("camera"),
-                message: format!("the lens's field needs a {w} x {h} pinhole view (MAX_VIEW_SIDE {MAX_VIEW_SIDE})"),
-            });
-        }
+        let refuse = |e: photopose_io::limits::Exceeded| DatasetError::Config {
+            path: PathBuf::from("camera"),
+            message: format!("the lens's field needs a {w} x {h} pinhole view: {e}"),
+        };
+        photopose_io::check_limit("view.width", w.max(h), "MAX_IMAGE_SIDE").map_err(refuse)?;
+        photopose_io::check_limit("view.width x view.height", w * h, "MAX_IMAGE_PIXELS").map_err(refuse)?;
         Ok(Self { width: w as u32, height: h as u32, f_px: f })
     }
 

@@ -11,7 +11,7 @@
 use std::path::{Path, PathBuf};
 
 use glam::DVec2;
-use image::{ImageBuffer, Luma, Rgb};
+use image::{DynamicImage, ImageBuffer};
 use photopose_render::Camera;
 use photopose_render::gpu::{Light, MaterialDesc};
 use photopose_render::mesh::{LoadOptions, load_mesh};
@@ -333,10 +333,6 @@ fn blur(img: &mut [[f32; 3]], width: usize, sigma: f32) {
     }
 }
 
-fn srgb_encode(c: f32) -> f32 {
-    if c <= 0.003_130_8 { 12.92 * c } else { 1.055 * c.powf(1.0 / 2.4) - 0.055 }
-}
-
 /// The photograph the rig's lens and sensor make of `view` (the other renderer's pinhole
 /// radiance): PNG bytes.
 fn develop(view: &Radiance, vc: &ViewCamera, camera: &Camera, sensor: &SensorModel, noise_seed: u64) -> Vec<u8> {
@@ -377,33 +373,30 @@ fn develop(view: &Radiance, vc: &ViewCamera, camera: &Camera, sensor: &SensorMod
         for c in 0..3 {
             let mut dn = (e[c] / sensor.full_well * sensor.gain).clamp(0.0, 1.0);
             if sensor.srgb {
-                dn = srgb_encode(dn);
+                dn = photopose_texture::maps::linear_to_srgb(dn);
             }
             values.push((dn * max_dn).round());
         }
     }
-    let mut bytes = Vec::new();
-    let cursor = &mut std::io::Cursor::new(&mut bytes);
     let (w, h) = (camera.width, camera.height);
-    let r = match (sensor.bit_depth, sensor.grey) {
-        (16, false) => ImageBuffer::<Rgb<u16>, _>::from_raw(w, h, values.iter().map(|v| *v as u16).collect::<Vec<_>>())
-            .expect("size")
-            .write_to(cursor, image::ImageFormat::Png),
-        (16, true) => {
-            ImageBuffer::<Luma<u16>, _>::from_raw(w, h, values.chunks(3).map(|v| v[0] as u16).collect::<Vec<_>>())
-                .expect("size")
-                .write_to(cursor, image::ImageFormat::Png)
+    // `values` holds three channels per pixel (equal when grey), already quantised.
+    let size = "values hold width x height pixels";
+    let img = match (sensor.bit_depth == 16, sensor.grey) {
+        (true, false) => DynamicImage::ImageRgb16(
+            ImageBuffer::from_raw(w, h, values.iter().map(|v| *v as u16).collect()).expect(size),
+        ),
+        (true, true) => DynamicImage::ImageLuma16(
+            ImageBuffer::from_raw(w, h, values.iter().step_by(3).map(|v| *v as u16).collect()).expect(size),
+        ),
+        (false, false) => {
+            DynamicImage::ImageRgb8(ImageBuffer::from_raw(w, h, values.iter().map(|v| *v as u8).collect()).expect(size))
         }
-        (_, false) => ImageBuffer::<Rgb<u8>, _>::from_raw(w, h, values.iter().map(|v| *v as u8).collect::<Vec<_>>())
-            .expect("size")
-            .write_to(cursor, image::ImageFormat::Png),
-        (_, true) => {
-            ImageBuffer::<Luma<u8>, _>::from_raw(w, h, values.chunks(3).map(|v| v[0] as u8).collect::<Vec<_>>())
-                .expect("size")
-                .write_to(cursor, image::ImageFormat::Png)
-        }
+        (false, true) => DynamicImage::ImageLuma8(
+            ImageBuffer::from_raw(w, h, values.iter().step_by(3).map(|v| *v as u8).collect()).expect(size),
+        ),
     };
-    r.expect("PNG encoding into memory");
+    let mut bytes = Vec::new();
+    img.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png).expect("PNG encoding into memory");
     bytes
 }
 

@@ -286,3 +286,75 @@ fn the_robustness_report_compares_each_set_with_the_in_domain_one() {
     assert!(md.contains("| again | 120 |"), "{md}");
     assert!(photopose_net::eval::robustness(&p, &[]).unwrap_err().to_string().contains("in-domain"));
 }
+
+/// An object-centred crop network, trained on the same images with the shared network as
+/// its locator: its bundle carries the locator, each prediction the crop it saw (the crop
+/// around the locator's translation, at the configured metric extent), and it beats the
+/// constant; without its locator it is a named error, and a crop network is refused as a
+/// locator.
+#[test]
+fn a_crop_network_predicts_from_crops_its_locator_places() {
+    let t = trained();
+    let dir = tempfile::tempdir().unwrap();
+    let (run, loc) = (dir.path().join("crop"), t.run.join("bundle"));
+    let train = |locator: &Path, out: &Path| {
+        photopose(&[
+            "train",
+            "--data",
+            t.data.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--input",
+            "64x64",
+            "--head",
+            "sixd",
+            "--lr",
+            "1e-3",
+            "--batch",
+            "16",
+            "--epochs",
+            "25",
+            "--locator",
+            locator.to_str().unwrap(),
+            "--crop-extent",
+            "90",
+            "--json",
+        ])
+    };
+    let out = train(&loc, &run);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let bundle = run.join("bundle");
+    assert!(bundle.join("locator/bundle.json").is_file() && bundle.join("locator/weights.safetensors").is_file());
+    let p = Predictor::load(&bundle).unwrap();
+    assert!(p.is_crop() && p.meta().model.crop.unwrap().extent_mm == 90.0);
+    let data = CachedDataset::load(&t.data, p.meta().model.input).unwrap();
+    let (rep, preds) =
+        photopose_net::eval::evaluate(&p, &data, &t.data, Some(photopose_dataset::store::Split::Val), None).unwrap();
+    eprintln!("crop network: MAE {:.4}, constant {:.4}", rep.mae_norm_mean, rep.baseline_mae_norm_mean);
+    assert!(rep.mae_norm_mean < 0.8 * rep.baseline_mae_norm_mean, "{rep:?}");
+    // Each crop is the one around the locator's translation.
+    let locator = Predictor::load(&loc).unwrap();
+    let (i, pred) = preds[0];
+    let img = image::open(t.data.join(&data.labels[i].image)).unwrap();
+    let l = locator.predict(&img).unwrap();
+    let cam = p.meta().camera.clone().into_camera().unwrap().scaled(img.width(), img.height()).unwrap();
+    let cfg = p.meta().model.crop.unwrap();
+    let want = photopose_dataset::crop::CropBox::around(&cam, l.cam_from_model.translation, &cfg).unwrap();
+    let got = pred.crop.expect("a crop network's prediction carries its crop");
+    // (A batch of 12 and a batch of 1 differ in the last digits of the locator's output.)
+    assert!((got.cx - want.cx).abs() < 1e-3 && (got.side - want.side).abs() < 1e-3, "{got:?} vs {want:?}");
+    assert!(locator.predict(&img).unwrap().crop.is_none());
+    // Its inputs cannot be given without photographs.
+    assert!(p.predict_inputs(data.image_bytes(i), 1).unwrap_err().to_string().contains("photographs"));
+
+    // Without its locator.
+    let bare = dir.path().join("bare");
+    crate::common::copy_dir(&bundle, &bare);
+    std::fs::remove_dir_all(bare.join("locator")).unwrap();
+    let Err(e) = Predictor::load(&bare) else { panic!("a crop bundle without its locator loaded") };
+    assert!(e.to_string().contains("locator"), "{e}");
+    // A crop network as the locator.
+    let out = train(&bundle, &dir.path().join("crop2"));
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("whole-image"), "{}", String::from_utf8_lossy(&out.stderr));
+}

@@ -191,9 +191,59 @@ pub struct TrainArgs {
     print_defaults: bool,
     #[command(flatten)]
     overrides: Overrides,
+    /// Train an object-centred crop network: it sees a square crop around the part that
+    /// this whole-image bundle locates (copied into the new bundle as `locator/`); give a
+    /// square --input.
+    #[arg(long)]
+    locator: Option<PathBuf>,
+    /// The crop's side in mm at the part's depth (default: 2.2 times the farthest vertex
+    /// of the dataset's artefacts from their origin). Needs --locator.
+    #[arg(long, requires = "locator")]
+    crop_extent: Option<f64>,
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
+}
+
+/// The crop configuration `--locator` asks for (the config file's `[model.crop]` if it has
+/// one), after checking that the locator is a whole-image bundle of the dataset's camera.
+fn crop_config(
+    data_dir: &Path,
+    locator: &Path,
+    extent: Option<f64>,
+    configured: Option<photopose_dataset::crop::CropConfig>,
+) -> anyhow::Result<photopose_dataset::crop::CropConfig> {
+    let loc = photopose_net::bundle::BundleMeta::load(locator)?;
+    if loc.model.crop.is_some() {
+        anyhow::bail!("{}: the locator must be a whole-image network, not a crop network", locator.display());
+    }
+    let manifest = photopose_dataset::store::Store::new(data_dir).manifest()?;
+    let dataset_camera = photopose_render::camera::CameraFile::from(&manifest.camera.clone().into_camera()?);
+    if !photopose_net::bundle::same_geometry(&loc.camera, &dataset_camera) {
+        anyhow::bail!(
+            "{}: the locator was trained for another camera than {}'s",
+            locator.display(),
+            data_dir.display()
+        );
+    }
+    let extent = match (extent, configured) {
+        (Some(e), _) => e,
+        (None, Some(c)) => return Ok(c),
+        (None, None) => {
+            let meshes = manifest
+                .artefacts
+                .iter()
+                .map(|a| Ok(photopose_render::mesh::load_mesh(&data_dir.join(&a.file), &Default::default())?.0))
+                .collect::<anyhow::Result<Vec<_>>>()?;
+            photopose_dataset::crop::extent_for(&meshes.iter().collect::<Vec<_>>())
+        }
+    };
+    let c = photopose_dataset::crop::CropConfig {
+        extent_mm: extent,
+        ..configured.unwrap_or(photopose_dataset::crop::CropConfig::new(extent))
+    };
+    c.validate().map_err(|e| anyhow::anyhow!("--crop-extent: {e}"))?;
+    Ok(c)
 }
 
 pub fn run_train(a: TrainArgs) -> anyhow::Result<()> {
@@ -204,9 +254,20 @@ pub fn run_train(a: TrainArgs) -> anyhow::Result<()> {
     let (data_dir, out) = (a.data.expect("clap"), a.out.expect("clap"));
     let mut cfg = load_config(a.config.as_ref())?;
     a.overrides.apply(&mut cfg)?;
+    if let Some(loc) = &a.locator {
+        cfg.model.crop = Some(crop_config(&data_dir, loc, a.crop_extent, cfg.model.crop)?);
+    }
     cfg.model.validate()?;
-    let data = CachedDataset::load(&data_dir, cfg.model.input)?;
+    let data = CachedDataset::load_with(&data_dir, cfg.model.input, cfg.model.crop)?;
     let r = train_one(&data_dir, &data, &cfg, &out, a.json)?;
+    match (&a.locator, cfg.model.crop) {
+        (Some(loc), _) => photopose_net::bundle::attach_locator(&out.join("bundle"), loc)?,
+        (None, Some(_)) => eprintln!(
+            "{}: a crop network: attach its locator by running this again with --locator",
+            out.join("bundle").display()
+        ),
+        (None, None) => {}
+    }
     if a.json {
         return crate::print_json(&r);
     }

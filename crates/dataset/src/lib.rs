@@ -3,6 +3,7 @@
 
 pub mod artefacts;
 pub mod bop;
+pub mod crop;
 #[cfg(feature = "gpu")]
 pub mod external;
 #[cfg(feature = "gpu")]

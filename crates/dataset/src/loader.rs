@@ -64,12 +64,38 @@ pub struct CachedDataset {
     pub camera: Camera,
     /// Labels, in id order.
     pub labels: Vec<Label>,
+    /// Crop mode: the configuration, the photographs' camera and each sample's crop.
+    pub crops: Option<Crops>,
     images: Vec<Vec<u8>>,
+}
+
+/// The crops a [`CachedDataset`] holds instead of whole images.
+pub struct Crops {
+    /// How they were made.
+    pub config: crate::crop::CropConfig,
+    /// The camera of the photographs (the dataset's, at its image size).
+    pub camera: Camera,
+    /// Each sample's crop, in label order (its training jitter drawn from its id).
+    pub boxes: Vec<crate::crop::CropBox>,
 }
 
 impl CachedDataset {
     /// Decode and resize every image of a complete dataset once (in parallel).
     pub fn load(dir: &Path, spec: InputSpec) -> Result<Self, DatasetError> {
+        Self::load_with(dir, spec, None)
+    }
+
+    /// [`Self::load`], or with `crop` each sample's training crop (the truth's, jittered
+    /// from its id) at the input size instead of the whole image.
+    pub fn load_with(dir: &Path, spec: InputSpec, crop: Option<crate::crop::CropConfig>) -> Result<Self, DatasetError> {
+        if let Some(c) = &crop {
+            c.validate()
+                .map_err(|e| DatasetError::Config { path: dir.to_path_buf(), message: format!("crop: {e}") })?;
+            if spec.width != spec.height {
+                let message = format!("crop input {}x{}: crops are square", spec.width, spec.height);
+                return Err(DatasetError::Config { path: dir.to_path_buf(), message });
+            }
+        }
         if spec.channels != 1 && spec.channels != 3 || spec.width == 0 || spec.height == 0 {
             return Err(DatasetError::Config {
                 path: dir.to_path_buf(),
@@ -85,21 +111,58 @@ impl CachedDataset {
             });
         }
         let labels = store.labels()?;
-        let images = labels
-            .par_iter()
-            .map(|l| {
-                let p = dir.join(&l.image);
-                let img = image::open(&p).map_err(|e| DatasetError::Io { path: p.clone(), message: e.to_string() })?;
-                Ok(to_input_bytes(&img, &spec))
-            })
-            .collect::<Result<Vec<_>, DatasetError>>()?;
-        let camera = manifest
+        let full = manifest
             .camera
             .clone()
             .into_camera()
-            .and_then(|c| c.scaled(spec.width, spec.height))
             .map_err(|e| DatasetError::Config { path: store.manifest_path(), message: e.to_string() })?;
-        Ok(Self { manifest, spec, camera, labels, images })
+        let crops = match crop {
+            None => None,
+            Some(config) => {
+                let boxes = labels
+                    .iter()
+                    .map(|l| {
+                        crate::crop::CropBox::jittered(&full, &l.cam_from_model, &config, l.id).ok_or_else(|| {
+                            let message = format!("sample {}: the part's origin does not project into the image", l.id);
+                            DatasetError::Config { path: dir.join("labels.jsonl"), message }
+                        })
+                    })
+                    .collect::<Result<Vec<_>, _>>()?;
+                Some(Crops { config, camera: full.clone(), boxes })
+            }
+        };
+        let images = labels
+            .par_iter()
+            .enumerate()
+            .map(|(i, l)| {
+                let p = dir.join(&l.image);
+                let img = image::open(&p).map_err(|e| DatasetError::Io { path: p.clone(), message: e.to_string() })?;
+                if crops.is_some() && (img.width(), img.height()) != (full.width, full.height) {
+                    let message = format!(
+                        "{}x{} px; the manifest's camera is {}x{}",
+                        img.width(),
+                        img.height(),
+                        full.width,
+                        full.height
+                    );
+                    return Err(DatasetError::Config { path: p, message });
+                }
+                Ok(match &crops {
+                    Some(c) => c.boxes[i].input_bytes(&img, &spec),
+                    None => to_input_bytes(&img, &spec),
+                })
+            })
+            .collect::<Result<Vec<_>, DatasetError>>()?;
+        let camera = full
+            .scaled(spec.width, spec.height)
+            .map_err(|e| DatasetError::Config { path: store.manifest_path(), message: e.to_string() })?;
+        Ok(Self { manifest, spec, camera, labels, crops, images })
+    }
+
+    /// The three crop-relative translation targets of sample `i` (crop mode only).
+    pub fn crop_targets(&self, i: usize) -> Option<[f64; 3]> {
+        let c = self.crops.as_ref()?;
+        c.boxes[i].targets(&c.camera, &self.labels[i].cam_from_model, &c.config)
     }
 
     /// Indices (into [`Self::labels`]) of a split.

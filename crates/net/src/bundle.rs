@@ -6,8 +6,10 @@ use photopose_io::Invalid;
 use std::path::Path;
 
 use glam::DQuat;
+use photopose_dataset::crop::{CropBox, CropConfig};
 use photopose_dataset::sample::{Normalisation, SixDof};
 use photopose_dataset::store::write_atomic;
+use photopose_render::Camera;
 use photopose_render::camera::CameraFile;
 use photopose_render::pose::{rotation_from_6d, rotation_to_6d};
 use serde::{Deserialize, Serialize};
@@ -134,6 +136,27 @@ pub fn decode(head: Head, out: &[f32], norm: &Normalisation) -> SixDof {
     }
 }
 
+/// The six values a crop network's output row means: the rotation as [`decode`] reads it,
+/// the translation from the three crop-relative outputs in `crop` of a photograph taken
+/// through `camera` (see [`photopose_dataset::crop`]).
+pub fn decode_in_crop(
+    head: Head,
+    out: &[f32],
+    norm: &Normalisation,
+    crop: &CropBox,
+    camera: &Camera,
+    cfg: &CropConfig,
+) -> SixDof {
+    let six = decode(head, out, norm);
+    let o = [out[0] as f64, out[1] as f64, out[2] as f64];
+    // Off the lens's invertible region: the pinhole reading of the same offsets.
+    let t = crop.translation(camera, o, cfg).unwrap_or_else(|| {
+        let pin = Camera { distortion: Default::default(), ..camera.clone() };
+        crop.translation(&pin, o, cfg).unwrap_or(glam::DVec3::new(0.0, 0.0, crop.z))
+    });
+    SixDof { x: t.x, y: t.y, z: t.z, ..six }
+}
+
 /// Write every variable of `vs` to a safetensors file, in standard (NCHW) layout whatever
 /// the layout the variables have in memory.
 pub fn save_weights(vs: &nn::VarStore, path: &Path) -> Result<(), NetError> {
@@ -152,4 +175,57 @@ pub fn save_bundle(vs: &nn::VarStore, meta: &BundleMeta, dir: &Path) -> Result<(
     save_weights_atomic(vs, &dir.join("weights.safetensors"))?;
     write_atomic(&dir.join("bundle.json"), &serde_json::to_vec_pretty(meta).expect("serialisable"))
         .map_err(|e| NetError::file(dir, e.to_string()))
+}
+
+/// Folder of a crop bundle that holds its locator (a whole-image bundle).
+pub const LOCATOR_DIR: &str = "locator";
+
+/// Copy the whole-image bundle `locator` into the crop bundle `dir` (as `dir/locator/`,
+/// its weights and meshes first and its `bundle.json` last, each atomically), after checking
+/// that it is a whole-image bundle of the same camera.
+pub fn attach_locator(dir: &Path, locator: &Path) -> Result<(), NetError> {
+    let meta = BundleMeta::load(dir)?;
+    let loc = BundleMeta::load(locator)?;
+    check_locator(&meta, &loc).map_err(|e| NetError::file(locator.join("bundle.json"), e))?;
+    let to = dir.join(LOCATOR_DIR);
+    let mut files: Vec<&str> = vec!["weights.safetensors"];
+    files.extend(loc.artefact_files.iter().map(String::as_str));
+    files.push("bundle.json");
+    for f in files {
+        let src = photopose_io::paths::join_inside(locator, f).map_err(|e| NetError::file(locator, e.to_string()))?;
+        let bytes = std::fs::read(&src).map_err(|e| NetError::file(&src, e.to_string()))?;
+        let dst = photopose_io::paths::join_inside(&to, f).map_err(|e| NetError::file(&to, e.to_string()))?;
+        write_atomic(&dst, &bytes).map_err(|e| NetError::file(&dst, e.to_string()))?;
+    }
+    Ok(())
+}
+
+/// Why `loc` cannot locate parts for the crop network `meta` (`Err`), if it cannot: it must
+/// be a whole-image network of the same camera (intrinsics relative to the image size and
+/// the lens within 1e-6).
+pub fn check_locator(meta: &BundleMeta, loc: &BundleMeta) -> Result<(), String> {
+    if meta.model.crop.is_none() {
+        return Err("a locator belongs to a crop network; this bundle sees whole images".into());
+    }
+    if loc.model.crop.is_some() {
+        return Err("the locator must be a whole-image network, not another crop network".into());
+    }
+    if !same_geometry(&meta.camera, &loc.camera) {
+        return Err("the locator was trained for another camera than the crop network".into());
+    }
+    Ok(())
+}
+
+/// Whether two cameras are one camera at two image sizes: intrinsics relative to the image
+/// size and the lens agree within 1e-6.
+pub fn same_geometry(a: &CameraFile, b: &CameraFile) -> bool {
+    let rel = |c: &CameraFile| {
+        let (w, h) = (c.width as f64, c.height as f64);
+        [c.fx / w, c.fy / h, (c.cx + 0.5) / w, (c.cy + 0.5) / h]
+    };
+    let (x, y) = (rel(a), rel(b));
+    a.model == b.model
+        && a.distortion.len() == b.distortion.len()
+        && a.distortion.iter().zip(&b.distortion).all(|(p, q)| (p - q).abs() <= 1e-9)
+        && x.iter().zip(&y).all(|(p, q)| (p - q).abs() <= 1e-6)
 }

@@ -38,7 +38,8 @@ pub struct EvalReport {
     pub recall_5deg_5mm: f64,
     /// Recall at 2 deg and 2 mm.
     pub recall_2deg_2mm: f64,
-    /// Milliseconds per image (batches of 32, the network alone).
+    /// Milliseconds per image (batches of 32, the network alone; a crop network with its
+    /// locator, and decoding and cropping the photographs).
     pub ms_per_image: f64,
 }
 
@@ -87,6 +88,18 @@ pub fn evaluate(
     let t0 = std::time::Instant::now();
     let mut preds = Vec::with_capacity(idx.len());
     for chunk in idx.chunks(32) {
+        if model.is_crop() {
+            // A crop network crops the photographs where its locator finds the part.
+            let images = chunk
+                .iter()
+                .map(|&i| {
+                    let p = dir.join(&data.labels[i].image);
+                    image::open(&p).map_err(|e| NetError::file(&p, e.to_string()))
+                })
+                .collect::<Result<Vec<_>, _>>()?;
+            preds.extend(chunk.iter().copied().zip(model.predict_batch(&images)?));
+            continue;
+        }
         let mut bytes = Vec::with_capacity(chunk.len() * data.spec.len());
         for &i in chunk {
             bytes.extend_from_slice(data.image_bytes(i));

@@ -61,6 +61,10 @@ pub struct ModelConfig {
     pub dropout: f64,
     /// Rotation head.
     pub head: Head,
+    /// Object-centred input: the network sees a crop around the part and regresses the
+    /// translation relative to it ([`photopose_dataset::crop`]); `None`: the whole image.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub crop: Option<photopose_dataset::crop::CropConfig>,
 }
 
 impl Default for ModelConfig {
@@ -73,6 +77,7 @@ impl Default for ModelConfig {
             hidden: 256,
             dropout: 0.0,
             head: Head::Euler,
+            crop: None,
         }
     }
 }
@@ -96,6 +101,14 @@ impl ModelConfig {
         }
         if !(0.0..1.0).contains(&self.dropout) {
             return Err(Invalid::new("dropout", format!("dropout: in [0, 1), got {}", self.dropout)));
+        }
+        if let Some(c) = &self.crop {
+            c.validate().map_err(|e| e.within("crop"))?;
+            if self.input.width != self.input.height {
+                let message =
+                    format!("input: {} x {} px; a crop network's input is square", self.input.width, self.input.height);
+                return Err(Invalid::new("input", message));
+            }
         }
         if self.input.width > 4096 || self.input.height > 4096 {
             let message = format!("input: {} x {} px; at most 4096 x 4096", self.input.width, self.input.height);

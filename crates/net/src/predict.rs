@@ -15,8 +15,9 @@ use tch::nn;
 use tch::{Device, Kind};
 
 use crate::NetError;
-use crate::bundle::{BundleMeta, decode};
+use crate::bundle::{BundleMeta, LOCATOR_DIR, check_locator, decode, decode_in_crop};
 use crate::model::{FusedPoseNet, PoseNet, input_tensor};
+use photopose_dataset::crop::{CropBox, CropConfig};
 
 /// One prediction.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -29,6 +30,11 @@ pub struct Prediction {
     pub normalised: [f64; 6],
     /// Seconds spent on this image (a batch's time divided by its size).
     pub seconds: f64,
+    /// A crop network's crop: where in the photograph it saw the part (`None`: the whole
+    /// image). With the photograph's camera, [`photopose_dataset::crop::CropBox::camera`]
+    /// gives the crop's intrinsics.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub crop: Option<CropBox>,
 }
 
 /// Arithmetic the predictor runs in.
@@ -57,6 +63,8 @@ pub struct Predictor {
     device: Device,
     kind: Kind,
     meta: BundleMeta,
+    /// A crop network's locator (the whole-image network of `locator/`).
+    locator: Option<Box<Predictor>>,
 }
 
 /// Check a safetensors file in Rust before libtorch reads it: a well-formed header whose
@@ -97,6 +105,19 @@ impl Predictor {
     /// Load a bundle folder with options.
     pub fn load_with(dir: &Path, opts: PredictorOptions) -> Result<Self, NetError> {
         let meta = BundleMeta::load(dir)?;
+        let locator = match meta.model.crop {
+            None => None,
+            Some(_) => {
+                let at = dir.join(LOCATOR_DIR);
+                if !at.join("bundle.json").is_file() {
+                    let message = "a crop network needs its locator in `locator/` (train it with --locator)";
+                    return Err(NetError::file(at, message));
+                }
+                let loc = BundleMeta::load(&at)?;
+                check_locator(&meta, &loc).map_err(|e| NetError::file(at.join("bundle.json"), e))?;
+                Some(Box::new(Self::load_with(&at, opts)?))
+            }
+        };
         let mut vs = nn::VarStore::new(Device::cuda_if_available());
         let net = PoseNet::new(&vs.root(), &meta.model);
         let w = dir.join("weights.safetensors");
@@ -108,7 +129,7 @@ impl Predictor {
             Precision::F32 => Kind::Float,
             Precision::Bf16 => Kind::BFloat16,
         };
-        Ok(Self { net: Mutex::new(net.fused().to_kind(kind)), device, kind, meta })
+        Ok(Self { net: Mutex::new(net.fused().to_kind(kind)), device, kind, meta, locator })
     }
 
     /// The bundle's metadata.
@@ -122,12 +143,23 @@ impl Predictor {
         Ok(self.predict_batch(std::slice::from_ref(image))?.remove(0))
     }
 
+    /// The input of the network that sees whole images (a crop network's locator's).
+    fn whole_input(&self) -> photopose_dataset::loader::InputSpec {
+        self.locator.as_ref().map_or(self.meta.model.input, |l| l.meta.model.input)
+    }
+
     /// Predict the poses in a batch of images.
     pub fn predict_batch(&self, images: &[image::DynamicImage]) -> Result<Vec<Prediction>, NetError> {
         if images.is_empty() {
             return Ok(vec![]);
         }
         let t0 = std::time::Instant::now();
+        if let (Some(loc), Some(cfg)) = (&self.locator, &self.meta.model.crop) {
+            let mut out = self.predict_crops(images, &loc.predict_batch(images)?, cfg)?;
+            let secs = t0.elapsed().as_secs_f64() / images.len() as f64;
+            out.iter_mut().for_each(|p| p.seconds = secs);
+            return Ok(out);
+        }
         let spec = self.meta.model.input;
         let mut bytes = Vec::with_capacity(images.len() * spec.len());
         let cam = &self.meta.camera;
@@ -141,6 +173,77 @@ impl Predictor {
         let secs = t0.elapsed().as_secs_f64() / images.len() as f64;
         out.iter_mut().for_each(|p| p.seconds = secs);
         Ok(out)
+    }
+
+    /// A crop network's predictions: each image cropped around its locator prediction `loc`
+    /// (images already checked by the locator).
+    fn predict_crops(
+        &self,
+        images: &[image::DynamicImage],
+        loc: &[Prediction],
+        cfg: &CropConfig,
+    ) -> Result<Vec<Prediction>, NetError> {
+        let spec = self.meta.model.input;
+        let training = self
+            .meta
+            .camera
+            .clone()
+            .into_camera()
+            .map_err(|e| Invalid::new("camera", format!("bundle camera: {e}")))?;
+        let mut bytes = Vec::with_capacity(images.len() * spec.len());
+        let mut crops = Vec::with_capacity(images.len());
+        for (img, p) in images.iter().zip(loc) {
+            let cam = training
+                .scaled(img.width(), img.height())
+                .map_err(|e| Invalid::new("camera", format!("bundle camera: {e}")))?;
+            // A locator that puts the part behind the camera: the whole image's middle, at
+            // the depth that makes the crop as tall as the image.
+            let b = CropBox::around(&cam, p.cam_from_model.translation, cfg).unwrap_or_else(|| {
+                let side = img.width().min(img.height()) as f64;
+                let (cx, cy) = (img.width() as f64 / 2.0 - 0.5, img.height() as f64 / 2.0 - 0.5);
+                CropBox { cx, cy, side, z: cam.fx * cfg.extent_mm / side }
+            });
+            bytes.extend(b.input_bytes(img, &spec));
+            crops.push((b, cam));
+        }
+        let rows = self.forward(&bytes, images.len())?;
+        let k = self.meta.model.head.outputs() as usize;
+        let rot = self.meta.cam_rotation();
+        Ok(rows
+            .chunks_exact(k)
+            .zip(crops)
+            .map(|(o, (b, cam))| {
+                let six = decode_in_crop(self.meta.model.head, o, &self.meta.normalisation, &b, &cam, cfg);
+                Prediction {
+                    cam_from_model: six.to_pose(rot),
+                    six,
+                    normalised: self.meta.normalisation.apply(&six),
+                    seconds: 0.0,
+                    crop: Some(b),
+                }
+            })
+            .collect())
+    }
+
+    /// The network's output rows for `n` inputs of C x H x W bytes.
+    fn forward(&self, bytes: &[u8], n: usize) -> Result<Vec<f32>, NetError> {
+        let spec = self.meta.model.input;
+        if Some(bytes.len()) != n.checked_mul(spec.len()) {
+            let message = format!("{} bytes for {n} inputs of {}", bytes.len(), spec.len());
+            return Err(Invalid::new("bytes", message).into());
+        }
+        let x = input_tensor(bytes, n, &spec).to_kind(self.kind);
+        let out = {
+            let guard = self.net.lock().map_err(|_| NetError::Poisoned)?;
+            tch::no_grad(|| guard.forward(&x.to_device(self.device))).to_device(Device::Cpu).to_kind(Kind::Float)
+        };
+        Ok(Vec::try_from(out.flatten(0, -1))?)
+    }
+
+    /// Whether this is a crop network (it takes photographs, not inputs: see
+    /// [`Self::predict_inputs`]).
+    pub fn is_crop(&self) -> bool {
+        self.meta.model.crop.is_some()
     }
 
     /// Predict the pose in a photograph taken with another camera than the training one
@@ -161,7 +264,7 @@ impl Predictor {
             return Err(Invalid::new("camera", message).into());
         }
         let t0 = std::time::Instant::now();
-        let spec = self.meta.model.input;
+        let spec = self.whole_input();
         let k = (camera.width as f64 / spec.width as f64).max(camera.height as f64 / spec.height as f64);
         let k = k.ceil().clamp(1.0, 8.0) as u32;
         let training = self
@@ -173,28 +276,26 @@ impl Predictor {
         let target = training
             .scaled(spec.width * k, spec.height * k)
             .map_err(|e| Invalid::new("camera", format!("bundle camera: {e}")))?;
-        let resampled = resample_into(&image.to_rgb8(), camera, &target);
-        let mut p =
-            self.predict_inputs(&to_input_bytes(&image::DynamicImage::ImageRgb8(resampled), &spec), 1)?.remove(0);
+        let resampled = image::DynamicImage::ImageRgb8(resample_into(&image.to_rgb8(), camera, &target));
+        let mut p = if self.is_crop() {
+            self.predict_batch(std::slice::from_ref(&resampled))?.remove(0)
+        } else {
+            self.predict_inputs(&to_input_bytes(&resampled, &spec), 1)?.remove(0)
+        };
         p.seconds = t0.elapsed().as_secs_f64();
         Ok(p)
     }
 
     /// Predict from images already at the input size: `n` images of C x H x W bytes
-    /// concatenated (as [`photopose_dataset::loader`] caches them).
+    /// concatenated (as [`photopose_dataset::loader`] caches them). Whole-image networks
+    /// only: a crop network's input depends on its locator's prediction.
     pub fn predict_inputs(&self, bytes: &[u8], n: usize) -> Result<Vec<Prediction>, NetError> {
         let t0 = std::time::Instant::now();
-        let spec = self.meta.model.input;
-        if Some(bytes.len()) != n.checked_mul(spec.len()) {
-            let message = format!("{} bytes for {n} inputs of {}", bytes.len(), spec.len());
+        if self.is_crop() {
+            let message = "a crop network takes photographs (predict_batch), not network inputs";
             return Err(Invalid::new("bytes", message).into());
         }
-        let x = input_tensor(bytes, n, &spec).to_kind(self.kind);
-        let out = {
-            let guard = self.net.lock().map_err(|_| NetError::Poisoned)?;
-            tch::no_grad(|| guard.forward(&x.to_device(self.device))).to_device(Device::Cpu).to_kind(Kind::Float)
-        };
-        let rows: Vec<f32> = Vec::try_from(out.flatten(0, -1))?;
+        let rows = self.forward(bytes, n)?;
         let k = self.meta.model.head.outputs() as usize;
         let secs = t0.elapsed().as_secs_f64() / n.max(1) as f64;
         let rot = self.meta.cam_rotation();
@@ -207,6 +308,7 @@ impl Predictor {
                     six,
                     normalised: self.meta.normalisation.apply(&six),
                     seconds: secs,
+                    crop: None,
                 }
             })
             .collect())

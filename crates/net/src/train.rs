@@ -16,7 +16,7 @@ use tch::nn::{self, ModuleT};
 use tch::{Device, Kind, Tensor};
 
 use crate::NetError;
-use crate::bundle::{BundleMeta, FORMAT, decode, save_bundle, save_weights_atomic, target};
+use crate::bundle::{BundleMeta, FORMAT, decode, decode_in_crop, save_bundle, save_weights_atomic, target};
 use crate::config::{Augment, RunConfig, TrainConfig};
 use crate::log::{EpochLog, TrainReport, write_logs};
 use crate::model::{ModelConfig, PoseNet, log_cosh, parameter_count};
@@ -69,7 +69,11 @@ fn batches<'a>(
             for &i in chunk {
                 bytes.extend_from_slice(data.image_bytes(i));
                 let l = &data.labels[i];
-                t.extend(target(head, &l.normalised, &l.six));
+                let mut n = l.normalised;
+                if let Some(c) = data.crop_targets(i) {
+                    n[..3].copy_from_slice(&c);
+                }
+                t.extend(target(head, &n, &l.six));
             }
             let x = crate::model::input_tensor(&bytes, chunk.len(), &s);
             let y = Tensor::from_slice(&t).view([chunk.len() as i64, head.outputs()]);
@@ -110,7 +114,10 @@ pub fn evaluate(
             let rows: Vec<f32> = Vec::try_from(out.flatten(0, -1))?;
             for (k, &i) in ids.iter().enumerate() {
                 let o = &rows[k * model.head.outputs() as usize..(k + 1) * model.head.outputs() as usize];
-                let six = decode(model.head, o, norm);
+                let six = match &data.crops {
+                    Some(c) => decode_in_crop(model.head, o, norm, &c.boxes[i], &c.camera, &c.config),
+                    None => decode(model.head, o, norm),
+                };
                 let (p, g) = (norm.apply(&six), data.labels[i].normalised);
                 let (pp, gp) = (six.to_array(), data.labels[i].six.to_array());
                 for d in 0..6 {
@@ -169,6 +176,9 @@ pub fn train(
     model.validate().map_err(|e| NetError::file(out, format!("model config: {e}")))?;
     if data.spec != model.input {
         return Err(NetError::file(out, "the dataset was loaded at another input size than the model's"));
+    }
+    if data.crops.as_ref().map(|c| c.config) != model.crop {
+        return Err(NetError::file(out, "the dataset was loaded with other crops than the model's `crop`"));
     }
     if cfg.batch == 0 || !(cfg.lr > 0.0) || cfg.max_epochs == 0 {
         return Err(NetError::file(out, "batch, lr and max_epochs must be positive"));

@@ -347,6 +347,18 @@ fn a_crop_network_predicts_from_crops_its_locator_places() {
     // Its inputs cannot be given without photographs.
     assert!(p.predict_inputs(data.image_bytes(i), 1).unwrap_err().to_string().contains("photographs"));
 
+    // `predict` prints the crop and its camera.
+    let j = crate::common::photopose_json(&[
+        "predict",
+        "--model",
+        bundle.to_str().unwrap(),
+        t.data.join(&data.labels[i].image).to_str().unwrap(),
+    ]);
+    let side = j["crop"]["side"].as_f64().unwrap();
+    assert!((side - got.side).abs() < 1e-3, "{j}");
+    assert!((j["crop"]["k"][0].as_f64().unwrap() - cam.fx * 64.0 / side).abs() < 1e-6, "{j}");
+    assert_eq!(j["crop"]["input"].as_u64(), Some(64));
+
     // Without its locator.
     let bare = dir.path().join("bare");
     crate::common::copy_dir(&bundle, &bare);

@@ -420,8 +420,20 @@ struct PredictOut {
     six: photopose_dataset::sample::SixDof,
     normalised: [f64; 6],
     ms: f64,
+    /// A crop network's crop in the photograph and the crop camera's K (row-major, at the
+    /// network's input size).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    crop: Option<CropOut>,
     #[serde(skip_serializing_if = "Option::is_none")]
     refined: Option<photopose_refine::Refined>,
+}
+
+#[derive(serde::Serialize)]
+struct CropOut {
+    #[serde(flatten)]
+    crop: photopose_dataset::crop::CropBox,
+    input: u32,
+    k: [f64; 9],
 }
 
 pub fn run_predict(a: PredictArgs) -> anyhow::Result<()> {
@@ -479,6 +491,13 @@ pub fn run_predict(a: PredictArgs) -> anyhow::Result<()> {
                 six: pr.six,
                 normalised: pr.normalised,
                 ms: pr.seconds * 1000.0,
+                crop: match pr.crop {
+                    Some(b) => {
+                        let input = meta.model.input.width;
+                        Some(CropOut { crop: b, input, k: b.camera(&cam, input)?.k_row_major() })
+                    }
+                    None => None,
+                },
                 refined,
             })?
         );

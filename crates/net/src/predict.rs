@@ -251,7 +251,8 @@ impl Predictor {
     /// photograph is resampled into the training camera's geometry (each ray of the
     /// training camera, at up to 8 times the input size, takes the photograph's colour where
     /// that ray lands through `camera`'s lens; rays that miss it are black), then predicted.
-    /// The two share the optical centre and axes, so the pose is in `camera`'s frame.
+    /// The two share the optical centre and axes, so the pose is in `camera`'s frame. (A
+    /// crop network's crop is then in the resampled view, so the prediction carries none.)
     pub fn predict_calibrated(&self, image: &image::DynamicImage, camera: &Camera) -> Result<Prediction, NetError> {
         if (image.width(), image.height()) != (camera.width, camera.height) {
             let message = format!(
@@ -283,6 +284,8 @@ impl Predictor {
             self.predict_inputs(&to_input_bytes(&resampled, &spec), 1)?.remove(0)
         };
         p.seconds = t0.elapsed().as_secs_f64();
+        // A crop network's crop lies in the resampled view, not in this photograph.
+        p.crop = None;
         Ok(p)
     }
 

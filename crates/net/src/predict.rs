@@ -184,18 +184,10 @@ impl Predictor {
         cfg: &CropConfig,
     ) -> Result<Vec<Prediction>, NetError> {
         let spec = self.meta.model.input;
-        let training = self
-            .meta
-            .camera
-            .clone()
-            .into_camera()
-            .map_err(|e| Invalid::new("camera", format!("bundle camera: {e}")))?;
         let mut bytes = Vec::with_capacity(images.len() * spec.len());
         let mut crops = Vec::with_capacity(images.len());
         for (img, p) in images.iter().zip(loc) {
-            let cam = training
-                .scaled(img.width(), img.height())
-                .map_err(|e| Invalid::new("camera", format!("bundle camera: {e}")))?;
+            let cam = self.training_camera(img.width(), img.height())?;
             // A locator that puts the part behind the camera: the whole image's middle, at
             // the depth that makes the crop as tall as the image.
             let b = CropBox::around(&cam, p.cam_from_model.translation, cfg).unwrap_or_else(|| {
@@ -223,6 +215,12 @@ impl Predictor {
                 }
             })
             .collect())
+    }
+
+    /// The training camera at `width` x `height` px.
+    fn training_camera(&self, width: u32, height: u32) -> Result<Camera, NetError> {
+        let c = self.meta.camera.clone().into_camera().and_then(|c| c.scaled(width, height));
+        Ok(c.map_err(|e| Invalid::new("camera", format!("bundle camera: {e}")))?)
     }
 
     /// The network's output rows for `n` inputs of C x H x W bytes.
@@ -268,15 +266,7 @@ impl Predictor {
         let spec = self.whole_input();
         let k = (camera.width as f64 / spec.width as f64).max(camera.height as f64 / spec.height as f64);
         let k = k.ceil().clamp(1.0, 8.0) as u32;
-        let training = self
-            .meta
-            .camera
-            .clone()
-            .into_camera()
-            .map_err(|e| Invalid::new("camera", format!("bundle camera: {e}")))?;
-        let target = training
-            .scaled(spec.width * k, spec.height * k)
-            .map_err(|e| Invalid::new("camera", format!("bundle camera: {e}")))?;
+        let target = self.training_camera(spec.width * k, spec.height * k)?;
         let resampled = image::DynamicImage::ImageRgb8(resample_into(&image.to_rgb8(), camera, &target));
         let mut p = if self.is_crop() {
             self.predict_batch(std::slice::from_ref(&resampled))?.remove(0)

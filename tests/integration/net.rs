@@ -370,3 +370,30 @@ fn a_crop_network_predicts_from_crops_its_locator_places() {
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stderr).contains("whole-image"), "{}", String::from_utf8_lossy(&out.stderr));
 }
+
+/// Bad crop flags are refused before any training: an extent that is not a positive length
+/// names `--crop-extent`, a missing locator names its `bundle.json`, and `--crop-extent`
+/// alone is a usage error.
+#[test]
+fn bad_crop_flags_are_named_errors() {
+    let t = trained();
+    let dir = tempfile::tempdir().unwrap();
+    let (data, out) = (t.data.to_str().unwrap(), dir.path().join("run"));
+    let loc = t.run.join("bundle");
+    let run = |extra: &[&str]| {
+        let mut args = vec!["train", "--data", data, "--out", out.to_str().unwrap(), "--input", "64x64"];
+        args.extend_from_slice(extra);
+        photopose(&args)
+    };
+    for bad in ["-5", "NaN", "0"] {
+        let o = run(&["--locator", loc.to_str().unwrap(), &format!("--crop-extent={bad}")]);
+        assert_eq!(o.status.code(), Some(1), "extent {bad}");
+        assert!(String::from_utf8_lossy(&o.stderr).contains("--crop-extent"), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    let missing = dir.path().join("nowhere");
+    let o = run(&["--locator", missing.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("bundle.json"), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(run(&["--crop-extent", "50"]).status.code(), Some(2));
+    assert!(!out.join("bundle").exists(), "a refused run wrote a bundle");
+}

@@ -1,12 +1,13 @@
 //! photopose-net: pose-regression networks on libtorch (through tch).
 //!
 //! - [`model`]: the paper's CNN family (simple/residual blocks, 1-2 dense layers), LogCosh.
-//! - [`bundle`]: the self-describing model bundle and its persistence; targets per head.
+//! - [`bundle`]: the self-describing model bundle and its persistence; targets per head;
+//!   a crop network's locator.
 //! - [`config`]: training settings and the `[model]`/`[train]` config file.
 //! - [`log`]: the per-epoch log and the report a run ends with.
 //! - [`train`]: training with early stopping, logs, checkpoints, resume.
 //! - [`sweep`]: the paper's Table 1, trained on one dataset.
-//! - [`predict`]: the embeddable [`Predictor`].
+//! - [`predict`]: the embeddable [`Predictor`] (whole-image or crop networks).
 //! - [`plot`]: training curves.
 //! - [`runtime`]: what libtorch this process runs on (version, threads, devices).
 

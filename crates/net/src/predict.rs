@@ -1,6 +1,8 @@
 //! The embeddable predictor: load a bundle, give it photographs, get poses. Thread-safe
 //! (one network behind a mutex), batch API, no Vulkan needed. The network runs with
-//! BatchNorm folded into its convolutions and channels-last activations.
+//! BatchNorm folded into its convolutions and channels-last activations. A crop network's
+//! bundle carries its locator: the locator predicts from the whole image, the crop network
+//! from the crop around the locator's translation.
 
 use std::path::Path;
 use std::sync::Mutex;

@@ -332,6 +332,12 @@ fn a_crop_network_predicts_from_crops_its_locator_places() {
         photopose_net::eval::evaluate(&p, &data, &t.data, Some(photopose_dataset::store::Split::Val), None).unwrap();
     eprintln!("crop network: MAE {:.4}, constant {:.4}", rep.mae_norm_mean, rep.baseline_mae_norm_mean);
     assert!(rep.mae_norm_mean < 0.8 * rep.baseline_mae_norm_mean, "{rep:?}");
+    // Without the cached images (which a crop network does not read) the same figures.
+    let labels = photopose_net::eval::load_for(&p, &t.data).unwrap();
+    assert!(labels.image_bytes(0).is_empty() && labels.labels.len() == data.labels.len());
+    let (again, _) =
+        photopose_net::eval::evaluate(&p, &labels, &t.data, Some(photopose_dataset::store::Split::Val), None).unwrap();
+    assert_eq!(again.mae_norm_mean, rep.mae_norm_mean);
     // Each crop is the one around the locator's translation.
     let locator = Predictor::load(&loc).unwrap();
     let (i, pred) = preds[0];

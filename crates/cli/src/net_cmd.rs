@@ -317,7 +317,7 @@ pub fn run_eval(a: EvalArgs) -> anyhow::Result<()> {
         SplitArg::Val => Some(Split::Val),
         SplitArg::All => None,
     };
-    let data = CachedDataset::load(&a.data, p.meta().model.input)?;
+    let data = photopose_net::eval::load_for(&p, &a.data)?;
     let (r, preds) = photopose_net::eval::evaluate(&p, &data, &a.data, split, None)?;
     if let Some(out) = &a.out {
         std::fs::create_dir_all(out)?;

@@ -88,6 +88,22 @@ impl CachedDataset {
     /// [`Self::load`], or with `crop` each sample's training crop (the truth's, jittered
     /// from its id) at the input size instead of the whole image.
     pub fn load_with(dir: &Path, spec: InputSpec, crop: Option<crate::crop::CropConfig>) -> Result<Self, DatasetError> {
+        Self::open(dir, spec, crop, true)
+    }
+
+    /// The manifest and labels of a complete dataset without its images (each
+    /// [`Self::image_bytes`] is empty), for a predictor that reads the photographs itself
+    /// (a crop network).
+    pub fn labels_only(dir: &Path, spec: InputSpec) -> Result<Self, DatasetError> {
+        Self::open(dir, spec, None, false)
+    }
+
+    fn open(
+        dir: &Path,
+        spec: InputSpec,
+        crop: Option<crate::crop::CropConfig>,
+        with_images: bool,
+    ) -> Result<Self, DatasetError> {
         if let Some(c) = &crop {
             c.validate()
                 .map_err(|e| DatasetError::Config { path: dir.to_path_buf(), message: format!("crop: {e}") })?;
@@ -131,7 +147,7 @@ impl CachedDataset {
                 Some(Crops { config, camera: full.clone(), boxes })
             }
         };
-        let images = labels
+        let images = labels[..if with_images { labels.len() } else { 0 }]
             .par_iter()
             .enumerate()
             .map(|(i, l)| {
@@ -170,14 +186,15 @@ impl CachedDataset {
         (0..self.labels.len()).filter(|&i| self.labels[i].split == split).collect()
     }
 
-    /// Image `i` as C x H x W floats in [0, 1] appended to `out`.
+    /// Image `i` as C x H x W floats in [0, 1] appended to `out` (nothing if loaded
+    /// [`Self::labels_only`]).
     pub fn image_into(&self, i: usize, out: &mut Vec<f32>) {
-        out.extend(self.images[i].iter().map(|&b| b as f32 / 255.0));
+        out.extend(self.image_bytes(i).iter().map(|&b| b as f32 / 255.0));
     }
 
-    /// Image `i` as cached bytes.
+    /// Image `i` as cached bytes (empty if loaded [`Self::labels_only`]).
     pub fn image_bytes(&self, i: usize) -> &[u8] {
-        &self.images[i]
+        self.images.get(i).map_or(&[], Vec::as_slice)
     }
 
     /// Normalised label of sample `i`.

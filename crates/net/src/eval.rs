@@ -65,6 +65,13 @@ fn model_points(dir: &Path, data: &CachedDataset, max: usize) -> Result<Vec<(Vec
         .collect()
 }
 
+/// A dataset as [`evaluate`] needs it for `model`: the images at its input, or only the
+/// labels for a crop network (which reads each photograph itself).
+pub fn load_for(model: &Predictor, dir: &Path) -> Result<CachedDataset, NetError> {
+    let input = model.meta().model.input;
+    Ok(if model.is_crop() { CachedDataset::labels_only(dir, input)? } else { CachedDataset::load(dir, input)? })
+}
+
 /// Evaluate on a split of a dataset (`None`: every sample, for a held-out test dataset).
 pub fn evaluate(
     model: &Predictor,
@@ -226,13 +233,12 @@ pub fn robustness(model: &Predictor, sets: &[(String, std::path::PathBuf)]) -> R
     let Some((_, first)) = sets.first() else {
         return Err(photopose_io::Invalid::new("sets", "robustness: give at least the in-domain test set").into());
     };
-    let input = model.meta().model.input;
-    let mut data = CachedDataset::load(first, input)?;
+    let mut data = load_for(model, first)?;
     let mean = data.mean_target(&(0..data.labels.len()).collect::<Vec<_>>());
     let mut rows: Vec<RobustnessRow> = Vec::new();
     for (k, (name, dir)) in sets.iter().enumerate() {
         if k > 0 {
-            data = CachedDataset::load(dir, input)?;
+            data = load_for(model, dir)?;
         }
         let (report, _) = evaluate(model, &data, dir, None, Some(mean))?;
         let mae_ratio = rows.first().map_or(1.0, |r| report.mae_norm_mean / r.report.mae_norm_mean);

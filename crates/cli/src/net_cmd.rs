@@ -205,47 +205,6 @@ pub struct TrainArgs {
     json: bool,
 }
 
-/// The crop configuration `--locator` asks for (the config file's `[model.crop]` if it has
-/// one), after checking that the locator is a whole-image bundle of the dataset's camera.
-fn crop_config(
-    data_dir: &Path,
-    locator: &Path,
-    extent: Option<f64>,
-    configured: Option<photopose_dataset::crop::CropConfig>,
-) -> anyhow::Result<photopose_dataset::crop::CropConfig> {
-    let loc = photopose_net::bundle::BundleMeta::load(locator)?;
-    if loc.model.crop.is_some() {
-        anyhow::bail!("{}: the locator must be a whole-image network, not a crop network", locator.display());
-    }
-    let manifest = photopose_dataset::store::Store::new(data_dir).manifest()?;
-    let dataset_camera = photopose_render::camera::CameraFile::from(&manifest.camera.clone().into_camera()?);
-    if !photopose_net::bundle::same_geometry(&loc.camera, &dataset_camera) {
-        anyhow::bail!(
-            "{}: the locator was trained for another camera than {}'s",
-            locator.display(),
-            data_dir.display()
-        );
-    }
-    let extent = match (extent, configured) {
-        (Some(e), _) => e,
-        (None, Some(c)) => return Ok(c),
-        (None, None) => {
-            let meshes = manifest
-                .artefacts
-                .iter()
-                .map(|a| Ok(photopose_render::mesh::load_mesh(&data_dir.join(&a.file), &Default::default())?.0))
-                .collect::<anyhow::Result<Vec<_>>>()?;
-            photopose_dataset::crop::extent_for(&meshes.iter().collect::<Vec<_>>())
-        }
-    };
-    let c = photopose_dataset::crop::CropConfig {
-        extent_mm: extent,
-        ..configured.unwrap_or(photopose_dataset::crop::CropConfig::new(extent))
-    };
-    c.validate().map_err(|e| anyhow::anyhow!("--crop-extent: {e}"))?;
-    Ok(c)
-}
-
 pub fn run_train(a: TrainArgs) -> anyhow::Result<()> {
     if a.print_defaults {
         print!("{}", toml::to_string_pretty(&RunConfig::default())?);
@@ -255,7 +214,11 @@ pub fn run_train(a: TrainArgs) -> anyhow::Result<()> {
     let mut cfg = load_config(a.config.as_ref())?;
     a.overrides.apply(&mut cfg)?;
     if let Some(loc) = &a.locator {
-        cfg.model.crop = Some(crop_config(&data_dir, loc, a.crop_extent, cfg.model.crop)?);
+        let c = photopose_net::bundle::crop_config_for(&data_dir, loc, a.crop_extent, cfg.model.crop);
+        cfg.model.crop = Some(match c {
+            Err(photopose_net::NetError::Invalid(e)) if e.field == "extent_mm" => anyhow::bail!("--crop-extent: {e}"),
+            c => c?,
+        });
     }
     cfg.model.validate()?;
     let data = CachedDataset::load_with(&data_dir, cfg.model.input, cfg.model.crop)?;

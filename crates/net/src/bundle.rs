@@ -201,19 +201,58 @@ pub fn attach_locator(dir: &Path, locator: &Path) -> Result<(), NetError> {
 }
 
 /// Why `loc` cannot locate parts for the crop network `meta` (`Err`), if it cannot: it must
-/// be a whole-image network of the same camera (intrinsics relative to the image size and
-/// the lens within 1e-6).
+/// be a whole-image network of the same camera (see [`check_locator_for`]).
 pub fn check_locator(meta: &BundleMeta, loc: &BundleMeta) -> Result<(), String> {
     if meta.model.crop.is_none() {
         return Err("a locator belongs to a crop network; this bundle sees whole images".into());
     }
+    check_locator_for(&meta.camera, loc)
+}
+
+/// Why `loc` cannot locate parts in images of `camera` (`Err`), if it cannot: it must be a
+/// whole-image network of the same camera (intrinsics relative to the image size and the
+/// lens, see [`same_geometry`]).
+pub fn check_locator_for(camera: &CameraFile, loc: &BundleMeta) -> Result<(), String> {
     if loc.model.crop.is_some() {
         return Err("the locator must be a whole-image network, not another crop network".into());
     }
-    if !same_geometry(&meta.camera, &loc.camera) {
-        return Err("the locator was trained for another camera than the crop network".into());
+    if !same_geometry(camera, &loc.camera) {
+        return Err("the locator was trained for another camera".into());
     }
     Ok(())
+}
+
+/// The crop configuration of a crop network to train on the dataset `data_dir` behind
+/// `locator`, after checking that the locator fits the dataset's camera: `extent_mm` if
+/// given, else `configured`'s, else 2.2 times the farthest vertex of the dataset's
+/// artefacts from their origin ([`photopose_dataset::crop::extent_for`]); the jitter of
+/// `configured` or the default. A bad extent is [`NetError::Invalid`] on `extent_mm`.
+pub fn crop_config_for(
+    data_dir: &Path,
+    locator: &Path,
+    extent_mm: Option<f64>,
+    configured: Option<CropConfig>,
+) -> Result<CropConfig, NetError> {
+    let loc = BundleMeta::load(locator)?;
+    let manifest = photopose_dataset::store::Store::new(data_dir).manifest()?;
+    let camera = manifest.camera.clone().into_camera().map_err(photopose_dataset::DatasetError::from)?;
+    check_locator_for(&CameraFile::from(&camera), &loc).map_err(|e| NetError::file(locator.join("bundle.json"), e))?;
+    let extent = match (extent_mm, configured) {
+        (Some(e), _) => e,
+        (None, Some(c)) => c.extent_mm,
+        (None, None) => {
+            let meshes = manifest
+                .artefacts
+                .iter()
+                .map(|a| photopose_render::mesh::load_mesh(&data_dir.join(&a.file), &Default::default()).map(|m| m.0))
+                .collect::<Result<Vec<_>, _>>()
+                .map_err(photopose_dataset::DatasetError::from)?;
+            photopose_dataset::crop::extent_for(&meshes.iter().collect::<Vec<_>>())
+        }
+    };
+    let c = CropConfig { extent_mm: extent, ..configured.unwrap_or(CropConfig::new(extent)) };
+    c.validate()?;
+    Ok(c)
 }
 
 /// Whether two cameras are one camera at two image sizes: intrinsics relative to the image

@@ -654,3 +654,78 @@ fn randomised_roughness_changes_only_the_part() {
     }
     assert!(changed >= 3, "{changed}");
 }
+
+/// Distractors, occluders and extra lamps: drawn, recorded in the label with where each
+/// piece was drawn, deterministic; the part's pose and full silhouette are the plain rig's,
+/// occluders hide what they cover (its visible mask and `visib_fract` count it), and the
+/// Cycles description refuses what it cannot describe.
+#[test]
+fn clutter_and_lamps_are_recorded_deterministic_and_hide_the_part() {
+    use photopose_dataset::randomise::ClutterRole;
+    let dir = tempfile::tempdir().unwrap();
+    let rig = small_rig(dir.path());
+    let (mut r, camera) = photopose_dataset::rig::Rig::load(&rig).unwrap();
+    r.sensor.noise = false;
+    let plain_rig = dir.path().join("plain.toml");
+    std::fs::write(&plain_rig, r.to_toml()).unwrap();
+    r.randomise.distractors = Some([2, 2]);
+    r.randomise.occluders = Some([1, 1]);
+    r.randomise.extra_lamps = Some([1, 2]);
+    r.randomise.key_elevation_deg = Some([30.0, 60.0]);
+    let clutter_rig = dir.path().join("clutter.toml");
+    std::fs::write(&clutter_rig, r.to_toml()).unwrap();
+    let (plain, a, b) = (dir.path().join("plain"), dir.path().join("a"), dir.path().join("b"));
+    generate(&plain_rig, &plain, &[]);
+    generate(&clutter_rig, &a, &[]);
+    generate(&clutter_rig, &b, &[]);
+    let (tp, ta) = (tree(&plain), tree(&a));
+    assert_eq!(ta, tree(&b), "the same seed gives the same dataset");
+    let labels = |d: &Path| -> Vec<photopose_dataset::store::Label> {
+        std::fs::read_to_string(d.join("labels.jsonl"))
+            .unwrap()
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect()
+    };
+    let (lp, la) = (labels(&plain), labels(&a));
+    let count_on = |d: &Path, rel: &Option<String>| {
+        image::open(d.join(rel.as_ref().unwrap())).unwrap().to_luma8().pixels().filter(|p| p[0] > 0).count() as u64
+    };
+    let (mut hidden, mut covered) = (0, 0);
+    for (p, l) in lp.iter().zip(&la) {
+        assert_eq!(p.cam_from_model, l.cam_from_model, "sample {}: the part's pose", l.id);
+        assert_eq!(ta.get(l.mask.as_ref().unwrap()), tp.get(p.mask.as_ref().unwrap()), "sample {}: full mask", l.id);
+        let d = &l.randomised;
+        assert!((1..=2).contains(&d.extra_lamps.len()), "{d:?}");
+        assert!((30.0..=60.0).contains(&d.key_elevation_deg.unwrap()));
+        let roles: Vec<_> = d.clutter.iter().map(|c| c.role).collect();
+        assert_eq!(roles, [ClutterRole::Distractor, ClutterRole::Distractor, ClutterRole::Occluder]);
+        assert_eq!(count_on(&a, &l.mask_visib), l.px_count_visib, "sample {}", l.id);
+        assert!(l.visib_fract <= 1.0 && l.px_count_all == p.px_count_all, "sample {}", l.id);
+        hidden += usize::from(l.visib_fract < 0.98);
+        // The occluder's centre, where it projects, shows the occluder, not the part.
+        let occ = d.clutter[2].cam_from_model.unwrap();
+        let uv = camera.project(occ.translation).unwrap();
+        let (x, y) = (uv.x.round() as i64, uv.y.round() as i64);
+        if (0..160).contains(&x) && (0..120).contains(&y) {
+            let mask = |dd: &Path, lab: &photopose_dataset::store::Label| {
+                image::open(dd.join(lab.mask_visib.as_ref().unwrap())).unwrap().to_luma8().get_pixel(x as u32, y as u32)
+                    [0]
+            };
+            assert_eq!(mask(&a, l), 0, "sample {}: the part is visible at its occluder's centre", l.id);
+            covered += usize::from(mask(&plain, p) > 0);
+        }
+        // Distractors stand on the stage top: their centre half their size above it.
+        for c in &d.clutter[..2] {
+            let world = r.cam_from_world(l.stage.travel_mm).inverse() * c.cam_from_model.unwrap();
+            assert!((world.translation.z - c.size_mm as f64 * 0.5).abs() < 1e-6, "{c:?}");
+        }
+    }
+    assert!(hidden >= 3, "{hidden} of 10 samples have an occluder hiding part of the part");
+    assert!(covered >= 3, "{covered} occluder centres over the part");
+    let out = dir.path().join("scenes");
+    let r = photopose(&["dataset", "describe", a.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    let e = String::from_utf8_lossy(&r.stderr);
+    assert_eq!(r.status.code(), Some(1), "{e}");
+    assert!(e.contains("randomised.clutter") && e.contains("000000.json"), "{e}");
+}

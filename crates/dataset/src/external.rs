@@ -182,6 +182,9 @@ pub fn describe(data: &Store, out: &Path) -> Result<usize, DatasetError> {
                 "randomised.background_image: photographs as backgrounds are not described",
             ));
         }
+        if !a.clutter.is_empty() {
+            return Err(config(&label_path, "randomised.clutter: distractors and occluders are not described"));
+        }
         let cam_from_world = rig.cam_from_world(l.stage.travel_mm);
         let world_from_stage =
             Isometry3::from_rotation(glam::DQuat::from_rotation_z(l.stage.stage_angle_deg.to_radians()));

@@ -323,7 +323,7 @@ pub fn generate(spec: &GenerateSpec, progress: &dyn Fn(u64, u64)) -> Result<Gene
                 px_count_all: px_all,
                 px_count_visib: px_visib,
                 visib_fract: if px_all > 0 { px_visib as f64 / px_all as f64 } else { 0.0 },
-                randomised: appearance,
+                randomised: rr.placed(ai, &s, &appearance),
             };
             if px_visib == 0 {
                 empty += 1;

@@ -1,7 +1,8 @@
 //! Domain randomisation: per-sample appearance drawn from the rig's `[randomise]` ranges
-//! (background colour or photograph, stage disc colour, light intensities, ambient, colour
-//! temperature, exposure, read noise, optical blur), so that a network learns the part and
-//! not one rig's look. Each sample draws from its own stream keyed by (seed, index), apart
+//! (background colour or photograph, stage disc colour, light intensities, directions and
+//! extra lamps, ambient, colour temperature, exposure, read noise, optical blur, the part's
+//! roughness, distractors and occluders), so that a network learns the part and not one
+//! rig's look. Each sample draws from its own stream keyed by (seed, index), apart
 //! from the stage sampling's, so a rig without `[randomise]` renders exactly what it did
 //! before, and the values drawn are recorded in the sample's label.
 
@@ -63,9 +64,107 @@ pub struct Randomise {
     /// own on the GPU).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub part_roughness_scale: Option<[f32; 2]>,
+    /// Elevation of the key light above the stage plane, degrees (5 to 90); its azimuth is
+    /// kept (then turned by `key_azimuth_deg`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub key_elevation_deg: Option<[f32; 2]>,
+    /// How many extra lamps light the scene beside the ring and key lights (at most
+    /// [`MAX_EXTRA_LAMPS`]): directional, each from a direction uniform in azimuth and in
+    /// elevation from 15 to 90 degrees, without shadows.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub extra_lamps: Option<[u32; 2]>,
+    /// Irradiance of each extra lamp, in the units of `lights.key_irradiance` (default
+    /// [0.05, 0.35]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub extra_lamp_irradiance: Option<[f32; 2]>,
+    /// How many distractors stand on the stage beside the part (at most [`MAX_CLUTTER`]):
+    /// boxes, cylinders and spheres.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub distractors: Option<[u32; 2]>,
+    /// How many occluders float between the camera and the part, each covering part of its
+    /// silhouette (at most [`MAX_CLUTTER`]); the labels' `visib_fract` and `mask_visib`
+    /// count what they hide.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub occluders: Option<[u32; 2]>,
+    /// Size of distractors and occluders (edge, height and diameter), mm (default [10, 40]);
+    /// drawn from [`CLUTTER_SIZES`] evenly spaced values across the range.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub clutter_size_mm: Option<[f32; 2]>,
+    /// Their colours, per channel (default [[0.02, 0.02, 0.02], [0.6, 0.6, 0.6]]): drawn from
+    /// a palette of [`CLUTTER_COLOURS`] spread over the range.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub clutter_color: Option<[[f32; 3]; 2]>,
     /// Probability that a sample keeps the rig's own appearance (default 0).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub unchanged_probability: Option<f64>,
+}
+
+/// Most extra lamps a sample can have.
+pub const MAX_EXTRA_LAMPS: u32 = 8;
+/// Most distractors, and most occluders, a sample can have.
+pub const MAX_CLUTTER: u32 = 8;
+/// How many sizes clutter is drawn from (each shape and size is a mesh of its own on the GPU).
+pub const CLUTTER_SIZES: usize = 3;
+/// How many colours clutter is drawn from (each a material of its own on the GPU).
+pub const CLUTTER_COLOURS: usize = 8;
+const DEFAULT_EXTRA_LAMP_IRRADIANCE: [f32; 2] = [0.05, 0.35];
+const DEFAULT_CLUTTER_SIZE_MM: [f32; 2] = [10.0, 40.0];
+const DEFAULT_CLUTTER_COLOR: [[f32; 3]; 2] = [[0.02; 3], [0.6; 3]];
+
+/// A lamp drawn by `extra_lamps`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Lamp {
+    /// The direction its light travels, world frame (unit; downwards).
+    pub direction: [f32; 3],
+    /// Its irradiance, as `lights.key_irradiance`.
+    pub irradiance: f32,
+}
+
+/// Where a piece of clutter is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ClutterRole {
+    /// Standing on the stage beside the part.
+    Distractor,
+    /// Between the camera and the part.
+    Occluder,
+}
+
+/// The shape of a piece of clutter, centred on its model origin.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ClutterShape {
+    /// A cube of edge `size_mm`.
+    Box,
+    /// A cylinder of diameter and height `size_mm`, its axis along model z.
+    Cylinder,
+    /// A sphere of diameter `size_mm`.
+    Sphere,
+}
+
+impl ClutterShape {
+    /// All shapes, in the order draws index them.
+    pub const ALL: [ClutterShape; 3] = [ClutterShape::Box, ClutterShape::Cylinder, ClutterShape::Sphere];
+}
+
+/// One piece of clutter a sample drew.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Clutter {
+    /// Distractor or occluder.
+    pub role: ClutterRole,
+    /// Its shape.
+    pub shape: ClutterShape,
+    /// Its size, mm.
+    pub size_mm: f32,
+    /// Its linear-RGB colour (one of the palette's).
+    pub color: [f32; 3],
+    /// The uniforms its placement is made from (see `scene::place_clutter`).
+    pub place: [f32; 6],
+    /// Where it was drawn: its model (centred at the origin) in the OpenCV camera frame, mm.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cam_from_model: Option<photopose_render::pose::Isometry3>,
 }
 
 /// How many values `part_roughness_scale` is drawn from.
@@ -100,6 +199,13 @@ pub struct Randomised {
     pub blur_sigma: Option<f32>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub part_roughness_scale: Option<f32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub key_elevation_deg: Option<f32>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub extra_lamps: Vec<Lamp>,
+    /// Distractors, then occluders.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub clutter: Vec<Clutter>,
 }
 
 impl Randomised {
@@ -168,6 +274,39 @@ impl Randomise {
         if let Some(r) = self.part_roughness_scale {
             range("part_roughness_scale", r, 0.05, 4.0)?;
         }
+        if let Some(r) = self.key_elevation_deg {
+            range("key_elevation_deg", r, 5.0, 90.0)?;
+        }
+        if let Some(r) = self.extra_lamp_irradiance {
+            range("extra_lamp_irradiance", r, 0.0, big)?;
+        }
+        if let Some(r) = self.clutter_size_mm {
+            range("clutter_size_mm", r, 0.1, 10_000.0)?;
+        }
+        if let Some(r) = self.clutter_color {
+            colour("clutter_color", r)?;
+        }
+        for (field, r, most) in [
+            ("extra_lamps", self.extra_lamps, MAX_EXTRA_LAMPS),
+            ("distractors", self.distractors, MAX_CLUTTER),
+            ("occluders", self.occluders, MAX_CLUTTER),
+        ] {
+            if let Some([a, b]) = r
+                && !(a <= b && b <= most)
+            {
+                return Err(bad(field, format!("[{a}, {b}]: give [min, max] counts with min <= max <= {most}")));
+            }
+        }
+        if self.extra_lamp_irradiance.is_some() && self.extra_lamps.is_none() {
+            return Err(bad("extra_lamp_irradiance", "needs randomise.extra_lamps".into()));
+        }
+        if (self.clutter_size_mm.is_some() || self.clutter_color.is_some())
+            && self.distractors.is_none()
+            && self.occluders.is_none()
+        {
+            let field = if self.clutter_size_mm.is_some() { "clutter_size_mm" } else { "clutter_color" };
+            return Err(bad(field, "needs randomise.distractors or randomise.occluders".into()));
+        }
         if let Some(p) = self.unchanged_probability
             && !(0.0..=1.0).contains(&p)
         {
@@ -219,6 +358,40 @@ impl Randomise {
         *self == Self::default()
     }
 
+    /// Whether samples can hold clutter (a renderer prepares its meshes and materials).
+    pub fn has_clutter(&self) -> bool {
+        self.distractors.is_some_and(|r| r[1] > 0) || self.occluders.is_some_and(|r| r[1] > 0)
+    }
+
+    /// The clutter sizes a renderer prepares, mm (empty without clutter).
+    pub fn clutter_sizes(&self) -> Vec<f32> {
+        if !self.has_clutter() {
+            return Vec::new();
+        }
+        let [a, b] = self.clutter_size_mm.unwrap_or(DEFAULT_CLUTTER_SIZE_MM);
+        (0..CLUTTER_SIZES).map(|k| a + (b - a) * k as f32 / (CLUTTER_SIZES - 1) as f32).collect()
+    }
+
+    /// The clutter palette a renderer prepares (empty without clutter): points of an
+    /// additive recurrence (R3 sequence) spread over the colour range.
+    pub fn clutter_palette(&self) -> Vec<[f32; 3]> {
+        if !self.has_clutter() {
+            return Vec::new();
+        }
+        let [lo, hi] = self.clutter_color.unwrap_or(DEFAULT_CLUTTER_COLOR);
+        // Powers of the inverse of the plastic-number generalisation for 3 dimensions.
+        const G: f64 = 1.220_744_084_605_759_5;
+        let alpha = [1.0 / G, 1.0 / (G * G), 1.0 / (G * G * G)];
+        (0..CLUTTER_COLOURS)
+            .map(|k| {
+                std::array::from_fn(|c| {
+                    let u = (0.5 + alpha[c] * k as f64).fract() as f32;
+                    lo[c] + (hi[c] - lo[c]) * u
+                })
+            })
+            .collect()
+    }
+
     /// The part roughness factors a renderer prepares (empty without the range).
     pub fn roughness_levels(&self) -> Vec<f32> {
         self.part_roughness_scale.map_or(Vec::new(), |[a, b]| {
@@ -227,17 +400,28 @@ impl Randomise {
     }
 }
 
+/// The random stream of one sample for one group of fields (`tag`): groups added later draw
+/// from streams of their own, so earlier fields' draws stay as they were.
+fn stream(seed: u64, index: u64, tag: &[u8; 8]) -> rand_chacha::ChaCha8Rng {
+    let mut key = [0u8; 32];
+    key[..8].copy_from_slice(&seed.to_le_bytes());
+    key[8..16].copy_from_slice(&index.to_le_bytes());
+    key[16..24].copy_from_slice(tag);
+    rand_chacha::ChaCha8Rng::from_seed(key)
+}
+
+/// A count uniform over `[min, max]` from the uniform `u`.
+fn count([a, b]: [u32; 2], u: f32) -> usize {
+    (a + ((u * (b - a + 1) as f32) as u32).min(b - a)) as usize
+}
+
 /// The appearance of sample `index` of a dataset with `seed`; `backgrounds` are the names of
 /// the background photographs (see [`Randomise::background_files`]).
 pub fn draw(r: &Randomise, seed: u64, index: u64, backgrounds: &[String]) -> Randomised {
     if r.is_empty() {
         return Randomised::default();
     }
-    let mut key = [0u8; 32];
-    key[..8].copy_from_slice(&seed.to_le_bytes());
-    key[8..16].copy_from_slice(&index.to_le_bytes());
-    key[16..24].copy_from_slice(b"randomis");
-    let mut rng = rand_chacha::ChaCha8Rng::from_seed(key);
+    let mut rng = stream(seed, index, b"randomis");
     // Every field has its own uniforms whether or not it is set, so that adding one range to
     // a rig leaves the others' draws as they were: background colour 0..3, stage colour
     // 3..6, ambient 6..9, photograph or not 9, which photograph 10, unchanged or not 11,
@@ -252,7 +436,58 @@ pub fn draw(r: &Randomise, seed: u64, index: u64, backgrounds: &[String]) -> Ran
     let p = r.background_image_probability.unwrap_or(0.5) as f32;
     let background_image = (!backgrounds.is_empty() && t[9] < p)
         .then(|| backgrounds[((t[10] * backgrounds.len() as f32) as usize).min(backgrounds.len() - 1)].clone());
+    let mut lamps = stream(seed, index, b"lamps\0\0\0");
+    let key_elevation_deg = r.key_elevation_deg.map(|[a, b]| a + (b - a) * lamps.random::<f32>());
+    let extra_lamps = match r.extra_lamps {
+        Some(counts) => {
+            let n = count(counts, lamps.random::<f32>());
+            let [lo, hi] = r.extra_lamp_irradiance.unwrap_or(DEFAULT_EXTRA_LAMP_IRRADIANCE);
+            (0..MAX_EXTRA_LAMPS)
+                .map(|_| {
+                    let u: [f32; 3] = std::array::from_fn(|_| lamps.random::<f32>());
+                    let (az, el) = (u[0] * std::f32::consts::TAU, (15.0 + 75.0 * u[1]).to_radians());
+                    Lamp {
+                        direction: [-el.cos() * az.cos(), -el.cos() * az.sin(), -el.sin()],
+                        irradiance: lo + (hi - lo) * u[2],
+                    }
+                })
+                .take(n)
+                .collect()
+        }
+        None => Vec::new(),
+    };
+    let mut clutter = Vec::new();
+    let (sizes, palette) = (r.clutter_sizes(), r.clutter_palette());
+    for (role, counts, tag) in
+        [(ClutterRole::Distractor, r.distractors, b"distract"), (ClutterRole::Occluder, r.occluders, b"occluder")]
+    {
+        let Some(counts) = counts else { continue };
+        let mut rng = stream(seed, index, tag);
+        let n = count(counts, rng.random::<f32>());
+        let turn = rng.random::<f32>();
+        for k in 0..MAX_CLUTTER as usize {
+            let mut u: [f32; 9] = std::array::from_fn(|_| rng.random::<f32>());
+            if k < n {
+                let pick = |u: f32, len: usize| ((u * len as f32) as usize).min(len - 1);
+                if role == ClutterRole::Distractor {
+                    // Each in its own sector around the part, so that they do not meet.
+                    u[3] = (turn + (k as f32 + 0.8 * u[3]) / n as f32).fract();
+                }
+                clutter.push(Clutter {
+                    role,
+                    shape: ClutterShape::ALL[pick(u[0], ClutterShape::ALL.len())],
+                    size_mm: sizes[pick(u[1], sizes.len())],
+                    color: palette[pick(u[2], palette.len())],
+                    place: [u[3], u[4], u[5], u[6], u[7], u[8]],
+                    cam_from_model: None,
+                });
+            }
+        }
+    }
     Randomised {
+        key_elevation_deg,
+        extra_lamps,
+        clutter,
         background_color: if background_image.is_some() { None } else { colour(r.background_color, 0) },
         background_image,
         stage_color: colour(r.stage_color, 3),
@@ -346,6 +581,51 @@ mod tests {
     }
 
     #[test]
+    fn lamps_and_clutter_draw_from_their_own_streams_within_their_sets() {
+        let r = Randomise {
+            extra_lamps: Some([1, 3]),
+            key_elevation_deg: Some([20.0, 70.0]),
+            distractors: Some([0, 4]),
+            occluders: Some([1, 1]),
+            clutter_size_mm: Some([5.0, 25.0]),
+            ..full()
+        };
+        let (sizes, palette) = (r.clutter_sizes(), r.clutter_palette());
+        assert_eq!((sizes, palette.len()), (vec![5.0, 15.0, 25.0], CLUTTER_COLOURS));
+        assert!(palette.iter().all(|c| c.iter().all(|v| (0.02..=0.6).contains(v))));
+        let mut seen_counts = std::collections::BTreeSet::new();
+        for i in 0..300 {
+            let d = draw(&r, 4, i, &[]);
+            // Adding these ranges left every other draw as it was.
+            let plain = draw(&full(), 4, i, &[]);
+            assert_eq!(
+                Randomised { extra_lamps: vec![], clutter: vec![], key_elevation_deg: None, ..d.clone() },
+                plain
+            );
+            assert!((1..=3).contains(&d.extra_lamps.len()));
+            for l in &d.extra_lamps {
+                let norm = l.direction.iter().map(|v| v * v).sum::<f32>().sqrt();
+                assert!((norm - 1.0).abs() < 1e-5 && l.direction[2] < -0.25, "{l:?}");
+                assert!((0.05..=0.35).contains(&l.irradiance));
+            }
+            assert!((20.0..=70.0).contains(&d.key_elevation_deg.unwrap()));
+            let n = d.clutter.iter().filter(|c| c.role == ClutterRole::Distractor).count();
+            seen_counts.insert(n);
+            assert_eq!(d.clutter.iter().filter(|c| c.role == ClutterRole::Occluder).count(), 1);
+            assert!(d.clutter.iter().all(|c| r.clutter_sizes().contains(&c.size_mm) && palette.contains(&c.color)));
+            // Distractors sit in sectors of their own.
+            let mut turns: Vec<f32> = d.clutter[..n].iter().map(|c| c.place[0]).collect();
+            turns.sort_by(f32::total_cmp);
+            for w in turns.windows(2) {
+                assert!(w[1] - w[0] >= 0.2 / n as f32 - 1e-6, "{turns:?}");
+            }
+        }
+        assert_eq!(seen_counts.into_iter().collect::<Vec<_>>(), vec![0, 1, 2, 3, 4]);
+        assert_eq!(draw(&r, 4, 9, &[]), draw(&r, 4, 9, &[]));
+        assert!(Randomise::default().clutter_palette().is_empty() && full().clutter_sizes().is_empty());
+    }
+
+    #[test]
     fn a_share_of_samples_keeps_the_rig_appearance() {
         let r = Randomise { unchanged_probability: Some(0.3), ..full() };
         let kept = (0..2000).filter(|&i| draw(&r, 3, i, &[]).is_empty()).count() as f64 / 2000.0;
@@ -391,6 +671,23 @@ mod tests {
                 Randomise { background_image_probability: Some(0.5), ..Default::default() },
                 "background_image_probability",
             ),
+            (Randomise { distractors: Some([3, 1]), ..Default::default() }, "distractors"),
+            (Randomise { occluders: Some([0, 9]), ..Default::default() }, "occluders"),
+            (Randomise { extra_lamps: Some([0, 20]), ..Default::default() }, "extra_lamps"),
+            (Randomise { clutter_size_mm: Some([10.0, 20.0]), ..Default::default() }, "clutter_size_mm"),
+            (
+                Randomise { occluders: Some([1, 1]), clutter_size_mm: Some([-1.0, 20.0]), ..Default::default() },
+                "clutter_size_mm",
+            ),
+            (
+                Randomise {
+                    extra_lamps: Some([1, 1]),
+                    extra_lamp_irradiance: Some([f32::NAN, 1.0]),
+                    ..Default::default()
+                },
+                "extra_lamp_irradiance",
+            ),
+            (Randomise { key_elevation_deg: Some([10.0, 100.0]), ..Default::default() }, "key_elevation_deg"),
         ];
         for (r, field) in cases {
             let e = r.validate(rig).unwrap_err().to_string();

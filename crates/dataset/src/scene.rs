@@ -17,13 +17,15 @@ use photopose_texture::maps::{MapParams, load_maps, maps_from_height};
 use photopose_texture::pbf::{PbfParams, Skin, synthesize_pbf};
 
 use crate::DatasetError;
-use crate::randomise::Randomised;
+use crate::randomise::{Clutter, ClutterRole, ClutterShape, Randomised};
 use crate::resting::{RestingPose, pick};
 use crate::rig::Rig;
 use crate::sample::{SamplePoses, StageSample, poses, resting_poses};
 
-/// Object id of the part in the id buffer (the disc is 2).
+/// Object id of the part in the id buffer (the disc is 2, clutter 3 on).
 pub const PART_ID: u32 = 1;
+/// Id of the first piece of clutter in the id buffer.
+pub const CLUTTER_ID: u32 = 3;
 
 /// The surface maps a rig asks for (None for plain Ti-64). `rig_dir` resolves relative paths.
 pub fn rig_maps(rig: &Rig, rig_dir: &Path) -> Result<Option<Vec<photopose_texture::maps::MapSet>>, DatasetError> {
@@ -51,6 +53,12 @@ pub struct RigRenderer {
     rig: Rig,
     camera: Camera,
     parts: Vec<(GpuMesh, Vec<RestingPose>)>,
+    /// Each part's bounding-box centre (model frame) and half diagonal, mm.
+    extents: Vec<(DVec3, f64)>,
+    /// The `[randomise]` clutter meshes: (shape, size mm, mesh).
+    clutter_meshes: Vec<(ClutterShape, f32, GpuMesh)>,
+    /// The `[randomise]` clutter palette: (colour, material).
+    clutter_mats: Vec<([f32; 3], GpuMaterial)>,
     disc: GpuMesh,
     disc_mat: GpuMaterial,
     part_mat: GpuMaterial,
@@ -94,6 +102,28 @@ impl RigRenderer {
                 Ok((k, renderer.upload_material(&desc)?))
             })
             .collect::<Result<Vec<_>, DatasetError>>()?;
+        let extents = parts
+            .iter()
+            .map(|m| {
+                let (lo, hi) = m.bbox();
+                ((lo + hi) * 0.5, (hi - lo).length() * 0.5)
+            })
+            .collect();
+        let mut clutter_meshes = Vec::new();
+        for size in rig.randomise.clutter_sizes() {
+            for shape in ClutterShape::ALL {
+                clutter_meshes.push((shape, size, renderer.upload(&clutter_mesh(shape, size))?));
+            }
+        }
+        let clutter_mats = rig
+            .randomise
+            .clutter_palette()
+            .into_iter()
+            .enumerate()
+            .map(|(k, c)| {
+                Ok((c, renderer.upload_material(&MaterialDesc::matte(c, if k % 2 == 0 { 0.35 } else { 0.8 }))?))
+            })
+            .collect::<Result<Vec<_>, DatasetError>>()?;
         let background = match &rig.background.image {
             Some(p) => {
                 let path = rig_dir.join(p);
@@ -120,7 +150,9 @@ impl RigRenderer {
             sample_shading: rig.render.sample_shading,
             supersample: rig.render.supersample as f64,
             shadows: rig.render.shadows && rig.lights.key_direction.is_some(),
-            instance_masks: full_masks,
+            // Occluders hide part of the part: its full silhouette is what `visib_fract` needs.
+            instance_masks: full_masks || rig.randomise.occluders.is_some_and(|r| r[1] > 0),
+            instance_mask_only: Some(PART_ID),
             normals: false,
             sensor: rig.sensor,
             ..RenderOptions::default()
@@ -130,6 +162,9 @@ impl RigRenderer {
             rig: rig.clone(),
             camera,
             parts: uploaded,
+            extents,
+            clutter_meshes,
+            clutter_mats,
             disc,
             disc_mat,
             part_mat,
@@ -159,6 +194,19 @@ impl RigRenderer {
     pub fn appearance(&self, seed: u64, index: u64) -> Randomised {
         let names: Vec<String> = self.backgrounds.iter().map(|(n, _)| n.clone()).collect();
         crate::randomise::draw(&self.rig.randomise, seed, index, &names)
+    }
+
+    /// `a` with each piece of clutter's `cam_from_model` set: where part `part` at sample `s`
+    /// has it drawn (see [`place_clutter`]).
+    pub fn placed(&self, part: usize, s: &StageSample, a: &Randomised) -> Randomised {
+        let rests = &self.parts[part].1;
+        let rest = pick(rests, s.rest_u);
+        let p = poses(&self.rig, &rests[rest].world_from_model, s);
+        let mut a = a.clone();
+        for c in &mut a.clutter {
+            c.cam_from_model = Some(place_clutter(&self.rig, self.extents[part], &p, c));
+        }
+        a
     }
 
     /// Render part `part` at sample `s` (its resting pose picked by `s.rest_u`) with the
@@ -206,18 +254,37 @@ impl RigRenderer {
             (None, Some(c)) => Background::Color(c),
             (None, None) => self.background.clone(),
         };
+        let mut objects = vec![
+            DrawObject { mesh, world_from_model: p.world_from_model, material: Some(part_mat), id: PART_ID },
+            DrawObject {
+                mesh: &self.disc,
+                world_from_model: p.world_from_stage,
+                material: Some(stage_mat.as_ref().unwrap_or(&self.disc_mat)),
+                id: 2,
+            },
+        ];
+        let world_from_cam = p.cam_from_world.inverse();
+        for (k, c) in a.clutter.iter().enumerate() {
+            let mesh = self.clutter_meshes.iter().find(|m| m.0 == c.shape && m.1 == c.size_mm);
+            let mat = self.clutter_mats.iter().find(|m| m.0 == c.color);
+            let (Some((_, _, mesh)), Some((_, mat))) = (mesh, mat) else {
+                return Err(DatasetError::Config {
+                    path: "randomised.clutter".into(),
+                    message: format!("clutter {k}: a shape, size or colour this rig's [randomise] does not make"),
+                });
+            };
+            let cam_from_model = place_clutter(&self.rig, self.extents[part], &p, c);
+            objects.push(DrawObject {
+                mesh,
+                world_from_model: world_from_cam * cam_from_model,
+                material: Some(mat),
+                id: CLUTTER_ID + k as u32,
+            });
+        }
         let scene = Scene {
             camera: self.camera,
             cam_from_world: p.cam_from_world,
-            objects: vec![
-                DrawObject { mesh, world_from_model: p.world_from_model, material: Some(part_mat), id: PART_ID },
-                DrawObject {
-                    mesh: &self.disc,
-                    world_from_model: p.world_from_stage,
-                    material: Some(stage_mat.as_ref().unwrap_or(&self.disc_mat)),
-                    id: 2,
-                },
-            ],
+            objects,
             lights,
             ambient: a.ambient.unwrap_or(self.rig.lights.ambient),
             background,
@@ -239,7 +306,18 @@ pub fn sample_lights(rig: &Rig, cam_from_world: &Isometry3, s: &StageSample, a: 
     if let Some(d) = l.key_direction {
         let irradiance = scaled(l.key_irradiance * a.key_irradiance_scale.unwrap_or(1.0));
         let turn = DQuat::from_rotation_z((a.key_azimuth_deg.unwrap_or(0.0) as f64).to_radians());
-        lights.push(Light::Directional { direction: turn * DVec3::from(d).normalize(), irradiance });
+        let mut d = DVec3::from(d).normalize();
+        if let Some(e) = a.key_elevation_deg {
+            // The same azimuth, from `e` degrees above the stage plane.
+            let h = DVec3::new(d.x, d.y, 0.0).try_normalize().unwrap_or(DVec3::X);
+            let e = (e as f64).to_radians();
+            d = h * e.cos() - DVec3::Z * e.sin();
+        }
+        lights.push(Light::Directional { direction: turn * d, irradiance });
+    }
+    for lamp in &a.extra_lamps {
+        let direction = DVec3::from(lamp.direction.map(f64::from)).normalize();
+        lights.push(Light::Directional { direction, irradiance: scaled(lamp.irradiance) });
     }
     let phase = Isometry3::from_rotation(DQuat::from_rotation_z(s.ring_phase_deg.to_radians()));
     lights.extend(Light::ring(
@@ -250,6 +328,69 @@ pub fn sample_lights(rig: &Rig, cam_from_world: &Isometry3, s: &StageSample, a: 
         scaled(l.ring_intensity * s.light_gain * a.ring_intensity_scale.unwrap_or(1.0)),
     ));
     lights
+}
+
+/// A clutter mesh centred on its origin.
+fn clutter_mesh(shape: ClutterShape, size: f32) -> Mesh {
+    let h = size * 0.5;
+    match shape {
+        ClutterShape::Box => Mesh::cuboid(glam::Vec3::splat(-h), glam::Vec3::splat(h)),
+        ClutterShape::Sphere => Mesh::uv_sphere(h, 32, 16),
+        ClutterShape::Cylinder => {
+            let mut m = crate::artefacts::stage_disc(h as f64, size as f64);
+            let _ = m.recentre(photopose_render::mesh::Origin::BboxCentre);
+            m
+        }
+    }
+}
+
+/// Where a piece of clutter is drawn, in the camera frame, for a part whose bounding-box
+/// centre and half diagonal (model frame) are `extent`, at poses `p`. From `c.place`:
+/// - a distractor stands on the stage top beside the part: in direction `place[0]` of a turn
+///   from the part's centre (the draw gives each distractor of a sample its own sector), at a distance of the part's half diagonal plus half its own size
+///   plus up to another half diagonal (`place[1]`), kept on the disc, turned about the
+///   vertical by `place[2]` of a turn;
+/// - an occluder floats at 60 to 90 % of the part's distance (`place[2]`), seen in direction
+///   `place[0]` from the part's centre, its centre 35 to 100 % (`place[1]`) of the sum of
+///   the two angular radii away (so it covers some of the silhouette, all of it never from
+///   the centre outwards), turned by a uniform rotation (`place[3..6]`).
+pub fn place_clutter(rig: &Rig, extent: (DVec3, f64), p: &SamplePoses, c: &Clutter) -> Isometry3 {
+    let (centre, radius) = extent;
+    let u = c.place.map(f64::from);
+    let half = c.size_mm as f64 * 0.5;
+    match c.role {
+        ClutterRole::Distractor => {
+            let world_centre = p.world_from_model.transform_point(centre);
+            let a = u[0] * std::f64::consts::TAU;
+            let d = radius + half + u[1] * radius;
+            let mut xy = glam::DVec2::new(world_centre.x, world_centre.y) + d * glam::DVec2::new(a.cos(), a.sin());
+            let room = (rig.rotation_stage.disc_radius_mm - half).max(0.0);
+            if xy.length() > room {
+                xy *= room / xy.length();
+            }
+            let world =
+                Isometry3::new(DQuat::from_rotation_z(u[2] * std::f64::consts::TAU), DVec3::new(xy.x, xy.y, half));
+            p.cam_from_world * world
+        }
+        ClutterRole::Occluder => {
+            let cc = p.cam_from_model.transform_point(centre);
+            let dist = cc.length();
+            let dir = cc / dist;
+            let f = 0.6 + 0.3 * u[2];
+            let (alpha_part, alpha_occ) = ((radius / dist).atan(), (half / (f * dist)).atan());
+            let beta = (0.35 + 0.65 * u[1]) * (alpha_part + alpha_occ);
+            let e1 = dir.cross(DVec3::Y).try_normalize().unwrap_or(DVec3::X);
+            let e2 = dir.cross(e1);
+            let phi = u[0] * std::f64::consts::TAU;
+            let side = e1 * phi.cos() + e2 * phi.sin();
+            let at = (dir * beta.cos() + side * beta.sin()) * (f * dist);
+            // Shoemake's uniform rotation from three uniforms.
+            let (r1, r2) = ((1.0 - u[3]).sqrt(), u[3].sqrt());
+            let (t1, t2) = (u[4] * std::f64::consts::TAU, u[5] * std::f64::consts::TAU);
+            let q = DQuat::from_xyzw(r1 * t1.sin(), r1 * t1.cos(), r2 * t2.sin(), r2 * t2.cos()).normalize();
+            Isometry3::new(q, at)
+        }
+    }
 }
 
 /// The sensor of sample `s` with appearance `a`: the rig's, with the sample's noise seed and

@@ -383,7 +383,16 @@ impl<'a> FramePlan<'a> {
             (true, None) => Some([0, 0, view_cam.width.div_ceil(2), view_cam.height.div_ceil(2)]),
             (false, _) => None,
         };
-        let instance_ids = if opts.instance_masks { scene.objects.iter().map(|o| o.id).collect() } else { Vec::new() };
+        let instance_ids = if opts.instance_masks {
+            scene
+                .objects
+                .iter()
+                .map(|o| o.id)
+                .filter(|id| opts.instance_mask_only.is_none_or(|only| only == *id))
+                .collect()
+        } else {
+            Vec::new()
+        };
         Self {
             table,
             shadow,

@@ -207,6 +207,9 @@ pub struct RenderOptions {
     pub shadow_map_size: u32,
     /// Render one full-silhouette (occlusion-free) mask per object, as BOP's `mask`.
     pub instance_masks: bool,
+    /// With `instance_masks`, only the object with this id gets one (None: every object):
+    /// each mask is a pass of its own.
+    pub instance_mask_only: Option<u32>,
     /// Read back camera-frame normals.
     pub normals: bool,
     /// The sensor model.
@@ -222,6 +225,7 @@ impl Default for RenderOptions {
             shadows: true,
             shadow_map_size: 1024,
             instance_masks: false,
+            instance_mask_only: None,
             normals: false,
             sensor: SensorModel::default(),
         }

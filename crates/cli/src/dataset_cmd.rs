@@ -123,8 +123,12 @@ pub enum Command {
     },
     /// Print the bundled default rig (TOML) to start your own from.
     ///
-    /// Example: photopose dataset rig > my_rig.toml
-    Rig,
+    /// Example: photopose dataset rig --randomise > my_rig.toml
+    Rig {
+        /// Turn on the recommended domain randomisation (what the demo trains on).
+        #[arg(long)]
+        randomise: bool,
+    },
     /// Write the bundled artefacts as STL with their metadata (how assets/artefacts is made).
     ///
     /// Example: photopose dataset artefacts --out assets/artefacts
@@ -249,8 +253,12 @@ pub fn run(cmd: Command) -> anyhow::Result<()> {
             println!("wrote {n} samples rendered elsewhere to {}", out.display());
             Ok(())
         }
-        Command::Rig => {
-            print!("{}", photopose_dataset::rig::DEFAULT_RIG);
+        Command::Rig { randomise } => {
+            if randomise {
+                print!("{}", Rig::default_randomised_toml());
+            } else {
+                print!("{}", photopose_dataset::rig::DEFAULT_RIG);
+            }
             Ok(())
         }
         Command::Artefacts { out } => {

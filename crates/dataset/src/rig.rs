@@ -267,6 +267,22 @@ impl Rig {
         }
     }
 
+    /// The bundled rig's text with [`Randomise::recommended`] turned on (appended as an
+    /// active `[randomise]` table after the commented reference block).
+    ///
+    /// [`Randomise::recommended`]: crate::randomise::Randomise::recommended
+    pub fn default_randomised_toml() -> String {
+        #[derive(Serialize)]
+        struct Section {
+            randomise: crate::randomise::Randomise,
+        }
+        let table = toml::to_string_pretty(&Section { randomise: crate::randomise::Randomise::recommended() })
+            .expect("the ranges serialise");
+        format!("{DEFAULT_RIG}
+# The recommended randomisation (`photopose dataset rig --randomise`).
+{table}")
+    }
+
     /// The rig as a TOML file (reads back equal).
     pub fn to_toml(&self) -> String {
         toml::to_string_pretty(self).expect("a rig serialises")
@@ -472,5 +488,15 @@ mod tests {
         let back: Rig = toml::from_str(&rig.to_toml()).unwrap();
         assert_eq!(back, rig);
         assert_ne!(back, Rig::default_rig());
+    }
+
+    #[test]
+    fn the_randomised_default_is_the_default_with_the_recommended_ranges() {
+        let text = Rig::default_randomised_toml();
+        let rig: Rig = toml::from_str(&text).unwrap();
+        assert!(rig.validate(Path::new("randomised.toml")).is_ok());
+        let want = Rig { randomise: crate::randomise::Randomise::recommended(), ..Rig::default_rig() };
+        assert_eq!(rig, want);
+        assert!(Rig::default_rig().randomise.is_empty());
     }
 }

@@ -1,5 +1,6 @@
 //! The demo: the whole pipeline from bundled defaults into one folder. Stages: 1 a dataset
-//! of the bundled artefacts on the default rig (and a held-out test set from another seed),
+//! of the bundled artefacts on the default rig with the recommended domain randomisation
+//! (and a held-out test set from another seed on the default rig itself),
 //! 2 the paper's network 3 trained on it, 3 evaluation on the validation split and the test
 //! set with prediction overlays, 4 a report (`report.md`, a self-contained `report.html`,
 //! `metrics.json`). A rerun resumes every stage.
@@ -8,6 +9,7 @@ use std::path::{Path, PathBuf};
 
 use photopose_dataset::generate::{GenerateReport, GenerateSpec, bundled_sources, generate};
 use photopose_dataset::loader::CachedDataset;
+use photopose_dataset::randomise::Randomise;
 use photopose_dataset::rig::Rig;
 use photopose_dataset::sample::SixDof;
 use photopose_dataset::store::{Outputs, Split, Store, write_atomic};
@@ -38,6 +40,9 @@ pub struct DemoPlan {
     pub input: u32,
     /// Epoch budget (early stopping may end sooner).
     pub epochs: usize,
+    /// Train on the default rig with [`Randomise::recommended`] (the test set keeps the
+    /// default rig's own look).
+    pub randomise: bool,
 }
 
 impl DemoPlan {
@@ -50,6 +55,7 @@ impl DemoPlan {
             test_count: 40,
             input: 96,
             epochs: 40,
+            randomise: true,
         }
     }
 
@@ -129,7 +135,11 @@ pub fn run(plan: &DemoPlan, out: &Path, events: &dyn Fn(DemoEvent)) -> Result<De
     let mut rig = Rig::default_rig();
     rig.camera.image_size = Some(plan.image);
     let camera = rig.validate(Path::new("default.toml"))?;
-    write(&out.join("rig.toml"), rig.to_toml().as_bytes())?;
+    let mut train_rig = rig.clone();
+    if plan.randomise {
+        train_rig.randomise = Randomise::recommended();
+    }
+    write(&out.join("rig.toml"), train_rig.to_toml().as_bytes())?;
 
     let [w, h] = plan.image;
     let (n, count) = (plan.artefacts.len(), plan.count);
@@ -139,7 +149,7 @@ pub fn run(plan: &DemoPlan, out: &Path, events: &dyn Fn(DemoEvent)) -> Result<De
     });
     let data_dir = out.join("dataset");
     let test_dir = out.join("test");
-    for (dir, count, seed) in [(&data_dir, plan.count, 1), (&test_dir, plan.test_count, 2)] {
+    for (dir, count, seed, rig) in [(&data_dir, plan.count, 1, &train_rig), (&test_dir, plan.test_count, 2, &rig)] {
         let names: Vec<&str> = plan.artefacts.iter().map(String::as_str).collect();
         let spec = GenerateSpec {
             rig: rig.clone(),
@@ -219,12 +229,13 @@ pub fn markdown(r: &DemoReport, out: &Path) -> String {
     let p = &r.plan;
     let t = &r.train;
     let mut md = format!(
-        "# photopose demo\n\nDataset: {} artefact(s) x {} images at {}x{} (`dataset/`), test set {} x {} images from another seed (`test/`).\n\
+        "# photopose demo\n\nDataset: {} artefact(s) x {} images at {}x{} (`dataset/`){}, test set {} x {} images from another seed on the default rig (`test/`).\n\
          Network: {} parameters, input {}x{}, best epoch {} of {}{}.\n\n",
         p.artefacts.len(),
         p.count,
         p.image[0],
         p.image[1],
+        if p.randomise { " with the recommended domain randomisation (`rig.toml`)" } else { " on the default rig" },
         p.artefacts.len(),
         p.test_count,
         t.parameters,

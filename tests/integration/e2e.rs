@@ -42,4 +42,26 @@ fn demo_quick_path_end_to_end() {
     assert!(r.status.success());
     let err = String::from_utf8_lossy(&r.stderr);
     assert!(err.contains("0 rendered, 120 already there"), "{err}");
+
+    // --randomise: the training images draw the recommended ranges, the test set does not.
+    let out = dir.path().join("randomised");
+    let r = photopose(&[
+        "demo",
+        "--quick",
+        "--randomise",
+        "--count",
+        "20",
+        "--epochs",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let rig: photopose_dataset::rig::Rig =
+        toml::from_str(&std::fs::read_to_string(out.join("rig.toml")).unwrap()).unwrap();
+    assert_eq!(rig.randomise, photopose_dataset::randomise::Randomise::recommended());
+    let train = photopose_dataset::store::Store::new(out.join("dataset")).labels().unwrap();
+    assert!(train.iter().filter(|l| !l.randomised.is_empty()).count() >= 8, "most training samples are randomised");
+    let test = photopose_dataset::store::Store::new(out.join("test")).labels().unwrap();
+    assert!(test.iter().all(|l| l.randomised.is_empty()));
 }

@@ -125,7 +125,7 @@ pub enum Command {
     ///
     /// Example: photopose dataset rig --randomise > my_rig.toml
     Rig {
-        /// Turn on the recommended domain randomisation (what the demo trains on).
+        /// Turn on the recommended domain randomisation (what `photopose demo --randomise` trains on).
         #[arg(long)]
         randomise: bool,
     },

@@ -8,8 +8,8 @@ use photopose_pipeline::demo::{DemoEvent, DemoPlan};
 /// Arguments of `photopose demo`.
 #[derive(clap::Args)]
 #[command(after_help = "\
-Stages: 1 dataset (the four bundled artefacts on the default rig, training images with the
-recommended domain randomisation unless --no-randomise), 2 training (the paper's
+Stages: 1 dataset (the four bundled artefacts on the default rig; with --randomise the
+training images with the recommended domain randomisation), 2 training (the paper's
 network 3: simple blocks, one dense layer, Adam), 3 evaluation on the validation split and on
 a held-out test set rendered with another seed, 4 report. About 15 minutes here; --quick
 about 2. Rerunning resumes where it stopped.
@@ -23,9 +23,11 @@ pub struct Args {
     /// A smaller, faster run (the pyramid only, smaller images, fewer epochs).
     #[arg(long)]
     quick: bool,
-    /// Train on the default rig's own look only (no domain randomisation).
+    /// Train with the recommended domain randomisation (`photopose dataset rig --randomise`);
+    /// the test set keeps the default rig's look. At the demo's 400 images per artefact the
+    /// network then does worse on that look (docs/robustness.md); give it 3x the images.
     #[arg(long)]
-    no_randomise: bool,
+    randomise: bool,
     /// Override the samples per artefact (for tests).
     #[arg(long, hide = true)]
     count: Option<u64>,
@@ -42,7 +44,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if let Some(e) = a.epochs {
         plan.epochs = e;
     }
-    plan.randomise = !a.no_randomise;
+    plan.randomise = a.randomise;
     let render_bar = indicatif::ProgressBar::new(0);
     render_bar.set_style(
         indicatif::ProgressStyle::with_template("  {bar:40} {pos}/{len} images, {per_sec}, ETA {eta}")

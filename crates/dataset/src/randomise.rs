@@ -361,7 +361,7 @@ impl Randomise {
     /// The randomisation measured to serve best on the default rig (docs/robustness.md): 30 %
     /// of the samples as the rig draws them; the rest with background and stage colours,
     /// light intensities, the key light's side and height, up to two extra lamps, ambient,
-    /// colour temperature, exposure, read noise and blur drawn. What the demo trains on, and what `photopose dataset rig
+    /// colour temperature, exposure, read noise and blur drawn. What `photopose demo --randomise` trains on, and what `photopose dataset rig
     /// --randomise` turns on.
     pub fn recommended() -> Self {
         Self {

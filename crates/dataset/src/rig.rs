@@ -278,9 +278,11 @@ impl Rig {
         }
         let table = toml::to_string_pretty(&Section { randomise: crate::randomise::Randomise::recommended() })
             .expect("the ranges serialise");
-        format!("{DEFAULT_RIG}
+        format!(
+            "{DEFAULT_RIG}
 # The recommended randomisation (`photopose dataset rig --randomise`).
-{table}")
+{table}"
+        )
     }
 
     /// The rig as a TOML file (reads back equal).

@@ -1,6 +1,6 @@
 //! The demo: the whole pipeline from bundled defaults into one folder. Stages: 1 a dataset
-//! of the bundled artefacts on the default rig with the recommended domain randomisation
-//! (and a held-out test set from another seed on the default rig itself),
+//! of the bundled artefacts on the default rig, optionally with the recommended domain
+//! randomisation (and a held-out test set from another seed on the default rig itself),
 //! 2 the paper's network 3 trained on it, 3 evaluation on the validation split and the test
 //! set with prediction overlays, 4 a report (`report.md`, a self-contained `report.html`,
 //! `metrics.json`). A rerun resumes every stage.
@@ -55,7 +55,7 @@ impl DemoPlan {
             test_count: 40,
             input: 96,
             epochs: 40,
-            randomise: true,
+            randomise: false,
         }
     }
 

@@ -729,3 +729,43 @@ fn clutter_and_lamps_are_recorded_deterministic_and_hide_the_part() {
     assert_eq!(r.status.code(), Some(1), "{e}");
     assert!(e.contains("randomised.clutter") && e.contains("000000.json"), "{e}");
 }
+
+/// Procedural background textures show behind the part and stage, are recorded in the label
+/// and make no difference to its geometry; the Cycles description refuses them by field.
+#[test]
+fn procedural_backgrounds_show_and_are_recorded() {
+    let dir = tempfile::tempdir().unwrap();
+    let rig = small_rig(dir.path());
+    let (mut r, _) = photopose_dataset::rig::Rig::load(&rig).unwrap();
+    r.randomise.background_color = Some([[0.3; 3], [0.5; 3]]);
+    r.randomise.background_textures = Some(3);
+    r.randomise.background_texture_probability = Some(1.0);
+    let textured = dir.path().join("textured.toml");
+    std::fs::write(&textured, r.to_toml()).unwrap();
+    let (plain, a) = (dir.path().join("plain"), dir.path().join("a"));
+    generate(&rig, &plain, &[]);
+    generate(&textured, &a, &[]);
+    let (tp, ta) = (tree(&plain), tree(&a));
+    let labels: Vec<photopose_dataset::store::Label> = std::fs::read_to_string(a.join("labels.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    for l in &labels {
+        assert!(l.randomised.background_texture.is_some_and(|k| k < 3) && l.randomised.background_color.is_none());
+        assert_eq!(ta.get(l.mask_visib.as_ref().unwrap()), tp.get(l.mask_visib.as_ref().unwrap()));
+        // The top-left corner (background above the stage) is far brighter than the rig's
+        // near-black background.
+        let corner = |d: &Path| {
+            let img = image::open(d.join(&l.image)).unwrap().to_rgb8();
+            (0..4).flat_map(|x| (0..4).map(move |y| (x, y))).map(|(x, y)| img.get_pixel(x, y)[1] as f64).sum::<f64>()
+                / 16.0
+        };
+        assert!(corner(&a) > corner(&plain) + 60.0, "{}: {} against {}", l.image, corner(&a), corner(&plain));
+    }
+    let out = dir.path().join("scenes");
+    let r = photopose(&["dataset", "describe", a.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    let e = String::from_utf8_lossy(&r.stderr);
+    assert_eq!(r.status.code(), Some(1), "{e}");
+    assert!(e.contains("randomised.background_texture"), "{e}");
+}

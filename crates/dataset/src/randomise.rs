@@ -29,6 +29,14 @@ pub struct Randomise {
     /// Probability of a photograph rather than a colour (default 0.5 with a folder).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub background_image_probability: Option<f64>,
+    /// How many procedural background textures the rig makes (at most
+    /// [`MAX_BACKGROUND_TEXTURES`]; see [`procedural_background`]): value noise, stripes and
+    /// checks in two colours from `background_color`'s range (default [0, 0.5]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub background_textures: Option<u32>,
+    /// Probability of a texture for a sample that shows no photograph (default 0.5).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub background_texture_probability: Option<f64>,
     /// Stage disc colour, per channel.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub stage_color: Option<[[f32; 3]; 2]>,
@@ -99,6 +107,8 @@ pub struct Randomise {
     pub unchanged_probability: Option<f64>,
 }
 
+/// Most procedural background textures a rig can make.
+pub const MAX_BACKGROUND_TEXTURES: u32 = 64;
 /// Most extra lamps a sample can have.
 pub const MAX_EXTRA_LAMPS: u32 = 8;
 /// Most distractors, and most occluders, a sample can have.
@@ -179,6 +189,9 @@ pub struct Randomised {
     /// The photograph's file name in the background folder.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub background_image: Option<String>,
+    /// The procedural background texture's index (see [`procedural_background`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub background_texture: Option<u32>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub stage_color: Option<[f32; 3]>,
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -312,6 +325,19 @@ impl Randomise {
         {
             return Err(bad("unchanged_probability", format!("{p}: give 0 to 1")));
         }
+        if let Some(n) = self.background_textures
+            && !(1..=MAX_BACKGROUND_TEXTURES).contains(&n)
+        {
+            return Err(bad("background_textures", format!("{n}: give 1 to {MAX_BACKGROUND_TEXTURES}")));
+        }
+        if let Some(p) = self.background_texture_probability {
+            if !(0.0..=1.0).contains(&p) {
+                return Err(bad("background_texture_probability", format!("{p}: give 0 to 1")));
+            }
+            if self.background_textures.is_none() {
+                return Err(bad("background_texture_probability", "needs randomise.background_textures".into()));
+            }
+        }
         if let Some(p) = self.background_image_probability {
             if !(0.0..=1.0).contains(&p) {
                 return Err(bad("background_image_probability", format!("{p}: give 0 to 1")));
@@ -382,6 +408,12 @@ impl Randomise {
         }
     }
 
+    /// The rig's procedural background textures at `width` x `height` (empty without them).
+    pub fn background_texture_images(&self, width: u32, height: u32) -> Vec<image::RgbaImage> {
+        let colours = self.background_color.unwrap_or([[0.0; 3], [0.5; 3]]);
+        (0..self.background_textures.unwrap_or(0)).map(|k| procedural_background(k, width, height, colours)).collect()
+    }
+
     /// Whether samples can hold clutter (a renderer prepares its meshes and materials).
     pub fn has_clutter(&self) -> bool {
         self.distractors.is_some_and(|r| r[1] > 0) || self.occluders.is_some_and(|r| r[1] > 0)
@@ -424,6 +456,72 @@ impl Randomise {
     }
 }
 
+/// Procedural background texture `k` of a rig at `width` x `height` (sRGB-encoded RGBA8, as
+/// background photographs are): two colours uniform in `colours` (linear), mixed by value
+/// noise (k % 3 == 0: four octaves from a cell of 16 to 64 px), stripes (1: a period of 8 to
+/// 64 px at any angle, soft edges) or checks (2: cells of 8 to 48 px, turned). A pure
+/// function of its arguments.
+pub fn procedural_background(k: u32, width: u32, height: u32, colours: [[f32; 3]; 2]) -> image::RgbaImage {
+    let mut rng = stream(u64::from(k), 0, b"bgpatter");
+    let mut u = || rng.random::<f32>();
+    let [lo, hi] = colours;
+    let mut colour = || -> [f32; 3] { std::array::from_fn(|c| lo[c] + (hi[c] - lo[c]) * u()) };
+    let (c0, c1) = (colour(), colour());
+    let mut rng = stream(u64::from(k), 1, b"bgpatter");
+    let mut u = || rng.random::<f32>();
+    let angle = u() * std::f32::consts::PI;
+    let (ca, sa) = (angle.cos(), angle.sin());
+    let period = 8.0 + 56.0 * u();
+    let cell = 8.0 + 40.0 * u();
+    let base = 16.0 + 48.0 * u();
+    let lattice_seed = (u() * u32::MAX as f32) as u32;
+    // A smooth lattice noise in [0, 1]: hashed corner values, smoothstep-interpolated.
+    let hash = |x: i32, y: i32, o: u32| -> f32 {
+        let mut h = (x as u32).wrapping_mul(0x8da6_b343)
+            ^ (y as u32).wrapping_mul(0xd816_3841)
+            ^ lattice_seed
+            ^ o.wrapping_mul(0xcb1a_b31f);
+        h ^= h >> 13;
+        h = h.wrapping_mul(0x5bd1_e995);
+        h ^= h >> 15;
+        (h & 0xffff) as f32 / 65535.0
+    };
+    let noise = |x: f32, y: f32, o: u32| -> f32 {
+        let (x0, y0) = (x.floor(), y.floor());
+        let (fx, fy) = (x - x0, y - y0);
+        let (sx, sy) = (fx * fx * (3.0 - 2.0 * fx), fy * fy * (3.0 - 2.0 * fy));
+        let (i, j) = (x0 as i32, y0 as i32);
+        let a = hash(i, j, o) + (hash(i + 1, j, o) - hash(i, j, o)) * sx;
+        let b = hash(i, j + 1, o) + (hash(i + 1, j + 1, o) - hash(i, j + 1, o)) * sx;
+        a + (b - a) * sy
+    };
+    let encode = |v: f32| -> u8 {
+        let v = v.clamp(0.0, 1.0);
+        let e = if v <= 0.003_130_8 { 12.92 * v } else { 1.055 * v.powf(1.0 / 2.4) - 0.055 };
+        (e * 255.0).round() as u8
+    };
+    image::RgbaImage::from_fn(width, height, |x, y| {
+        let (x, y) = (x as f32, y as f32);
+        let (r, s) = (ca * x + sa * y, -sa * x + ca * y);
+        let m = match k % 3 {
+            0 => {
+                let (mut m, mut amp, mut f, mut total) = (0.0, 1.0, 1.0 / base, 0.0);
+                for o in 0..4 {
+                    m += amp * noise(x * f, y * f, o);
+                    total += amp;
+                    amp *= 0.5;
+                    f *= 2.0;
+                }
+                m / total
+            }
+            1 => 0.5 + 0.5 * (std::f32::consts::TAU * r / period).sin().clamp(-0.6, 0.6) / 0.6,
+            _ => (((r / cell).floor() + (s / cell).floor()) as i64).rem_euclid(2) as f32,
+        };
+        let c: [f32; 3] = std::array::from_fn(|i| c0[i] + (c1[i] - c0[i]) * m);
+        image::Rgba([encode(c[0]), encode(c[1]), encode(c[2]), 255])
+    })
+}
+
 /// The random stream of one sample for one group of fields (`tag`): groups added later draw
 /// from streams of their own, so earlier fields' draws stay as they were.
 fn stream(seed: u64, index: u64, tag: &[u8; 8]) -> rand_chacha::ChaCha8Rng {
@@ -460,6 +558,14 @@ pub fn draw(r: &Randomise, seed: u64, index: u64, backgrounds: &[String]) -> Ran
     let p = r.background_image_probability.unwrap_or(0.5) as f32;
     let background_image = (!backgrounds.is_empty() && t[9] < p)
         .then(|| backgrounds[((t[10] * backgrounds.len() as f32) as usize).min(backgrounds.len() - 1)].clone());
+    let mut textures = stream(seed, index, b"bgtextur");
+    let (shown, which) = (textures.random::<f32>(), textures.random::<f32>());
+    let background_texture = match r.background_textures {
+        Some(n) if background_image.is_none() && shown < r.background_texture_probability.unwrap_or(0.5) as f32 => {
+            Some(((which * n as f32) as u32).min(n - 1))
+        }
+        _ => None,
+    };
     let mut lamps = stream(seed, index, b"lamps\0\0\0");
     let key_elevation_deg = r.key_elevation_deg.map(|[a, b]| a + (b - a) * lamps.random::<f32>());
     let extra_lamps = match r.extra_lamps {
@@ -512,8 +618,13 @@ pub fn draw(r: &Randomise, seed: u64, index: u64, backgrounds: &[String]) -> Ran
         key_elevation_deg,
         extra_lamps,
         clutter,
-        background_color: if background_image.is_some() { None } else { colour(r.background_color, 0) },
+        background_color: if background_image.is_some() || background_texture.is_some() {
+            None
+        } else {
+            colour(r.background_color, 0)
+        },
         background_image,
+        background_texture,
         stage_color: colour(r.stage_color, 3),
         ring_intensity_scale: scalar(r.ring_intensity_scale, 12),
         key_irradiance_scale: scalar(r.key_irradiance_scale, 13),
@@ -650,6 +761,39 @@ mod tests {
     }
 
     #[test]
+    fn procedural_backgrounds_are_pure_distinct_and_within_their_colours() {
+        let range = [[0.1, 0.2, 0.3], [0.4, 0.5, 0.6]];
+        let (lo, hi) = (range[0].map(srgb8), range[1].map(srgb8));
+        let images: Vec<_> = (0..6).map(|k| procedural_background(k, 96, 64, range)).collect();
+        assert_eq!(images[4], procedural_background(4, 96, 64, range));
+        for (k, img) in images.iter().enumerate() {
+            for p in img.pixels() {
+                assert!((0..3).all(|c| p[c] + 1 >= lo[c] && p[c] <= hi[c] + 1), "texture {k}: {p:?}");
+            }
+            // Each is a pattern, not a flat colour: its pixels spread.
+            let g: Vec<f64> = img.pixels().map(|p| p[1] as f64).collect();
+            let mean = g.iter().sum::<f64>() / g.len() as f64;
+            let sd = (g.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / g.len() as f64).sqrt();
+            assert!(sd > 2.0, "texture {k}: sd {sd}");
+            for other in &images[..k] {
+                assert_ne!(other, img);
+            }
+        }
+        let r = Randomise { background_textures: Some(5), background_texture_probability: Some(0.4), ..full() };
+        let drawn: Vec<_> = (0..2000).map(|i| draw(&r, 1, i, &[])).collect();
+        let shown: Vec<u32> = drawn.iter().filter_map(|d| d.background_texture).collect();
+        assert!((shown.len() as f64 / 2000.0 - 0.4).abs() < 0.04, "{}", shown.len());
+        assert!((0..5).all(|k| shown.contains(&k)) && shown.iter().all(|k| *k < 5));
+        assert!(drawn.iter().all(|d| d.background_texture.is_some() != d.background_color.is_some()));
+        assert_eq!(r.background_texture_images(8, 8).len(), 5);
+    }
+
+    fn srgb8(v: f32) -> u8 {
+        let e = if v <= 0.003_130_8 { 12.92 * v } else { 1.055 * v.powf(1.0 / 2.4) - 0.055 };
+        (e * 255.0).round() as u8
+    }
+
+    #[test]
     fn a_share_of_samples_keeps_the_rig_appearance() {
         let r = Randomise { unchanged_probability: Some(0.3), ..full() };
         let kept = (0..2000).filter(|&i| draw(&r, 3, i, &[]).is_empty()).count() as f64 / 2000.0;
@@ -712,6 +856,12 @@ mod tests {
                 "extra_lamp_irradiance",
             ),
             (Randomise { key_elevation_deg: Some([10.0, 100.0]), ..Default::default() }, "key_elevation_deg"),
+            (Randomise { background_textures: Some(0), ..Default::default() }, "background_textures"),
+            (Randomise { background_textures: Some(65), ..Default::default() }, "background_textures"),
+            (
+                Randomise { background_texture_probability: Some(0.5), ..Default::default() },
+                "background_texture_probability",
+            ),
         ];
         for (r, field) in cases {
             let e = r.validate(rig).unwrap_err().to_string();

@@ -67,6 +67,8 @@ pub struct RigRenderer {
     background: Background,
     /// The `[randomise]` background photographs (file name, image at the output size).
     backgrounds: Vec<(String, Arc<image::RgbaImage>)>,
+    /// The `[randomise]` procedural background textures, at the output size.
+    textures: Vec<Arc<image::RgbaImage>>,
     opts: RenderOptions,
 }
 
@@ -171,6 +173,12 @@ impl RigRenderer {
             part_mats,
             background,
             backgrounds,
+            textures: rig
+                .randomise
+                .background_texture_images(camera.width, camera.height)
+                .into_iter()
+                .map(Arc::new)
+                .collect(),
             opts,
         })
     }
@@ -246,13 +254,15 @@ impl RigRenderer {
             Some(c) => Some(self.renderer.upload_material(&MaterialDesc::matte(c, 0.7))?),
             None => None,
         };
-        let background = match (&a.background_image, a.background_color) {
-            (Some(name), _) => match self.backgrounds.iter().find(|(n, _)| n == name) {
+        let texture = a.background_texture.and_then(|k| self.textures.get(k as usize));
+        let background = match (&a.background_image, texture, a.background_color) {
+            (Some(name), _, _) => match self.backgrounds.iter().find(|(n, _)| n == name) {
                 Some((_, img)) => Background::Image(img.clone()),
                 None => self.background.clone(),
             },
-            (None, Some(c)) => Background::Color(c),
-            (None, None) => self.background.clone(),
+            (None, Some(img), _) => Background::Image(img.clone()),
+            (None, None, Some(c)) => Background::Color(c),
+            (None, None, None) => self.background.clone(),
         };
         let mut objects = vec![
             DrawObject { mesh, world_from_model: p.world_from_model, material: Some(part_mat), id: PART_ID },

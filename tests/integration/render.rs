@@ -395,6 +395,47 @@ fn sensor_noise_statistics_and_seed() {
     assert!((corner / centre - want).abs() < 2e-3, "corner ratio {} vs {want}", corner / centre);
 }
 
+/// The tone curve: `gamma` maps each linear value v to v^(1 / gamma) before the sRGB
+/// encoding, over a ramp of radiances.
+#[test]
+fn the_sensor_gamma_bends_the_tone_curve() {
+    use photopose_render::sensor::SensorModel;
+    let cam = Camera::pinhole(64, 48, 60.0, 60.0, 31.5, 23.5).unwrap();
+    let mut r = Renderer::new().unwrap();
+    let mut values = Vec::new();
+    for level in [0.02f32, 0.05, 0.1, 0.2, 0.4, 0.7] {
+        let scene = Scene {
+            camera: cam,
+            cam_from_world: Isometry3::IDENTITY,
+            objects: vec![],
+            lights: vec![],
+            ambient: [0.0; 3],
+            background: Background::Color([level; 3]),
+        };
+        let mut render = |gamma: f32| {
+            let sensor = SensorModel { srgb: false, bit_depth: 16, gamma, ..SensorModel::default() };
+            let opts = RenderOptions { msaa: 1, shadows: false, sensor, ..RenderOptions::default() };
+            r.render(&scene, &opts).unwrap().color.to_rgb16().get_pixel(32, 24)[1] as f64 / 65535.0
+        };
+        let (linear, bent) = (render(1.0), render(2.2));
+        assert!((linear - level as f64).abs() < 1e-3, "{level}: {linear}");
+        assert!((bent - linear.powf(1.0 / 2.2)).abs() < 2e-4, "{level}: {bent} against {}", linear.powf(1.0 / 2.2));
+        values.push(bent);
+    }
+    assert!(values.windows(2).all(|w| w[1] > w[0]), "{values:?}");
+    let bad = SensorModel { gamma: 0.0, ..SensorModel::default() };
+    let scene = Scene {
+        camera: cam,
+        cam_from_world: Isometry3::IDENTITY,
+        objects: vec![],
+        lights: vec![],
+        ambient: [0.0; 3],
+        background: Background::Color([0.1; 3]),
+    };
+    let e = r.render(&scene, &RenderOptions { sensor: bad, ..RenderOptions::default() }).err().unwrap().to_string();
+    assert!(e.contains("sensor.gamma"), "{e}");
+}
+
 /// Visible masks come from the id image; full masks ignore occlusion.
 #[test]
 fn visible_and_full_masks_of_overlapping_objects() {

@@ -66,6 +66,9 @@ pub struct Randomise {
     /// Optical blur, px (at most 16).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub blur_sigma: Option<[f32; 2]>,
+    /// The sensor's tone curve exponent (`sensor.gamma`, 0.2 to 5).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gamma: Option<[f32; 2]>,
     /// Factor on the part's roughness (0.05 to 4; on its surface maps' roughness where it
     /// has maps), from the machined-looking to the matt as-built; drawn from
     /// [`ROUGHNESS_LEVELS`] evenly spaced values across the range (each is a material of its
@@ -214,6 +217,8 @@ pub struct Randomised {
     pub part_roughness_scale: Option<f32>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub key_elevation_deg: Option<f32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gamma: Option<f32>,
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub extra_lamps: Vec<Lamp>,
     /// Distractors, then occluders.
@@ -289,6 +294,9 @@ impl Randomise {
         }
         if let Some(r) = self.key_elevation_deg {
             range("key_elevation_deg", r, 5.0, 90.0)?;
+        }
+        if let Some(r) = self.gamma {
+            range("gamma", r, 0.2, 5.0)?;
         }
         if let Some(r) = self.extra_lamp_irradiance {
             range("extra_lamp_irradiance", r, 0.0, big)?;
@@ -566,6 +574,7 @@ pub fn draw(r: &Randomise, seed: u64, index: u64, backgrounds: &[String]) -> Ran
         }
         _ => None,
     };
+    let gamma = r.gamma.map(|[a, b]| a + (b - a) * stream(seed, index, b"sensor\0\0").random::<f32>());
     let mut lamps = stream(seed, index, b"lamps\0\0\0");
     let key_elevation_deg = r.key_elevation_deg.map(|[a, b]| a + (b - a) * lamps.random::<f32>());
     let extra_lamps = match r.extra_lamps {
@@ -615,6 +624,7 @@ pub fn draw(r: &Randomise, seed: u64, index: u64, backgrounds: &[String]) -> Ran
         }
     }
     Randomised {
+        gamma,
         key_elevation_deg,
         extra_lamps,
         clutter,
@@ -723,6 +733,7 @@ mod tests {
             distractors: Some([0, 4]),
             occluders: Some([1, 1]),
             clutter_size_mm: Some([5.0, 25.0]),
+            gamma: Some([0.8, 1.6]),
             ..full()
         };
         let (sizes, palette) = (r.clutter_sizes(), r.clutter_palette());
@@ -734,7 +745,7 @@ mod tests {
             // Adding these ranges left every other draw as it was.
             let plain = draw(&full(), 4, i, &[]);
             assert_eq!(
-                Randomised { extra_lamps: vec![], clutter: vec![], key_elevation_deg: None, ..d.clone() },
+                Randomised { extra_lamps: vec![], clutter: vec![], key_elevation_deg: None, gamma: None, ..d.clone() },
                 plain
             );
             assert!((1..=3).contains(&d.extra_lamps.len()));
@@ -744,6 +755,7 @@ mod tests {
                 assert!((0.05..=0.35).contains(&l.irradiance));
             }
             assert!((20.0..=70.0).contains(&d.key_elevation_deg.unwrap()));
+            assert!((0.8..=1.6).contains(&d.gamma.unwrap()));
             let n = d.clutter.iter().filter(|c| c.role == ClutterRole::Distractor).count();
             seen_counts.insert(n);
             assert_eq!(d.clutter.iter().filter(|c| c.role == ClutterRole::Occluder).count(), 1);
@@ -857,6 +869,7 @@ mod tests {
             ),
             (Randomise { key_elevation_deg: Some([10.0, 100.0]), ..Default::default() }, "key_elevation_deg"),
             (Randomise { background_textures: Some(0), ..Default::default() }, "background_textures"),
+            (Randomise { gamma: Some([0.1, 1.0]), ..Default::default() }, "gamma"),
             (Randomise { background_textures: Some(65), ..Default::default() }, "background_textures"),
             (
                 Randomise { background_texture_probability: Some(0.5), ..Default::default() },

@@ -404,13 +404,14 @@ pub fn place_clutter(rig: &Rig, extent: (DVec3, f64), p: &SamplePoses, c: &Clutt
 }
 
 /// The sensor of sample `s` with appearance `a`: the rig's, with the sample's noise seed and
-/// the exposure, read noise and blur drawn.
+/// the exposure, read noise, blur and tone curve drawn.
 pub fn sample_sensor(base: &SensorModel, s: &StageSample, a: &Randomised) -> SensorModel {
     SensorModel {
         seed: s.noise_seed,
         exposure: base.exposure * a.exposure_scale.unwrap_or(1.0),
         read_noise: a.read_noise.unwrap_or(base.read_noise),
         blur_sigma: a.blur_sigma.unwrap_or(base.blur_sigma),
+        gamma: a.gamma.unwrap_or(base.gamma),
         ..*base
     }
 }

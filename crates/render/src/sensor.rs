@@ -13,7 +13,8 @@ use serde::{Deserialize, Serialize};
 /// 2. electrons `e = radiance / exposure * full_well` (radiance `exposure` fills the well)
 /// 3. noise (when `noise`): `e += sqrt(e) * N(0,1)` (shot noise, the Gaussian limit of
 ///    Poisson, good above ~10 e-) `+ read_noise * N(0,1)`
-/// 4. `dn = clamp(e / full_well * gain, 0, 1)`, then sRGB-encoded if `srgb`
+/// 4. `dn = clamp(e / full_well * gain, 0, 1)`, then `dn^(1 / gamma)` (the camera's tone
+///    curve), then sRGB-encoded if `srgb`
 /// 5. quantised to `bit_depth` (8 or 16) bits; grey sensors use Rec. 709 luminance.
 ///
 /// Noise is a pure function of (`seed`, pixel): the same seed gives the same image.
@@ -49,6 +50,9 @@ pub struct SensorModel {
     pub grey: bool,
     /// sRGB-encode (as most cameras' 8-bit output is) instead of linear.
     pub srgb: bool,
+    /// Tone curve exponent: `dn^(1 / gamma)` before any sRGB encoding (1: none; above 1
+    /// lifts the mid-tones, as many cameras' processing does). 0.2 to 5.
+    pub gamma: f32,
     /// Noise seed.
     pub seed: u32,
 }
@@ -69,6 +73,7 @@ impl Default for SensorModel {
             bit_depth: 8,
             grey: false,
             srgb: true,
+            gamma: 1.0,
             seed: 0,
         }
     }
@@ -93,6 +98,7 @@ impl SensorModel {
             ("f_number", self.f_number),
             ("focus_mm", self.focus_mm),
             ("pixel_pitch_um", self.pixel_pitch_um),
+            ("gamma", self.gamma),
         ] {
             if !v.is_finite() {
                 return bad(name, format!("sensor.{name} = {v} is not a finite number"));
@@ -127,6 +133,9 @@ impl SensorModel {
                     return bad(name, format!("sensor.{name} must be positive with sensor.f_number, got {v}"));
                 }
             }
+        }
+        if !(0.2..=5.0).contains(&self.gamma) {
+            return bad("gamma", format!("sensor.gamma must be in [0.2, 5], got {}", self.gamma));
         }
         if self.bit_depth != 8 && self.bit_depth != 16 {
             return bad("bit_depth", format!("sensor.bit_depth must be 8 or 16, got {}", self.bit_depth));

@@ -131,7 +131,8 @@ pub(super) struct PostU {
     /// `discrete_gaussian_parameter`).
     pub(super) blur_s: f32,
     pub(super) blur_radius: f32,
-    pub(super) _pad: u32,
+    /// The tone curve's exponent (`SensorModel::gamma`).
+    pub(super) gamma: f32,
 }
 
 #[repr(C)]

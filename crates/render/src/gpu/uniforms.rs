@@ -188,7 +188,7 @@ pub(super) fn post_uniform(scene: &Scene, opts: &RenderOptions, view: &Undistort
         max_dn: s.max_dn(),
         blur_s: blur[0],
         blur_radius: blur[1],
-        _pad: 0,
+        gamma: s.gamma,
     }
 }
 

@@ -46,7 +46,8 @@ struct Post {
     // The optical blur's kernel: parameter s (px; exp(-k^2 / 2 s^2)) and radius (px)
     blur_s: f32,
     blur_radius: f32,
-    _pad: u32,
+    // the tone curve: dn^(1 / gamma)
+    gamma: f32,
 };
 
 @group(0) @binding(0) var<uniform> post: Post;
@@ -257,6 +258,9 @@ fn color(p: vec2<u32>, s: Sample, i: u32) {
             e = e + sqrt(e + post.read_noise * post.read_noise) * g;
         }
         var dn = clamp(e / full_well * post.gain, vec3<f32>(0.0), vec3<f32>(1.0));
+        if (post.gamma != 1.0) {
+            dn = pow(max(dn, vec3<f32>(1e-12)), vec3<f32>(1.0 / post.gamma));
+        }
         if (SRGB) {
             dn = vec3<f32>(srgb_encode(dn.x), srgb_encode(dn.y), srgb_encode(dn.z));
         }

@@ -18,6 +18,33 @@ fn small_rig(dir: &Path) -> std::path::PathBuf {
     p
 }
 
+/// The small rig without sensor noise written as `plain.toml`, and changed by `edit` as
+/// `NAME.toml`; returns both paths, the changed rig and its camera.
+fn plain_and_changed(
+    dir: &Path,
+    name: &str,
+    edit: impl FnOnce(&mut photopose_dataset::rig::Rig),
+) -> (std::path::PathBuf, std::path::PathBuf, photopose_dataset::rig::Rig, photopose_render::Camera) {
+    let rig = small_rig(dir);
+    let (mut r, camera) = photopose_dataset::rig::Rig::load(&rig).unwrap();
+    r.sensor.noise = false;
+    let plain = dir.join("plain.toml");
+    std::fs::write(&plain, r.to_toml()).unwrap();
+    edit(&mut r);
+    let changed = dir.join(format!("{name}.toml"));
+    std::fs::write(&changed, r.to_toml()).unwrap();
+    (plain, changed, r, camera)
+}
+
+/// A dataset's labels, in id order.
+fn labels_of(dir: &Path) -> Vec<photopose_dataset::store::Label> {
+    std::fs::read_to_string(dir.join("labels.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
 fn generate(rig: &Path, out: &Path, extra: &[&str]) -> serde_json::Value {
     let mut args = vec![
         "dataset",
@@ -598,15 +625,9 @@ fn renders_from_another_renderer_come_back_through_the_lens() {
 #[test]
 fn randomised_roughness_changes_only_the_part() {
     let dir = tempfile::tempdir().unwrap();
-    let rig = small_rig(dir.path());
-    let (mut r, _) = photopose_dataset::rig::Rig::load(&rig).unwrap();
-    r.sensor.noise = false;
-    let plain_rig = dir.path().join("plain.toml");
-    std::fs::write(&plain_rig, r.to_toml()).unwrap();
-    r.randomise.part_roughness_scale = Some([0.3, 1.5]);
+    let (plain_rig, rough_rig, r, _) =
+        plain_and_changed(dir.path(), "rough", |r| r.randomise.part_roughness_scale = Some([0.3, 1.5]));
     let levels = r.randomise.roughness_levels();
-    let rough_rig = dir.path().join("rough.toml");
-    std::fs::write(&rough_rig, r.to_toml()).unwrap();
     let (plain, rough) = (dir.path().join("plain"), dir.path().join("rough"));
     generate(&plain_rig, &plain, &[]);
     generate(&rough_rig, &rough, &[]);
@@ -663,31 +684,19 @@ fn randomised_roughness_changes_only_the_part() {
 fn clutter_and_lamps_are_recorded_deterministic_and_hide_the_part() {
     use photopose_dataset::randomise::ClutterRole;
     let dir = tempfile::tempdir().unwrap();
-    let rig = small_rig(dir.path());
-    let (mut r, camera) = photopose_dataset::rig::Rig::load(&rig).unwrap();
-    r.sensor.noise = false;
-    let plain_rig = dir.path().join("plain.toml");
-    std::fs::write(&plain_rig, r.to_toml()).unwrap();
-    r.randomise.distractors = Some([2, 2]);
-    r.randomise.occluders = Some([1, 1]);
-    r.randomise.extra_lamps = Some([1, 2]);
-    r.randomise.key_elevation_deg = Some([30.0, 60.0]);
-    let clutter_rig = dir.path().join("clutter.toml");
-    std::fs::write(&clutter_rig, r.to_toml()).unwrap();
+    let (plain_rig, clutter_rig, r, camera) = plain_and_changed(dir.path(), "clutter", |r| {
+        r.randomise.distractors = Some([2, 2]);
+        r.randomise.occluders = Some([1, 1]);
+        r.randomise.extra_lamps = Some([1, 2]);
+        r.randomise.key_elevation_deg = Some([30.0, 60.0]);
+    });
     let (plain, a, b) = (dir.path().join("plain"), dir.path().join("a"), dir.path().join("b"));
     generate(&plain_rig, &plain, &[]);
     generate(&clutter_rig, &a, &[]);
     generate(&clutter_rig, &b, &[]);
     let (tp, ta) = (tree(&plain), tree(&a));
     assert_eq!(ta, tree(&b), "the same seed gives the same dataset");
-    let labels = |d: &Path| -> Vec<photopose_dataset::store::Label> {
-        std::fs::read_to_string(d.join("labels.jsonl"))
-            .unwrap()
-            .lines()
-            .map(|l| serde_json::from_str(l).unwrap())
-            .collect()
-    };
-    let (lp, la) = (labels(&plain), labels(&a));
+    let (lp, la) = (labels_of(&plain), labels_of(&a));
     let count_on = |d: &Path, rel: &Option<String>| {
         image::open(d.join(rel.as_ref().unwrap())).unwrap().to_luma8().pixels().filter(|p| p[0] > 0).count() as u64
     };
@@ -735,23 +744,16 @@ fn clutter_and_lamps_are_recorded_deterministic_and_hide_the_part() {
 #[test]
 fn procedural_backgrounds_show_and_are_recorded() {
     let dir = tempfile::tempdir().unwrap();
-    let rig = small_rig(dir.path());
-    let (mut r, _) = photopose_dataset::rig::Rig::load(&rig).unwrap();
-    r.randomise.background_color = Some([[0.3; 3], [0.5; 3]]);
-    r.randomise.background_textures = Some(3);
-    r.randomise.background_texture_probability = Some(1.0);
-    let textured = dir.path().join("textured.toml");
-    std::fs::write(&textured, r.to_toml()).unwrap();
+    let (rig, textured, _, _) = plain_and_changed(dir.path(), "textured", |r| {
+        r.randomise.background_color = Some([[0.3; 3], [0.5; 3]]);
+        r.randomise.background_textures = Some(3);
+        r.randomise.background_texture_probability = Some(1.0);
+    });
     let (plain, a) = (dir.path().join("plain"), dir.path().join("a"));
     generate(&rig, &plain, &[]);
     generate(&textured, &a, &[]);
     let (tp, ta) = (tree(&plain), tree(&a));
-    let labels: Vec<photopose_dataset::store::Label> = std::fs::read_to_string(a.join("labels.jsonl"))
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
-    for l in &labels {
+    for l in &labels_of(&a) {
         assert!(l.randomised.background_texture.is_some_and(|k| k < 3) && l.randomised.background_color.is_none());
         assert_eq!(ta.get(l.mask_visib.as_ref().unwrap()), tp.get(l.mask_visib.as_ref().unwrap()));
         // The top-left corner (background above the stage) is far brighter than the rig's

@@ -356,14 +356,7 @@ fn sensor_noise_statistics_and_seed() {
         seed: 7,
         ..SensorModel::default()
     };
-    let scene = Scene {
-        camera: cam,
-        cam_from_world: Isometry3::IDENTITY,
-        objects: vec![],
-        lights: vec![],
-        ambient: [0.0; 3],
-        background: Background::Color([0.25; 3]),
-    };
+    let scene = empty_scene(cam, 0.25);
     let opts = RenderOptions { msaa: 1, shadows: false, sensor, ..RenderOptions::default() };
     let a = r.render(&scene, &opts).unwrap().color.to_rgb16();
     let vals: Vec<f64> = a.as_raw().iter().map(|&v| v as f64).collect();
@@ -395,6 +388,18 @@ fn sensor_noise_statistics_and_seed() {
     assert!((corner / centre - want).abs() < 2e-3, "corner ratio {} vs {want}", corner / centre);
 }
 
+/// A scene of nothing but a uniform grey background of radiance `level`.
+fn empty_scene(camera: Camera, level: f32) -> Scene<'static> {
+    Scene {
+        camera,
+        cam_from_world: Isometry3::IDENTITY,
+        objects: vec![],
+        lights: vec![],
+        ambient: [0.0; 3],
+        background: Background::Color([level; 3]),
+    }
+}
+
 /// The tone curve: `gamma` maps each linear value v to v^(1 / gamma) before the sRGB
 /// encoding, over a ramp of radiances.
 #[test]
@@ -404,14 +409,7 @@ fn the_sensor_gamma_bends_the_tone_curve() {
     let mut r = Renderer::new().unwrap();
     let mut values = Vec::new();
     for level in [0.02f32, 0.05, 0.1, 0.2, 0.4, 0.7] {
-        let scene = Scene {
-            camera: cam,
-            cam_from_world: Isometry3::IDENTITY,
-            objects: vec![],
-            lights: vec![],
-            ambient: [0.0; 3],
-            background: Background::Color([level; 3]),
-        };
+        let scene = empty_scene(cam, level);
         let mut render = |gamma: f32| {
             let sensor = SensorModel { srgb: false, bit_depth: 16, gamma, ..SensorModel::default() };
             let opts = RenderOptions { msaa: 1, shadows: false, sensor, ..RenderOptions::default() };
@@ -424,15 +422,11 @@ fn the_sensor_gamma_bends_the_tone_curve() {
     }
     assert!(values.windows(2).all(|w| w[1] > w[0]), "{values:?}");
     let bad = SensorModel { gamma: 0.0, ..SensorModel::default() };
-    let scene = Scene {
-        camera: cam,
-        cam_from_world: Isometry3::IDENTITY,
-        objects: vec![],
-        lights: vec![],
-        ambient: [0.0; 3],
-        background: Background::Color([0.1; 3]),
-    };
-    let e = r.render(&scene, &RenderOptions { sensor: bad, ..RenderOptions::default() }).err().unwrap().to_string();
+    let e = r
+        .render(&empty_scene(cam, 0.1), &RenderOptions { sensor: bad, ..RenderOptions::default() })
+        .err()
+        .unwrap()
+        .to_string();
     assert!(e.contains("sensor.gamma"), "{e}");
 }
 

@@ -771,3 +771,51 @@ fn procedural_backgrounds_show_and_are_recorded() {
     assert_eq!(r.status.code(), Some(1), "{e}");
     assert!(e.contains("randomised.background_texture"), "{e}");
 }
+
+/// Calibration jitter: the camera that took each picture is the calibration moved as the
+/// label records, so the part's visible mask is the plain rig's mapped through that change
+/// (centroid within a fraction of a pixel); `bbox_obj` follows it; Cycles refuses it.
+#[test]
+fn calibration_jitter_moves_the_picture_as_recorded() {
+    let dir = tempfile::tempdir().unwrap();
+    let (rig, jittered, _, camera) = plain_and_changed(dir.path(), "jittered", |r| {
+        r.randomise.focal_jitter = Some(0.02);
+        r.randomise.principal_point_jitter_px = Some(4.0);
+    });
+    let (plain, a) = (dir.path().join("plain"), dir.path().join("a"));
+    generate(&rig, &plain, &[]);
+    generate(&jittered, &a, &[]);
+    let centroid = |d: &Path, l: &photopose_dataset::store::Label| {
+        let m = image::open(d.join(l.mask_visib.as_ref().unwrap())).unwrap().to_luma8();
+        let (mut sx, mut sy, mut n) = (0.0, 0.0, 0.0);
+        for (x, y, p) in m.enumerate_pixels() {
+            if p[0] > 0 {
+                (sx, sy, n) = (sx + x as f64, sy + y as f64, n + 1.0);
+            }
+        }
+        (sx / n, sy / n, n)
+    };
+    let mut checked = 0;
+    for (p, l) in labels_of(&plain).iter().zip(&labels_of(&a)) {
+        let [k, dx, dy] = l.randomised.calibration_offset.unwrap().map(f64::from);
+        assert!((0.98..=1.02).contains(&k) && dx.abs() <= 4.0 && dy.abs() <= 4.0);
+        assert_eq!(p.cam_from_model, l.cam_from_model);
+        let b = p.bbox_obj;
+        if b[0] < 3 || b[1] < 3 || b[0] + b[2] > 157 || b[1] + b[3] > 117 {
+            continue; // cut by the image border: the two masks do not hold the same part
+        }
+        let ((px, py, pn), (jx, jy, jn)) = (centroid(&plain, p), centroid(&a, l));
+        let (wx, wy) = (camera.cx + dx + k * (px - camera.cx), camera.cy + dy + k * (py - camera.cy));
+        assert!((jx - wx).abs() < 0.15 && (jy - wy).abs() < 0.15, "sample {}: ({jx}, {jy}) against ({wx}, {wy})", l.id);
+        assert!((jn / pn - k * k).abs() < 0.02, "sample {}: area ratio {} against {}", l.id, jn / pn, k * k);
+        let moved = |v: i64, c: f64, d: f64| c + d + k * (v as f64 - c);
+        assert!((l.bbox_obj[0] as f64 - moved(b[0], camera.cx, dx)).abs() <= 1.5, "{:?} {:?}", l.bbox_obj, b);
+        checked += 1;
+    }
+    assert!(checked >= 5, "{checked} samples inside the image");
+    let out = dir.path().join("scenes");
+    let r = photopose(&["dataset", "describe", a.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    let e = String::from_utf8_lossy(&r.stderr);
+    assert_eq!(r.status.code(), Some(1), "{e}");
+    assert!(e.contains("randomised.calibration_offset"), "{e}");
+}

@@ -176,6 +176,9 @@ pub fn describe(data: &Store, out: &Path) -> Result<usize, DatasetError> {
     for l in &labels {
         let label_path = data.label_path(l.id);
         let a = &l.randomised;
+        if a.calibration_offset.is_some() {
+            return Err(config(&label_path, "randomised.calibration_offset: calibration jitter is not described"));
+        }
         if a.background_texture.is_some() {
             return Err(config(&label_path, "randomised.background_texture: procedural backgrounds are not described"));
         }

@@ -289,10 +289,12 @@ pub fn generate(spec: &GenerateSpec, progress: &dyn Fn(u64, u64)) -> Result<Gene
                 Some((_, m)) => bbox(m.iter().copied().enumerate(), w).1,
                 None => px_visib,
             };
-            // The projected model's box (distortion included), from its vertices.
+            // The projected model's box (distortion included), from its vertices, through the
+            // camera that took the picture.
+            let camera = appearance.camera(rr.camera());
             let (mut lo, mut hi) = (glam::DVec2::splat(f64::INFINITY), glam::DVec2::splat(f64::NEG_INFINITY));
             for v in &verts[ai] {
-                if let Ok(uv) = rr.camera().project(poses.cam_from_model.transform_point(*v)) {
+                if let Ok(uv) = camera.project(poses.cam_from_model.transform_point(*v)) {
                     (lo, hi) = (lo.min(uv), hi.max(uv));
                 }
             }

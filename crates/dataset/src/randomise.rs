@@ -66,6 +66,15 @@ pub struct Randomise {
     /// Optical blur, px (at most 16).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub blur_sigma: Option<[f32; 2]>,
+    /// Calibration error: the camera that takes each picture has its focal lengths scaled by
+    /// a factor uniform in [1 - j, 1 + j] (j at most 0.05) while the dataset keeps the
+    /// calibration, so a network learns to tolerate a calibration that is off by that much.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub focal_jitter: Option<f32>,
+    /// Calibration error of the principal point: each axis moved by up to this many output
+    /// pixels (at most 50), uniform.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub principal_point_jitter_px: Option<f32>,
     /// The sensor's tone curve exponent (`sensor.gamma`, 0.2 to 5).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub gamma: Option<[f32; 2]>,
@@ -219,6 +228,10 @@ pub struct Randomised {
     pub key_elevation_deg: Option<f32>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub gamma: Option<f32>,
+    /// How the camera that took the picture differs from the calibration: focal length
+    /// factor, principal point shift x and y in output pixels (see [`Randomised::camera`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub calibration_offset: Option<[f32; 3]>,
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub extra_lamps: Vec<Lamp>,
     /// Distractors, then occluders.
@@ -230,6 +243,19 @@ impl Randomised {
     /// Whether nothing was drawn (a rig without `[randomise]`).
     pub fn is_empty(&self) -> bool {
         *self == Self::default()
+    }
+
+    /// The camera that takes the picture: `calibrated` with the drawn calibration offset
+    /// (itself without one).
+    pub fn camera(&self, calibrated: &photopose_render::Camera) -> photopose_render::Camera {
+        let mut c = *calibrated;
+        if let Some([k, dx, dy]) = self.calibration_offset {
+            c.fx *= k as f64;
+            c.fy *= k as f64;
+            c.cx += dx as f64;
+            c.cy += dy as f64;
+        }
+        c
     }
 
     /// The linear RGB tint of the drawn colour temperature (white without one).
@@ -297,6 +323,16 @@ impl Randomise {
         }
         if let Some(r) = self.gamma {
             range("gamma", r, 0.2, 5.0)?;
+        }
+        if let Some(j) = self.focal_jitter
+            && !(0.0..=0.05).contains(&j)
+        {
+            return Err(bad("focal_jitter", format!("{j}: give 0 to 0.05")));
+        }
+        if let Some(j) = self.principal_point_jitter_px
+            && !(0.0..=50.0).contains(&j)
+        {
+            return Err(bad("principal_point_jitter_px", format!("{j}: give 0 to 50 px")));
         }
         if let Some(r) = self.extra_lamp_irradiance {
             range("extra_lamp_irradiance", r, 0.0, big)?;
@@ -574,6 +610,12 @@ pub fn draw(r: &Randomise, seed: u64, index: u64, backgrounds: &[String]) -> Ran
         }
         _ => None,
     };
+    let calibration_offset = (r.focal_jitter.is_some() || r.principal_point_jitter_px.is_some()).then(|| {
+        let mut rng = stream(seed, index, b"calibrat");
+        let u: [f32; 3] = std::array::from_fn(|_| 2.0 * rng.random::<f32>() - 1.0);
+        let (j, p) = (r.focal_jitter.unwrap_or(0.0), r.principal_point_jitter_px.unwrap_or(0.0));
+        [1.0 + j * u[0], p * u[1], p * u[2]]
+    });
     let gamma = r.gamma.map(|[a, b]| a + (b - a) * stream(seed, index, b"sensor\0\0").random::<f32>());
     let mut lamps = stream(seed, index, b"lamps\0\0\0");
     let key_elevation_deg = r.key_elevation_deg.map(|[a, b]| a + (b - a) * lamps.random::<f32>());
@@ -624,6 +666,7 @@ pub fn draw(r: &Randomise, seed: u64, index: u64, backgrounds: &[String]) -> Ran
         }
     }
     Randomised {
+        calibration_offset,
         gamma,
         key_elevation_deg,
         extra_lamps,
@@ -806,6 +849,25 @@ mod tests {
     }
 
     #[test]
+    fn calibration_offsets_stay_within_their_jitter_and_move_the_camera() {
+        let r = Randomise { focal_jitter: Some(0.01), principal_point_jitter_px: Some(3.0), ..full() };
+        let cam = photopose_render::Camera::pinhole(640, 480, 800.0, 790.0, 320.0, 240.0).unwrap();
+        let mut seen = [false; 4];
+        for i in 0..500 {
+            let d = draw(&r, 2, i, &[]);
+            let [k, dx, dy] = d.calibration_offset.unwrap();
+            assert!((0.99..=1.01).contains(&k) && dx.abs() <= 3.0 && dy.abs() <= 3.0, "{k} {dx} {dy}");
+            seen = [seen[0] || k < 0.995, seen[1] || k > 1.005, seen[2] || dx < -2.0, seen[3] || dy > 2.0];
+            let c = d.camera(&cam);
+            assert!((c.fx - 800.0 * k as f64).abs() < 1e-9 && (c.fy - 790.0 * k as f64).abs() < 1e-9);
+            assert!((c.cx - 320.0 - dx as f64).abs() < 1e-9 && (c.cy - 240.0 - dy as f64).abs() < 1e-9);
+            assert_eq!(Randomised { calibration_offset: None, ..d }, draw(&full(), 2, i, &[]));
+        }
+        assert_eq!(seen, [true; 4]);
+        assert_eq!(Randomised::default().camera(&cam), cam);
+    }
+
+    #[test]
     fn a_share_of_samples_keeps_the_rig_appearance() {
         let r = Randomise { unchanged_probability: Some(0.3), ..full() };
         let kept = (0..2000).filter(|&i| draw(&r, 3, i, &[]).is_empty()).count() as f64 / 2000.0;
@@ -870,6 +932,9 @@ mod tests {
             (Randomise { key_elevation_deg: Some([10.0, 100.0]), ..Default::default() }, "key_elevation_deg"),
             (Randomise { background_textures: Some(0), ..Default::default() }, "background_textures"),
             (Randomise { gamma: Some([0.1, 1.0]), ..Default::default() }, "gamma"),
+            (Randomise { focal_jitter: Some(0.2), ..Default::default() }, "focal_jitter"),
+            (Randomise { focal_jitter: Some(f32::NAN), ..Default::default() }, "focal_jitter"),
+            (Randomise { principal_point_jitter_px: Some(-1.0), ..Default::default() }, "principal_point_jitter_px"),
             (Randomise { background_textures: Some(65), ..Default::default() }, "background_textures"),
             (
                 Randomise { background_texture_probability: Some(0.5), ..Default::default() },

@@ -292,7 +292,7 @@ impl RigRenderer {
             });
         }
         let scene = Scene {
-            camera: self.camera,
+            camera: a.camera(&self.camera),
             cam_from_world: p.cam_from_world,
             objects,
             lights,

@@ -36,6 +36,14 @@ fn plain_and_changed(
     (plain, changed, r, camera)
 }
 
+/// `photopose dataset describe DATA --out OUT`, which must refuse: its error output.
+fn describe_refused(data: &Path, out: &Path) -> String {
+    let r = photopose(&["dataset", "describe", data.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    let e = String::from_utf8_lossy(&r.stderr).into_owned();
+    assert_eq!(r.status.code(), Some(1), "{e}");
+    e
+}
+
 /// A dataset's labels, in id order.
 fn labels_of(dir: &Path) -> Vec<photopose_dataset::store::Label> {
     std::fs::read_to_string(dir.join("labels.jsonl"))
@@ -732,10 +740,7 @@ fn clutter_and_lamps_are_recorded_deterministic_and_hide_the_part() {
     }
     assert!(hidden >= 3, "{hidden} of 10 samples have an occluder hiding part of the part");
     assert!(covered >= 3, "{covered} occluder centres over the part");
-    let out = dir.path().join("scenes");
-    let r = photopose(&["dataset", "describe", a.to_str().unwrap(), "--out", out.to_str().unwrap()]);
-    let e = String::from_utf8_lossy(&r.stderr);
-    assert_eq!(r.status.code(), Some(1), "{e}");
+    let e = describe_refused(&a, &dir.path().join("scenes"));
     assert!(e.contains("randomised.clutter") && e.contains("000000.json"), "{e}");
 }
 
@@ -765,10 +770,7 @@ fn procedural_backgrounds_show_and_are_recorded() {
         };
         assert!(corner(&a) > corner(&plain) + 60.0, "{}: {} against {}", l.image, corner(&a), corner(&plain));
     }
-    let out = dir.path().join("scenes");
-    let r = photopose(&["dataset", "describe", a.to_str().unwrap(), "--out", out.to_str().unwrap()]);
-    let e = String::from_utf8_lossy(&r.stderr);
-    assert_eq!(r.status.code(), Some(1), "{e}");
+    let e = describe_refused(&a, &dir.path().join("scenes"));
     assert!(e.contains("randomised.background_texture"), "{e}");
 }
 
@@ -813,9 +815,6 @@ fn calibration_jitter_moves_the_picture_as_recorded() {
         checked += 1;
     }
     assert!(checked >= 5, "{checked} samples inside the image");
-    let out = dir.path().join("scenes");
-    let r = photopose(&["dataset", "describe", a.to_str().unwrap(), "--out", out.to_str().unwrap()]);
-    let e = String::from_utf8_lossy(&r.stderr);
-    assert_eq!(r.status.code(), Some(1), "{e}");
+    let e = describe_refused(&a, &dir.path().join("scenes"));
     assert!(e.contains("randomised.calibration_offset"), "{e}");
 }

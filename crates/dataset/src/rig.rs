@@ -364,9 +364,14 @@ impl Rig {
         if l.ring_lamps == 0 || !(0.0..1.0).contains(&l.intensity_jitter) {
             return Err(bad(path, "lights: ring_lamps must be >= 1 and intensity_jitter in [0, 1)"));
         }
-        let lights = l.ring_lamps as u64 + l.key_direction.is_some() as u64;
-        photopose_io::check_limit("lights.ring_lamps (+ 1 for the key light)", lights, "MAX_LIGHTS")
-            .map_err(|e| bad(path, e.to_string()))?;
+        let extra = self.randomise.extra_lamps.map_or(0, |[_, most]| most as u64);
+        let lights = l.ring_lamps as u64 + l.key_direction.is_some() as u64 + extra;
+        photopose_io::check_limit(
+            "lights.ring_lamps (+ 1 for the key light, + the most of randomise.extra_lamps)",
+            lights,
+            "MAX_LIGHTS",
+        )
+        .map_err(|e| bad(path, e.to_string()))?;
         if l.ring_radius_mm < 0.0
             || l.ring_intensity < 0.0
             || l.key_irradiance < 0.0
@@ -500,5 +505,17 @@ mod tests {
         let want = Rig { randomise: crate::randomise::Randomise::recommended(), ..Rig::default_rig() };
         assert_eq!(rig, want);
         assert!(Rig::default_rig().randomise.is_empty());
+    }
+
+    #[test]
+    fn extra_lamps_count_towards_the_light_limit() {
+        let mut rig = Rig::default_rig();
+        rig.camera.image_size = Some([64, 48]);
+        rig.lights.ring_lamps = 24;
+        rig.randomise.extra_lamps = Some([0, 7]);
+        assert!(rig.validate(Path::new("r.toml")).is_ok(), "24 + 1 + 7 lights fit");
+        rig.randomise.extra_lamps = Some([0, 8]);
+        let e = rig.validate(Path::new("r.toml")).unwrap_err().to_string();
+        assert!(e.contains("randomise.extra_lamps") && e.contains("MAX_LIGHTS") && e.contains("r.toml"), "{e}");
     }
 }

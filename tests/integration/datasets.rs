@@ -697,6 +697,7 @@ fn clutter_and_lamps_are_recorded_deterministic_and_hide_the_part() {
         r.randomise.occluders = Some([1, 1]);
         r.randomise.extra_lamps = Some([1, 2]);
         r.randomise.key_elevation_deg = Some([30.0, 60.0]);
+        r.randomise.ring_lamps = Some([3, 12]);
     });
     let (plain, a, b) = (dir.path().join("plain"), dir.path().join("a"), dir.path().join("b"));
     generate(&plain_rig, &plain, &[]);
@@ -715,6 +716,7 @@ fn clutter_and_lamps_are_recorded_deterministic_and_hide_the_part() {
         let d = &l.randomised;
         assert!((1..=2).contains(&d.extra_lamps.len()), "{d:?}");
         assert!((30.0..=60.0).contains(&d.key_elevation_deg.unwrap()));
+        assert!((3..=12).contains(&d.ring_lamps.unwrap()));
         let roles: Vec<_> = d.clutter.iter().map(|c| c.role).collect();
         assert_eq!(roles, [ClutterRole::Distractor, ClutterRole::Distractor, ClutterRole::Occluder]);
         assert_eq!(count_on(&a, &l.mask_visib), l.px_count_visib, "sample {}", l.id);

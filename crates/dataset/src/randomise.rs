@@ -84,6 +84,10 @@ pub struct Randomise {
     /// own on the GPU).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub part_roughness_scale: Option<[f32; 2]>,
+    /// How many lamps the ring light has (1 to 24; its total intensity is kept), evenly
+    /// spaced around the lens.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ring_lamps: Option<[u32; 2]>,
     /// Elevation of the key light above the stage plane, degrees (5 to 90); its azimuth is
     /// kept (then turned by `key_azimuth_deg`).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -227,6 +231,8 @@ pub struct Randomised {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub key_elevation_deg: Option<f32>,
     #[serde(skip_serializing_if = "Option::is_none")]
+    pub ring_lamps: Option<u32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub gamma: Option<f32>,
     /// How the camera that took the picture differs from the calibration: focal length
     /// factor, principal point shift x and y in output pixels (see [`Randomised::camera`]).
@@ -342,6 +348,11 @@ impl Randomise {
         }
         if let Some(r) = self.clutter_color {
             colour("clutter_color", r)?;
+        }
+        if let Some([a, b]) = self.ring_lamps
+            && !(1 <= a && a <= b && b <= 24)
+        {
+            return Err(bad("ring_lamps", format!("[{a}, {b}]: give [min, max] counts with 1 <= min <= max <= 24")));
         }
         for (field, r, most) in [
             ("extra_lamps", self.extra_lamps, MAX_EXTRA_LAMPS),
@@ -619,6 +630,7 @@ pub fn draw(r: &Randomise, seed: u64, index: u64, backgrounds: &[String]) -> Ran
     let gamma = r.gamma.map(|[a, b]| a + (b - a) * stream(seed, index, b"sensor\0\0").random::<f32>());
     let mut lamps = stream(seed, index, b"lamps\0\0\0");
     let key_elevation_deg = r.key_elevation_deg.map(|[a, b]| a + (b - a) * lamps.random::<f32>());
+    let ring_lamps = r.ring_lamps.map(|counts| count(counts, stream(seed, index, b"ringlamp").random::<f32>()) as u32);
     let extra_lamps = match r.extra_lamps {
         Some(counts) => {
             let n = count(counts, lamps.random::<f32>());
@@ -666,6 +678,7 @@ pub fn draw(r: &Randomise, seed: u64, index: u64, backgrounds: &[String]) -> Ran
         }
     }
     Randomised {
+        ring_lamps,
         calibration_offset,
         gamma,
         key_elevation_deg,
@@ -777,6 +790,7 @@ mod tests {
             occluders: Some([1, 1]),
             clutter_size_mm: Some([5.0, 25.0]),
             gamma: Some([0.8, 1.6]),
+            ring_lamps: Some([2, 5]),
             ..full()
         };
         let (sizes, palette) = (r.clutter_sizes(), r.clutter_palette());
@@ -788,7 +802,14 @@ mod tests {
             // Adding these ranges left every other draw as it was.
             let plain = draw(&full(), 4, i, &[]);
             assert_eq!(
-                Randomised { extra_lamps: vec![], clutter: vec![], key_elevation_deg: None, gamma: None, ..d.clone() },
+                Randomised {
+                    extra_lamps: vec![],
+                    clutter: vec![],
+                    key_elevation_deg: None,
+                    gamma: None,
+                    ring_lamps: None,
+                    ..d.clone()
+                },
                 plain
             );
             assert!((1..=3).contains(&d.extra_lamps.len()));
@@ -799,6 +820,7 @@ mod tests {
             }
             assert!((20.0..=70.0).contains(&d.key_elevation_deg.unwrap()));
             assert!((0.8..=1.6).contains(&d.gamma.unwrap()));
+            assert!((2..=5).contains(&d.ring_lamps.unwrap()));
             let n = d.clutter.iter().filter(|c| c.role == ClutterRole::Distractor).count();
             seen_counts.insert(n);
             assert_eq!(d.clutter.iter().filter(|c| c.role == ClutterRole::Occluder).count(), 1);
@@ -933,6 +955,8 @@ mod tests {
             (Randomise { background_textures: Some(0), ..Default::default() }, "background_textures"),
             (Randomise { gamma: Some([0.1, 1.0]), ..Default::default() }, "gamma"),
             (Randomise { focal_jitter: Some(0.2), ..Default::default() }, "focal_jitter"),
+            (Randomise { ring_lamps: Some([0, 4]), ..Default::default() }, "ring_lamps"),
+            (Randomise { ring_lamps: Some([4, 30]), ..Default::default() }, "ring_lamps"),
             (Randomise { focal_jitter: Some(f32::NAN), ..Default::default() }, "focal_jitter"),
             (Randomise { principal_point_jitter_px: Some(-1.0), ..Default::default() }, "principal_point_jitter_px"),
             (Randomise { background_textures: Some(65), ..Default::default() }, "background_textures"),

@@ -365,9 +365,11 @@ impl Rig {
             return Err(bad(path, "lights: ring_lamps must be >= 1 and intensity_jitter in [0, 1)"));
         }
         let extra = self.randomise.extra_lamps.map_or(0, |[_, most]| most as u64);
-        let lights = l.ring_lamps as u64 + l.key_direction.is_some() as u64 + extra;
+        let ring = self.randomise.ring_lamps.map_or(l.ring_lamps as u64, |[_, most]| most as u64);
+        let lights = ring + l.key_direction.is_some() as u64 + extra;
         photopose_io::check_limit(
-            "lights.ring_lamps (+ 1 for the key light, + the most of randomise.extra_lamps)",
+            "lights.ring_lamps or the most of randomise.ring_lamps (+ 1 for the key light, + the most of \
+             randomise.extra_lamps)",
             lights,
             "MAX_LIGHTS",
         )
@@ -517,5 +519,11 @@ mod tests {
         rig.randomise.extra_lamps = Some([0, 8]);
         let e = rig.validate(Path::new("r.toml")).unwrap_err().to_string();
         assert!(e.contains("randomise.extra_lamps") && e.contains("MAX_LIGHTS") && e.contains("r.toml"), "{e}");
+        rig.lights.ring_lamps = 8;
+        rig.randomise.ring_lamps = Some([4, 24]);
+        let e = rig.validate(Path::new("r.toml")).unwrap_err().to_string();
+        assert!(e.contains("randomise.ring_lamps") && e.contains("MAX_LIGHTS"), "{e}");
+        rig.randomise.ring_lamps = Some([4, 23]);
+        assert!(rig.validate(Path::new("r.toml")).is_ok());
     }
 }

@@ -332,7 +332,7 @@ pub fn sample_lights(rig: &Rig, cam_from_world: &Isometry3, s: &StageSample, a: 
     let phase = Isometry3::from_rotation(DQuat::from_rotation_z(s.ring_phase_deg.to_radians()));
     lights.extend(Light::ring(
         &(world_from_cam * phase),
-        l.ring_lamps,
+        a.ring_lamps.map_or(l.ring_lamps, |n| n as usize),
         l.ring_radius_mm,
         0.0,
         scaled(l.ring_intensity * s.light_gain * a.ring_intensity_scale.unwrap_or(1.0)),

@@ -257,7 +257,7 @@ pub fn generate(spec: &GenerateSpec, progress: &dyn Fn(u64, u64)) -> Result<Gene
                 Some(id) => {
                     let (ai, _) = manifest.locate(id);
                     let s = draw(&spec.rig, spec.seed, id);
-                    let a = rr.appearance(spec.seed, id);
+                    let a = rr.placed(ai, &s, &rr.appearance(spec.seed, id));
                     match rr.submit(ai, &s, &a) {
                         Ok((ticket, poses)) => Some((id, ai, s, a, ticket, poses)),
                         Err(e) => {
@@ -325,7 +325,7 @@ pub fn generate(spec: &GenerateSpec, progress: &dyn Fn(u64, u64)) -> Result<Gene
                 px_count_all: px_all,
                 px_count_visib: px_visib,
                 visib_fract: if px_all > 0 { px_visib as f64 / px_all as f64 } else { 0.0 },
-                randomised: rr.placed(ai, &s, &appearance),
+                randomised: appearance,
             };
             if px_visib == 0 {
                 empty += 1;

@@ -207,14 +207,19 @@ impl RigRenderer {
     /// `a` with each piece of clutter's `cam_from_model` set: where part `part` at sample `s`
     /// has it drawn (see [`place_clutter`]).
     pub fn placed(&self, part: usize, s: &StageSample, a: &Randomised) -> Randomised {
-        let rests = &self.parts[part].1;
-        let rest = pick(rests, s.rest_u);
-        let p = poses(&self.rig, &rests[rest].world_from_model, s);
+        let p = self.sample_poses(part, s);
         let mut a = a.clone();
         for c in &mut a.clutter {
             c.cam_from_model = Some(place_clutter(&self.rig, self.extents[part], &p, c));
         }
         a
+    }
+
+    /// The poses of part `part` at sample `s`, its resting pose picked by `s.rest_u`.
+    fn sample_poses(&self, part: usize, s: &StageSample) -> SamplePoses {
+        let rests = &self.parts[part].1;
+        let rest = pick(rests, s.rest_u);
+        SamplePoses { rest, ..poses(&self.rig, &rests[rest].world_from_model, s) }
     }
 
     /// Render part `part` at sample `s` (its resting pose picked by `s.rest_u`) with the
@@ -242,9 +247,8 @@ impl RigRenderer {
         s: &StageSample,
         a: &Randomised,
     ) -> Result<(FrameTicket, SamplePoses), DatasetError> {
-        let (mesh, rests) = &self.parts[part];
-        let rest = pick(rests, s.rest_u);
-        let p = SamplePoses { rest, ..poses(&self.rig, &rests[rest].world_from_model, s) };
+        let p = self.sample_poses(part, s);
+        let mesh = &self.parts[part].0;
         let lights = sample_lights(&self.rig, &p.cam_from_world, s, a);
         let part_mat = match a.part_roughness_scale {
             Some(k) => self.part_mats.iter().find(|(level, _)| *level == k).map(|(_, m)| m).unwrap_or(&self.part_mat),
@@ -283,7 +287,9 @@ impl RigRenderer {
                     message: format!("clutter {k}: a shape, size or colour this rig's [randomise] does not make"),
                 });
             };
-            let cam_from_model = place_clutter(&self.rig, self.extents[part], &p, c);
+            // Placed already where the caller recorded it (`placed`), else here.
+            let cam_from_model =
+                c.cam_from_model.unwrap_or_else(|| place_clutter(&self.rig, self.extents[part], &p, c));
             objects.push(DrawObject {
                 mesh,
                 world_from_model: world_from_cam * cam_from_model,
@@ -348,7 +354,7 @@ fn clutter_mesh(shape: ClutterShape, size: f32) -> Mesh {
         ClutterShape::Sphere => Mesh::uv_sphere(h, 32, 16),
         ClutterShape::Cylinder => {
             let mut m = crate::artefacts::stage_disc(h as f64, size as f64);
-            let _ = m.recentre(photopose_render::mesh::Origin::BboxCentre);
+            m.recentre(photopose_render::mesh::Origin::BboxCentre).expect("a cylinder has a bounding box");
             m
         }
     }

@@ -13,6 +13,11 @@ use serde::{Deserialize, Serialize};
 
 use crate::DatasetError;
 
+mod clutter;
+mod colour;
+pub use clutter::{Clutter, ClutterRole, ClutterShape, Lamp};
+pub use colour::{procedural_background, tint};
+
 /// The `[randomise]` section of a rig: each range is `[min, max]` (colours: `[[r, g, b],
 /// [r, g, b]]`, linear); a missing entry keeps the rig's own value.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -136,62 +141,6 @@ pub const CLUTTER_COLOURS: usize = 8;
 const DEFAULT_EXTRA_LAMP_IRRADIANCE: [f32; 2] = [0.05, 0.35];
 const DEFAULT_CLUTTER_SIZE_MM: [f32; 2] = [10.0, 40.0];
 const DEFAULT_CLUTTER_COLOR: [[f32; 3]; 2] = [[0.02; 3], [0.6; 3]];
-
-/// A lamp drawn by `extra_lamps`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Lamp {
-    /// The direction its light travels, world frame (unit; downwards).
-    pub direction: [f32; 3],
-    /// Its irradiance, as `lights.key_irradiance`.
-    pub irradiance: f32,
-}
-
-/// Where a piece of clutter is.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ClutterRole {
-    /// Standing on the stage beside the part.
-    Distractor,
-    /// Between the camera and the part.
-    Occluder,
-}
-
-/// The shape of a piece of clutter, centred on its model origin.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ClutterShape {
-    /// A cube of edge `size_mm`.
-    Box,
-    /// A cylinder of diameter and height `size_mm`, its axis along model z.
-    Cylinder,
-    /// A sphere of diameter `size_mm`.
-    Sphere,
-}
-
-impl ClutterShape {
-    /// All shapes, in the order draws index them.
-    pub const ALL: [ClutterShape; 3] = [ClutterShape::Box, ClutterShape::Cylinder, ClutterShape::Sphere];
-}
-
-/// One piece of clutter a sample drew.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Clutter {
-    /// Distractor or occluder.
-    pub role: ClutterRole,
-    /// Its shape.
-    pub shape: ClutterShape,
-    /// Its size, mm.
-    pub size_mm: f32,
-    /// Its linear-RGB colour (one of the palette's).
-    pub color: [f32; 3],
-    /// The uniforms its placement is made from (see `scene::place_clutter`).
-    pub place: [f32; 6],
-    /// Where it was drawn: its model (centred at the origin) in the OpenCV camera frame, mm.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub cam_from_model: Option<photopose_render::pose::Isometry3>,
-}
 
 /// How many values `part_roughness_scale` is drawn from.
 pub const ROUGHNESS_LEVELS: usize = 4;
@@ -479,8 +428,7 @@ impl Randomise {
         if !self.has_clutter() {
             return Vec::new();
         }
-        let [a, b] = self.clutter_size_mm.unwrap_or(DEFAULT_CLUTTER_SIZE_MM);
-        (0..CLUTTER_SIZES).map(|k| a + (b - a) * k as f32 / (CLUTTER_SIZES - 1) as f32).collect()
+        levels(self.clutter_size_mm.unwrap_or(DEFAULT_CLUTTER_SIZE_MM), CLUTTER_SIZES)
     }
 
     /// The clutter palette a renderer prepares (empty without clutter): points of an
@@ -505,86 +453,23 @@ impl Randomise {
 
     /// The part roughness factors a renderer prepares (empty without the range).
     pub fn roughness_levels(&self) -> Vec<f32> {
-        self.part_roughness_scale.map_or(Vec::new(), |[a, b]| {
-            (0..ROUGHNESS_LEVELS).map(|k| a + (b - a) * k as f32 / (ROUGHNESS_LEVELS - 1) as f32).collect()
-        })
+        self.part_roughness_scale.map_or(Vec::new(), |r| levels(r, ROUGHNESS_LEVELS))
     }
-}
-
-/// Procedural background texture `k` of a rig at `width` x `height` (sRGB-encoded RGBA8, as
-/// background photographs are): two colours uniform in `colours` (linear), mixed by value
-/// noise (k % 3 == 0: four octaves from a cell of 16 to 64 px), stripes (1: a period of 8 to
-/// 64 px at any angle, soft edges) or checks (2: cells of 8 to 48 px, turned). A pure
-/// function of its arguments.
-pub fn procedural_background(k: u32, width: u32, height: u32, colours: [[f32; 3]; 2]) -> image::RgbaImage {
-    let mut rng = stream(u64::from(k), 0, b"bgpatter");
-    let mut u = || rng.random::<f32>();
-    let [lo, hi] = colours;
-    let mut colour = || -> [f32; 3] { std::array::from_fn(|c| lo[c] + (hi[c] - lo[c]) * u()) };
-    let (c0, c1) = (colour(), colour());
-    let mut rng = stream(u64::from(k), 1, b"bgpatter");
-    let mut u = || rng.random::<f32>();
-    let angle = u() * std::f32::consts::PI;
-    let (ca, sa) = (angle.cos(), angle.sin());
-    let period = 8.0 + 56.0 * u();
-    let cell = 8.0 + 40.0 * u();
-    let base = 16.0 + 48.0 * u();
-    let lattice_seed = (u() * u32::MAX as f32) as u32;
-    // A smooth lattice noise in [0, 1]: hashed corner values, smoothstep-interpolated.
-    let hash = |x: i32, y: i32, o: u32| -> f32 {
-        let mut h = (x as u32).wrapping_mul(0x8da6_b343)
-            ^ (y as u32).wrapping_mul(0xd816_3841)
-            ^ lattice_seed
-            ^ o.wrapping_mul(0xcb1a_b31f);
-        h ^= h >> 13;
-        h = h.wrapping_mul(0x5bd1_e995);
-        h ^= h >> 15;
-        (h & 0xffff) as f32 / 65535.0
-    };
-    let noise = |x: f32, y: f32, o: u32| -> f32 {
-        let (x0, y0) = (x.floor(), y.floor());
-        let (fx, fy) = (x - x0, y - y0);
-        let (sx, sy) = (fx * fx * (3.0 - 2.0 * fx), fy * fy * (3.0 - 2.0 * fy));
-        let (i, j) = (x0 as i32, y0 as i32);
-        let a = hash(i, j, o) + (hash(i + 1, j, o) - hash(i, j, o)) * sx;
-        let b = hash(i, j + 1, o) + (hash(i + 1, j + 1, o) - hash(i, j + 1, o)) * sx;
-        a + (b - a) * sy
-    };
-    let encode = |v: f32| -> u8 {
-        let v = v.clamp(0.0, 1.0);
-        let e = if v <= 0.003_130_8 { 12.92 * v } else { 1.055 * v.powf(1.0 / 2.4) - 0.055 };
-        (e * 255.0).round() as u8
-    };
-    image::RgbaImage::from_fn(width, height, |x, y| {
-        let (x, y) = (x as f32, y as f32);
-        let (r, s) = (ca * x + sa * y, -sa * x + ca * y);
-        let m = match k % 3 {
-            0 => {
-                let (mut m, mut amp, mut f, mut total) = (0.0, 1.0, 1.0 / base, 0.0);
-                for o in 0..4 {
-                    m += amp * noise(x * f, y * f, o);
-                    total += amp;
-                    amp *= 0.5;
-                    f *= 2.0;
-                }
-                m / total
-            }
-            1 => 0.5 + 0.5 * (std::f32::consts::TAU * r / period).sin().clamp(-0.6, 0.6) / 0.6,
-            _ => (((r / cell).floor() + (s / cell).floor()) as i64).rem_euclid(2) as f32,
-        };
-        let c: [f32; 3] = std::array::from_fn(|i| c0[i] + (c1[i] - c0[i]) * m);
-        image::Rgba([encode(c[0]), encode(c[1]), encode(c[2]), 255])
-    })
 }
 
 /// The random stream of one sample for one group of fields (`tag`): groups added later draw
 /// from streams of their own, so earlier fields' draws stay as they were.
-fn stream(seed: u64, index: u64, tag: &[u8; 8]) -> rand_chacha::ChaCha8Rng {
+pub(super) fn stream(seed: u64, index: u64, tag: &[u8; 8]) -> rand_chacha::ChaCha8Rng {
     let mut key = [0u8; 32];
     key[..8].copy_from_slice(&seed.to_le_bytes());
     key[8..16].copy_from_slice(&index.to_le_bytes());
     key[16..24].copy_from_slice(tag);
     rand_chacha::ChaCha8Rng::from_seed(key)
+}
+
+/// `n` (at least 2) evenly spaced values from `a` to `b`.
+fn levels([a, b]: [f32; 2], n: usize) -> Vec<f32> {
+    (0..n).map(|k| a + (b - a) * k as f32 / (n - 1) as f32).collect()
 }
 
 /// A count uniform over `[min, max]` from the uniform `u`.
@@ -707,32 +592,6 @@ pub fn draw(r: &Randomise, seed: u64, index: u64, backgrounds: &[String]) -> Ran
     }
 }
 
-/// The linear-RGB colour of a black body at `kelvin`, scaled to luminance 1 (Rec. 709
-/// weights): CIE 1931 chromaticity of the Planckian locus (Kim et al.'s cubic spline fit,
-/// 1,667 to 25,000 K, clamped), converted through XYZ to linear sRGB.
-pub fn tint(kelvin: f32) -> [f32; 3] {
-    let t = (kelvin as f64).clamp(1667.0, 25000.0);
-    let x = if t <= 4000.0 {
-        -0.2661239e9 / t.powi(3) - 0.2343589e6 / t.powi(2) + 0.8776956e3 / t + 0.179910
-    } else {
-        -3.0258469e9 / t.powi(3) + 2.1070379e6 / t.powi(2) + 0.2226347e3 / t + 0.240390
-    };
-    let y = if t <= 2222.0 {
-        -1.1063814 * x.powi(3) - 1.34811020 * x.powi(2) + 2.18555832 * x - 0.20219683
-    } else if t <= 4000.0 {
-        -0.9549476 * x.powi(3) - 1.37418593 * x.powi(2) + 2.09137015 * x - 0.16748867
-    } else {
-        3.0817580 * x.powi(3) - 5.87338670 * x.powi(2) + 3.75112997 * x - 0.37001483
-    };
-    let (xx, zz) = (x / y, (1.0 - x - y) / y);
-    let r = 3.2404542 * xx - 1.5371385 - 0.4985314 * zz;
-    let g = -0.9692660 * xx + 1.8760108 + 0.0415560 * zz;
-    let b = 0.0556434 * xx - 0.2040259 + 1.0572252 * zz;
-    let rgb = [r.max(0.0), g.max(0.0), b.max(0.0)];
-    let lum = 0.2126 * rgb[0] + 0.7152 * rgb[1] + 0.0722 * rgb[2];
-    rgb.map(|c| (c / lum) as f32)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -838,24 +697,7 @@ mod tests {
     }
 
     #[test]
-    fn procedural_backgrounds_are_pure_distinct_and_within_their_colours() {
-        let range = [[0.1, 0.2, 0.3], [0.4, 0.5, 0.6]];
-        let (lo, hi) = (range[0].map(srgb8), range[1].map(srgb8));
-        let images: Vec<_> = (0..6).map(|k| procedural_background(k, 96, 64, range)).collect();
-        assert_eq!(images[4], procedural_background(4, 96, 64, range));
-        for (k, img) in images.iter().enumerate() {
-            for p in img.pixels() {
-                assert!((0..3).all(|c| p[c] + 1 >= lo[c] && p[c] <= hi[c] + 1), "texture {k}: {p:?}");
-            }
-            // Each is a pattern, not a flat colour: its pixels spread.
-            let g: Vec<f64> = img.pixels().map(|p| p[1] as f64).collect();
-            let mean = g.iter().sum::<f64>() / g.len() as f64;
-            let sd = (g.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / g.len() as f64).sqrt();
-            assert!(sd > 2.0, "texture {k}: sd {sd}");
-            for other in &images[..k] {
-                assert_ne!(other, img);
-            }
-        }
+    fn background_textures_are_drawn_with_their_probability() {
         let r = Randomise { background_textures: Some(5), background_texture_probability: Some(0.4), ..full() };
         let drawn: Vec<_> = (0..2000).map(|i| draw(&r, 1, i, &[])).collect();
         let shown: Vec<u32> = drawn.iter().filter_map(|d| d.background_texture).collect();
@@ -863,11 +705,6 @@ mod tests {
         assert!((0..5).all(|k| shown.contains(&k)) && shown.iter().all(|k| *k < 5));
         assert!(drawn.iter().all(|d| d.background_texture.is_some() != d.background_color.is_some()));
         assert_eq!(r.background_texture_images(8, 8).len(), 5);
-    }
-
-    fn srgb8(v: f32) -> u8 {
-        let e = if v <= 0.003_130_8 { 12.92 * v } else { 1.055 * v.powf(1.0 / 2.4) - 0.055 };
-        (e * 255.0).round() as u8
     }
 
     #[test]
@@ -906,19 +743,6 @@ mod tests {
         let share = shown.len() as f64 / 2000.0;
         assert!((share - 0.25).abs() < 0.04, "{share}");
         assert!(names.iter().all(|n| shown.contains(n)));
-    }
-
-    #[test]
-    fn tints_have_unit_luminance_and_warm_lamps_are_red() {
-        for k in [2000.0, 3200.0, 5500.0, 6500.0, 10000.0] {
-            let t = tint(k);
-            let lum = 0.2126 * t[0] + 0.7152 * t[1] + 0.0722 * t[2];
-            assert!((lum - 1.0).abs() < 1e-5, "{k} K: {t:?}");
-        }
-        let (warm, cold) = (tint(2800.0), tint(9000.0));
-        assert!(warm[0] > warm[2] && cold[2] > cold[0], "{warm:?} {cold:?}");
-        let d65 = tint(6504.0);
-        assert!(d65.iter().all(|c| (c - 1.0).abs() < 0.1), "D65 is about white: {d65:?}");
     }
 
     #[test]

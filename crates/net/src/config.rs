@@ -20,7 +20,7 @@ pub enum Optimiser {
 
 /// Label-preserving augmentation of the training images.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct Augment {
     /// Brightness factor uniform in [1 - b, 1 + b].
     pub brightness: f64,
@@ -28,11 +28,38 @@ pub struct Augment {
     pub contrast: f64,
     /// Standard deviation of added Gaussian noise (images in [0, 1]).
     pub noise: f64,
+    /// Per-channel gain uniform in [1 - g, 1 + g] (white balance, lamp colour).
+    pub channel_gain: f64,
+    /// Tone curve: the image raised to a power whose logarithm is uniform in
+    /// [-ln(1 + g), ln(1 + g)].
+    pub gamma: f64,
+    /// Amplitude of a smooth illumination field: a 3 x 3 grid of factors uniform in
+    /// [1 - a, 1 + a], bilinearly spread over the image (light falling off across the view).
+    pub illumination: f64,
 }
 
 impl Default for Augment {
     fn default() -> Self {
-        Self { brightness: 0.2, contrast: 0.2, noise: 0.02 }
+        Self { brightness: 0.2, contrast: 0.2, noise: 0.02, channel_gain: 0.0, gamma: 0.0, illumination: 0.0 }
+    }
+}
+
+impl Augment {
+    /// Check every value; errors name the field.
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, v, max) in [
+            ("brightness", self.brightness, 1.0),
+            ("contrast", self.contrast, 1.0),
+            ("noise", self.noise, 1.0),
+            ("channel_gain", self.channel_gain, 1.0),
+            ("gamma", self.gamma, 4.0),
+            ("illumination", self.illumination, 1.0),
+        ] {
+            if !(0.0..=max).contains(&v) {
+                return Err(format!("train.augment.{name} = {v}: must be 0 to {max}"));
+            }
+        }
+        Ok(())
     }
 }
 
@@ -96,6 +123,7 @@ impl RunConfig {
         let c: RunConfig =
             toml::from_str(&text).map_err(|e| NetError::file(path, format!("not a training config: {e}")))?;
         c.model.validate().map_err(|e| NetError::file(path, format!("[model] {e}")))?;
+        c.train.augment.validate().map_err(|e| NetError::file(path, e))?;
         Ok(c)
     }
 }

@@ -91,7 +91,20 @@ fn augment(x: &Tensor, a: &Augment) -> Tensor {
     let b = Tensor::rand([n, 1, 1, 1], opts) * (2.0 * a.brightness) + (1.0 - a.brightness);
     let c = Tensor::rand([n, 1, 1, 1], opts) * (2.0 * a.contrast) + (1.0 - a.contrast);
     let mean = x.mean_dim(Some([1i64, 2, 3].as_slice()), true, Kind::Float);
-    let y = ((x - &mean) * c + &mean) * b;
+    let mut y = ((x - &mean) * c + &mean) * b;
+    let size = x.size();
+    if a.channel_gain > 0.0 {
+        y = y * (Tensor::rand([n, size[1], 1, 1], opts) * (2.0 * a.channel_gain) + (1.0 - a.channel_gain));
+    }
+    if a.illumination > 0.0 {
+        let grid = Tensor::rand([n, 1, 3, 3], opts) * (2.0 * a.illumination) + (1.0 - a.illumination);
+        y = y * grid.upsample_bilinear2d([size[2], size[3]], true, None, None);
+    }
+    if a.gamma > 0.0 {
+        let l = (1.0 + a.gamma).ln();
+        let e = (Tensor::rand([n, 1, 1, 1], opts) * (2.0 * l) - l).exp();
+        y = y.clamp(1e-6, 1.0).pow(&e);
+    }
     let y = if a.noise > 0.0 { &y + y.randn_like() * a.noise } else { y };
     y.clamp(0.0, 1.0)
 }
@@ -183,6 +196,7 @@ pub fn train(
     if cfg.batch == 0 || !(cfg.lr > 0.0) || cfg.max_epochs == 0 {
         return Err(NetError::file(out, "batch, lr and max_epochs must be positive"));
     }
+    cfg.augment.validate().map_err(|e| NetError::file(out, e))?;
     if cfg.threads > 0 {
         tch::set_num_threads(cfg.threads);
     }
@@ -346,4 +360,44 @@ pub fn train(
         resumed_from,
         seconds_per_epoch: state.epochs.iter().map(|e| e.seconds).sum::<f64>() / state.epochs.len().max(1) as f64,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A mid-grey batch: each augmentation moves it in its own way, and all stay in [0, 1].
+    #[test]
+    fn augmentations_change_the_image_as_documented() {
+        tch::manual_seed(3);
+        let x = Tensor::full([8, 3, 16, 16], 0.5, (Kind::Float, Device::Cpu));
+        let none = Augment { brightness: 0.0, contrast: 0.0, noise: 0.0, ..Augment::default() };
+        assert!(augment(&x, &none).allclose(&x, 1e-6, 1e-6, false), "no augmentation changed the image");
+        let spread = |y: &Tensor, dims: &[i64]| y.std_dim(Some(dims), true, false).max().double_value(&[]);
+        // Channel gains: uniform within each channel, different between channels.
+        let y = augment(&x, &Augment { channel_gain: 0.3, ..none });
+        assert!(spread(&y, &[2, 3]) < 1e-6);
+        assert!(spread(&y.mean_dim(Some([2i64, 3].as_slice()), false, Kind::Float), &[1]) > 0.01);
+        // Illumination: varies across the image, smoothly (neighbours differ little).
+        let y = augment(&x, &Augment { illumination: 0.4, ..none });
+        assert!(spread(&y, &[2, 3]) > 0.01);
+        let step = (y.narrow(3, 1, 15) - y.narrow(3, 0, 15)).abs().max().double_value(&[]);
+        assert!(step < 0.4 * 0.5 * 2.0 / 7.0, "illumination step {step}");
+        // The tone curve moves mid-grey, the same on every pixel of an image.
+        let y = augment(&x, &Augment { gamma: 1.0, ..none });
+        assert!(spread(&y, &[1, 2, 3]) < 1e-6);
+        assert!((y - 0.5).abs().max().double_value(&[]) > 0.05);
+        let all = Augment { channel_gain: 1.0, gamma: 4.0, illumination: 1.0, brightness: 1.0, ..Augment::default() };
+        let y = augment(&x, &all);
+        assert!(y.min().double_value(&[]) >= 0.0 && y.max().double_value(&[]) <= 1.0);
+    }
+
+    #[test]
+    fn augmentation_ranges_are_checked_by_field() {
+        assert!(Augment::default().validate().is_ok());
+        let e = Augment { illumination: 1.5, ..Augment::default() }.validate().unwrap_err();
+        assert!(e.contains("train.augment.illumination"), "{e}");
+        let e = Augment { gamma: f64::NAN, ..Augment::default() }.validate().unwrap_err();
+        assert!(e.contains("train.augment.gamma"), "{e}");
+    }
 }

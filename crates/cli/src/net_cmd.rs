@@ -6,7 +6,7 @@ use anyhow::Context;
 use photopose_dataset::loader::CachedDataset;
 use photopose_dataset::store::Split;
 use photopose_net::Predictor;
-use photopose_net::config::RunConfig;
+use photopose_net::config::{Augment, RunConfig};
 use photopose_net::log::TrainReport;
 use photopose_net::model::Head;
 use photopose_net::sweep::{TABLE1, sweep, tables};
@@ -43,6 +43,20 @@ pub struct Overrides {
     /// libtorch threads.
     #[arg(long)]
     threads: Option<i32>,
+    /// Training-time augmentation: `default` (brightness, contrast, noise) or
+    /// `photometric` (also per-channel gain, tone curve and a smooth illumination field:
+    /// lower error on other lighting and on Cycles renders, docs/robustness.md).
+    #[arg(long, value_enum)]
+    augment: Option<AugmentArg>,
+}
+
+/// `--augment`.
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum AugmentArg {
+    /// Brightness and contrast +-20 %, noise 0.02.
+    Default,
+    /// The default plus per-channel gain, tone curve and illumination field.
+    Photometric,
 }
 
 fn parse_size(s: &str) -> anyhow::Result<(u32, u32)> {
@@ -101,6 +115,12 @@ impl Overrides {
         }
         if let Some(t) = self.threads {
             c.train.threads = t;
+        }
+        if let Some(a) = self.augment {
+            c.train.augment = match a {
+                AugmentArg::Default => Augment::default(),
+                AugmentArg::Photometric => Augment::photometric(),
+            };
         }
         Ok(())
     }
@@ -586,4 +606,27 @@ pub fn run_robustness(a: RobustnessArgs) -> anyhow::Result<()> {
     }
     print!("{md}");
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Flags {
+        #[command(flatten)]
+        o: Overrides,
+    }
+
+    #[test]
+    fn augment_flag_picks_the_preset_and_leaves_the_rest() {
+        let mut cfg = RunConfig::default();
+        Flags::parse_from(["t", "--augment", "photometric"]).o.apply(&mut cfg).unwrap();
+        assert_eq!(cfg.train.augment, Augment::photometric());
+        assert!(cfg.train.augment.illumination > 0.0 && cfg.train.augment.brightness == Augment::default().brightness);
+        Flags::parse_from(["t", "--augment", "default"]).o.apply(&mut cfg).unwrap();
+        assert_eq!(cfg.train.augment, Augment::default());
+        assert!(Flags::try_parse_from(["t", "--augment", "heavy"]).is_err());
+    }
 }

@@ -45,6 +45,13 @@ impl Default for Augment {
 }
 
 impl Augment {
+    /// The default plus per-channel gain 0.15, tone curve 0.4 and illumination field 0.4:
+    /// measured to lower the error under other lighting and on Cycles renders without
+    /// costing the in-domain error (docs/robustness.md).
+    pub fn photometric() -> Self {
+        Self { channel_gain: 0.15, gamma: 0.4, illumination: 0.4, ..Self::default() }
+    }
+
     /// Check every value; errors name the field.
     pub fn validate(&self) -> Result<(), String> {
         for (name, v, max) in [

@@ -14,7 +14,7 @@ use photopose_dataset::rig::Rig;
 use photopose_dataset::sample::SixDof;
 use photopose_dataset::store::{Outputs, Split, Store, write_atomic};
 use photopose_net::Predictor;
-use photopose_net::config::{Optimiser, RunConfig};
+use photopose_net::config::{Augment, Optimiser, RunConfig};
 use photopose_net::eval::EvalReport;
 use photopose_net::log::TrainReport;
 use photopose_net::model::{Block, Head};
@@ -88,6 +88,10 @@ impl DemoPlan {
         cfg.train.lr = 1e-3;
         cfg.train.batch = 16;
         cfg.train.max_epochs = self.epochs;
+        if self.randomise {
+            // Randomised looks are learnt better with photometric augmentation on top.
+            cfg.train.augment = Augment::photometric();
+        }
         cfg
     }
 }

@@ -525,6 +525,18 @@ fn randomised_appearance_is_recorded_deterministic_and_leaves_geometry() {
     assert!(e.contains("randomise.exposure_scale") && e.contains("reversed.toml"), "{e}");
     let e = fail(&|r| r.randomise.part_roughness_scale = Some([f32::NAN, 1.0]), "nan_roughness.toml");
     assert!(e.contains("randomise.part_roughness_scale") && e.contains("nan_roughness.toml"), "{e}");
+    let e = fail(&|r| r.randomise.part_texel_scale = Some([0.1, 1.0]), "fine_texel.toml");
+    assert!(e.contains("randomise.part_texel_scale") && e.contains("fine_texel.toml"), "{e}");
+    let e = fail(&|r| r.randomise.part_texture_seeds = Some(0), "no_seeds.toml");
+    assert!(e.contains("randomise.part_texture_seeds"), "{e}");
+    let e = fail(
+        &|r| {
+            r.texture.kind = "none".into();
+            r.randomise.part_texture_seeds = Some(2);
+        },
+        "plain_seeds.toml",
+    );
+    assert!(e.contains("randomise.part_texture_seeds") && e.contains("pbf"), "{e}");
 }
 
 /// Another renderer's pinhole view comes back through the rig's lens and sensor: a spot
@@ -627,31 +639,32 @@ fn renders_from_another_renderer_come_back_through_the_lens() {
     }
 }
 
-/// `part_roughness_scale` changes the part and nothing else: outside the part's visible mask
-/// every pixel is the plain rig's, inside some differ, and each label records one of the
-/// prepared levels.
-#[test]
-fn randomised_roughness_changes_only_the_part() {
+/// Rigs `edit` changes only in the part's look: outside the part's visible mask every pixel
+/// is the plain rig's, and inside some differ on every sample for which `drew` (given its
+/// label's `randomised`) says the look was changed; returns the labels' `randomised`.
+fn changes_only_the_part(
+    name: &str,
+    edit: impl FnOnce(&mut photopose_dataset::rig::Rig),
+    drew: impl Fn(&serde_json::Value) -> bool,
+) -> Vec<serde_json::Value> {
     let dir = tempfile::tempdir().unwrap();
-    let (plain_rig, rough_rig, r, _) =
-        plain_and_changed(dir.path(), "rough", |r| r.randomise.part_roughness_scale = Some([0.3, 1.5]));
-    let levels = r.randomise.roughness_levels();
-    let (plain, rough) = (dir.path().join("plain"), dir.path().join("rough"));
+    let (plain_rig, changed_rig, _, _) = plain_and_changed(dir.path(), name, edit);
+    let (plain, changed_dir) = (dir.path().join("plain"), dir.path().join(name));
     generate(&plain_rig, &plain, &[]);
-    generate(&rough_rig, &rough, &[]);
-    let labels: Vec<serde_json::Value> = std::fs::read_to_string(rough.join("labels.jsonl"))
+    generate(&changed_rig, &changed_dir, &[]);
+    let labels: Vec<serde_json::Value> = std::fs::read_to_string(changed_dir.join("labels.jsonl"))
         .unwrap()
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
     let mut changed = 0;
     for l in &labels {
-        let k = l["randomised"]["part_roughness_scale"].as_f64().unwrap() as f32;
-        assert!(levels.contains(&k), "{k} not one of {levels:?}");
         let image = l["image"].as_str().unwrap();
-        let (a, b) =
-            (image::open(plain.join(image)).unwrap().to_rgb8(), image::open(rough.join(image)).unwrap().to_rgb8());
-        let mask = image::open(rough.join(l["mask_visib"].as_str().unwrap())).unwrap().to_luma8();
+        let (a, b) = (
+            image::open(plain.join(image)).unwrap().to_rgb8(),
+            image::open(changed_dir.join(image)).unwrap().to_rgb8(),
+        );
+        let mask = image::open(changed_dir.join(l["mask_visib"].as_str().unwrap())).unwrap().to_luma8();
         let mut inside = 0;
         for ((pa, pb), m) in a.pixels().zip(b.pixels()).zip(mask.pixels()) {
             if m[0] == 0 {
@@ -675,13 +688,55 @@ fn randomised_roughness_changes_only_the_part() {
             })
             .filter(|(x, y, p)| *p != b.get_pixel(*x, *y))
             .count();
-        assert_eq!(outside_far, 0, "{image}: pixels away from the part changed");
-        if (k - 1.0).abs() > 0.05 {
-            assert!(inside > 20, "{image}: roughness {k} changed {inside} part pixels");
+        assert_eq!(outside_far, 0, "{name} {image}: pixels away from the part changed");
+        if drew(&l["randomised"]) {
+            assert!(inside > 20, "{name} {image}: {} changed {inside} part pixels", l["randomised"]);
             changed += 1;
         }
     }
-    assert!(changed >= 3, "{changed}");
+    assert!(changed >= 3, "{name}: {changed} samples drew a changed look");
+    labels.iter().map(|l| l["randomised"].clone()).collect()
+}
+
+/// `part_roughness_scale` changes the part and nothing else, and each label records one of
+/// the prepared levels.
+#[test]
+fn randomised_roughness_changes_only_the_part() {
+    let r = photopose_dataset::randomise::Randomise { part_roughness_scale: Some([0.3, 1.5]), ..Default::default() };
+    let levels = r.roughness_levels();
+    let drawn = changes_only_the_part(
+        "rough",
+        |rig| rig.randomise.part_roughness_scale = r.part_roughness_scale,
+        |a| (a["part_roughness_scale"].as_f64().unwrap() - 1.0).abs() > 0.05,
+    );
+    for a in drawn {
+        let k = a["part_roughness_scale"].as_f64().unwrap() as f32;
+        assert!(levels.contains(&k), "{k} not one of {levels:?}");
+    }
+}
+
+/// `part_texture_seeds` and `part_texel_scale` each change the part's surface maps and
+/// nothing else; each label records which maps and which texel factor it drew.
+#[test]
+fn randomised_surface_maps_change_only_the_part() {
+    let drawn = changes_only_the_part(
+        "seeds",
+        |rig| rig.randomise.part_texture_seeds = Some(3),
+        |a| a["part_texture"].as_u64().unwrap() != 0,
+    );
+    let seen: std::collections::BTreeSet<u64> = drawn.iter().map(|a| a["part_texture"].as_u64().unwrap()).collect();
+    assert!(seen.iter().all(|k| *k < 3) && seen.len() >= 2, "{seen:?}");
+    let r = photopose_dataset::randomise::Randomise { part_texel_scale: Some([0.5, 2.0]), ..Default::default() };
+    let levels = r.texel_levels();
+    let drawn = changes_only_the_part(
+        "texels",
+        |rig| rig.randomise.part_texel_scale = r.part_texel_scale,
+        |a| a["part_texel_scale"].as_f64() != Some(1.0),
+    );
+    for a in &drawn {
+        let k = a["part_texel_scale"].as_f64().unwrap() as f32;
+        assert!(levels.contains(&k), "{k} not one of {levels:?}");
+    }
 }
 
 /// Distractors, occluders and extra lamps: drawn, recorded in the label with where each

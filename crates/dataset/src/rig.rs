@@ -360,6 +360,15 @@ impl Rig {
             return Err(bad(path, "placement.min_resting_probability must be in [0, 1]"));
         }
         self.randomise.validate(path)?;
+        if self.randomise.part_texture_seeds.is_some() && self.texture.kind != "pbf" {
+            return Err(bad(
+                path,
+                "randomise.part_texture_seeds: needs texture.kind = \"pbf\" (maps synthesised per seed)",
+            ));
+        }
+        if self.randomise.part_texel_scale.is_some() && !["pbf", "maps"].contains(&self.texture.kind.as_str()) {
+            return Err(bad(path, "randomise.part_texel_scale: needs surface maps (texture.kind \"pbf\" or \"maps\")"));
+        }
         let l = &self.lights;
         if l.ring_lamps == 0 || !(0.0..1.0).contains(&l.intensity_jitter) {
             return Err(bad(path, "lights: ring_lamps must be >= 1 and intensity_jitter in [0, 1)"));

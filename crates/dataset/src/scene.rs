@@ -7,8 +7,8 @@ use std::sync::Arc;
 use glam::{DQuat, DVec3};
 use photopose_render::Camera;
 use photopose_render::gpu::{
-    Background, DrawObject, Frame, FrameTicket, GpuMaterial, GpuMesh, Light, MaterialDesc, RenderOptions, Renderer,
-    Scene, SurfaceMaps,
+    Background, DrawObject, Frame, FrameTicket, GpuMaterial, GpuMesh, Light, MaterialDesc, MaterialVariant,
+    RenderOptions, Renderer, Scene, SurfaceMaps,
 };
 use photopose_render::mesh::Mesh;
 use photopose_render::pose::Isometry3;
@@ -29,6 +29,15 @@ pub const CLUTTER_ID: u32 = 3;
 
 /// The surface maps a rig asks for (None for plain Ti-64). `rig_dir` resolves relative paths.
 pub fn rig_maps(rig: &Rig, rig_dir: &Path) -> Result<Option<Vec<photopose_texture::maps::MapSet>>, DatasetError> {
+    rig_maps_seeded(rig, rig_dir, rig.texture.seed)
+}
+
+/// [`rig_maps`] with PBF maps synthesised with `seed` instead of the rig's.
+fn rig_maps_seeded(
+    rig: &Rig,
+    rig_dir: &Path,
+    seed: u64,
+) -> Result<Option<Vec<photopose_texture::maps::MapSet>>, DatasetError> {
     let t = &rig.texture;
     Ok(match t.kind.as_str() {
         "pbf" => {
@@ -36,7 +45,7 @@ pub fn rig_maps(rig: &Rig, rig_dir: &Path) -> Result<Option<Vec<photopose_textur
             let sets = Skin::ALL
                 .iter()
                 .map(|&skin| {
-                    let h = synthesize_pbf(&PbfParams { seed: t.seed, ..PbfParams::preset(skin) }, t.size, t.pitch_mm);
+                    let h = synthesize_pbf(&PbfParams { seed, ..PbfParams::preset(skin) }, t.size, t.pitch_mm);
                     maps_from_height(&h, skin, &mp)
                 })
                 .collect::<Result<Vec<_>, _>>()?;
@@ -45,6 +54,24 @@ pub fn rig_maps(rig: &Rig, rig_dir: &Path) -> Result<Option<Vec<photopose_textur
         "maps" => Some(load_maps(&rig_dir.join(t.maps.as_ref().expect("validated")))?.1),
         _ => None,
     })
+}
+
+/// What tells the part's materials apart: the maps' seed, texel and roughness draws.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+struct PartLook {
+    texture: Option<u32>,
+    texel_bits: Option<u32>,
+    roughness_bits: Option<u32>,
+}
+
+impl PartLook {
+    fn of(a: &Randomised) -> Self {
+        Self {
+            texture: a.part_texture,
+            texel_bits: a.part_texel_scale.map(f32::to_bits),
+            roughness_bits: a.part_roughness_scale.map(f32::to_bits),
+        }
+    }
 }
 
 /// A renderer set up for one rig and its parts.
@@ -62,8 +89,12 @@ pub struct RigRenderer {
     disc: GpuMesh,
     disc_mat: GpuMaterial,
     part_mat: GpuMaterial,
-    /// The part's material at each `[randomise]` roughness level (factor, material).
-    part_mats: Vec<(f32, GpuMaterial)>,
+    /// The part's materials with the maps of the `[randomise]` texture seeds after the
+    /// rig's own (`part_texture` 1, 2, ...).
+    part_textures: Vec<GpuMaterial>,
+    /// The part's material for each look drawn so far (maps, texel and roughness factors),
+    /// sharing the textures above; made on first use.
+    part_mats: std::collections::HashMap<PartLook, GpuMaterial>,
     background: Background,
     /// The `[randomise]` background photographs (file name, image at the output size).
     backgrounds: Vec<(String, Arc<image::RgbaImage>)>,
@@ -95,13 +126,14 @@ impl RigRenderer {
             None => MaterialDesc::ti64(),
         };
         let part_mat = renderer.upload_material(&part_desc)?;
-        let part_mats = rig
+        let part_textures = rig
             .randomise
-            .roughness_levels()
+            .texture_seeds(rig.texture.seed)
             .into_iter()
-            .map(|k| {
-                let desc = MaterialDesc { roughness: part_desc.roughness * k, ..part_desc.clone() };
-                Ok((k, renderer.upload_material(&desc)?))
+            .skip(1)
+            .map(|seed| {
+                let sets = rig_maps_seeded(rig, rig_dir, seed)?.expect("validated: texture.kind = \"pbf\"");
+                Ok(renderer.upload_material(&MaterialDesc::textured_metal(SurfaceMaps::from_texture(&sets)?))?)
             })
             .collect::<Result<Vec<_>, DatasetError>>()?;
         let extents = parts
@@ -170,7 +202,8 @@ impl RigRenderer {
             disc,
             disc_mat,
             part_mat,
-            part_mats,
+            part_textures,
+            part_mats: Default::default(),
             background,
             backgrounds,
             textures: rig
@@ -250,10 +283,26 @@ impl RigRenderer {
         let p = self.sample_poses(part, s);
         let mesh = &self.parts[part].0;
         let lights = sample_lights(&self.rig, &p.cam_from_world, s, a);
-        let part_mat = match a.part_roughness_scale {
-            Some(k) => self.part_mats.iter().find(|(level, _)| *level == k).map(|(_, m)| m).unwrap_or(&self.part_mat),
-            None => &self.part_mat,
-        };
+        let look = PartLook::of(a);
+        if look != PartLook::default() && !self.part_mats.contains_key(&look) {
+            let base = match a.part_texture {
+                Some(k) if k > 0 => self.part_textures.get(k as usize - 1).ok_or_else(|| DatasetError::Config {
+                    path: "randomised.part_texture".into(),
+                    message: format!(
+                        "{k}: this rig's [randomise] makes {} texture seeds",
+                        self.part_textures.len() + 1
+                    ),
+                })?,
+                _ => &self.part_mat,
+            };
+            let v = MaterialVariant {
+                roughness_scale: a.part_roughness_scale.unwrap_or(1.0),
+                texel_scale: a.part_texel_scale.unwrap_or(1.0),
+            };
+            let m = self.renderer.material_variant(base, v)?;
+            self.part_mats.insert(look, m);
+        }
+        let part_mat = self.part_mats.get(&look).unwrap_or(&self.part_mat);
         let stage_mat = match a.stage_color {
             Some(c) => Some(self.renderer.upload_material(&MaterialDesc::matte(c, 0.7))?),
             None => None,

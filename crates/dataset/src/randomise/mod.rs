@@ -1,7 +1,7 @@
 //! Domain randomisation: per-sample appearance drawn from the rig's `[randomise]` ranges
 //! (background colour or photograph, stage disc colour, light intensities, directions and
 //! extra lamps, ambient, colour temperature, exposure, read noise, optical blur, the part's
-//! roughness, distractors and occluders), so that a network learns the part and not one
+//! roughness and surface maps, distractors and occluders), so that a network learns the part and not one
 //! rig's look. Each sample draws from its own stream keyed by (seed, index), apart
 //! from the stage sampling's, so a rig without `[randomise]` renders exactly what it did
 //! before, and the values drawn are recorded in the sample's label.
@@ -89,6 +89,16 @@ pub struct Randomise {
     /// own on the GPU).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub part_roughness_scale: Option<[f32; 2]>,
+    /// How many seeds the part's PBF surface maps are synthesised with (the rig's
+    /// `texture.seed` and the next ones, at most [`MAX_TEXTURE_SEEDS`]): each sample shows
+    /// the part with one of them. Needs `texture.kind = "pbf"`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub part_texture_seeds: Option<u32>,
+    /// Factor on the physical size of the part's surface map texels (0.25 to 4: finer or
+    /// coarser scan tracks and powder), drawn from [`TEXEL_LEVELS`] evenly spaced values
+    /// across the range. Needs surface maps (`texture.kind` "pbf" or "maps").
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub part_texel_scale: Option<[f32; 2]>,
     /// How many lamps the ring light has (1 to 24; its total intensity is kept), evenly
     /// spaced around the lens.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -144,6 +154,10 @@ const DEFAULT_CLUTTER_COLOR: [[f32; 3]; 2] = [[0.02; 3], [0.6; 3]];
 
 /// How many values `part_roughness_scale` is drawn from.
 pub const ROUGHNESS_LEVELS: usize = 4;
+/// How many values `part_texel_scale` is drawn from.
+pub const TEXEL_LEVELS: usize = 4;
+/// Most seeds `part_texture_seeds` synthesises maps with (each set is uploaded once).
+pub const MAX_TEXTURE_SEEDS: u32 = 8;
 
 /// What one sample drew (its label's `randomised`); `None`: the rig's own value.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -177,6 +191,11 @@ pub struct Randomised {
     pub blur_sigma: Option<f32>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub part_roughness_scale: Option<f32>,
+    /// Which maps the part shows: those synthesised with seed `texture.seed` + this.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub part_texture: Option<u32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub part_texel_scale: Option<f32>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub key_elevation_deg: Option<f32>,
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -275,6 +294,14 @@ impl Randomise {
         }
         if let Some(r) = self.key_elevation_deg {
             range("key_elevation_deg", r, 5.0, 90.0)?;
+        }
+        if let Some(r) = self.part_texel_scale {
+            range("part_texel_scale", r, 0.25, 4.0)?;
+        }
+        if let Some(n) = self.part_texture_seeds
+            && !(1..=MAX_TEXTURE_SEEDS).contains(&n)
+        {
+            return Err(bad("part_texture_seeds", format!("{n}: give 1 to {MAX_TEXTURE_SEEDS}")));
         }
         if let Some(r) = self.gamma {
             range("gamma", r, 0.2, 5.0)?;
@@ -455,6 +482,17 @@ impl Randomise {
     pub fn roughness_levels(&self) -> Vec<f32> {
         self.part_roughness_scale.map_or(Vec::new(), |r| levels(r, ROUGHNESS_LEVELS))
     }
+
+    /// The map texel factors a renderer prepares (empty without the range).
+    pub fn texel_levels(&self) -> Vec<f32> {
+        self.part_texel_scale.map_or(Vec::new(), |r| levels(r, TEXEL_LEVELS))
+    }
+
+    /// The PBF map seeds a renderer prepares for a rig whose `texture.seed` is `first`
+    /// (empty without `part_texture_seeds`).
+    pub fn texture_seeds(&self, first: u64) -> Vec<u64> {
+        (0..self.part_texture_seeds.unwrap_or(0)).map(|k| first.wrapping_add(u64::from(k))).collect()
+    }
 }
 
 /// The random stream of one sample for one group of fields (`tag`): groups added later draw
@@ -512,6 +550,11 @@ pub fn draw(r: &Randomise, seed: u64, index: u64, backgrounds: &[String]) -> Ran
         let (j, p) = (r.focal_jitter.unwrap_or(0.0), r.principal_point_jitter_px.unwrap_or(0.0));
         [1.0 + j * u[0], p * u[1], p * u[2]]
     });
+    let mut surface = stream(seed, index, b"texture\0");
+    let (which_seed, which_texel) = (surface.random::<f32>(), surface.random::<f32>());
+    let pick = |u: f32, v: &[f32]| v[((u * v.len() as f32) as usize).min(v.len() - 1)];
+    let part_texture = r.part_texture_seeds.map(|n| ((which_seed * n as f32) as u32).min(n - 1));
+    let part_texel_scale = r.part_texel_scale.map(|_| pick(which_texel, &r.texel_levels()));
     let gamma = r.gamma.map(|[a, b]| a + (b - a) * stream(seed, index, b"sensor\0\0").random::<f32>());
     let mut lamps = stream(seed, index, b"lamps\0\0\0");
     let key_elevation_deg = r.key_elevation_deg.map(|[a, b]| a + (b - a) * lamps.random::<f32>());
@@ -563,6 +606,8 @@ pub fn draw(r: &Randomise, seed: u64, index: u64, backgrounds: &[String]) -> Ran
         }
     }
     Randomised {
+        part_texture,
+        part_texel_scale,
         ring_lamps,
         calibration_offset,
         gamma,
@@ -694,6 +739,26 @@ mod tests {
         assert_eq!(seen_counts.into_iter().collect::<Vec<_>>(), vec![0, 1, 2, 3, 4]);
         assert_eq!(draw(&r, 4, 9, &[]), draw(&r, 4, 9, &[]));
         assert!(Randomise::default().clutter_palette().is_empty() && full().clutter_sizes().is_empty());
+    }
+
+    #[test]
+    fn surface_map_draws_come_from_their_own_stream_within_their_sets() {
+        let r = Randomise { part_texture_seeds: Some(3), part_texel_scale: Some([0.5, 2.0]), ..full() };
+        assert_eq!(r.texel_levels(), vec![0.5, 1.0, 1.5, 2.0]);
+        assert_eq!(r.texture_seeds(7), vec![7, 8, 9]);
+        let (mut textures, mut texels) = (std::collections::BTreeSet::new(), std::collections::BTreeSet::new());
+        for i in 0..200 {
+            let d = draw(&r, 2, i, &[]);
+            assert_eq!(
+                Randomised { part_texture: None, part_texel_scale: None, ..d.clone() },
+                draw(&full(), 2, i, &[])
+            );
+            textures.insert(d.part_texture.unwrap());
+            texels.insert(d.part_texel_scale.unwrap().to_bits());
+        }
+        assert_eq!(textures.into_iter().collect::<Vec<_>>(), vec![0, 1, 2]);
+        assert_eq!(texels.len(), 4);
+        assert!(Randomise::default().texture_seeds(1).is_empty() && full().texel_levels().is_empty());
     }
 
     #[test]

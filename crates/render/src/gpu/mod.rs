@@ -28,6 +28,6 @@ mod uniforms;
 pub use context::{AdapterReport, GpuContext, GpuError};
 pub use readback::{Frame, FrameTicket, Readback, padded_bytes_per_row};
 pub use renderer::Renderer;
-pub use resources::{GpuMaterial, GpuMesh, MaterialDesc, SurfaceLayer, SurfaceMaps};
+pub use resources::{GpuMaterial, GpuMesh, MaterialDesc, MaterialVariant, SurfaceLayer, SurfaceMaps};
 pub use scene::{Background, DrawObject, Light, RenderOptions, Scene};
 pub use uniforms::clip_from_cam;

@@ -29,7 +29,7 @@ use super::passes::{self, FrameRefs};
 use super::pipelines::{Layouts, Pipelines, PostEntry};
 use super::profiling::PassTimer;
 use super::readback::{Frame, FrameTicket, StagingLayout, copy_outputs};
-use super::resources::{Fallbacks, GpuMaterial, GpuMesh, MaterialDesc, Samplers, Uploads};
+use super::resources::{Fallbacks, GpuMaterial, GpuMesh, MaterialDesc, MaterialVariant, Samplers, Uploads};
 use super::scene::{Background, RenderOptions, Scene};
 use super::targets::{Shadow, Targets};
 use super::uniforms;
@@ -101,6 +101,12 @@ impl Renderer {
     /// Upload a material (textures with mip chains); reuse it across frames and meshes.
     pub fn upload_material(&self, desc: &MaterialDesc) -> Result<GpuMaterial, GpuError> {
         self.uploads.upload_material(&self.ctx, &self.layouts.material, desc)
+    }
+
+    /// A material that shares `base`'s textures with its roughness and map texel size scaled
+    /// (cheap: no texture upload); refuses factors that are not positive.
+    pub fn material_variant(&self, base: &GpuMaterial, v: MaterialVariant) -> Result<GpuMaterial, GpuError> {
+        self.uploads.material_variant(&self.ctx, &self.layouts.material, base, v)
     }
 
     /// Upload a mesh with its own materials. Meshes without normals get crease-angle

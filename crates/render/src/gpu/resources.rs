@@ -115,6 +115,25 @@ pub struct GpuMaterial {
     pub(super) bind_group: wgpu::BindGroup,
     /// Which shader variant draws it.
     pub(super) kind: MaterialKind,
+    /// Its factors and texture views, for variants that share the textures.
+    pub(super) uniform: MaterialU,
+    pub(super) views: [wgpu::TextureView; 3],
+}
+
+/// Factors on a material's roughness and on the size of its triplanar maps' texels, for a
+/// variant that shares its textures ([`crate::gpu::Renderer::material_variant`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MaterialVariant {
+    /// Factor on the roughness.
+    pub roughness_scale: f32,
+    /// Factor on the physical size of a map texel (larger: coarser texture).
+    pub texel_scale: f32,
+}
+
+impl Default for MaterialVariant {
+    fn default() -> Self {
+        Self { roughness_scale: 1.0, texel_scale: 1.0 }
+    }
 }
 
 /// A mesh on the GPU, with its own materials: uploaded once, drawn in many frames.
@@ -366,33 +385,62 @@ impl Uploads {
             layer_count,
             _pad: 0,
         };
+        let (a, n) = match &maps {
+            Some((a, n, _)) => (a.clone(), n.clone()),
+            None => (self.fallbacks.white_array.clone(), self.fallbacks.flat_normal_array.clone()),
+        };
+        let base = base_view.clone().unwrap_or_else(|| self.fallbacks.white.clone());
+        let kind = MaterialKind { uv_texture: base_view.is_some(), triplanar: maps.is_some() };
+        Ok(self.bind_material(ctx, layout, u, [base, a, n], kind))
+    }
+
+    /// A material of `base`'s textures with its factors changed by `v`: one uniform buffer
+    /// and bind group, no texture upload.
+    pub(super) fn material_variant(
+        &self,
+        ctx: &GpuContext,
+        layout: &wgpu::BindGroupLayout,
+        base: &GpuMaterial,
+        v: MaterialVariant,
+    ) -> Result<GpuMaterial, GpuError> {
+        for (field, f) in [("roughness_scale", v.roughness_scale), ("texel_scale", v.texel_scale)] {
+            if !(f > 0.0 && f.is_finite()) {
+                return Err(Invalid::new(format!("material variant {field}"), format!("{f}: must be positive")).into());
+            }
+        }
+        let u = MaterialU {
+            roughness: base.uniform.roughness * v.roughness_scale,
+            tile_mm: base.uniform.tile_mm * v.texel_scale,
+            ..base.uniform
+        };
+        Ok(self.bind_material(ctx, layout, u, base.views.clone(), base.kind))
+    }
+
+    fn bind_material(
+        &self,
+        ctx: &GpuContext,
+        layout: &wgpu::BindGroupLayout,
+        u: MaterialU,
+        views: [wgpu::TextureView; 3],
+        kind: MaterialKind,
+    ) -> GpuMaterial {
         let buf = ctx.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("material"),
             contents: bytemuck::bytes_of(&u),
             usage: wgpu::BufferUsages::UNIFORM,
         });
-        let (a, n) = match &maps {
-            Some((a, n, _)) => (a, n),
-            None => (&self.fallbacks.white_array, &self.fallbacks.flat_normal_array),
-        };
         let bind_group = ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("material"),
             layout,
             entries: &[
                 wgpu::BindGroupEntry { binding: 0, resource: buf.as_entire_binding() },
-                wgpu::BindGroupEntry {
-                    binding: 1,
-                    resource: res_view(base_view.as_ref().unwrap_or(&self.fallbacks.white)),
-                },
-                wgpu::BindGroupEntry { binding: 2, resource: res_view(a) },
-                wgpu::BindGroupEntry { binding: 3, resource: res_view(n) },
+                wgpu::BindGroupEntry { binding: 1, resource: res_view(&views[0]) },
+                wgpu::BindGroupEntry { binding: 2, resource: res_view(&views[1]) },
+                wgpu::BindGroupEntry { binding: 3, resource: res_view(&views[2]) },
                 wgpu::BindGroupEntry { binding: 4, resource: wgpu::BindingResource::Sampler(&self.samplers.repeat) },
             ],
         });
-        Ok(GpuMaterial {
-            bind_group,
-            kind: MaterialKind { uv_texture: base_view.is_some(), triplanar: maps.is_some() },
-        })
+        GpuMaterial { bind_group, kind, uniform: u, views }
     }
 
     /// Upload a mesh with its own materials. Meshes without normals get crease-angle

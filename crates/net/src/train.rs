@@ -94,11 +94,11 @@ fn augment(x: &Tensor, a: &Augment) -> Tensor {
     let mut y = ((x - &mean) * c + &mean) * b;
     let size = x.size();
     if a.channel_gain > 0.0 {
-        y = y * (Tensor::rand([n, size[1], 1, 1], opts) * (2.0 * a.channel_gain) + (1.0 - a.channel_gain));
+        y *= Tensor::rand([n, size[1], 1, 1], opts) * (2.0 * a.channel_gain) + (1.0 - a.channel_gain);
     }
     if a.illumination > 0.0 {
         let grid = Tensor::rand([n, 1, 3, 3], opts) * (2.0 * a.illumination) + (1.0 - a.illumination);
-        y = y * grid.upsample_bilinear2d([size[2], size[3]], true, None, None);
+        y *= grid.upsample_bilinear2d([size[2], size[3]], true, None, None);
     }
     if a.gamma > 0.0 {
         let l = (1.0 + a.gamma).ln();

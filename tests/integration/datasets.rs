@@ -641,12 +641,13 @@ fn renders_from_another_renderer_come_back_through_the_lens() {
 
 /// Rigs `edit` changes only in the part's look: outside the part's visible mask every pixel
 /// is the plain rig's, and inside some differ on every sample for which `drew` (given its
-/// label's `randomised`) says the look was changed; returns the labels' `randomised`.
+/// label's `randomised`) says the look was changed; returns the folder (kept while it
+/// lives), the changed dataset and the labels' `randomised`.
 fn changes_only_the_part(
     name: &str,
     edit: impl FnOnce(&mut photopose_dataset::rig::Rig),
     drew: impl Fn(&serde_json::Value) -> bool,
-) -> Vec<serde_json::Value> {
+) -> (tempfile::TempDir, std::path::PathBuf, Vec<serde_json::Value>) {
     let dir = tempfile::tempdir().unwrap();
     let (plain_rig, changed_rig, _, _) = plain_and_changed(dir.path(), name, edit);
     let (plain, changed_dir) = (dir.path().join("plain"), dir.path().join(name));
@@ -695,7 +696,7 @@ fn changes_only_the_part(
         }
     }
     assert!(changed >= 3, "{name}: {changed} samples drew a changed look");
-    labels.iter().map(|l| l["randomised"].clone()).collect()
+    (dir, changed_dir, labels.iter().map(|l| l["randomised"].clone()).collect())
 }
 
 /// `part_roughness_scale` changes the part and nothing else, and each label records one of
@@ -704,7 +705,7 @@ fn changes_only_the_part(
 fn randomised_roughness_changes_only_the_part() {
     let r = photopose_dataset::randomise::Randomise { part_roughness_scale: Some([0.3, 1.5]), ..Default::default() };
     let levels = r.roughness_levels();
-    let drawn = changes_only_the_part(
+    let (_dir, _, drawn) = changes_only_the_part(
         "rough",
         |rig| rig.randomise.part_roughness_scale = r.part_roughness_scale,
         |a| (a["part_roughness_scale"].as_f64().unwrap() - 1.0).abs() > 0.05,
@@ -719,16 +720,31 @@ fn randomised_roughness_changes_only_the_part() {
 /// nothing else; each label records which maps and which texel factor it drew.
 #[test]
 fn randomised_surface_maps_change_only_the_part() {
-    let drawn = changes_only_the_part(
+    let (dir, seeds, drawn) = changes_only_the_part(
         "seeds",
         |rig| rig.randomise.part_texture_seeds = Some(3),
         |a| a["part_texture"].as_u64().unwrap() != 0,
     );
     let seen: std::collections::BTreeSet<u64> = drawn.iter().map(|a| a["part_texture"].as_u64().unwrap()).collect();
     assert!(seen.iter().all(|k| *k < 3) && seen.len() >= 2, "{seen:?}");
+    // The Cycles description gives each sample its own maps' mean surface: the same for the
+    // same maps, another for other maps.
+    let scenes = dir.path().join("scenes");
+    let out = photopose(&["dataset", "describe", seeds.to_str().unwrap(), "--out", scenes.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let mut surface_of = std::collections::BTreeMap::new();
+    for (l, a) in labels_of(&seeds).iter().zip(&drawn) {
+        let text = std::fs::read_to_string(scenes.join(format!("scene_{:06}.json", l.id))).unwrap();
+        let d: serde_json::Value = serde_json::from_str(&text).unwrap();
+        let surface = d["part"]["surface"].to_string();
+        let k = a["part_texture"].as_u64().unwrap();
+        assert_eq!(surface_of.entry(k).or_insert_with(|| surface.clone()), &surface, "maps {k}");
+    }
+    let distinct: std::collections::BTreeSet<&String> = surface_of.values().collect();
+    assert_eq!(distinct.len(), surface_of.len(), "{surface_of:?}");
     let r = photopose_dataset::randomise::Randomise { part_texel_scale: Some([0.5, 2.0]), ..Default::default() };
     let levels = r.texel_levels();
-    let drawn = changes_only_the_part(
+    let (_dir, _, drawn) = changes_only_the_part(
         "texels",
         |rig| rig.randomise.part_texel_scale = r.part_texel_scale,
         |a| a["part_texel_scale"].as_f64() != Some(1.0),

@@ -172,7 +172,12 @@ pub fn describe(data: &Store, out: &Path) -> Result<usize, DatasetError> {
     let rs = &rig.rotation_stage;
     let disc = crate::artefacts::stage_disc(rs.disc_radius_mm, rs.disc_height_mm);
     write_atomic(&meshes.join("stage_disc.stl"), &crate::artefacts::stl_bytes(&disc))?;
-    let ti64 = part_surface(data, rig)?;
+    // One averaged surface per set of maps the rig draws from (`randomised.part_texture`).
+    let seeds = match rig.randomise.texture_seeds(rig.texture.seed) {
+        s if s.is_empty() => vec![rig.texture.seed],
+        s => s,
+    };
+    let surfaces = seeds.iter().map(|&seed| part_surface(data, rig, seed)).collect::<Result<Vec<_>, _>>()?;
     for l in &labels {
         let label_path = data.label_path(l.id);
         let a = &l.randomised;
@@ -191,6 +196,13 @@ pub fn describe(data: &Store, out: &Path) -> Result<usize, DatasetError> {
         if !a.clutter.is_empty() {
             return Err(config(&label_path, "randomised.clutter: distractors and occluders are not described"));
         }
+        let k = a.part_texture.unwrap_or(0) as usize;
+        let Some(&ti64) = surfaces.get(k) else {
+            return Err(config(
+                &label_path,
+                format!("randomised.part_texture: {k}, but the rig draws from {} sets of maps", surfaces.len()),
+            ));
+        };
         let cam_from_world = rig.cam_from_world(l.stage.travel_mm);
         let world_from_stage =
             Isometry3::from_rotation(glam::DQuat::from_rotation_z(l.stage.stage_angle_deg.to_radians()));
@@ -236,10 +248,11 @@ pub fn describe(data: &Store, out: &Path) -> Result<usize, DatasetError> {
     Ok(labels.len())
 }
 
-/// The part's surface as one material: the rig's surface maps averaged (albedo and
-/// roughness over every texel of every skin), or plain Ti-64 without maps.
-fn part_surface(data: &Store, rig: &crate::rig::Rig) -> Result<SurfaceDesc, DatasetError> {
-    let Some(sets) = crate::scene::rig_maps(rig, &data.dir)? else {
+/// The part's surface as one material: the rig's surface maps (PBF maps with `seed`)
+/// averaged (albedo and roughness over every texel of every skin), or plain Ti-64 without
+/// maps.
+fn part_surface(data: &Store, rig: &crate::rig::Rig, seed: u64) -> Result<SurfaceDesc, DatasetError> {
+    let Some(sets) = crate::scene::rig_maps_seeded(rig, &data.dir, seed)? else {
         return Ok(SurfaceDesc::from(&MaterialDesc::ti64()));
     };
     let (mut albedo, mut roughness, mut n) = ([0.0f64; 3], 0.0f64, 0usize);

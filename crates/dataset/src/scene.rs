@@ -33,7 +33,7 @@ pub fn rig_maps(rig: &Rig, rig_dir: &Path) -> Result<Option<Vec<photopose_textur
 }
 
 /// [`rig_maps`] with PBF maps synthesised with `seed` instead of the rig's.
-fn rig_maps_seeded(
+pub(crate) fn rig_maps_seeded(
     rig: &Rig,
     rig_dir: &Path,
     seed: u64,

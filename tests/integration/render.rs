@@ -1268,29 +1268,66 @@ fn a_thousand_objects_keep_their_ids_and_more_are_refused() {
     assert!(err.contains("1024 draws") && err.contains("at most 1023"), "{err}");
 }
 
-/// Largest distance (px) between the area centroid of an 8 mm sphere's rendered mask and
-/// that of its exact silhouette (the rim circle projected through `cam`'s lens model), at
-/// three places in the view where the sphere's image has a radius of about 60 px.
-fn sphere_centroid_error(cam: Camera) -> f64 {
+/// How far (px, the largest of three places in the view where the sphere's image has a
+/// radius of about 60 px) an 8 mm sphere's rendered silhouette puts its centroid from the
+/// area centroid of its exact silhouette (the rim circle projected through `cam`'s lens
+/// model). `.mask`: the centroid of the object-id mask; `.colour`: that of the linear
+/// colour (a white sphere lit by ambient light only, on black), the anti-aliased silhouette
+/// the refiner reads; `.point`: that of the exact point-sampled mask (each pixel labelled
+/// by whether the ray through its centre meets the sphere), the best a mask can do; and
+/// `.mask_from_point`: the mask's centroid from the exact point-sampled mask's.
+struct CentroidErrors {
+    mask: f64,
+    colour: f64,
+    point: f64,
+    mask_from_point: f64,
+    /// The colour silhouette's area over the exact silhouette's, minus 1 (largest magnitude).
+    colour_area: f64,
+}
+
+fn sphere_centroid_errors(cam: Camera) -> CentroidErrors {
+    use photopose_render::sensor::SensorModel;
     let r = 4.0;
     let mesh = Mesh::uv_sphere(r as f32, 256, 128);
-    let (mut renderer, g, mat) = ti64_part(&mesh);
+    let mut renderer = Renderer::new().unwrap();
+    let g = renderer.upload(&mesh).unwrap();
+    let mat = renderer.upload_material(&MaterialDesc::matte([1.0; 3], 1.0)).unwrap();
+    let ambient = 0.8;
+    let sensor = SensorModel { srgb: false, bit_depth: 16, ..SensorModel::default() };
+    let opts = RenderOptions { shadows: false, sensor, ..RenderOptions::default() };
     let d = r * cam.fx / 60.0;
-    let mut worst = 0.0f64;
+    let mut worst = CentroidErrors { mask: 0.0, colour: 0.0, point: 0.0, mask_from_point: 0.0, colour_area: 0.0 };
     // Off the principal point by fractions of the half-width and half-height.
     for (fx, fy) in [(0.0, 0.0), (0.55, -0.45), (-0.7, 0.6)] {
         let (nx, ny) = (fx * cam.cx / cam.fx, fy * cam.cy / cam.fy);
         let c = DVec3::new(nx * d, ny * d, d);
-        let f = renderer.render(&ambient_only_at(cam, &g, &mat, c), &RenderOptions::default()).unwrap();
-        let (mut sum, mut n) = (DVec2::ZERO, 0.0);
+        let mut scene = ambient_only_at(cam, &g, &mat, c);
+        scene.ambient = [ambient; 3];
+        let f = renderer.render(&scene, &opts).unwrap();
+        let w = cam.width as usize;
+        let img = f.color.to_rgb16();
+        let (mut mask, mut n) = (DVec2::ZERO, 0.0);
+        let (mut point, mut np) = (DVec2::ZERO, 0.0);
+        let (mut colour, mut area) = (DVec2::ZERO, 0.0);
         for (k, id) in f.ids.iter().enumerate() {
+            let px = DVec2::new((k % w) as f64, (k / w) as f64);
             if *id == 1 {
-                sum += DVec2::new((k % cam.width as usize) as f64, (k / cam.width as usize) as f64);
+                mask += px;
                 n += 1.0;
+            }
+            let a = img.get_pixel(px.x as u32, px.y as u32)[0] as f64 / 65535.0 / ambient as f64;
+            colour += px * a;
+            area += a;
+            if let Ok(ray) = cam.pixel_ray(px) {
+                let ray = ray.normalize();
+                if (c - ray * c.dot(ray)).length_squared() < r * r {
+                    point += px;
+                    np += 1.0;
+                }
             }
         }
         assert!(n > 100.0, "the sphere at {c} is not in the view");
-        let mask = sum / n;
+        let (mask, point, colour, colour_area) = (mask / n, point / np, colour / area, area);
         // The rim: where the tangent cone from the camera touches the sphere.
         let dist = c.length();
         let axis = c / dist;
@@ -1312,7 +1349,14 @@ fn sphere_centroid_error(cam: Camera) -> f64 {
             cx += (p + q) * cr;
         }
         let exact = cx / (3.0 * area);
-        worst = worst.max((mask - exact).length());
+        let rel = colour_area / (0.5 * area) - 1.0;
+        if rel.abs() > worst.colour_area.abs() {
+            worst.colour_area = rel;
+        }
+        worst.mask = worst.mask.max((mask - exact).length());
+        worst.colour = worst.colour.max((colour - exact).length());
+        worst.point = worst.point.max((point - exact).length());
+        worst.mask_from_point = worst.mask_from_point.max((mask - point).length());
     }
     worst
 }
@@ -1329,13 +1373,16 @@ fn ambient_only_at<'a>(camera: Camera, mesh: &'a GpuMesh, mat: &'a GpuMaterial, 
     }
 }
 
-/// Masks through a distorting lens are as sub-pixel exact as pinhole ones: the sphere's
-/// mask centroid is within 0.06 px of its exact silhouette's through the rig's 5 MP 16 mm
-/// lens, a rational 8-coefficient lens and the strongly distorting VGA calibration, as
-/// through the same cameras without distortion (rounding the label lookup to the nearest
-/// view texel put it 0.31, 0.10 and 0.10 px off).
+/// Silhouettes through a distorting lens are as sub-pixel exact as pinhole ones, through
+/// the rig's 5 MP 16 mm lens, a rational 8-coefficient lens and the strongly distorting VGA
+/// calibration, and through the same cameras without distortion. The anti-aliased colour
+/// silhouette's centroid is within 0.03 px of the exact silhouette's, and its area within
+/// 0.2 % (a quarter-block shift of the resolve's lookup fails it). A mask, one label per
+/// pixel, cannot be: even the exact point-sampled mask is up to about 0.04 px off the area
+/// centroid, so the mask is held to 0.06 px of it and 0.06 px of the point-sampled mask's
+/// (rounding the label lookup to the nearest view texel put it 0.31, 0.10 and 0.10 px off).
 #[test]
-fn mask_centroids_are_sub_pixel_exact_through_distortion() {
+fn silhouette_centroids_are_sub_pixel_exact_through_distortion() {
     use photopose_render::{Distortion, DistortionModel};
     let rig = Camera::new(
         2592,
@@ -1360,8 +1407,16 @@ fn mask_centroids_are_sub_pixel_exact_through_distortion() {
     let vga = load_camera(&data("calib/left_intrinsics.yml")).unwrap();
     for (name, cam) in [("rig 5 MP", rig), ("rational", rational), ("VGA strong", vga)] {
         let pinhole = Camera { distortion: Default::default(), ..cam };
-        let (e, e0) = (sphere_centroid_error(cam), sphere_centroid_error(pinhole));
-        eprintln!("{name}: centroid error {e:.4} px (pinhole {e0:.4} px)");
-        assert!(e < 0.06 && e0 < 0.06, "{name}: centroid {e:.4} px off (pinhole {e0:.4} px)");
+        for (what, cam) in [(name.to_string(), cam), (format!("{name}, pinhole"), pinhole)] {
+            let e = sphere_centroid_errors(cam);
+            eprintln!(
+                "{what}: centroid error: colour {:.4} px, mask {:.4} px (exact point-sampled mask {:.4} px; mask from it {:.4} px); colour area {:+.5}",
+                e.colour, e.mask, e.point, e.mask_from_point, e.colour_area
+            );
+            assert!(e.colour < 0.03, "{what}: the colour silhouette's centroid is {:.4} px off", e.colour);
+            // An area 0.2 % off is the rim grown or shrunk by 0.06 px on this 60 px sphere.
+            assert!(e.colour_area.abs() < 0.002, "{what}: the colour silhouette's area is {:+.5} off", e.colour_area);
+            assert!(e.mask < 0.06 && e.mask_from_point < 0.06, "{what}: the mask's centroid is {:.4} px off", e.mask);
+        }
     }
 }

@@ -68,11 +68,14 @@ impl UndistortedView {
     pub fn remap_table(&self, out: &Camera) -> Vec<Option<DVec2>> {
         use rayon::prelude::*;
         let v = &self.camera;
+        // Within this radius the lens model is one-to-one in every direction (with a margin
+        // for the directions between those `max_valid_radius` walks).
+        let one_to_one = 0.9 * out.max_valid_radius();
         (0..out.height)
             .into_par_iter()
             .flat_map_iter(|y| {
                 (0..out.width).map(move |x| {
-                    let n = out.undistort(DVec2::new(x as f64, y as f64)).ok()?;
+                    let n = out.undistort_within(DVec2::new(x as f64, y as f64), one_to_one).ok()?;
                     Some(DVec2::new(v.fx * n.x + v.cx, v.fy * n.y + v.cy))
                 })
             })
@@ -139,6 +142,34 @@ mod tests {
         let px_back =
             out.normalized_to_pixel(DVec2::new((at.x - v.camera.cx) / v.camera.fx, (at.y - v.camera.cy) / v.camera.fy));
         assert!((px_back - DVec2::new(x as f64, y as f64)).length() < 1e-6);
+    }
+
+    /// The table skips the branch check within the one-to-one radius: every entry is still
+    /// what the fully checked `undistort` gives.
+    #[test]
+    fn table_entries_are_the_checked_undistortion() {
+        use crate::camera::{Distortion, DistortionModel};
+        let rational = Camera::new(
+            320,
+            240,
+            225.0,
+            226.0,
+            161.3,
+            119.7,
+            Distortion::new(DistortionModel::Rational, &[0.35, -0.12, 0.0008, -0.0005, 0.02, 0.45, -0.06, 0.01])
+                .unwrap(),
+        )
+        .unwrap();
+        for out in [strong(), rational] {
+            let v = UndistortedView::plan(&out, 2.0, 8192).unwrap();
+            let t = v.remap_table(&out);
+            for (k, entry) in t.iter().enumerate() {
+                let px = DVec2::new((k as u32 % out.width) as f64, (k as u32 / out.width) as f64);
+                let n = out.undistort(px).ok();
+                let expect = n.map(|n| DVec2::new(v.camera.fx * n.x + v.camera.cx, v.camera.fy * n.y + v.camera.cy));
+                assert_eq!(*entry, expect, "pixel {px}");
+            }
+        }
     }
 
     #[test]

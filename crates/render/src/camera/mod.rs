@@ -421,6 +421,14 @@ impl Camera {
     /// [`CameraError::NotInvertible`] where the model is not one-to-one (its Jacobian is
     /// singular or folds over) or the iteration does not converge.
     pub fn undistort(&self, pixel: DVec2) -> Result<DVec2, CameraError> {
+        self.undistort_within(pixel, 0.0)
+    }
+
+    /// [`Camera::undistort`] for many pixels: results less than `one_to_one_radius` off
+    /// axis (normalised) skip the walk along the lens model that checks they lie on the
+    /// invertible branch, which is most of the cost. Pass a fraction of
+    /// [`Camera::max_valid_radius`] (computed once), within which the model is one-to-one.
+    pub fn undistort_within(&self, pixel: DVec2, one_to_one_radius: f64) -> Result<DVec2, CameraError> {
         let target = DVec2::new((pixel.x - self.cx) / self.fx, (pixel.y - self.cy) / self.fy);
         if self.distortion.is_identity() {
             return Ok(target);
@@ -452,7 +460,8 @@ impl Camera {
             }
         }
         let (d, j) = self.distortion.distort_with_jacobian(x);
-        if ((d - target) * scale).length() > tol_px || j.determinant() <= 0.0 || !self.is_monotonic_to(x) {
+        let on_branch = x.length() < one_to_one_radius || self.is_monotonic_to(x);
+        if ((d - target) * scale).length() > tol_px || j.determinant() <= 0.0 || !on_branch {
             return Err(fail());
         }
         Ok(x)

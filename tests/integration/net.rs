@@ -103,6 +103,59 @@ fn a_resumed_run_continues_from_its_last_epoch_and_logs_every_epoch() {
     assert!(best < 0.5 * first["val_loss"].as_f64().unwrap(), "loss {best} vs first {}", first["val_loss"]);
 }
 
+/// `--lr-schedule cosine` anneals the rate the optimiser uses, epoch by epoch, and the log
+/// records it; the default run above keeps `--lr` throughout.
+#[test]
+fn a_cosine_schedule_anneals_the_learning_rate_it_trains_at() {
+    let t = trained();
+    let lrs = |run: &Path| -> Vec<f64> {
+        let log = std::fs::read_to_string(run.join("log.jsonl")).unwrap();
+        log.lines().map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["lr"].as_f64().unwrap()).collect()
+    };
+    assert!(lrs(&t.run).iter().all(|&lr| lr == 1e-3));
+    let dir = tempfile::tempdir().unwrap();
+    let run = |name: &str, schedule: &str| {
+        let out = dir.path().join(name);
+        photopose_json(&[
+            "train",
+            "--data",
+            t.data.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--input",
+            "64x64",
+            "--lr",
+            "1e-3",
+            "--batch",
+            "16",
+            "--epochs",
+            "3",
+            "--lr-schedule",
+            schedule,
+            "--json",
+        ]);
+        out
+    };
+    let (cosine, constant) = (run("cosine", "cosine"), run("constant", "constant"));
+    let got = lrs(&cosine);
+    assert_eq!(got.len(), 3);
+    for (lr, expect) in got.iter().zip([1e-3, 0.75e-3, 0.25e-3]) {
+        assert!((lr - expect).abs() < 1e-12, "{got:?}");
+    }
+    let csv = std::fs::read_to_string(cosine.join("log.csv")).unwrap();
+    assert!(csv.lines().next().unwrap().ends_with(",lr"), "{csv}");
+    // The first epoch trains at the same rate as a constant run, the later ones do not.
+    let val = |run: &Path| -> Vec<f64> {
+        let log = std::fs::read_to_string(run.join("log.jsonl")).unwrap();
+        log.lines()
+            .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["val_loss"].as_f64().unwrap())
+            .collect()
+    };
+    let (a, b) = (val(&cosine), val(&constant));
+    assert_eq!(a[0], b[0], "epoch 1 at the base rate in both");
+    assert_ne!(a[2], b[2], "epoch 3 at a quarter of the rate");
+}
+
 #[test]
 fn evaluation_beats_predicting_the_mean() {
     let t = trained();

@@ -6,7 +6,7 @@ use anyhow::Context;
 use photopose_dataset::loader::CachedDataset;
 use photopose_dataset::store::Split;
 use photopose_net::Predictor;
-use photopose_net::config::{Augment, RunConfig};
+use photopose_net::config::{Augment, LrSchedule, RunConfig};
 use photopose_net::log::TrainReport;
 use photopose_net::model::Head;
 use photopose_net::sweep::{TABLE1, sweep, tables};
@@ -37,6 +37,10 @@ pub struct Overrides {
     /// Learning rate.
     #[arg(long)]
     lr: Option<f64>,
+    /// Learning-rate schedule: `constant`, or `cosine` (annealed from --lr to nearly 0 over
+    /// --epochs: lower error for the same epochs, docs/robustness.md).
+    #[arg(long, value_enum)]
+    lr_schedule: Option<LrScheduleArg>,
     /// Batch size.
     #[arg(long)]
     batch: Option<usize>,
@@ -48,6 +52,15 @@ pub struct Overrides {
     /// lower error on other lighting and on Cycles renders, docs/robustness.md).
     #[arg(long, value_enum)]
     augment: Option<AugmentArg>,
+}
+
+/// `--lr-schedule`.
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum LrScheduleArg {
+    /// The learning rate throughout.
+    Constant,
+    /// Cosine annealing over the epochs.
+    Cosine,
 }
 
 /// `--augment`.
@@ -109,6 +122,12 @@ impl Overrides {
         }
         if let Some(l) = self.lr {
             c.train.lr = l;
+        }
+        if let Some(k) = self.lr_schedule {
+            c.train.lr_schedule = match k {
+                LrScheduleArg::Constant => LrSchedule::Constant,
+                LrScheduleArg::Cosine => LrSchedule::Cosine,
+            };
         }
         if let Some(b) = self.batch {
             c.train.batch = b;
@@ -628,5 +647,16 @@ mod tests {
         Flags::parse_from(["t", "--augment", "default"]).o.apply(&mut cfg).unwrap();
         assert_eq!(cfg.train.augment, Augment::default());
         assert!(Flags::try_parse_from(["t", "--augment", "heavy"]).is_err());
+    }
+
+    #[test]
+    fn lr_schedule_flag_sets_the_schedule() {
+        let mut cfg = RunConfig::default();
+        assert_eq!(cfg.train.lr_schedule, LrSchedule::Constant);
+        Flags::parse_from(["t", "--lr-schedule", "cosine"]).o.apply(&mut cfg).unwrap();
+        assert_eq!(cfg.train.lr_schedule, LrSchedule::Cosine);
+        Flags::parse_from(["t", "--epochs", "5"]).o.apply(&mut cfg).unwrap();
+        assert_eq!(cfg.train.lr_schedule, LrSchedule::Cosine, "other flags leave it");
+        assert!(Flags::try_parse_from(["t", "--lr-schedule", "step"]).is_err());
     }
 }

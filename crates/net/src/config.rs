@@ -18,6 +18,32 @@ pub enum Optimiser {
     Sgd,
 }
 
+/// How the learning rate changes over a run.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LrSchedule {
+    /// `lr` throughout.
+    #[default]
+    Constant,
+    /// Cosine annealing over `max_epochs`: epoch e (from 1) trains at
+    /// `lr * (1 + cos(pi * (e - 1) / max_epochs)) / 2`, from `lr` down to nearly 0. A resumed
+    /// run given more epochs follows the schedule of its new `max_epochs`.
+    Cosine,
+}
+
+impl LrSchedule {
+    /// The learning rate of `epoch` (from 1) of a run of `max_epochs` at base rate `lr`.
+    pub fn lr(self, lr: f64, epoch: usize, max_epochs: usize) -> f64 {
+        match self {
+            Self::Constant => lr,
+            Self::Cosine => {
+                let progress = (epoch.saturating_sub(1) as f64 / max_epochs.max(1) as f64).min(1.0);
+                lr * 0.5 * (1.0 + (std::f64::consts::PI * progress).cos())
+            }
+        }
+    }
+}
+
 /// Label-preserving augmentation of the training images.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -76,8 +102,10 @@ impl Augment {
 pub struct TrainConfig {
     /// Optimiser.
     pub optimiser: Optimiser,
-    /// Learning rate.
+    /// Learning rate (the base rate of `lr_schedule`).
     pub lr: f64,
+    /// How the learning rate changes over the epochs.
+    pub lr_schedule: LrSchedule,
     /// Momentum (SGD).
     pub momentum: f64,
     /// Batch size.
@@ -101,6 +129,7 @@ impl Default for TrainConfig {
         Self {
             optimiser: Optimiser::Adam,
             lr: 1e-4,
+            lr_schedule: LrSchedule::Constant,
             momentum: 0.9,
             batch: 64,
             weight_decay: 0.0,
@@ -132,5 +161,32 @@ impl RunConfig {
         c.model.validate().map_err(|e| NetError::file(path, format!("[model] {e}")))?;
         c.train.augment.validate().map_err(|e| NetError::file(path, e))?;
         Ok(c)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cosine_anneals_from_the_base_rate_to_nearly_zero() {
+        let s = LrSchedule::Cosine;
+        assert_eq!(s.lr(1e-3, 1, 60), 1e-3);
+        assert!((s.lr(1e-3, 31, 60) - 0.5e-3).abs() < 1e-12, "half way: half the rate");
+        let last = s.lr(1e-3, 60, 60);
+        assert!(last > 0.0 && last < 1e-5, "{last}");
+        // Falls every epoch, and stays at 0 past the end (a run given fewer epochs on resume).
+        assert!((1..60).all(|e| s.lr(1e-3, e + 1, 60) < s.lr(1e-3, e, 60)));
+        assert_eq!(s.lr(1e-3, 90, 60), 0.0);
+        assert_eq!(LrSchedule::Constant.lr(1e-3, 60, 60), 1e-3);
+    }
+
+    #[test]
+    fn configs_without_a_schedule_keep_a_constant_rate() {
+        let c: RunConfig = toml::from_str("[train]\nlr = 0.001\n").unwrap();
+        assert_eq!(c.train.lr_schedule, LrSchedule::Constant);
+        let c: RunConfig = toml::from_str("[train]\nlr_schedule = \"cosine\"\n").unwrap();
+        assert_eq!(c.train.lr_schedule, LrSchedule::Cosine);
+        assert!(toml::from_str::<RunConfig>("[train]\nlr_schedule = \"linear\"\n").is_err());
     }
 }

@@ -28,6 +28,9 @@ pub struct EpochLog {
     pub seconds: f64,
     /// Training images per second.
     pub train_images_per_s: f64,
+    /// The learning rate the epoch trained at (0 in logs written before it was recorded).
+    #[serde(default)]
+    pub lr: f64,
 }
 
 /// What a training run ended with.
@@ -59,13 +62,13 @@ pub(crate) fn write_logs(out: &Path, epochs: &[EpochLog]) -> Result<(), NetError
     write_atomic(&out.join("log.jsonl"), &jsonl).map_err(|e| NetError::file(out, e.to_string()))?;
     let names = SixDof::NAMES;
     let mut csv = format!(
-        "epoch,train_loss,val_loss,mae_norm_mean,{},{},seconds,train_images_per_s\n",
+        "epoch,train_loss,val_loss,mae_norm_mean,{},{},seconds,train_images_per_s,lr\n",
         names.map(|n| format!("mae_norm_{n}")).join(","),
         ["x_mm", "y_mm", "z_mm", "pitch_deg", "roll_deg", "yaw_deg"].map(|n| format!("mae_{n}")).join(",")
     );
     for e in epochs {
         csv += &format!(
-            "{},{},{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{},{},{}\n",
             e.epoch,
             e.train_loss,
             e.val_loss,
@@ -73,7 +76,8 @@ pub(crate) fn write_logs(out: &Path, epochs: &[EpochLog]) -> Result<(), NetError
             e.mae_norm.map(|v| v.to_string()).join(","),
             e.mae_phys.map(|v| v.to_string()).join(","),
             e.seconds,
-            e.train_images_per_s
+            e.train_images_per_s,
+            e.lr
         );
     }
     write_atomic(&out.join("log.csv"), csv.as_bytes()).map_err(|e| NetError::file(out, e.to_string()))

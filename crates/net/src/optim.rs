@@ -40,6 +40,11 @@ impl Optim {
         Self { kind, lr, weight_decay, momentum, step: 0, vars }
     }
 
+    /// Set the learning rate of the following steps.
+    pub fn set_lr(&mut self, lr: f64) {
+        self.lr = lr;
+    }
+
     /// Zero the gradients, back-propagate `loss`, update every variable.
     pub fn backward_step(&mut self, loss: &Tensor) {
         for (_, v, _, _) in &mut self.vars {

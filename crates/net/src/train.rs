@@ -283,6 +283,8 @@ pub fn train(
             use rand::seq::SliceRandom;
             order.shuffle(&mut rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed.wrapping_add(epoch as u64)));
         }
+        let lr = cfg.lr_schedule.lr(cfg.lr, epoch, cfg.max_epochs);
+        opt.set_lr(lr);
         let batches_n = order.len().div_ceil(cfg.batch);
         let (mut sum, mut seen) = (0.0, 0usize);
         std::thread::scope(|scope| -> Result<(), NetError> {
@@ -316,6 +318,7 @@ pub fn train(
             mae_phys,
             seconds: t0.elapsed().as_secs_f64(),
             train_images_per_s: seen as f64 / train_secs,
+            lr,
         };
         let improved = val_loss < state.best_val;
         state.epochs.push(log.clone());

@@ -29,6 +29,22 @@ struct Trained {
     resumed: serde_json::Value,
 }
 
+/// `photopose train` of `data` into `out` at a 64 x 64 input, Adam 1e-3, batch 16, for
+/// `epochs`, with `extra` arguments.
+fn train_args(data: &Path, out: &Path, epochs: &str, extra: &[&str]) -> Vec<String> {
+    let mut a: Vec<String> = ["train", "--data", data.to_str().unwrap(), "--out", out.to_str().unwrap()]
+        .into_iter()
+        .chain(["--input", "64x64", "--lr", "1e-3", "--batch", "16", "--epochs", epochs])
+        .map(String::from)
+        .collect();
+    a.extend(extra.iter().map(|s| s.to_string()));
+    a
+}
+
+fn as_strs(a: &[String]) -> Vec<&str> {
+    a.iter().map(String::as_str).collect()
+}
+
 fn trained() -> &'static Trained {
     static TRAINED: OnceLock<Trained> = OnceLock::new();
     TRAINED.get_or_init(|| {
@@ -39,24 +55,7 @@ fn trained() -> &'static Trained {
         std::fs::create_dir_all(&dir).unwrap();
         let data = small_dataset(&dir);
         let run = dir.join("run");
-        let train = |epochs: &str| {
-            photopose_json(&[
-                "train",
-                "--data",
-                data.to_str().unwrap(),
-                "--out",
-                run.to_str().unwrap(),
-                "--input",
-                "64x64",
-                "--lr",
-                "1e-3",
-                "--batch",
-                "16",
-                "--epochs",
-                epochs,
-                "--json",
-            ])
-        };
+        let train = |epochs: &str| photopose_json(&as_strs(&train_args(&data, &run, epochs, &["--json"])));
         let first = train("6");
         let resumed = train("30");
         Trained { data, run, first, resumed }
@@ -116,24 +115,7 @@ fn a_cosine_schedule_anneals_the_learning_rate_it_trains_at() {
     let dir = tempfile::tempdir().unwrap();
     let run = |name: &str, schedule: &str| {
         let out = dir.path().join(name);
-        photopose_json(&[
-            "train",
-            "--data",
-            t.data.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--input",
-            "64x64",
-            "--lr",
-            "1e-3",
-            "--batch",
-            "16",
-            "--epochs",
-            "3",
-            "--lr-schedule",
-            schedule,
-            "--json",
-        ]);
+        photopose_json(&as_strs(&train_args(&t.data, &out, "3", &["--lr-schedule", schedule, "--json"])));
         out
     };
     let (cosine, constant) = (run("cosine", "cosine"), run("constant", "constant"));
@@ -351,28 +333,8 @@ fn a_crop_network_predicts_from_crops_its_locator_places() {
     let dir = tempfile::tempdir().unwrap();
     let (run, loc) = (dir.path().join("crop"), t.run.join("bundle"));
     let train = |locator: &Path, out: &Path| {
-        photopose(&[
-            "train",
-            "--data",
-            t.data.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--input",
-            "64x64",
-            "--head",
-            "sixd",
-            "--lr",
-            "1e-3",
-            "--batch",
-            "16",
-            "--epochs",
-            "25",
-            "--locator",
-            locator.to_str().unwrap(),
-            "--crop-extent",
-            "90",
-            "--json",
-        ])
+        let extra = ["--head", "sixd", "--locator", locator.to_str().unwrap(), "--crop-extent", "90", "--json"];
+        photopose(&as_strs(&train_args(&t.data, out, "25", &extra)))
     };
     let out = train(&loc, &run);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));

@@ -38,7 +38,8 @@ pub struct Overrides {
     #[arg(long)]
     lr: Option<f64>,
     /// Learning-rate schedule: `constant`, or `cosine` (annealed from --lr to nearly 0 over
-    /// --epochs: lower error for the same epochs, docs/robustness.md).
+    /// --epochs; on the paper protocol it lowered the training loss, not the test error:
+    /// docs/robustness.md).
     #[arg(long, value_enum)]
     lr_schedule: Option<LrScheduleArg>,
     /// Batch size.

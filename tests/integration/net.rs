@@ -107,11 +107,12 @@ fn a_resumed_run_continues_from_its_last_epoch_and_logs_every_epoch() {
 #[test]
 fn a_cosine_schedule_anneals_the_learning_rate_it_trains_at() {
     let t = trained();
-    let lrs = |run: &Path| -> Vec<f64> {
+    // One field of every epoch in a run's log.jsonl.
+    let logged = |run: &Path, field: &str| -> Vec<f64> {
         let log = std::fs::read_to_string(run.join("log.jsonl")).unwrap();
-        log.lines().map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["lr"].as_f64().unwrap()).collect()
+        log.lines().map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()[field].as_f64().unwrap()).collect()
     };
-    assert!(lrs(&t.run).iter().all(|&lr| lr == 1e-3));
+    assert!(logged(&t.run, "lr").iter().all(|&lr| lr == 1e-3));
     let dir = tempfile::tempdir().unwrap();
     let run = |name: &str, schedule: &str| {
         let out = dir.path().join(name);
@@ -119,7 +120,7 @@ fn a_cosine_schedule_anneals_the_learning_rate_it_trains_at() {
         out
     };
     let (cosine, constant) = (run("cosine", "cosine"), run("constant", "constant"));
-    let got = lrs(&cosine);
+    let got = logged(&cosine, "lr");
     assert_eq!(got.len(), 3);
     for (lr, expect) in got.iter().zip([1e-3, 0.75e-3, 0.25e-3]) {
         assert!((lr - expect).abs() < 1e-12, "{got:?}");
@@ -127,13 +128,7 @@ fn a_cosine_schedule_anneals_the_learning_rate_it_trains_at() {
     let csv = std::fs::read_to_string(cosine.join("log.csv")).unwrap();
     assert!(csv.lines().next().unwrap().ends_with(",lr"), "{csv}");
     // The first epoch trains at the same rate as a constant run, the later ones do not.
-    let val = |run: &Path| -> Vec<f64> {
-        let log = std::fs::read_to_string(run.join("log.jsonl")).unwrap();
-        log.lines()
-            .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["val_loss"].as_f64().unwrap())
-            .collect()
-    };
-    let (a, b) = (val(&cosine), val(&constant));
+    let (a, b) = (logged(&cosine, "val_loss"), logged(&constant, "val_loss"));
     assert_eq!(a[0], b[0], "epoch 1 at the base rate in both");
     assert_ne!(a[2], b[2], "epoch 3 at a quarter of the rate");
 }

@@ -1306,28 +1306,6 @@ fn sphere_centroid_errors(cam: Camera) -> CentroidErrors {
         let f = renderer.render(&scene, &opts).unwrap();
         let w = cam.width as usize;
         let img = f.color.to_rgb16();
-        let (mut mask, mut n) = (DVec2::ZERO, 0.0);
-        let (mut point, mut np) = (DVec2::ZERO, 0.0);
-        let (mut colour, mut area) = (DVec2::ZERO, 0.0);
-        for (k, id) in f.ids.iter().enumerate() {
-            let px = DVec2::new((k % w) as f64, (k / w) as f64);
-            if *id == 1 {
-                mask += px;
-                n += 1.0;
-            }
-            let a = img.get_pixel(px.x as u32, px.y as u32)[0] as f64 / 65535.0 / ambient as f64;
-            colour += px * a;
-            area += a;
-            if let Ok(ray) = cam.pixel_ray(px) {
-                let ray = ray.normalize();
-                if (c - ray * c.dot(ray)).length_squared() < r * r {
-                    point += px;
-                    np += 1.0;
-                }
-            }
-        }
-        assert!(n > 100.0, "the sphere at {c} is not in the view");
-        let (mask, point, colour, colour_area) = (mask / n, point / np, colour / area, area);
         // The rim: where the tangent cone from the camera touches the sphere.
         let dist = c.length();
         let axis = c / dist;
@@ -1349,7 +1327,33 @@ fn sphere_centroid_errors(cam: Camera) -> CentroidErrors {
             cx += (p + q) * cr;
         }
         let exact = cx / (3.0 * area);
-        let rel = colour_area / (0.5 * area) - 1.0;
+        // The rim's box, with a margin: the mask, the colour and the point-sampled mask are
+        // zero outside it (the point-sampled one need not undistort the whole image).
+        let lo = pts.iter().fold(DVec2::splat(f64::INFINITY), |a, p| a.min(*p)).floor() - DVec2::splat(3.0);
+        let hi = pts.iter().fold(DVec2::splat(f64::NEG_INFINITY), |a, p| a.max(*p)).ceil() + DVec2::splat(3.0);
+        let (mut mask, mut n) = (DVec2::ZERO, 0.0);
+        let (mut point, mut np) = (DVec2::ZERO, 0.0);
+        let (mut colour, mut coverage) = (DVec2::ZERO, 0.0);
+        for (k, id) in f.ids.iter().enumerate() {
+            let px = DVec2::new((k % w) as f64, (k / w) as f64);
+            if *id == 1 {
+                mask += px;
+                n += 1.0;
+            }
+            let a = img.get_pixel(px.x as u32, px.y as u32)[0] as f64 / 65535.0 / ambient as f64;
+            colour += px * a;
+            coverage += a;
+            let inside_box = px.cmpge(lo).all() && px.cmple(hi).all();
+            if let Some(ray) = inside_box.then(|| cam.pixel_ray(px).ok()).flatten() {
+                if (c - ray * c.dot(ray)).length_squared() < r * r {
+                    point += px;
+                    np += 1.0;
+                }
+            }
+        }
+        assert!(n > 100.0, "the sphere at {c} is not in the view");
+        let (mask, point, colour) = (mask / n, point / np, colour / coverage);
+        let rel = coverage / (0.5 * area) - 1.0;
         if rel.abs() > worst.colour_area.abs() {
             worst.colour_area = rel;
         }
@@ -1377,7 +1381,7 @@ fn ambient_only_at<'a>(camera: Camera, mesh: &'a GpuMesh, mat: &'a GpuMaterial, 
 /// the rig's 5 MP 16 mm lens, a rational 8-coefficient lens and the strongly distorting VGA
 /// calibration, and through the same cameras without distortion. The anti-aliased colour
 /// silhouette's centroid is within 0.03 px of the exact silhouette's, and its area within
-/// 0.2 % (a quarter-block shift of the resolve's lookup fails it). A mask, one label per
+/// 0.2 % (shifting the resolve's lookup by a twentieth of a block fails it). A mask, one label per
 /// pixel, cannot be: even the exact point-sampled mask is up to about 0.04 px off the area
 /// centroid, so the mask is held to 0.06 px of it and 0.06 px of the point-sampled mask's
 /// (rounding the label lookup to the nearest view texel put it 0.31, 0.10 and 0.10 px off).

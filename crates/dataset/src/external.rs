@@ -359,16 +359,8 @@ fn blur(img: &mut [[f32; 3]], width: usize, sigma: f32) {
 /// radiance): PNG bytes.
 fn develop(view: &Radiance, vc: &ViewCamera, camera: &Camera, sensor: &SensorModel, noise_seed: u64) -> Vec<u8> {
     let (w, h) = (camera.width as usize, camera.height as usize);
-    let mut norm = vec![None; w * h];
-    let mut rad = vec![[0.0f32; 3]; w * h];
-    for y in 0..h {
-        for x in 0..w {
-            if let Ok(n) = camera.undistort(DVec2::new(x as f64, y as f64)) {
-                norm[y * w + x] = Some(n);
-                rad[y * w + x] = view.sample(vc.pixel(n));
-            }
-        }
-    }
+    let norm = camera.undistort_image();
+    let mut rad: Vec<[f32; 3]> = norm.iter().map(|n| n.map_or([0.0; 3], |n| view.sample(vc.pixel(n)))).collect();
     blur(&mut rad, w, sensor.blur_sigma);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(noise_seed);
     let max_dn = sensor.max_dn() as f32;

@@ -317,8 +317,9 @@ impl Predictor {
 fn resample_into(photo: &image::RgbImage, from: &Camera, to: &Camera) -> image::RgbImage {
     let max_radius = from.max_valid_radius();
     let (w, h) = (photo.width() as f64, photo.height() as f64);
+    let rays = to.undistort_image();
     image::RgbImage::from_fn(to.width, to.height, |u, v| {
-        let Ok(n) = to.undistort(glam::DVec2::new(u as f64, v as f64)) else { return image::Rgb([0; 3]) };
+        let Some(n) = rays[v as usize * to.width as usize + u as usize] else { return image::Rgb([0; 3]) };
         let Ok(q) = from.project_within(glam::DVec3::new(n.x, n.y, 1.0), max_radius) else {
             return image::Rgb([0; 3]);
         };

@@ -70,16 +70,11 @@ pub fn silhouette_mask(
     let extent = mesh.projected_extent_px(camera, cam_from_model).unwrap_or(0.0);
     let res = (extent * 2.0).clamp(64.0, 4096.0) as u32;
     let sil = Silhouette::render(mesh, cam_from_model, res, None)?;
-    let (w, h) = (camera.width as usize, camera.height as usize);
-    let mut out = vec![false; w * h];
-    for (k, o) in out.iter_mut().enumerate() {
-        let px = DVec2::new((k % w) as f64, (k / w) as f64);
-        if let Ok(n) = camera.undistort(px) {
-            let v = (n - sil.origin) * sil.scale;
-            *o = sil.covered(v.x.round() as i64, v.y.round() as i64);
-        }
-    }
-    Ok(out)
+    let covered = |n: DVec2| {
+        let v = (n - sil.origin) * sil.scale;
+        sil.covered(v.x.round() as i64, v.y.round() as i64)
+    };
+    Ok(camera.undistort_image().into_iter().map(|n| n.is_some_and(covered)).collect())
 }
 
 /// The part of `image` around `points` (with `margin` px), enlarged (nearest neighbour) so

@@ -66,20 +66,8 @@ impl UndistortedView {
     /// For every output pixel (row-major), its position in the view's pixels (OpenCV
     /// convention), or `None` where the lens model is not invertible.
     pub fn remap_table(&self, out: &Camera) -> Vec<Option<DVec2>> {
-        use rayon::prelude::*;
         let v = &self.camera;
-        // Within this radius the lens model is one-to-one in every direction (with a margin
-        // for the directions between those `max_valid_radius` walks).
-        let one_to_one = 0.9 * out.max_valid_radius();
-        (0..out.height)
-            .into_par_iter()
-            .flat_map_iter(|y| {
-                (0..out.width).map(move |x| {
-                    let n = out.undistort_within(DVec2::new(x as f64, y as f64), one_to_one).ok()?;
-                    Some(DVec2::new(v.fx * n.x + v.cx, v.fy * n.y + v.cy))
-                })
-            })
-            .collect()
+        out.undistort_image().into_iter().map(|n| n.map(|n| DVec2::new(v.fx * n.x + v.cx, v.fy * n.y + v.cy))).collect()
     }
 }
 
@@ -144,8 +132,8 @@ mod tests {
         assert!((px_back - DVec2::new(x as f64, y as f64)).length() < 1e-6);
     }
 
-    /// The table skips the branch check within the one-to-one radius: every entry is still
-    /// what the fully checked `undistort` gives.
+    /// The table comes from `Camera::undistort_image`, which skips the branch check within
+    /// the one-to-one radius: every entry is still what the fully checked `undistort` gives.
     #[test]
     fn table_entries_are_the_checked_undistortion() {
         use crate::camera::{Distortion, DistortionModel};

@@ -424,11 +424,25 @@ impl Camera {
         self.undistort_within(pixel, 0.0)
     }
 
-    /// [`Camera::undistort`] for many pixels: results less than `one_to_one_radius` off
-    /// axis (normalised) skip the walk along the lens model that checks they lie on the
-    /// invertible branch, which is most of the cost. Pass a fraction of
-    /// [`Camera::max_valid_radius`] (computed once), within which the model is one-to-one.
-    pub fn undistort_within(&self, pixel: DVec2, one_to_one_radius: f64) -> Result<DVec2, CameraError> {
+    /// [`Camera::undistort`] of every pixel centre of the image (row-major), `None` where
+    /// the model does not invert; the same values, computed in parallel, and for results
+    /// within 0.9 of [`Camera::max_valid_radius`] (where the model is one-to-one in every
+    /// direction, with a margin for the directions between that function's walks) without
+    /// the per-pixel walk that checks the branch, which is most of `undistort`'s cost.
+    pub fn undistort_image(&self) -> Vec<Option<DVec2>> {
+        use rayon::prelude::*;
+        let one_to_one = 0.9 * self.max_valid_radius();
+        (0..self.height)
+            .into_par_iter()
+            .flat_map_iter(|y| {
+                (0..self.width).map(move |x| self.undistort_within(DVec2::new(x as f64, y as f64), one_to_one).ok())
+            })
+            .collect()
+    }
+
+    /// [`Camera::undistort`], trusting results less than `one_to_one_radius` off axis
+    /// (normalised) to lie on the invertible branch.
+    fn undistort_within(&self, pixel: DVec2, one_to_one_radius: f64) -> Result<DVec2, CameraError> {
         let target = DVec2::new((pixel.x - self.cx) / self.fx, (pixel.y - self.cy) / self.fy);
         if self.distortion.is_identity() {
             return Ok(target);

@@ -343,7 +343,7 @@ pub fn run_eval(a: EvalArgs) -> anyhow::Result<()> {
         };
         let results = photopose_refine::eval::evaluate(&cases, &spec)?;
         if let Some(out) = &a.out {
-            photopose_refine::eval::write_report(&out.join("refine"), &cases, &results)?;
+            photopose_refine::eval::write_report(&out.join("refine"), &cases, &results, true)?;
         }
         Some(results)
     } else {

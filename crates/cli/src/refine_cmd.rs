@@ -200,7 +200,7 @@ fn run_bop(a: &Args, root: &Path, options: Options) -> anyhow::Result<()> {
         bail!("{}: no instance is at least {} visible", scene.dir.display(), a.min_visib);
     }
     let results = evaluate(&cases, &eval_spec(a, options))?;
-    report(a, &cases, &results)
+    report(a, &cases, &results, false)
 }
 
 fn eval_spec(a: &Args, options: Options) -> EvalSpec {
@@ -237,10 +237,11 @@ fn run_data(a: &Args, dir: &Path, options: Options) -> anyhow::Result<()> {
         bail!("{}: no sample of split `{}` is at least {} visible", dir.display(), a.split, a.min_visib);
     }
     let results = evaluate(&cases, &eval_spec(a, options))?;
-    report(a, &cases, &results)
+    report(a, &cases, &results, true)
 }
 
-fn report(a: &Args, cases: &[Case], results: &[InstanceResult]) -> anyhow::Result<()> {
+/// Print and write the evaluation; `exact_truth` for rendered sets (see [`write_report`]).
+fn report(a: &Args, cases: &[Case], results: &[InstanceResult], exact_truth: bool) -> anyhow::Result<()> {
     println!("{}", table(results));
     if let Some(png) = &a.basin {
         let points = basin(cases, &eval_spec(a, options(a)?), &[0.5, 1.0, 1.5, 2.0, 3.0, 4.0])?;
@@ -262,7 +263,7 @@ fn report(a: &Args, cases: &[Case], results: &[InstanceResult]) -> anyhow::Resul
         plot_basin(png, &points, "Basin of convergence")?;
     }
     match &a.out {
-        Some(out) => Ok(write_report(out, cases, results)?),
+        Some(out) => Ok(write_report(out, cases, results, exact_truth)?),
         None => Ok(()),
     }
 }

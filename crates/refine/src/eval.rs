@@ -245,6 +245,13 @@ pub struct InstanceResult {
     pub result: Isometry3,
 }
 
+impl InstanceResult {
+    /// Whether the result is within 1 mm and 0.5 degrees of the ground truth.
+    pub fn within_1mm(&self) -> bool {
+        self.after.rotation_deg <= 0.5 && self.after.across_mm.hypot(self.after.along_mm) <= 1.0
+    }
+}
+
 /// How to evaluate.
 #[derive(Debug, Clone)]
 pub struct EvalSpec {
@@ -376,7 +383,7 @@ pub fn table(results: &[InstanceResult]) -> String {
             med(&|r| r.after.rotation_deg),
             med(&|r| r.after.across_mm),
             med(&|r| r.after.along_mm.abs()),
-            share(&|r| r.after.rotation_deg <= 0.5 && r.after.across_mm.hypot(r.after.along_mm) <= 1.0),
+            share(&|r| r.within_1mm()),
             share(&|r| r.converged),
             med(&|r| r.millis),
         );
@@ -392,10 +399,16 @@ pub fn table(results: &[InstanceResult]) -> String {
 }
 
 /// Write `results.jsonl`, `table.md` and, for each instance that ends outside ADD(-S)
-/// 0.1 d, `fail_IMID_OBJ.png`: the part's surroundings enlarged, with the contour at the
+/// 0.1 d (or, when `exact_truth`, as for rendered sets, outside 1 mm and 0.5 degrees),
+/// `fail_IMID_OBJ.png`: the part's surroundings enlarged, with the contour at the
 /// start (grey), the result (red) and the ground truth (blue). Every file is written
 /// atomically.
-pub fn write_report(out: &Path, cases: &[Case], results: &[InstanceResult]) -> Result<(), RefineError> {
+pub fn write_report(
+    out: &Path,
+    cases: &[Case],
+    results: &[InstanceResult],
+    exact_truth: bool,
+) -> Result<(), RefineError> {
     let io =
         |path: &Path, e: &dyn std::fmt::Display| RefineError::Bop { path: path.to_path_buf(), message: e.to_string() };
     let mut lines = String::new();
@@ -408,7 +421,9 @@ pub fn write_report(out: &Path, cases: &[Case], results: &[InstanceResult]) -> R
         write_atomic(&path, |p| std::fs::write(p, &text)).map_err(|e| io(&path, &e))?;
     }
     let mut meshes: BTreeMap<&Path, PreparedMesh> = BTreeMap::new();
-    for (c, r) in cases.iter().zip(results).filter(|(_, r)| r.add_after >= 0.1 * r.diameter) {
+    for (c, r) in
+        cases.iter().zip(results).filter(|(_, r)| r.add_after >= 0.1 * r.diameter || (exact_truth && !r.within_1mm()))
+    {
         let pic = image::open(&c.image).map_err(|e| io(&c.image, &e))?.to_rgb8();
         if !meshes.contains_key(c.mesh.as_path()) {
             let (mesh, _) = load_mesh(&c.mesh, &LoadOptions::default()).map_err(|e| io(&c.mesh, &e))?;
@@ -454,7 +469,7 @@ pub fn basin(cases: &[Case], spec: &EvalSpec, scales: &[f64]) -> Result<Vec<Basi
         out.push(BasinPoint {
             perturbation,
             n: rs.len(),
-            within_1mm: share(&|r| r.after.rotation_deg <= 0.5 && r.after.across_mm.hypot(r.after.along_mm) <= 1.0),
+            within_1mm: share(&|r| r.within_1mm()),
             add_01d: share(&|r| r.add_after < 0.1 * r.diameter),
             converged: share(&|r| r.converged),
         });

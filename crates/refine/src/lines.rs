@@ -176,6 +176,19 @@ pub fn side_colors(pyr: &Pyramid, level: usize, lines: &[Line], gap: i32) -> (Ve
     (fg, bg)
 }
 
+/// Where the edge stage puts the edge on a line's colour profile.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EdgeLocator {
+    /// Where the profile crosses half way between its two ends.
+    #[default]
+    HalfWay,
+    /// Where the profile falls fastest (the peak of its slope, sub-pixel; the middle of a
+    /// flat peak): where a symmetric blur centres a step, and nearly unmoved by shading
+    /// that ramps towards the rim, which moves the half-way level.
+    Steepest,
+}
+
 /// Half-length of an edge line, px.
 pub const EDGE_REACH: f64 = 4.0;
 /// Sample spacing on an edge line, px.
@@ -185,12 +198,13 @@ pub const MIN_EDGE_CONTRAST: f64 = 2.0;
 
 /// The edge on a line at full resolution, for the final, precise stage: the colours on the
 /// line (in linear light) are projected on the difference between its inner and outer
-/// ends, and the edge is where that profile crosses half way (nearest the centre, inside to
-/// outside). A blurred step crosses half way at the edge whatever the two colours are,
-/// where a histogram posterior would shift it towards the less varied side, and gamma
-/// encoding towards the darker one. `None` when the line leaves the
-/// image, has too little contrast or no crossing. `mean` and `variance` are in px.
-pub fn edge_fit(pyr: &Pyramid, line: &Line) -> Option<LineFit> {
+/// ends, and the edge is placed on that profile as `locator` says (of several candidates,
+/// the nearest the centre, falling from inside to outside). Either way a blurred step is
+/// found at the edge whatever its two colours are, where a histogram posterior would
+/// shift it towards the less varied side, and gamma encoding towards the darker one.
+/// `None` when the line leaves the image, has too little contrast or no candidate.
+/// `mean` and `variance` are in px.
+pub fn edge_fit(pyr: &Pyramid, line: &Line, locator: EdgeLocator) -> Option<LineFit> {
     const N: usize = (2.0 * EDGE_REACH / EDGE_STEP) as usize + 1;
     let mut c = [[0.0f32; 3]; N];
     for (k, slot) in c.iter_mut().enumerate() {
@@ -218,11 +232,65 @@ pub fn edge_fit(pyr: &Pyramid, line: &Line) -> Option<LineFit> {
     let f: Vec<f64> =
         c.iter().map(|v| (0..3).map(|ch| (f64::from(v[ch]) - outer[ch]) * axis[ch]).sum::<f64>() / contrast2).collect();
     let mut best: Option<f64> = None;
-    for k in 0..N - 1 {
-        if f[k] >= 0.5 && f[k + 1] < 0.5 {
-            let x = -EDGE_REACH + (k as f64 + (f[k] - 0.5) / (f[k] - f[k + 1])) * EDGE_STEP;
-            if best.is_none_or(|b| x.abs() < b.abs()) {
-                best = Some(x);
+    match locator {
+        EdgeLocator::HalfWay => {
+            for k in 0..N - 1 {
+                if f[k] >= 0.5 && f[k + 1] < 0.5 {
+                    let x = -EDGE_REACH + (k as f64 + (f[k] - 0.5) / (f[k] - f[k + 1])) * EDGE_STEP;
+                    if best.is_none_or(|b| x.abs() < b.abs()) {
+                        best = Some(x);
+                    }
+                }
+            }
+        }
+        EdgeLocator::Steepest => {
+            // The profile's fall over one pixel, centred on each inner sample.
+            let mut g = [0.0f64; N];
+            for k in 1..N - 1 {
+                g[k] = f[k - 1] - f[k + 1];
+            }
+            let peak = g.iter().copied().fold(0.0f64, f64::max);
+            if peak <= 0.0 {
+                return None;
+            }
+            // Each local peak of at least half the steepest fall, sub-pixel by a parabola
+            // through it and its neighbours; a flat top (a pixel or more within 10 % of the
+            // peak, as a box blur makes) by the middle of its width at half the peak.
+            for k in 2..N - 2 {
+                let top = g[k];
+                if !(top >= 0.5 * peak && top >= g[k - 1] && top > g[k + 1]) {
+                    continue;
+                }
+                let level = 0.9 * top;
+                let (mut lo, mut hi) = (k, k);
+                while lo > 1 && g[lo - 1] > level {
+                    lo -= 1;
+                }
+                while hi + 1 < N - 1 && g[hi + 1] > level {
+                    hi += 1;
+                }
+                let at = if hi - lo >= 2 {
+                    // The middle between where the fall rises through and drops back below
+                    // half the peak.
+                    let half = 0.5 * top;
+                    let (mut a, mut b) = (lo, hi);
+                    while a > 1 && g[a - 1] >= half {
+                        a -= 1;
+                    }
+                    while b + 1 < N - 1 && g[b + 1] >= half {
+                        b += 1;
+                    }
+                    let left = a as f64 - (g[a] - half) / (g[a] - g[a - 1]).max(1e-12);
+                    let right = b as f64 + (g[b] - half) / (g[b] - g[b + 1]).max(1e-12);
+                    0.5 * (left.max(a as f64 - 1.0) + right.min(b as f64 + 1.0))
+                } else {
+                    let den = g[k - 1] - 2.0 * top + g[k + 1];
+                    k as f64 + if den < 0.0 { (0.5 * (g[k - 1] - g[k + 1]) / den).clamp(-0.5, 0.5) } else { 0.0 }
+                };
+                let x = -EDGE_REACH + at * EDGE_STEP;
+                if best.is_none_or(|b| x.abs() < b.abs()) {
+                    best = Some(x);
+                }
             }
         }
     }
@@ -251,14 +319,51 @@ mod tests {
             *p = image::Rgb([v, v, v]);
         }
         let pyr = Pyramid::new(&img, 1, true);
-        for c in [19.5, 20.0, 20.9, 21.3] {
-            let f = edge_fit(&pyr, &Line { centre: DVec2::new(c, 4.0), normal: DVec2::X, jacobian: [0.0; 6] }).unwrap();
-            assert!((c + f.mean - edge).abs() < 0.08, "centre {c}: edge at {}", c + f.mean);
+        for (c, locator) in
+            [19.5, 20.0, 20.9, 21.3].into_iter().flat_map(|c| [(c, EdgeLocator::HalfWay), (c, EdgeLocator::Steepest)])
+        {
+            let line = Line { centre: DVec2::new(c, 4.0), normal: DVec2::X, jacobian: [0.0; 6] };
+            let f = edge_fit(&pyr, &line, locator).unwrap();
+            assert!((c + f.mean - edge).abs() < 0.08, "centre {c}, {locator:?}: edge at {}", c + f.mean);
         }
         // Decoding off (the image taken as linear), the edge moves towards the dark side.
         let raw = Pyramid::new(&img, 1, false);
-        let f = edge_fit(&raw, &Line { centre: DVec2::new(20.0, 4.0), normal: DVec2::X, jacobian: [0.0; 6] }).unwrap();
+        let line = Line { centre: DVec2::new(20.0, 4.0), normal: DVec2::X, jacobian: [0.0; 6] };
+        let f = edge_fit(&raw, &line, EdgeLocator::HalfWay).unwrap();
         assert!(20.0 + f.mean - edge > 0.3, "{}", 20.0 + f.mean);
+    }
+
+    #[test]
+    fn the_steepest_fall_is_not_moved_by_shading_that_ramps_towards_the_rim() {
+        // Inside, the part darkens towards its rim (0.6 to 0.3 over 10 px, linear light);
+        // outside it is dark (0.02); the step is blurred by a Gaussian of 0.8 px, as optics do.
+        let edge = 20.4;
+        let sigma = 0.8;
+        let inside = |x: f64| 0.3 + 0.3 * ((edge - x) / 10.0).clamp(0.0, 1.0);
+        let mut img = image::RgbImage::new(48, 8);
+        for (x, _, p) in img.enumerate_pixels_mut() {
+            // The blurred profile, integrated numerically over the kernel.
+            let (mut sum, mut wsum) = (0.0, 0.0);
+            for k in -40..=40 {
+                let u = f64::from(k) * 0.1;
+                let w = (-0.5 * (u / sigma).powi(2)).exp();
+                let at = x as f64 + u;
+                sum += w * if at < edge { inside(at) } else { 0.02 };
+                wsum += w;
+            }
+            let lin: f64 = sum / wsum;
+            let enc = if lin <= 0.0031308 { 12.92 * lin } else { 1.055 * lin.powf(1.0 / 2.4) - 0.055 };
+            *p = image::Rgb([(enc * 255.0).round() as u8; 3]);
+        }
+        let pyr = Pyramid::new(&img, 1, true);
+        for c in [19.3, 20.0, 20.6, 21.2] {
+            let line = Line { centre: DVec2::new(c, 4.0), normal: DVec2::X, jacobian: [0.0; 6] };
+            let steep = c + edge_fit(&pyr, &line, EdgeLocator::Steepest).unwrap().mean;
+            let half = c + edge_fit(&pyr, &line, EdgeLocator::HalfWay).unwrap().mean;
+            assert!((steep - edge).abs() < 0.1, "centre {c}: steepest fall at {steep}");
+            // The half-way level lies above the rim's own brightness: inside the edge.
+            assert!(edge - half > 0.2, "centre {c}: half way at {half}");
+        }
     }
 
     #[test]

@@ -46,8 +46,8 @@ pub struct Options {
     /// Region iterations at full resolution (without an edge stage, they stop once the
     /// contour moves less than `tolerance_px`).
     pub final_iterations: u32,
-    /// Most iterations of the final edge stage (half-way crossings of the colour profile
-    /// across the contour at full resolution, see [`lines::edge_fit`]); it stops once the
+    /// Most iterations of the final edge stage (edges on the colour profile across the
+    /// contour at full resolution, see [`lines::edge_fit`]); it stops once the
     /// contour moves less than `tolerance_px`. 0 ends with the region stage.
     pub edge_iterations: u32,
     /// Whether the edge stage also aligns the mesh's visible interior creases (edges whose
@@ -73,6 +73,9 @@ pub struct Options {
     /// pyramid level twice as coarse (a wider basin at the cost of detail early on; only
     /// such failures pay for it) and keep the best result of all runs, a converged one first.
     pub retry_coarser: bool,
+    /// How the edge stage locates the edge on each line's profile (default: the steepest
+    /// fall; `half_way`: where it crosses half way between its two ends).
+    pub edge_locator: lines::EdgeLocator,
 }
 
 impl Default for Options {
@@ -94,6 +97,7 @@ impl Default for Options {
             flips: false,
             histogram_rate: 0.5,
             retry_coarser: true,
+            edge_locator: lines::EdgeLocator::Steepest,
         }
     }
 }
@@ -465,7 +469,7 @@ impl Refiner {
                 };
                 points = self.points_at(&pose, 1.0, extent, o.creases)?;
             }
-            let fit = |line: &Line, _: &mut Vec<f64>| lines::edge_fit(pyr, line);
+            let fit = |line: &Line, _: &mut Vec<f64>| lines::edge_fit(pyr, line, o.edge_locator);
             let motion = match self.step(&mut pose, Some(&points), 1.0, fit, Some(EDGE_HUBER_PX), &mut scratch)? {
                 Ok(m) => m,
                 Err(reason) => return Ok(self.not_converged(pose, iterations, reason)),
@@ -496,7 +500,8 @@ impl Refiner {
             (supported.iter().map(|m| m.fit.mean * m.fit.mean).sum::<f64>() / supported.len() as f64).sqrt()
         };
         // Edge support: contour lines whose half-way edge lies within half a pixel.
-        let edges: Vec<LineFit> = measured.iter().filter_map(|m| lines::edge_fit(pyr, &m.line)).collect();
+        let edges: Vec<LineFit> =
+            measured.iter().filter_map(|m| lines::edge_fit(pyr, &m.line, o.edge_locator)).collect();
         let edge_support = edges.iter().filter(|f| f.mean.abs() <= 0.5).count() as f64 / measured.len() as f64;
         let (h, _) = normal_equations(&measured, 1.0);
         let sigma = match h.try_inverse() {

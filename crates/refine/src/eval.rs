@@ -235,6 +235,8 @@ pub struct InstanceResult {
     pub support: f64,
     /// Edge support of the result.
     pub edge_support: f64,
+    /// The refiner's 1-sigma uncertainty of the result.
+    pub sigma: crate::Sigma,
     /// Iterations.
     pub iterations: u32,
     /// Refinement time, ms.
@@ -330,6 +332,7 @@ pub fn evaluate(cases: &[Case], spec: &EvalSpec) -> Result<Vec<InstanceResult>, 
                         converged: r.converged,
                         support: r.support,
                         edge_support: r.edge_support,
+                        sigma: r.sigma,
                         iterations: r.iterations,
                         millis,
                         start,

@@ -660,6 +660,62 @@ fn optical_blur_spreads_an_edge_by_sigma() {
     assert!((blurred - 2.563 * 2.0).abs() < 0.1 * 2.563 * 2.0, "blurred width {blurred} vs {}", 2.563 * 2.0);
 }
 
+/// A flat metal face under one directional light reflects the radiance of the GGX
+/// microfacet model with the exact Smith masking-shadowing term (the separable form path
+/// tracers such as Cycles use) and Schlick's Fresnel, at several roughnesses and angles:
+/// `F D G1(l) G1(v) / (4 (n.l) (n.v)) E (n.l)`, computed here independently of the shader.
+#[test]
+fn metal_reflects_the_ggx_smith_radiance() {
+    use photopose_render::sensor::SensorModel;
+    let cam = Camera::pinhole(64, 48, 60.0, 60.0, 32.0, 24.0).unwrap();
+    let s = 20.0;
+    let plane = quad([DVec3::new(-s, -s, 0.0), DVec3::new(-s, s, 0.0), DVec3::new(s, s, 0.0), DVec3::new(s, -s, 0.0)]);
+    let mut r = Renderer::new().unwrap();
+    let g = r.upload(&plane).unwrap();
+    let f0 = 0.5f64;
+    let irradiance = 2.0f64;
+    // (roughness, tilt of the face about y, angle of the light from the view axis), degrees.
+    for (rough, tilt, light) in
+        [(0.75, 20.0, 50.0), (0.75, 55.0, 80.0), (0.4, 30.0, 25.0), (0.4, 0.0, 40.0), (0.9, 65.0, 10.0)]
+    {
+        let mat = r
+            .upload_material(&MaterialDesc {
+                base_color: [f0 as f32; 3],
+                metallic: 1.0,
+                roughness: rough as f32,
+                base_color_texture: None,
+                maps: None,
+            })
+            .unwrap();
+        let (t, a) = (f64::to_radians(tilt), f64::to_radians(light));
+        let rot = glam::DQuat::from_rotation_y(t);
+        let mut scene = one_object(cam, &g, &mat, Isometry3::new(rot, DVec3::new(0.0, 0.0, 200.0)), 0.0);
+        // The light arrives from `l` (towards the light), in the x-z plane, on the side the
+        // face turns to.
+        let l = DVec3::new(-a.sin(), 0.0, -a.cos());
+        scene.lights = vec![Light::Directional { direction: -l, irradiance: [irradiance as f32; 3] }];
+        scene.ambient = [0.0; 3];
+        let sensor = SensorModel { srgb: false, bit_depth: 16, ..SensorModel::default() };
+        let opts = RenderOptions { msaa: 1, shadows: false, sensor, ..RenderOptions::default() };
+        let got = r.render(&scene, &opts).unwrap().color.to_rgb16().get_pixel(32, 24)[1] as f64 / 65535.0;
+        // The reference: the face's normal, the view towards the camera at the centre ray.
+        let n = rot * DVec3::new(0.0, 0.0, -1.0);
+        let v = DVec3::new(0.0, 0.0, -1.0);
+        let h = (l + v).normalize();
+        let (nl, nv, nh, vh) = (n.dot(l), n.dot(v), n.dot(h), v.dot(h));
+        let alpha2 = (rough * rough) * (rough * rough);
+        let d = alpha2 / (std::f64::consts::PI * (nh * nh * (alpha2 - 1.0) + 1.0).powi(2));
+        let g1 = |x: f64| 2.0 * x / (x + (alpha2 + (1.0 - alpha2) * x * x).sqrt());
+        let fresnel = f0 + (1.0 - f0) * (1.0 - vh).powi(5);
+        let want = fresnel * d * g1(nl) * g1(nv) / (4.0 * nl * nv) * irradiance * nl;
+        assert!(want > 0.02 && want < 0.9, "the case must not clip: {want}");
+        assert!(
+            (got - want).abs() < 0.01 * want + 2e-4,
+            "roughness {rough}, tilt {tilt}, light {light}: rendered {got:.5}, GGX-Smith {want:.5}"
+        );
+    }
+}
+
 /// Normal maps from the texture crate light up the side of each ridge that faces the light,
 /// along both map axes (a sign error in x or y, or a swapped axis, flips or kills the
 /// correlation): a plane facing the camera carries ridges h = A sin(2 pi x / P) (then along

@@ -1,7 +1,7 @@
 // photopose deferred shading: a full-screen pass per material, kept to its material's
 // samples by the stencil the G-buffer pass writes (full rate) or to its blocks by the
 // classify pass's depth codes (half rate, below). Metallic-roughness PBR (GGX distribution,
-// Smith-Schlick geometry, Schlick Fresnel) of every G-buffer sample drawn with one material,
+// exact Smith geometry, Schlick Fresnel) of every G-buffer sample drawn with one material,
 // in the OpenCV camera frame. Materials use the mesh's UVs for a base-colour texture, or
 // triplanar projection in model millimetres for surface maps (albedo, roughness, normal),
 // blended between up-skin, wall and down-skin layers by the model-frame normal against the
@@ -252,10 +252,8 @@ struct Brdf {
     albedo: vec3<f32>,
     f0: vec3<f32>,
     metallic: f32,
-    // GGX alpha squared, the Schlick-Smith k, and the view's Schlick-Smith denominator
-    // nv (1 - k) + k
+    // GGX alpha squared, and the view's Smith term nv + sqrt(a2 + (1 - a2) nv^2)
     a2: f32,
-    kk: f32,
     gv: f32,
 };
 
@@ -270,10 +268,11 @@ fn reflect_light(b: Brdf, l: vec3<f32>, radiance: vec3<f32>) -> vec3<f32> {
     let m = 1.0 - vh;
     let m2 = m * m;
     let f = b.f0 + (vec3<f32>(1.0) - b.f0) * (m2 * m2 * m);
-    // GGX D times Schlick-Smith G over 4 nv nl, in one division:
-    // G / (4 nv nl) = 1 / (4 (nl (1 - k) + k) (nv (1 - k) + k)).
+    // GGX D times the exact (separable) Smith G over 4 nv nl, in one division, as path
+    // tracers have it: G1(x) = 2 x / (x + sqrt(a2 + (1 - a2) x^2)), so
+    // G / (4 nv nl) = 1 / ((nl + sqrt(a2 + (1 - a2) nl^2)) (nv + sqrt(a2 + (1 - a2) nv^2))).
     let d = nh * nh * (b.a2 - 1.0) + 1.0;
-    let spec = b.a2 / (4.0 * PI * d * d * (nl * (1.0 - b.kk) + b.kk) * b.gv);
+    let spec = b.a2 / (PI * d * d * (nl + sqrt(b.a2 + (1.0 - b.a2) * nl * nl)) * b.gv);
     let diffuse = (vec3<f32>(1.0) - f) * (1.0 - b.metallic) * b.albedo / PI;
     return (diffuse + f * spec) * radiance * nl;
 }
@@ -291,8 +290,7 @@ fn shade(i: Pixel, draw: Draw) -> vec3<f32> {
     b.albedo = s.albedo;
     b.f0 = mix(vec3<f32>(0.04), s.albedo, b.metallic);
     let nv = max(dot(b.n, b.v), 1e-4);
-    b.kk = (rough + 1.0) * (rough + 1.0) / 8.0;
-    b.gv = nv * (1.0 - b.kk) + b.kk;
+    b.gv = nv + sqrt(b.a2 + (1.0 - b.a2) * nv * nv);
     var lo = frame.ambient.rgb * mix(s.albedo, b.f0, b.metallic);
     let count = min(frame.light_count, MAX_LIGHTS);
     // Light 0, of any kind, casts the shadow. llvmpipe runs every branch, so the other

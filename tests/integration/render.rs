@@ -1400,11 +1400,11 @@ fn sphere_centroid_errors(cam: Camera) -> CentroidErrors {
             colour += px * a;
             coverage += a;
             let inside_box = px.cmpge(lo).all() && px.cmple(hi).all();
-            if let Some(ray) = inside_box.then(|| cam.pixel_ray(px).ok()).flatten() {
-                if (c - ray * c.dot(ray)).length_squared() < r * r {
-                    point += px;
-                    np += 1.0;
-                }
+            if let Some(ray) = inside_box.then(|| cam.pixel_ray(px).ok()).flatten()
+                && (c - ray * c.dot(ray)).length_squared() < r * r
+            {
+                point += px;
+                np += 1.0;
             }
         }
         assert!(n > 100.0, "the sphere at {c} is not in the view");

@@ -678,15 +678,8 @@ fn metal_reflects_the_ggx_smith_radiance() {
     for (rough, tilt, light) in
         [(0.75, 20.0, 50.0), (0.75, 55.0, 80.0), (0.4, 30.0, 25.0), (0.4, 0.0, 40.0), (0.9, 65.0, 10.0)]
     {
-        let mat = r
-            .upload_material(&MaterialDesc {
-                base_color: [f0 as f32; 3],
-                metallic: 1.0,
-                roughness: rough as f32,
-                base_color_texture: None,
-                maps: None,
-            })
-            .unwrap();
+        let desc = MaterialDesc { base_color: [f0 as f32; 3], roughness: rough as f32, ..MaterialDesc::ti64() };
+        let mat = r.upload_material(&desc).unwrap();
         let (t, a) = (f64::to_radians(tilt), f64::to_radians(light));
         let rot = glam::DQuat::from_rotation_y(t);
         let mut scene = one_object(cam, &g, &mat, Isometry3::new(rot, DVec3::new(0.0, 0.0, 200.0)), 0.0);

@@ -361,23 +361,25 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 /// A Markdown table per object and overall: ADD(-S) < 0.1 d before and after, median
-/// ADD(-S)/d, median rotation and translation errors (across and along the line of sight),
-/// the share within 1 mm and 0.5 degrees, converged share, median time.
+/// ADD(-S)/d, median rotation and translation errors (across and along the line of sight,
+/// the latter also signed: positive is farther than the truth), the median 1-sigma along
+/// the line of sight over the diameter, the share within 1 mm and 0.5 degrees, converged
+/// share, median time.
 pub fn table(results: &[InstanceResult]) -> String {
     let mut by: BTreeMap<u32, Vec<&InstanceResult>> = BTreeMap::new();
     for r in results {
         by.entry(r.obj_id).or_default().push(r);
     }
     let mut s = String::from(
-        "| object | n | ADD(-S) < 0.1 d start | refined | median ADD(-S)/d start | refined | median deg | median mm across | median mm along | within 1 mm, 0.5 deg | converged | median ms |\n\
-         |---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| object | n | ADD(-S) < 0.1 d start | refined | median ADD(-S)/d start | refined | median deg | median mm across | median mm along | signed | median sigma along / d | within 1 mm, 0.5 deg | converged | median ms |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     let mut row = |name: String, rs: &[&InstanceResult]| {
         let n = rs.len() as f64;
         let share = |f: &dyn Fn(&InstanceResult) -> bool| 100.0 * rs.iter().filter(|r| f(r)).count() as f64 / n;
         let med = |f: &dyn Fn(&InstanceResult) -> f64| median(rs.iter().map(|r| f(r)).collect());
         s += &format!(
-            "| {name} | {} | {:.1} % | {:.1} % | {:.3} | {:.4} | {:.3} | {:.3} | {:.3} | {:.1} % | {:.1} % | {:.0} |\n",
+            "| {name} | {} | {:.1} % | {:.1} % | {:.3} | {:.4} | {:.3} | {:.3} | {:.3} | {:+.3} | {:.4} | {:.1} % | {:.1} % | {:.0} |\n",
             rs.len(),
             share(&|r| r.add_before < 0.1 * r.diameter),
             share(&|r| r.add_after < 0.1 * r.diameter),
@@ -386,6 +388,8 @@ pub fn table(results: &[InstanceResult]) -> String {
             med(&|r| r.after.rotation_deg),
             med(&|r| r.after.across_mm),
             med(&|r| r.after.along_mm.abs()),
+            med(&|r| r.after.along_mm),
+            med(&|r| r.sigma.translation_mm[2] / r.diameter),
             share(&|r| r.within_1mm()),
             share(&|r| r.converged),
             med(&|r| r.millis),

@@ -181,11 +181,11 @@ pub fn side_colors(pyr: &Pyramid, level: usize, lines: &[Line], gap: i32) -> (Ve
 #[serde(rename_all = "snake_case")]
 pub enum EdgeLocator {
     /// Where the profile crosses half way between its two ends.
-    #[default]
     HalfWay,
     /// Where the profile falls fastest (the peak of its slope, sub-pixel; the middle of a
     /// flat peak): where a symmetric blur centres a step, and nearly unmoved by shading
     /// that ramps towards the rim, which moves the half-way level.
+    #[default]
     Steepest,
 }
 
@@ -193,8 +193,53 @@ pub enum EdgeLocator {
 pub const EDGE_REACH: f64 = 4.0;
 /// Sample spacing on an edge line, px.
 const EDGE_STEP: f64 = 0.5;
+/// Samples on an edge line.
+const EDGE_SAMPLES: usize = (2.0 * EDGE_REACH / EDGE_STEP) as usize + 1;
 /// Least colour contrast (linear RGB distance, 0..255 units) across an edge for it to count.
 pub const MIN_EDGE_CONTRAST: f64 = 2.0;
+
+/// Where the profile `f` (1 inside, 0 outside) crosses half way falling, in samples.
+fn half_way_crossings(f: &[f64; EDGE_SAMPLES]) -> impl Iterator<Item = f64> + '_ {
+    (0..EDGE_SAMPLES - 1)
+        .filter(|&k| f[k] >= 0.5 && f[k + 1] < 0.5)
+        .map(|k| k as f64 + (f[k] - 0.5) / (f[k] - f[k + 1]))
+}
+
+/// Where the profile `f` falls fastest, in samples: each local peak of its fall over one
+/// pixel (`f[k - 1] - f[k + 1]`) of at least half the steepest, sub-pixel by a parabola
+/// through it and its neighbours; a flat top (a pixel or more within 10 % of the peak, as a
+/// box blur makes) by the middle of its width at half the peak.
+fn steepest_falls(f: &[f64; EDGE_SAMPLES]) -> impl Iterator<Item = f64> {
+    let n = EDGE_SAMPLES;
+    let mut g = [0.0f64; EDGE_SAMPLES];
+    for k in 1..n - 1 {
+        g[k] = f[k - 1] - f[k + 1];
+    }
+    let peak = g.iter().copied().fold(0.0f64, f64::max);
+    // The last sample of the run from `k`, stepping by `dir`, whose fall stays above
+    // `level` (`k` itself when its neighbour's does not; never the profile's end samples).
+    let run_end = move |k: usize, dir: isize, level: f64| {
+        let mut j = k;
+        while (1..n - 1).contains(&j.wrapping_add_signed(dir)) && g[j.wrapping_add_signed(dir)] > level {
+            j = j.wrapping_add_signed(dir);
+        }
+        j
+    };
+    (2..n - 2).filter(move |&k| peak > 0.0 && g[k] >= 0.5 * peak && g[k] >= g[k - 1] && g[k] > g[k + 1]).map(move |k| {
+        let top = g[k];
+        if run_end(k, 1, 0.9 * top) - run_end(k, -1, 0.9 * top) < 2 {
+            let den = g[k - 1] - 2.0 * top + g[k + 1];
+            return k as f64 + if den < 0.0 { (0.5 * (g[k - 1] - g[k + 1]) / den).clamp(-0.5, 0.5) } else { 0.0 };
+        }
+        // The middle between where the fall rises through and drops back below half
+        // the peak.
+        let half = 0.5 * top;
+        let (a, b) = (run_end(k, -1, half), run_end(k, 1, half));
+        let left = a as f64 - (g[a] - half) / (g[a] - g[a - 1]).max(1e-12);
+        let right = b as f64 + (g[b] - half) / (g[b] - g[b + 1]).max(1e-12);
+        0.5 * (left.max(a as f64 - 1.0) + right.min(b as f64 + 1.0))
+    })
+}
 
 /// The edge on a line at full resolution, for the final, precise stage: the colours on the
 /// line (in linear light) are projected on the difference between its inner and outer
@@ -205,7 +250,7 @@ pub const MIN_EDGE_CONTRAST: f64 = 2.0;
 /// `None` when the line leaves the image, has too little contrast or no candidate.
 /// `mean` and `variance` are in px.
 pub fn edge_fit(pyr: &Pyramid, line: &Line, locator: EdgeLocator) -> Option<LineFit> {
-    const N: usize = (2.0 * EDGE_REACH / EDGE_STEP) as usize + 1;
+    const N: usize = EDGE_SAMPLES;
     let mut c = [[0.0f32; 3]; N];
     for (k, slot) in c.iter_mut().enumerate() {
         let x = -EDGE_REACH + k as f64 * EDGE_STEP;
@@ -229,71 +274,16 @@ pub fn edge_fit(pyr: &Pyramid, line: &Line, locator: EdgeLocator) -> Option<Line
     if contrast < MIN_EDGE_CONTRAST {
         return None;
     }
-    let f: Vec<f64> =
-        c.iter().map(|v| (0..3).map(|ch| (f64::from(v[ch]) - outer[ch]) * axis[ch]).sum::<f64>() / contrast2).collect();
-    let mut best: Option<f64> = None;
-    match locator {
-        EdgeLocator::HalfWay => {
-            for k in 0..N - 1 {
-                if f[k] >= 0.5 && f[k + 1] < 0.5 {
-                    let x = -EDGE_REACH + (k as f64 + (f[k] - 0.5) / (f[k] - f[k + 1])) * EDGE_STEP;
-                    if best.is_none_or(|b| x.abs() < b.abs()) {
-                        best = Some(x);
-                    }
-                }
-            }
-        }
-        EdgeLocator::Steepest => {
-            // The profile's fall over one pixel, centred on each inner sample.
-            let mut g = [0.0f64; N];
-            for k in 1..N - 1 {
-                g[k] = f[k - 1] - f[k + 1];
-            }
-            let peak = g.iter().copied().fold(0.0f64, f64::max);
-            if peak <= 0.0 {
-                return None;
-            }
-            // Each local peak of at least half the steepest fall, sub-pixel by a parabola
-            // through it and its neighbours; a flat top (a pixel or more within 10 % of the
-            // peak, as a box blur makes) by the middle of its width at half the peak.
-            for k in 2..N - 2 {
-                let top = g[k];
-                if !(top >= 0.5 * peak && top >= g[k - 1] && top > g[k + 1]) {
-                    continue;
-                }
-                let level = 0.9 * top;
-                let (mut lo, mut hi) = (k, k);
-                while lo > 1 && g[lo - 1] > level {
-                    lo -= 1;
-                }
-                while hi + 1 < N - 1 && g[hi + 1] > level {
-                    hi += 1;
-                }
-                let at = if hi - lo >= 2 {
-                    // The middle between where the fall rises through and drops back below
-                    // half the peak.
-                    let half = 0.5 * top;
-                    let (mut a, mut b) = (lo, hi);
-                    while a > 1 && g[a - 1] >= half {
-                        a -= 1;
-                    }
-                    while b + 1 < N - 1 && g[b + 1] >= half {
-                        b += 1;
-                    }
-                    let left = a as f64 - (g[a] - half) / (g[a] - g[a - 1]).max(1e-12);
-                    let right = b as f64 + (g[b] - half) / (g[b] - g[b + 1]).max(1e-12);
-                    0.5 * (left.max(a as f64 - 1.0) + right.min(b as f64 + 1.0))
-                } else {
-                    let den = g[k - 1] - 2.0 * top + g[k + 1];
-                    k as f64 + if den < 0.0 { (0.5 * (g[k - 1] - g[k + 1]) / den).clamp(-0.5, 0.5) } else { 0.0 }
-                };
-                let x = -EDGE_REACH + at * EDGE_STEP;
-                if best.is_none_or(|b| x.abs() < b.abs()) {
-                    best = Some(x);
-                }
-            }
-        }
-    }
+    let f: [f64; N] = c.map(|v| (0..3).map(|ch| (f64::from(v[ch]) - outer[ch]) * axis[ch]).sum::<f64>() / contrast2);
+    // Of several candidates (in samples, EDGE_STEP apart from -EDGE_REACH), the one nearest
+    // the line's centre, px.
+    let nearest = |at: &mut dyn Iterator<Item = f64>| {
+        at.map(|k| -EDGE_REACH + k * EDGE_STEP).min_by(|a, b| a.abs().total_cmp(&b.abs()))
+    };
+    let best = match locator {
+        EdgeLocator::HalfWay => nearest(&mut half_way_crossings(&f)),
+        EdgeLocator::Steepest => nearest(&mut steepest_falls(&f)),
+    };
     let mean = best?;
     // Uncertainty grows as contrast falls (noise of a few DN per pixel on either side).
     let variance = (0.05 * (20.0 / contrast).powi(2)).clamp(0.02, 4.0);

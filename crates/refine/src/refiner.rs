@@ -97,7 +97,7 @@ impl Default for Options {
             flips: false,
             histogram_rate: 0.5,
             retry_coarser: true,
-            edge_locator: lines::EdgeLocator::Steepest,
+            edge_locator: lines::EdgeLocator::default(),
         }
     }
 }
@@ -499,7 +499,7 @@ impl Refiner {
         } else {
             (supported.iter().map(|m| m.fit.mean * m.fit.mean).sum::<f64>() / supported.len() as f64).sqrt()
         };
-        // Edge support: contour lines whose half-way edge lies within half a pixel.
+        // Edge support: contour lines whose linear-light edge lies within half a pixel.
         let edges: Vec<LineFit> =
             measured.iter().filter_map(|m| lines::edge_fit(pyr, &m.line, o.edge_locator)).collect();
         let edge_support = edges.iter().filter(|f| f.mean.abs() <= 0.5).count() as f64 / measured.len() as f64;

@@ -243,8 +243,10 @@ fn a_coarser_retry_recovers_a_far_start() {
     let cam = Camera::pinhole(640, 480, 900.0, 900.0, 319.5, 239.5).unwrap();
     let gt = Isometry3::new(EulerAngles::from_degrees(25.0, -150.0, 30.0).to_quat(), DVec3::new(5.0, -3.0, 420.0));
     let img = rendered(&mesh, cam, gt);
-    let once = Refiner::new(&mesh, cam, Options { retry_coarser: false, ..Default::default() }).unwrap();
-    let retry = Refiner::new(&mesh, cam, Options::default()).unwrap();
+    // Without the rescue, which recovers some of these too.
+    let no_rescue = Options { rescue_edge_support: 0.0, ..Default::default() };
+    let once = Refiner::new(&mesh, cam, Options { retry_coarser: false, ..no_rescue.clone() }).unwrap();
+    let retry = Refiner::new(&mesh, cam, no_rescue).unwrap();
     for seed in [28, 41] {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         let start =
@@ -258,4 +260,39 @@ fn a_coarser_retry_recovers_a_far_start() {
         assert!(d.rotation_deg < 0.2 && d.across_mm.hypot(d.along_mm) < 0.2, "seed {seed}: {d:?}");
         assert!(b.iterations > a.iterations, "the retry's iterations are counted");
     }
+}
+
+/// A held-out rig sample (seed 1001, id 140: the freeform plate) whose start, 5 degrees,
+/// 5 mm and 10 mm along the line of sight off, ends with the near contour on the crease
+/// above the plate's thin front face: converged, 5 degrees off, with few of its edges
+/// explained (edge support 0.4). The rescue (on by default: four more starts turned 8
+/// degrees about the camera's x and y axes, taken when edge support is below 0.7) finds
+/// the pose; without it the result stays on the crease.
+#[test]
+fn a_rescue_frees_a_plate_whose_near_contour_settled_on_a_crease() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path().join("d");
+    let d = d.to_str().unwrap();
+    let made = photopose(&["-q", "dataset", "generate", "--count", "50", "--seed", "1001", "--shard", "140/200", "--out", d]);
+    assert!(made.status.success(), "{}", String::from_utf8_lossy(&made.stderr));
+    let off = dir.path().join("off.json");
+    std::fs::write(&off, r#"{"rescue_edge_support": 0.0}"#).unwrap();
+    let run = |name: &str, extra: &[&str]| {
+        let out_dir = dir.path().join(name);
+        let mut args = vec!["refine", "--data", d, "--split", "all", "--perturb-deg", "5", "--perturb-mm", "5"];
+        args.extend_from_slice(&["--perturb-los-mm", "10", "--out", out_dir.to_str().unwrap()]);
+        args.extend_from_slice(extra);
+        let out = photopose(&args);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let text = std::fs::read_to_string(out_dir.join("results.jsonl")).unwrap();
+        let r: serde_json::Value = serde_json::from_str(text.lines().next().unwrap()).unwrap();
+        assert_eq!((r["im_id"].as_u64(), r["obj_id"].as_u64()), (Some(140), Some(3)));
+        let a = &r["after"];
+        let (deg, mm) = (a["rotation_deg"].as_f64().unwrap(), a["across_mm"].as_f64().unwrap().hypot(a["along_mm"].as_f64().unwrap()));
+        (deg, mm, r["edge_support"].as_f64().unwrap(), r["converged"].as_bool().unwrap())
+    };
+    let (deg, mm, edge, _) = run("off", &["--options", off.to_str().unwrap()]);
+    assert!(deg > 2.0 && edge < 0.7, "without the rescue: {deg:.2} deg, {mm:.2} mm, edge support {edge:.2}");
+    let (deg, mm, edge, converged) = run("on", &[]);
+    assert!(converged && deg < 0.2 && mm < 0.5 && edge > 0.8, "{deg:.3} deg, {mm:.3} mm, edge support {edge:.2}");
 }

@@ -76,6 +76,15 @@ pub struct Options {
     /// How the edge stage locates the edge on each line's profile (default: the steepest
     /// fall; `half_way`: where it crosses half way between its two ends).
     pub edge_locator: lines::EdgeLocator,
+    /// When the best result's [`Refined::edge_support`] is below this, it is refined
+    /// again from itself turned by `rescue_deg` about the camera's x and y axes through the
+    /// part's centre (four more starts), and a result of those with at least this edge
+    /// support replaces it if better: a plate-like part whose near contour settled on the
+    /// crease above its thin front face, or a wall tilted about its own length, ends with
+    /// few of its edges explained. 0 turns it off.
+    pub rescue_edge_support: f64,
+    /// See `rescue_edge_support`, degrees.
+    pub rescue_deg: f64,
 }
 
 impl Default for Options {
@@ -98,6 +107,8 @@ impl Default for Options {
             histogram_rate: 0.5,
             retry_coarser: true,
             edge_locator: lines::EdgeLocator::default(),
+            rescue_edge_support: 0.7,
+            rescue_deg: 8.0,
         }
     }
 }
@@ -134,6 +145,12 @@ impl Options {
             return bad("min_support", "must be 0 to 1");
         }
 
+        if !(0.0..=1.0).contains(&self.rescue_edge_support) {
+            return bad("rescue_edge_support", "must be 0 to 1");
+        }
+        if !(self.rescue_deg > 0.0 && self.rescue_deg <= 45.0) {
+            return bad("rescue_deg", "must be in (0, 45]");
+        }
         if !(self.histogram_rate > 0.0 && self.histogram_rate <= 1.0) {
             return bad("histogram_rate", "must be in (0, 1]");
         }
@@ -165,8 +182,9 @@ pub struct Refined {
     /// Fraction of the contour's lines that found an edge within 1 px at full resolution
     /// (colour regions).
     pub support: f64,
-    /// Fraction of the contour's lines with an image edge (half-way crossing in linear
-    /// light) within half a pixel. A diagnostic: on cluttered photographs wrong poses
+    /// Fraction of the contour's lines with an image edge (as the edge stage locates it)
+    /// within half a pixel. On rendered images a wrong pose scores low and calls for the
+    /// rescue ([`Options::rescue_edge_support`]); on cluttered photographs wrong poses
     /// score as high as right ones, so the verdict does not use it.
     pub edge_support: f64,
     /// RMS distance between the contour and the edges the supported lines found, px.
@@ -186,6 +204,20 @@ pub struct Refiner {
     options: Options,
     /// The photograph's field of view in normalised coordinates, with a margin.
     window: Option<(DVec2, DVec2)>,
+}
+
+/// Keep `r` in `best` if it is better: converged first; then region support plus edge
+/// support; within 0.005 of each other, the smaller residual.
+fn keep_better(best: &mut Option<Refined>, r: Refined) {
+    let score = |r: &Refined| r.support + r.edge_support;
+    let better = match &*best {
+        None => true,
+        Some(b) if r.converged != b.converged => r.converged,
+        Some(b) => score(&r) > score(b) + 0.005 || (score(&r) >= score(b) - 0.005 && r.residual_px < b.residual_px),
+    };
+    if better {
+        *best = Some(r);
+    }
 }
 
 /// One line's contribution at one iteration.
@@ -282,18 +314,25 @@ impl Refiner {
                          {MAX_RETRY_TURN_DEG}): a near-symmetric pose, not trusted"
                     ));
                 }
-                // Converged first; then region support plus edge support; within 0.005 of
-                // each other, the smaller residual.
-                let score = |r: &Refined| r.support + r.edge_support;
-                let better = match &best {
-                    None => true,
-                    Some(b) if r.converged != b.converged => r.converged,
-                    Some(b) => {
-                        score(&r) > score(b) + 0.005 || (score(&r) >= score(b) - 0.005 && r.residual_px < b.residual_px)
-                    }
-                };
-                if better {
-                    best = Some(r);
+                keep_better(&mut best, r);
+            }
+        }
+        let found = best.as_ref().expect("at least one start");
+        if found.edge_support < self.options.rescue_edge_support {
+            let base = found.cam_from_model;
+            let pivot = base.transform_point(self.mesh.centre());
+            let angle = self.options.rescue_deg.to_radians();
+            for axis in [DVec3::X, DVec3::NEG_X, DVec3::Y, DVec3::NEG_Y] {
+                let turn = Isometry3::from_translation(pivot)
+                    * Isometry3::from_rotation(DQuat::from_axis_angle(axis, angle))
+                    * Isometry3::from_translation(-pivot);
+                let r = self.refine_one(&pyr, &(turn * base), 1)?;
+                iterations += r.iterations;
+                // Only a result that explains the edges may replace the first: on
+                // cluttered photographs, where no pose does, the extra starts would
+                // otherwise trade one unexplained pose for another.
+                if r.edge_support >= self.options.rescue_edge_support {
+                    keep_better(&mut best, r);
                 }
             }
         }

@@ -279,7 +279,7 @@ fn hostile_datasets_are_refused_by_verify_and_export() {
         crate::common::copy_dir(&good, &d);
         damage(&d);
         let r = run_bounded(&["dataset".into(), "verify".into(), s(&d)], Duration::from_secs(120));
-        let text = format!("{}", r.stderr);
+        let text = r.stderr.clone();
         let bad =
             r.timed_out || r.status != Some(1) || text.contains("panicked") || want.iter().any(|w| !text.contains(w));
         if bad {
@@ -462,7 +462,8 @@ fn export_and_texture_synthesis_killed_at_any_moment_end_byte_identical() {
     let dir = tempfile::tempdir().unwrap();
     let d = tiny_dataset(dir.path());
     let s = |p: &Path| p.display().to_string();
-    let runs: Vec<(&str, Box<dyn Fn(&Path) -> Vec<String>>)> = vec![
+    type Args<'a> = Box<dyn Fn(&Path) -> Vec<String> + 'a>;
+    let runs: Vec<(&str, Args)> = vec![
         ("export-bop", Box::new(|out: &Path| vec!["dataset".into(), "export-bop".into(), s(&d), s(out)])),
         (
             "texture synth",

@@ -38,7 +38,7 @@ pub struct CropConfig {
 impl CropConfig {
     /// A configuration with the default jitter (6 % of a side, 8 % of the depth).
     pub fn new(extent_mm: f64) -> Self {
-        Self { extent_mm, shift: 0.06, depth: 0.08, seed: 0x63_726f_70 }
+        Self { extent_mm, shift: 0.06, depth: 0.08, seed: 0x6372_6f70 }
     }
 
     /// Check the values (names the field).

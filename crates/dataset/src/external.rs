@@ -379,13 +379,13 @@ fn develop(view: &Radiance, vc: &ViewCamera, camera: &Camera, sensor: &SensorMod
         let mut e = r.map(|c| c.max(0.0) * sensor.full_well / sensor.exposure);
         if sensor.noise {
             let g: f32 = StandardNormal.sample(&mut rng);
-            for c in 0..3 {
+            for (c, ec) in e.iter_mut().enumerate() {
                 let g = if sensor.grey || c == 0 { g } else { StandardNormal.sample(&mut rng) };
-                e[c] += (e[c] + sensor.read_noise * sensor.read_noise).sqrt() * g;
+                *ec += (*ec + sensor.read_noise * sensor.read_noise).sqrt() * g;
             }
         }
-        for c in 0..3 {
-            let mut dn = (e[c] / sensor.full_well * sensor.gain).clamp(0.0, 1.0);
+        for ec in e {
+            let mut dn = (ec / sensor.full_well * sensor.gain).clamp(0.0, 1.0);
             if sensor.srgb {
                 dn = photopose_texture::maps::linear_to_srgb(dn);
             }

@@ -144,7 +144,7 @@ impl CachedDataset {
                         })
                     })
                     .collect::<Result<Vec<_>, _>>()?;
-                Some(Crops { config, camera: full.clone(), boxes })
+                Some(Crops { config, camera: full, boxes })
             }
         };
         let images = labels[..if with_images { labels.len() } else { 0 }]

@@ -407,7 +407,7 @@ impl Rig {
                     .map_err(|e| bad(path, format!("texture.size/pitch_mm: {}", e.message)))?;
             }
             let factor = t.texel_mm / t.pitch_mm;
-            if !(factor >= 1.0 && (factor - factor.round()).abs() < 1e-6 && t.size % factor.round() as usize == 0) {
+            if !(factor >= 1.0 && (factor - factor.round()).abs() < 1e-6 && t.size.is_multiple_of(factor.round() as usize)) {
                 return Err(bad(
                     path,
                     format!(

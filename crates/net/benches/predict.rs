@@ -4,9 +4,9 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use photopose_dataset::loader::InputSpec;
 use photopose_dataset::sample::Normalisation;
-use photopose_net::bundle::{BundleMeta, FORMAT};
+use photopose_net::bundle::{BundleMeta, FORMAT, save_bundle};
+use photopose_net::config::TrainConfig;
 use photopose_net::model::{ModelConfig, PoseNet, channels_last, log_cosh, vars_to_channels_last};
-use photopose_net::train::{TrainConfig, save_bundle};
 use photopose_net::{Precision, Predictor, PredictorOptions};
 use tch::nn::{self, ModuleT, OptimizerConfig};
 use tch::{Device, Kind, Tensor};

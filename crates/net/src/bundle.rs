@@ -151,7 +151,7 @@ pub fn decode_in_crop(
     let o = [out[0] as f64, out[1] as f64, out[2] as f64];
     // Off the lens's invertible region: the pinhole reading of the same offsets.
     let t = crop.translation(camera, o, cfg).unwrap_or_else(|| {
-        let pin = Camera { distortion: Default::default(), ..camera.clone() };
+        let pin = Camera { distortion: Default::default(), ..*camera };
         crop.translation(&pin, o, cfg).unwrap_or(glam::DVec3::new(0.0, 0.0, crop.z))
     });
     SixDof { x: t.x, y: t.y, z: t.z, ..six }

@@ -253,8 +253,8 @@ impl Randomise {
             Ok(())
         };
         let colour = |field: &str, r: [[f32; 3]; 2]| {
-            for c in 0..3 {
-                range(field, [r[0][c], r[1][c]], 0.0, 1.0e6)?;
+            for (lo, hi) in r[0].into_iter().zip(r[1]) {
+                range(field, [lo, hi], 0.0, 1.0e6)?;
             }
             Ok::<(), DatasetError>(())
         };

@@ -78,7 +78,7 @@ impl Light {
                 }
             }
             Light::Spot { position, direction, inner_deg, outer_deg, intensity } => {
-                if !position.is_finite() || !finite3(*intensity) || !(direction.length() > 0.0 && direction.is_finite())
+                if !(position.is_finite() && finite3(*intensity) && direction.length() > 0.0 && direction.is_finite())
                 {
                     return Err(Invalid::new(
                         "light",
@@ -95,7 +95,7 @@ impl Light {
                 }
             }
             Light::Directional { direction, irradiance } => {
-                if !(direction.length() > 0.0 && direction.is_finite()) || !finite3(*irradiance) {
+                if !(direction.length() > 0.0 && direction.is_finite() && finite3(*irradiance)) {
                     return Err(Invalid::new(
                         "light",
                         format!(

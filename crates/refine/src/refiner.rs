@@ -322,11 +322,18 @@ impl Refiner {
             let base = found.cam_from_model;
             let pivot = base.transform_point(self.mesh.centre());
             let angle = self.options.rescue_deg.to_radians();
-            for axis in [DVec3::X, DVec3::NEG_X, DVec3::Y, DVec3::NEG_Y] {
-                let turn = Isometry3::from_translation(pivot)
-                    * Isometry3::from_rotation(DQuat::from_axis_angle(axis, angle))
-                    * Isometry3::from_translation(-pivot);
-                let r = self.refine_one(&pyr, &(turn * base), 1)?;
+            // The four starts run in parallel; their results are taken in a fixed order.
+            let rescued: Vec<_> = [DVec3::X, DVec3::NEG_X, DVec3::Y, DVec3::NEG_Y]
+                .par_iter()
+                .map(|&axis| {
+                    let turn = Isometry3::from_translation(pivot)
+                        * Isometry3::from_rotation(DQuat::from_axis_angle(axis, angle))
+                        * Isometry3::from_translation(-pivot);
+                    self.refine_one(&pyr, &(turn * base), 1)
+                })
+                .collect();
+            for r in rescued {
+                let r = r?;
                 iterations += r.iterations;
                 // Only a result that explains the edges may replace the first: on
                 // cluttered photographs, where no pose does, the extra starts would

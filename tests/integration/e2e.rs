@@ -8,7 +8,10 @@ use crate::common::photopose;
 fn demo_quick_path_end_to_end() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("demo");
-    let run = || photopose(&["demo", "--quick", "--count", "120", "--epochs", "20", "--out", out.to_str().unwrap()]);
+    // The default rig's look: at 120 images the quick demo's randomised look is not learnt yet.
+    let run = || {
+        photopose(&["demo", "--quick", "--look", "default", "--count", "120", "--epochs", "20", "--out", out.to_str().unwrap()])
+    };
     let r = run();
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     for f in ["dataset_preview.png", "loss_curves.png", "overlays/test_0.png", "overlays/test_5.png"] {
@@ -43,25 +46,24 @@ fn demo_quick_path_end_to_end() {
     let err = String::from_utf8_lossy(&r.stderr);
     assert!(err.contains("0 rendered, 120 already there"), "{err}");
 
-    // --randomise: the training images draw the recommended ranges, the test set does not.
-    let out = dir.path().join("randomised");
-    let r = photopose(&[
-        "demo",
-        "--quick",
-        "--randomise",
-        "--count",
-        "20",
-        "--epochs",
-        "1",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    let rig: photopose_dataset::rig::Rig =
-        toml::from_str(&std::fs::read_to_string(out.join("rig.toml")).unwrap()).unwrap();
-    assert_eq!(rig.randomise, photopose_dataset::randomise::Randomise::recommended());
-    let train = photopose_dataset::store::Store::new(out.join("dataset")).labels().unwrap();
-    assert!(train.iter().filter(|l| !l.randomised.is_empty()).count() >= 8, "most training samples are randomised");
-    let test = photopose_dataset::store::Store::new(out.join("test")).labels().unwrap();
-    assert!(test.iter().all(|l| l.randomised.is_empty()));
+    // The quick demo's own look (background, stage and lights) and --randomise (the
+    // recommended ranges): the training images draw them, the test set does not.
+    use photopose_dataset::randomise::Randomise;
+    for (name, flag, want) in [
+        ("quick", None, Randomise::background_and_lights()),
+        ("randomised", Some("--randomise"), Randomise::recommended()),
+    ] {
+        let out = dir.path().join(name);
+        let mut args = vec!["demo", "--quick", "--count", "20", "--epochs", "1", "--out", out.to_str().unwrap()];
+        args.extend(flag);
+        let r = photopose(&args);
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+        let rig: photopose_dataset::rig::Rig =
+            toml::from_str(&std::fs::read_to_string(out.join("rig.toml")).unwrap()).unwrap();
+        assert_eq!(rig.randomise, want, "{name}");
+        let train = photopose_dataset::store::Store::new(out.join("dataset")).labels().unwrap();
+        assert!(train.iter().filter(|l| !l.randomised.is_empty()).count() >= 8, "{name}: most samples randomised");
+        let test = photopose_dataset::store::Store::new(out.join("test")).labels().unwrap();
+        assert!(test.iter().all(|l| l.randomised.is_empty()));
+    }
 }

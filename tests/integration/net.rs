@@ -314,6 +314,10 @@ fn the_robustness_report_compares_each_set_with_the_in_domain_one() {
     assert_eq!(rows[0].report.images, 120);
     assert_eq!(rows[0].report.baseline_mae_norm_mean, rows[1].report.baseline_mae_norm_mean);
     assert!(rows[0].report.mae_norm_mean < rows[0].report.baseline_mae_norm_mean);
+    // The signed depth error is bounded by the mean translation error, and the same again.
+    let r = &rows[0].report;
+    assert!(r.depth_bias_mm.is_finite() && r.depth_bias_mm.abs() <= r.translation_error_mm[0] + 1e-9, "{r:?}");
+    assert_eq!(r.depth_bias_mm, rows[1].report.depth_bias_mm);
     let md = photopose_net::eval::robustness_markdown(&rows);
     assert_eq!(md.lines().count(), 4, "{md}");
     assert!(md.contains("| again | 120 |"), "{md}");

@@ -3,13 +3,21 @@
 
 use std::path::PathBuf;
 
-use photopose_pipeline::demo::{DemoEvent, DemoPlan};
+use photopose_pipeline::demo::{DemoEvent, DemoLook, DemoPlan};
+
+/// `--look`, as [`DemoLook`].
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum Look {
+    Default,
+    BackgroundAndLights,
+    Recommended,
+}
 
 /// Arguments of `photopose demo`.
 #[derive(clap::Args)]
 #[command(after_help = "\
-Stages: 1 dataset (the four bundled artefacts on the default rig; with --randomise the
-training images with the recommended domain randomisation), 2 training (the paper's
+Stages: 1 dataset (the four bundled artefacts on the default rig; --quick: the pyramid,
+its background, stage and lights randomised; see --look), 2 training (the paper's
 network 3: simple blocks, one dense layer, Adam), 3 evaluation on the validation split and on
 a held-out test set rendered with another seed, 4 report. About 15 minutes here; --quick
 about 2. Rerunning resumes where it stopped.
@@ -23,10 +31,14 @@ pub struct Args {
     /// A smaller, faster run (the pyramid only, smaller images, fewer epochs).
     #[arg(long)]
     quick: bool,
-    /// Train with the recommended domain randomisation (`photopose dataset rig --randomise`);
-    /// the test set keeps the default rig's look. At the demo's 400 images per artefact the
-    /// network then does worse on that look (docs/robustness.md); give it 3x the images.
-    #[arg(long)]
+    /// The training images' look: `default` (the default rig's), `background-and-lights`
+    /// (those randomised; the quick demo's default) or `recommended` (`photopose dataset rig
+    /// --randomise`; the full demo's 400 images per artefact are too few for it,
+    /// docs/robustness.md). The test set keeps the default rig's look.
+    #[arg(long, value_enum)]
+    look: Option<Look>,
+    /// The same as `--look recommended`.
+    #[arg(long, conflicts_with = "look")]
     randomise: bool,
     /// Override the samples per artefact (for tests).
     #[arg(long, hide = true)]
@@ -44,7 +56,16 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if let Some(e) = a.epochs {
         plan.epochs = e;
     }
-    plan.randomise = a.randomise;
+    if a.randomise {
+        plan.look = DemoLook::Recommended;
+    }
+    if let Some(look) = a.look {
+        plan.look = match look {
+            Look::Default => DemoLook::Default,
+            Look::BackgroundAndLights => DemoLook::BackgroundAndLights,
+            Look::Recommended => DemoLook::Recommended,
+        };
+    }
     let render_bar = indicatif::ProgressBar::new(0);
     render_bar.set_style(
         indicatif::ProgressStyle::with_template("  {bar:40} {pos}/{len} images, {per_sec}, ETA {eta}")

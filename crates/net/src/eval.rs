@@ -30,6 +30,9 @@ pub struct EvalReport {
     pub rotation_error_deg: [f64; 2],
     /// Translation error, mm: mean and median.
     pub translation_error_mm: [f64; 2],
+    /// Mean signed error along the camera's z axis (predicted minus true depth), mm: a
+    /// network that sees the part too small under some look puts it too far away.
+    pub depth_bias_mm: f64,
     /// Mean ADD / diameter and recall of ADD < 0.1 diameter.
     pub add: [f64; 2],
     /// Mean ADD-S / diameter and recall of ADD-S < 0.1 diameter.
@@ -118,6 +121,7 @@ pub fn evaluate(
     let (mut mae, mut phys, mut base) = ([0.0; 6], [0.0; 6], 0.0);
     let (mut rot, mut tra, mut add, mut adds) = (vec![], vec![], vec![], vec![]);
     let (mut r5, mut r2, mut add_ok, mut adds_ok) = (0.0, 0.0, 0.0, 0.0);
+    let mut depth_bias = 0.0;
     for (i, p) in &preds {
         let l = &data.labels[*i];
         let (pn, gp, pp) = (p.normalised, l.six.to_array(), p.six.to_array());
@@ -130,6 +134,7 @@ pub fn evaluate(
         }
         let re = rotation_distance_deg(p.cam_from_model.rotation, l.cam_from_model.rotation);
         let te = p.cam_from_model.translation.distance(l.cam_from_model.translation);
+        depth_bias += (p.cam_from_model.translation.z - l.cam_from_model.translation.z) / n;
         r5 += ((re < 5.0 && te < 5.0) as u8) as f64 / n;
         r2 += ((re < 2.0 && te < 2.0) as u8) as f64 / n;
         rot.push(re);
@@ -157,6 +162,7 @@ pub fn evaluate(
         baseline_mae_norm_mean: base,
         rotation_error_deg: [rot.iter().sum::<f64>() / n, median(&mut rot)],
         translation_error_mm: [tra.iter().sum::<f64>() / n, median(&mut tra)],
+        depth_bias_mm: depth_bias,
         add: [add.iter().sum::<f64>() / n, add_ok],
         add_s: [adds.iter().sum::<f64>() / n, adds_ok],
         recall_5deg_5mm: r5,
@@ -180,6 +186,7 @@ pub fn markdown(r: &EvalReport, title: &str) -> String {
          | metric | value |\n|---|---|\n\
          | rotation error (mean / median) | {:.2} / {:.2} deg |\n\
          | translation error (mean / median) | {:.2} / {:.2} mm |\n\
+         | depth bias (predicted - true z, mean) | {:+.2} mm |\n\
          | ADD / diameter (mean), recall < 0.1 d | {:.4}, {:.1} % |\n\
          | ADD-S / diameter (mean), recall < 0.1 d | {:.4}, {:.1} % |\n\
          | recall 5 deg 5 mm | {:.1} % |\n| recall 2 deg 2 mm | {:.1} % |\n",
@@ -189,6 +196,7 @@ pub fn markdown(r: &EvalReport, title: &str) -> String {
         r.rotation_error_deg[1],
         r.translation_error_mm[0],
         r.translation_error_mm[1],
+        r.depth_bias_mm,
         r.add[0],
         100.0 * r.add[1],
         r.add_s[0],
@@ -250,19 +258,20 @@ pub fn robustness(model: &Predictor, sets: &[(String, std::path::PathBuf)]) -> R
 /// The robustness report as a Markdown table.
 pub fn robustness_markdown(rows: &[RobustnessRow]) -> String {
     let mut s = String::from(
-        "| test images | images | MAE (normalised) | x in-domain | constant baseline | rotation error mean (deg) | translation error mean (mm) |\n|---|---|---|---|---|---|---|\n",
+        "| test images | images | MAE (normalised) | x in-domain | constant baseline | rotation error mean (deg) | translation error mean (mm) | depth bias (mm) |\n|---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
         let e = &r.report;
         s += &format!(
-            "| {} | {} | {:.4} | {:.2} | {:.4} | {:.1} | {:.1} |\n",
+            "| {} | {} | {:.4} | {:.2} | {:.4} | {:.1} | {:.1} | {:+.1} |\n",
             r.name,
             e.images,
             e.mae_norm_mean,
             r.mae_ratio,
             e.baseline_mae_norm_mean,
             e.rotation_error_deg[0],
-            e.translation_error_mm[0]
+            e.translation_error_mm[0],
+            e.depth_bias_mm
         );
     }
     s

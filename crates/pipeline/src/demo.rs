@@ -40,9 +40,40 @@ pub struct DemoPlan {
     pub input: u32,
     /// Epoch budget (early stopping may end sooner).
     pub epochs: usize,
-    /// Train on the default rig with [`Randomise::recommended`] (the test set keeps the
-    /// default rig's own look).
-    pub randomise: bool,
+    /// The training images' look (the test set keeps the default rig's own look).
+    pub look: DemoLook,
+}
+
+/// How the demo's training images look.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DemoLook {
+    /// The default rig's look.
+    Default,
+    /// [`Randomise::background_and_lights`].
+    BackgroundAndLights,
+    /// [`Randomise::recommended`], with photometric augmentation in training.
+    Recommended,
+}
+
+impl DemoLook {
+    /// The rig's `[randomise]` section for this look.
+    pub fn randomise(self) -> Randomise {
+        match self {
+            Self::Default => Randomise::default(),
+            Self::BackgroundAndLights => Randomise::background_and_lights(),
+            Self::Recommended => Randomise::recommended(),
+        }
+    }
+
+    /// How the report names it.
+    fn describe(self) -> &'static str {
+        match self {
+            Self::Default => " on the default rig",
+            Self::BackgroundAndLights => " with the background, stage and lights randomised (`rig.toml`)",
+            Self::Recommended => " with the recommended domain randomisation (`rig.toml`)",
+        }
+    }
 }
 
 impl DemoPlan {
@@ -55,13 +86,21 @@ impl DemoPlan {
             test_count: 40,
             input: 96,
             epochs: 40,
-            randomise: false,
+            look: DemoLook::Default,
         }
     }
 
-    /// The quick demo: the pyramid only, 64 px input.
+    /// The quick demo: the pyramid only, 64 px input, 2,000 images with the background,
+    /// stage and lights randomised (at 400 of the default rig's look, the network was worse
+    /// than a constant on a lighter background; docs/robustness.md).
     pub fn quick() -> Self {
-        Self { artefacts: vec!["pyramid".into()], input: 64, ..Self::full() }
+        Self {
+            artefacts: vec!["pyramid".into()],
+            input: 64,
+            count: 2000,
+            look: DemoLook::BackgroundAndLights,
+            ..Self::full()
+        }
     }
 
     /// `count` training samples per artefact, and a fifth of them (at least 2) for the test.
@@ -88,8 +127,9 @@ impl DemoPlan {
         cfg.train.lr = 1e-3;
         cfg.train.batch = 16;
         cfg.train.max_epochs = self.epochs;
-        if self.randomise {
-            // Randomised looks are learnt better with photometric augmentation on top.
+        if self.look == DemoLook::Recommended {
+            // The recommended ranges are learnt better with photometric augmentation on top
+            // (the quick demo's background and lights measured better without).
             cfg.train.augment = Augment::photometric();
         }
         cfg
@@ -140,9 +180,7 @@ pub fn run(plan: &DemoPlan, out: &Path, events: &dyn Fn(DemoEvent)) -> Result<De
     rig.camera.image_size = Some(plan.image);
     let camera = rig.validate(Path::new("default.toml"))?;
     let mut train_rig = rig.clone();
-    if plan.randomise {
-        train_rig.randomise = Randomise::recommended();
-    }
+    train_rig.randomise = plan.look.randomise();
     write(&out.join("rig.toml"), train_rig.to_toml().as_bytes())?;
 
     let [w, h] = plan.image;
@@ -239,7 +277,7 @@ pub fn markdown(r: &DemoReport, out: &Path) -> String {
         p.count,
         p.image[0],
         p.image[1],
-        if p.randomise { " with the recommended domain randomisation (`rig.toml`)" } else { " on the default rig" },
+        p.look.describe(),
         p.artefacts.len(),
         p.test_count,
         t.parameters,

@@ -415,6 +415,26 @@ impl Randomise {
         *self == Self::default()
     }
 
+    /// Only what a new user changes first, the background, the stage disc and the lights: 30 %
+    /// of the samples as the rig draws them; the rest with background and stage colours
+    /// (0 to 0.5 grey), ring and key intensities, the key light's side and height, and the
+    /// ambient drawn. What the quick demo trains on: at its 2,000 images it holds up on a
+    /// lighter background, other lighting and Cycles renders (docs/robustness.md, "The
+    /// demo"), where the recommended ranges need more images.
+    pub fn background_and_lights() -> Self {
+        Self {
+            unchanged_probability: Some(0.3),
+            background_color: Some([[0.0; 3], [0.5; 3]]),
+            stage_color: Some([[0.0; 3], [0.5; 3]]),
+            ring_intensity_scale: Some([0.4, 1.6]),
+            key_irradiance_scale: Some([0.2, 2.5]),
+            key_azimuth_deg: Some([-180.0, 180.0]),
+            key_elevation_deg: Some([20.0, 80.0]),
+            ambient: Some([[0.0; 3], [0.08; 3]]),
+            ..Self::default()
+        }
+    }
+
     /// The randomisation measured to serve best on the default rig (docs/robustness.md): 30 %
     /// of the samples as the rig draws them; the rest with background and stage colours,
     /// light intensities, the key light's side and height, up to two extra lamps, ambient,

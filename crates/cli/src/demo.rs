@@ -19,8 +19,8 @@ enum Look {
 Stages: 1 dataset (the four bundled artefacts on the default rig; --quick: the pyramid,
 its background, stage and lights randomised; see --look), 2 training (the paper's
 network 3: simple blocks, one dense layer, Adam), 3 evaluation on the validation split and on
-a held-out test set rendered with another seed, 4 report. About 15 minutes here; --quick
-about 2. Rerunning resumes where it stopped.
+a held-out test set rendered with another seed, 4 report. About 4 minutes on 2 cores;
+--quick about 3. Rerunning resumes where it stopped.
 
 Example:
   photopose demo --out demo && xdg-open demo/report.html")]
@@ -28,7 +28,8 @@ pub struct Args {
     /// Output folder.
     #[arg(long, default_value = "photopose-demo")]
     out: PathBuf,
-    /// A smaller, faster run (the pyramid only, smaller images, fewer epochs).
+    /// A smaller, faster run: the pyramid only, 64 px input, 2,000 images with the
+    /// background, stage and lights randomised.
     #[arg(long)]
     quick: bool,
     /// The training images' look: `default` (the default rig's), `background-and-lights`

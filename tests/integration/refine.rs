@@ -296,3 +296,37 @@ fn a_rescue_frees_a_plate_whose_near_contour_settled_on_a_crease() {
     let (deg, mm, edge, converged) = run("on", &[]);
     assert!(converged && deg < 0.2 && mm < 0.5 && edge > 0.8, "{deg:.3} deg, {mm:.3} mm, edge support {edge:.2}");
 }
+
+/// On the real LM-O photographs the image's edges confirm little of any contour, and the
+/// edge stage drifts; where even the rescue leaves edge support below 0.7, the refiner
+/// returns the full-resolution region alignment instead (not called converged, with the
+/// reason). On the driller (obj 8, 47 instances) from 10 degrees, 10 mm and 20 mm off, that
+/// puts more instances within ADD 0.1 d than the edge stage's results.
+#[test]
+fn on_cluttered_photographs_the_region_alignment_replaces_unconfirmed_edges() {
+    let dir = tempfile::tempdir().unwrap();
+    let off = dir.path().join("off.json");
+    std::fs::write(&off, r#"{"region_fallback": false}"#).unwrap();
+    let run = |name: &str, extra: &[&str]| {
+        let out_dir = dir.path().join(name);
+        let root = data("real/lmo_test_000002");
+        let mut args = vec!["refine", "--bop", root.to_str().unwrap(), "--scene", "2", "--obj", "8"];
+        args.extend_from_slice(&["--max-rotation-error", "0.02", "--out", out_dir.to_str().unwrap()]);
+        args.extend_from_slice(extra);
+        let out = photopose(&args);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let text = std::fs::read_to_string(out_dir.join("results.jsonl")).unwrap();
+        text.lines().map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()).collect::<Vec<_>>()
+    };
+    let within = |rs: &[serde_json::Value]| {
+        rs.iter().filter(|r| r["add_after"].as_f64().unwrap() < 0.1 * r["diameter"].as_f64().unwrap()).count()
+    };
+    let edges = run("off", &["--options", off.to_str().unwrap()]);
+    let regions = run("on", &[]);
+    assert_eq!(edges.len(), regions.len());
+    let fallback: Vec<_> =
+        regions.iter().filter(|r| r["reason"].as_str().is_some_and(|m| m.contains("region alignment"))).collect();
+    assert!(fallback.len() * 2 > regions.len(), "{} of {} fell back", fallback.len(), regions.len());
+    assert!(fallback.iter().all(|r| r["converged"] == false && r["edge_support"].as_f64().unwrap() < 0.7));
+    assert!(within(&regions) > within(&edges) + 3, "{} against {}", within(&regions), within(&edges));
+}

@@ -231,6 +231,8 @@ pub struct InstanceResult {
     pub after: PoseDiff,
     /// The refiner's own verdict.
     pub converged: bool,
+    /// Why it is not converged (the refiner's reason), if not.
+    pub reason: Option<String>,
     /// Support fraction of the result.
     pub support: f64,
     /// Edge support of the result.
@@ -330,6 +332,7 @@ pub fn evaluate(cases: &[Case], spec: &EvalSpec) -> Result<Vec<InstanceResult>, 
                         before: pose_diff(&start, &c.gt),
                         after: pose_diff(&r.cam_from_model, &c.gt),
                         converged: r.converged,
+                        reason: r.reason.clone(),
                         support: r.support,
                         edge_support: r.edge_support,
                         sigma: r.sigma,

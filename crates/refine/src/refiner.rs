@@ -18,6 +18,8 @@ type M6 = SMatrix<f64, 6, 6>;
 /// Most rotation (degrees) from its start a result of the coarser retry may end at and
 /// still be called converged.
 const MAX_RETRY_TURN_DEG: f64 = 25.0;
+/// How far below the edge stage's region support the fallback's may be and still be taken.
+const FALLBACK_SUPPORT_MARGIN: f64 = 0.1;
 /// Measured edge offsets beyond this (px) are down-weighted (Huber) in the edge stage.
 const EDGE_HUBER_PX: f64 = 1.0;
 type V6 = SVector<f64, 6>;
@@ -85,6 +87,11 @@ pub struct Options {
     pub rescue_edge_support: f64,
     /// See `rescue_edge_support`, degrees.
     pub rescue_deg: f64,
+    /// When even the rescue leaves edge support below `rescue_edge_support`, return the
+    /// colour-region alignment at full resolution from the first start instead (no edge
+    /// stage): where the image's edges do not confirm the contour (clutter, occluders,
+    /// texture), the region statistics are the steadier measurement.
+    pub region_fallback: bool,
 }
 
 impl Default for Options {
@@ -109,6 +116,7 @@ impl Default for Options {
             edge_locator: lines::EdgeLocator::default(),
             rescue_edge_support: 0.7,
             rescue_deg: 8.0,
+            region_fallback: true,
         }
     }
 }
@@ -302,7 +310,7 @@ impl Refiner {
                 break;
             }
             for s in starts {
-                let mut r = self.refine_one(&pyr, s, coarser)?;
+                let mut r = self.refine_one(&pyr, s, coarser, false)?;
                 iterations += r.iterations;
                 // The wider basin is for starts a few tens of degrees off; a retry that
                 // turns the part further has found a near-symmetric twin, not the pose.
@@ -329,7 +337,7 @@ impl Refiner {
                     let turn = Isometry3::from_translation(pivot)
                         * Isometry3::from_rotation(DQuat::from_axis_angle(axis, angle))
                         * Isometry3::from_translation(-pivot);
-                    self.refine_one(&pyr, &(turn * base), 1)
+                    self.refine_one(&pyr, &(turn * base), 1, false)
                 })
                 .collect();
             for r in rescued {
@@ -344,6 +352,22 @@ impl Refiner {
             }
         }
         let mut best = best.expect("at least one start");
+        if self.options.region_fallback && best.edge_support < self.options.rescue_edge_support {
+            let mut r = self.refine_one(&pyr, &starts[0], 1, true)?;
+            iterations += r.iterations;
+            // Unless the region alignment lost the part (its support well below the edge
+            // stage's: a large part that full resolution alone cannot pull in).
+            if r.support >= best.support - FALLBACK_SUPPORT_MARGIN {
+                let why = r.reason.take().map(|m| format!("; {m}")).unwrap_or_default();
+                r.reason = Some(format!(
+                    "the image's edges confirm only {:.0} % of the contour: the full-resolution region \
+                     alignment, not verified by edges{why}",
+                    100.0 * best.edge_support
+                ));
+                r.converged = false;
+                best = r;
+            }
+        }
         best.iterations = iterations;
         Ok(best)
     }
@@ -452,13 +476,18 @@ impl Refiner {
     }
 
     /// One refinement from `start`; `coarser` multiplies the coarsest stride (a power of two).
-    fn refine_one(&self, pyr: &Pyramid, start: &Isometry3, coarser: u32) -> Result<Refined, RefineError> {
+    /// `region_only`: the region stage at full resolution alone (no coarser levels, no edge
+    /// stage).
+    fn refine_one(&self, pyr: &Pyramid, start: &Isometry3, coarser: u32, region_only: bool) -> Result<Refined, RefineError> {
         let o = &self.options;
+        let edge_iterations = if region_only { 0 } else { o.edge_iterations };
         let mut pose = *start;
         let Some(extent0) = self.extent_px(&pose) else {
             return Ok(self.not_converged(pose, 0, "the part's box reaches behind the camera".into()));
         };
-        let coarsest = if o.coarsest_stride > 0 {
+        let coarsest = if region_only {
+            1
+        } else if o.coarsest_stride > 0 {
             o.coarsest_stride
         } else {
             let s = (extent0 / self.options.stride_divisor).clamp(1.0, 16.0);
@@ -499,14 +528,14 @@ impl Refiner {
                     Err(reason) => return Ok(self.not_converged(pose, iterations, reason)),
                 };
                 iterations += 1;
-                if level == 0 && o.edge_iterations == 0 && motion < o.tolerance_px {
+                if level == 0 && edge_iterations == 0 && motion < o.tolerance_px {
                     settled = true;
                     break;
                 }
             }
         }
         let mut points = Vec::new();
-        for it in 0..o.edge_iterations {
+        for it in 0..edge_iterations {
             // The contour and creases are sampled afresh every other step: between samplings
             // the same surface points are followed, so the steps converge smoothly.
             if it % 2 == 0 {
@@ -558,8 +587,8 @@ impl Refiner {
             None => Sigma { rotation_deg: [f64::INFINITY; 3], translation_mm: [f64::INFINITY; 3] },
         };
         let reason = if !settled {
-            Some(if o.edge_iterations > 0 {
-                format!("did not settle within {} edge iterations", o.edge_iterations)
+            Some(if edge_iterations > 0 {
+                format!("did not settle within {edge_iterations} edge iterations")
             } else {
                 format!("did not settle within {} full-resolution iterations", o.final_iterations)
             })

@@ -438,24 +438,17 @@ impl Randomise {
     /// The randomisation measured to serve best on the default rig (docs/robustness.md): 30 %
     /// of the samples as the rig draws them; the rest with background and stage colours,
     /// light intensities, the key light's side and height, up to two extra lamps, ambient,
-    /// colour temperature, exposure, read noise and blur drawn. What `photopose demo --randomise` trains on, and what `photopose dataset rig
-    /// --randomise` turns on.
+    /// colour temperature, exposure, read noise and blur drawn ([`Self::background_and_lights`]
+    /// and the rest). What `photopose demo --randomise` trains on, and what `photopose
+    /// dataset rig --randomise` turns on.
     pub fn recommended() -> Self {
         Self {
-            unchanged_probability: Some(0.3),
-            background_color: Some([[0.0; 3], [0.5; 3]]),
-            stage_color: Some([[0.0; 3], [0.5; 3]]),
-            ring_intensity_scale: Some([0.4, 1.6]),
-            key_irradiance_scale: Some([0.2, 2.5]),
-            key_azimuth_deg: Some([-180.0, 180.0]),
-            key_elevation_deg: Some([20.0, 80.0]),
             extra_lamps: Some([0, 2]),
-            ambient: Some([[0.0; 3], [0.08; 3]]),
             color_temperature_k: Some([3000.0, 8000.0]),
             exposure_scale: Some([0.6, 1.5]),
             read_noise: Some([2.0, 14.0]),
             blur_sigma: Some([0.0, 1.0]),
-            ..Self::default()
+            ..Self::background_and_lights()
         }
     }
 

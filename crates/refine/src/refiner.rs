@@ -87,10 +87,12 @@ pub struct Options {
     pub rescue_edge_support: f64,
     /// See `rescue_edge_support`, degrees.
     pub rescue_deg: f64,
-    /// When even the rescue leaves edge support below `rescue_edge_support`, return the
-    /// colour-region alignment at full resolution from the first start instead (no edge
-    /// stage): where the image's edges do not confirm the contour (clutter, occluders,
-    /// texture), the region statistics are the steadier measurement.
+    /// When even the rescue leaves edge support below `rescue_edge_support` (so not with
+    /// the rescue off), return the colour-region alignment at full resolution from the
+    /// first start instead (no edge stage), unless its region support is more than 0.1
+    /// below: where the image's edges do not confirm the contour (clutter, occluders,
+    /// texture), the region statistics are the steadier measurement. Such a result is
+    /// never called converged; its `reason` says so.
     pub region_fallback: bool,
 }
 
@@ -181,7 +183,8 @@ pub struct Sigma {
 pub struct Refined {
     /// The refined pose.
     pub cam_from_model: Isometry3,
-    /// Whether it settled and the photograph supports it (see [`Options::min_support`]).
+    /// Whether it settled and the photograph supports it (see [`Options::min_support`];
+    /// never for the region fallback, [`Options::region_fallback`]).
     pub converged: bool,
     /// Why not, when it did not converge.
     pub reason: Option<String>,

@@ -663,6 +663,14 @@ mod tests {
         assert!(o.validate().unwrap_err().to_string().contains("options.min_support"));
         let o = Options { coarsest_stride: 3, ..Default::default() };
         assert!(o.validate().unwrap_err().to_string().contains("coarsest_stride"));
+        for (o, field) in [
+            (Options { rescue_edge_support: f64::NAN, ..Default::default() }, "options.rescue_edge_support"),
+            (Options { rescue_edge_support: 1.2, ..Default::default() }, "options.rescue_edge_support"),
+            (Options { rescue_deg: 0.0, ..Default::default() }, "options.rescue_deg"),
+            (Options { rescue_deg: f64::INFINITY, ..Default::default() }, "options.rescue_deg"),
+        ] {
+            assert!(o.validate().unwrap_err().to_string().contains(field), "{field}");
+        }
         assert!(Options::default().validate().is_ok());
     }
 

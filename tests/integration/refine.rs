@@ -243,8 +243,8 @@ fn a_coarser_retry_recovers_a_far_start() {
     let cam = Camera::pinhole(640, 480, 900.0, 900.0, 319.5, 239.5).unwrap();
     let gt = Isometry3::new(EulerAngles::from_degrees(25.0, -150.0, 30.0).to_quat(), DVec3::new(5.0, -3.0, 420.0));
     let img = rendered(&mesh, cam, gt);
-    // Without the rescue, which recovers some of these too.
-    let no_rescue = Options { rescue_edge_support: 0.0, ..Default::default() };
+    // Without the rescue, which recovers some of these too (and its fallback).
+    let no_rescue = Options { rescue: false, region_fallback: false, ..Default::default() };
     let once = Refiner::new(&mesh, cam, Options { retry_coarser: false, ..no_rescue.clone() }).unwrap();
     let retry = Refiner::new(&mesh, cam, no_rescue).unwrap();
     for seed in [28, 41] {
@@ -276,7 +276,7 @@ fn a_rescue_frees_a_plate_whose_near_contour_settled_on_a_crease() {
     let made = photopose(&["-q", "dataset", "generate", "--count", "50", "--seed", "1001", "--shard", "140/200", "--out", d]);
     assert!(made.status.success(), "{}", String::from_utf8_lossy(&made.stderr));
     let off = dir.path().join("off.json");
-    std::fs::write(&off, r#"{"rescue_edge_support": 0.0}"#).unwrap();
+    std::fs::write(&off, r#"{"rescue": false, "region_fallback": false}"#).unwrap();
     let run = |name: &str, extra: &[&str]| {
         let out_dir = dir.path().join(name);
         let mut args = vec!["refine", "--data", d, "--split", "all", "--perturb-deg", "5", "--perturb-mm", "5"];

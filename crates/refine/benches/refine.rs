@@ -1,8 +1,9 @@
 //! Refinement speed: one refinement from a start 5 degrees, 5 mm and 10 mm along the line of
 //! sight off, on images painted from the part's exact silhouette (grey part with noise on a
 //! dark, noisy background), at 640 x 480 and 2592 x 1944, for the NIST artefact and a
-//! 100k-triangle sphere, also with the rescue's extra starts forced; and one full-resolution silhouette with its contour (the bulk of an
-//! iteration) at a raster of 1.5 px per pixel of half the image width.
+//! 100k-triangle sphere, also with the rescue's extra starts forced; and one full-resolution
+//! silhouette with its contour (the bulk of an iteration) at a raster of 1.5 px per pixel
+//! of half the image width.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use glam::{DQuat, DVec3};
@@ -57,9 +58,10 @@ fn bench(c: &mut Criterion) {
             group.bench_function(format!("{name}_{}k_tri_{w}x{h}", mesh.num_triangles() / 1000), |b| {
                 b.iter(|| refiner.refine(&img, &start).unwrap())
             });
-            // The same with the rescue's four extra starts forced (edge support is below 1),
+            // The same with the rescue's four extra starts forced (edge support is below 1; the
+            // fallback off),
             // the cost of a result that explains few edges, as on cluttered photographs.
-            let rescued = Refiner::new(mesh, cam, Options { rescue_edge_support: 1.0, ..Options::default() }).unwrap();
+            let rescued = Refiner::new(mesh, cam, Options { confirmed_edge_support: 1.0, region_fallback: false, ..Options::default() }).unwrap();
             let r = rescued.refine(&img, &start).unwrap();
             eprintln!("{name} {w}x{h} rescued: {} iterations, edge support {:.3}", r.iterations, r.edge_support);
             group.bench_function(format!("{name}_{}k_tri_{w}x{h}_rescued", mesh.num_triangles() / 1000), |b| {

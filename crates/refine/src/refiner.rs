@@ -78,21 +78,22 @@ pub struct Options {
     /// How the edge stage locates the edge on each line's profile (default: the steepest
     /// fall; `half_way`: where it crosses half way between its two ends).
     pub edge_locator: lines::EdgeLocator,
-    /// When the best result's [`Refined::edge_support`] is below this, it is refined
-    /// again from itself turned by `rescue_deg` about the camera's x and y axes through the
-    /// part's centre (four more starts), and a result of those with at least this edge
-    /// support replaces it if better: a plate-like part whose near contour settled on the
-    /// crease above its thin front face, or a wall tilted about its own length, ends with
-    /// few of its edges explained. 0 turns it off.
-    pub rescue_edge_support: f64,
-    /// See `rescue_edge_support`, degrees.
+    /// The [`Refined::edge_support`] at which the image's edges confirm a result; below it
+    /// the `rescue` and then the `region_fallback` run.
+    pub confirmed_edge_support: f64,
+    /// Refine an unconfirmed result again from itself turned by `rescue_deg` about the
+    /// camera's x and y axes through the part's centre (four more starts), and let a
+    /// result of those that is confirmed replace it if better: a plate-like part whose near
+    /// contour settled on the crease above its thin front face, or a wall tilted about its
+    /// own length, ends with few of its edges explained.
+    pub rescue: bool,
+    /// See `rescue`, degrees.
     pub rescue_deg: f64,
-    /// When even the rescue leaves edge support below `rescue_edge_support` (so not with
-    /// the rescue off), return the colour-region alignment at full resolution from the
-    /// first start instead (no edge stage), unless its region support is more than 0.1
-    /// below: where the image's edges do not confirm the contour (clutter, occluders,
-    /// texture), the region statistics are the steadier measurement. Such a result is
-    /// never called converged; its `reason` says so.
+    /// Return, for a result still unconfirmed, the colour-region alignment at full
+    /// resolution from the first start instead (no edge stage), unless its region support
+    /// is more than 0.1 below: where the image's edges do not confirm the contour (clutter,
+    /// occluders, texture), the region statistics are the steadier measurement. Such a
+    /// result is never called converged; its `reason` says so.
     pub region_fallback: bool,
 }
 
@@ -116,7 +117,8 @@ impl Default for Options {
             histogram_rate: 0.5,
             retry_coarser: true,
             edge_locator: lines::EdgeLocator::default(),
-            rescue_edge_support: 0.7,
+            confirmed_edge_support: 0.7,
+            rescue: true,
             rescue_deg: 8.0,
             region_fallback: true,
         }
@@ -155,8 +157,8 @@ impl Options {
             return bad("min_support", "must be 0 to 1");
         }
 
-        if !(0.0..=1.0).contains(&self.rescue_edge_support) {
-            return bad("rescue_edge_support", "must be 0 to 1");
+        if !(0.0..=1.0).contains(&self.confirmed_edge_support) {
+            return bad("confirmed_edge_support", "must be 0 to 1");
         }
         if !(self.rescue_deg > 0.0 && self.rescue_deg <= 45.0) {
             return bad("rescue_deg", "must be in (0, 45]");
@@ -195,7 +197,7 @@ pub struct Refined {
     pub support: f64,
     /// Fraction of the contour's lines with an image edge (as the edge stage locates it)
     /// within half a pixel. On rendered images a wrong pose scores low and calls for the
-    /// rescue ([`Options::rescue_edge_support`]); on cluttered photographs wrong poses
+    /// rescue ([`Options::confirmed_edge_support`]); on cluttered photographs wrong poses
     /// score as high as right ones, so the verdict does not use it.
     pub edge_support: f64,
     /// RMS distance between the contour and the edges the supported lines found, px.
@@ -328,8 +330,9 @@ impl Refiner {
                 keep_better(&mut best, r);
             }
         }
+        let confirmed = |r: &Refined| r.edge_support >= self.options.confirmed_edge_support;
         let found = best.as_ref().expect("at least one start");
-        if found.edge_support < self.options.rescue_edge_support {
+        if self.options.rescue && !confirmed(found) {
             let base = found.cam_from_model;
             let pivot = base.transform_point(self.mesh.centre());
             let angle = self.options.rescue_deg.to_radians();
@@ -349,13 +352,13 @@ impl Refiner {
                 // Only a result that explains the edges may replace the first: on
                 // cluttered photographs, where no pose does, the extra starts would
                 // otherwise trade one unexplained pose for another.
-                if r.edge_support >= self.options.rescue_edge_support {
+                if confirmed(&r) {
                     keep_better(&mut best, r);
                 }
             }
         }
         let mut best = best.expect("at least one start");
-        if self.options.region_fallback && best.edge_support < self.options.rescue_edge_support {
+        if self.options.region_fallback && !confirmed(&best) {
             let mut r = self.refine_one(&pyr, &starts[0], 1, true)?;
             iterations += r.iterations;
             // Unless the region alignment lost the part (its support well below the edge
@@ -664,8 +667,8 @@ mod tests {
         let o = Options { coarsest_stride: 3, ..Default::default() };
         assert!(o.validate().unwrap_err().to_string().contains("coarsest_stride"));
         for (o, field) in [
-            (Options { rescue_edge_support: f64::NAN, ..Default::default() }, "options.rescue_edge_support"),
-            (Options { rescue_edge_support: 1.2, ..Default::default() }, "options.rescue_edge_support"),
+            (Options { confirmed_edge_support: f64::NAN, ..Default::default() }, "options.confirmed_edge_support"),
+            (Options { confirmed_edge_support: 1.2, ..Default::default() }, "options.confirmed_edge_support"),
             (Options { rescue_deg: 0.0, ..Default::default() }, "options.rescue_deg"),
             (Options { rescue_deg: f64::INFINITY, ..Default::default() }, "options.rescue_deg"),
         ] {

@@ -537,6 +537,14 @@ fn randomised_appearance_is_recorded_deterministic_and_leaves_geometry() {
         "plain_seeds.toml",
     );
     assert!(e.contains("randomise.part_texture_seeds") && e.contains("pbf"), "{e}");
+    let e = fail(
+        &|r| {
+            r.texture.kind = "none".into();
+            r.randomise.part_plain_probability = Some(0.5);
+        },
+        "plain_without_maps.toml",
+    );
+    assert!(e.contains("randomise.part_plain_probability") && e.contains("surface maps"), "{e}");
 }
 
 /// Another renderer's pinhole view comes back through the rig's lens and sensor: a spot
@@ -753,6 +761,69 @@ fn randomised_surface_maps_change_only_the_part() {
         let k = a["part_texel_scale"].as_f64().unwrap() as f32;
         assert!(levels.contains(&k), "{k} not one of {levels:?}");
     }
+}
+
+/// `part_plain_probability` draws the part as one plain metal on some samples: only the
+/// part changes, the plain ones lose the maps' texture (their part's pixel-to-pixel
+/// variation falls below the textured rig's), and the Cycles description, which draws the
+/// maps' mean anyway, is the same for plain and textured samples.
+#[test]
+fn randomised_plain_parts_change_only_the_part_and_lose_the_maps_texture() {
+    // The maps' texels 4 times their size, so that their texture shows at this image size.
+    let coarse = |rig: &mut photopose_dataset::rig::Rig| rig.randomise.part_texel_scale = Some([4.0, 4.0]);
+    let (dir, plain_parts, drawn) = changes_only_the_part(
+        "plain_parts",
+        |rig| {
+            coarse(rig);
+            rig.randomise.part_plain_probability = Some(0.6);
+        },
+        |a| a["part_plain"].as_bool() == Some(true),
+    );
+    let (_, textured_rig, _, _) = plain_and_changed(dir.path(), "textured", coarse);
+    let textured = dir.path().join("textured");
+    generate(&textured_rig, &textured, &[]);
+    // Mean absolute second difference along rows (texture, not the shading's gradient),
+    // inside the part's mask shrunk by 2 px (away from its contour).
+    let roughness_of = |data: &Path, l: &photopose_dataset::store::Label| {
+        let img = image::open(data.join(&l.image)).unwrap().to_luma8();
+        let mask = image::open(plain_parts.join(l.mask_visib.as_ref().unwrap())).unwrap().to_luma8();
+        let inside = |x: u32, y: u32| {
+            (x >= 2 && y >= 2 && x + 2 < mask.width() && y + 2 < mask.height())
+                && (0..5).all(|d| mask.get_pixel(x + d - 2, y)[0] > 0 && mask.get_pixel(x, y + d - 2)[0] > 0)
+        };
+        let mut d = Vec::new();
+        for y in 0..img.height() {
+            for x in 1..img.width() - 1 {
+                if inside(x - 1, y) && inside(x + 1, y) {
+                    let v = |x: u32| f64::from(img.get_pixel(x, y)[0]);
+                    d.push((v(x - 1) - 2.0 * v(x) + v(x + 1)).abs());
+                }
+            }
+        }
+        d.iter().sum::<f64>() / d.len() as f64
+    };
+    let labels = labels_of(&plain_parts);
+    let mut plain_count = 0;
+    for (l, a) in labels.iter().zip(&drawn) {
+        if a["part_plain"].as_bool() == Some(true) {
+            plain_count += 1;
+            assert!(a.get("part_texel_scale").is_none(), "a plain part records no texel factor: {a}");
+            let (p, t) = (roughness_of(&plain_parts, l), roughness_of(&textured, l));
+            assert!(p < 0.7 * t, "sample {}: second difference {p:.3} plain against {t:.3} textured", l.id);
+        }
+    }
+    assert!(plain_count < labels.len(), "every sample drew a plain part");
+    let scenes = dir.path().join("scenes");
+    let out = photopose(&["dataset", "describe", plain_parts.to_str().unwrap(), "--out", scenes.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let surfaces: std::collections::BTreeSet<String> = labels
+        .iter()
+        .map(|l| {
+            let text = std::fs::read_to_string(scenes.join(format!("scene_{:06}.json", l.id))).unwrap();
+            serde_json::from_str::<serde_json::Value>(&text).unwrap()["part"]["surface"].to_string()
+        })
+        .collect();
+    assert_eq!(surfaces.len(), 1, "{surfaces:?}");
 }
 
 /// Distractors, occluders and extra lamps: drawn, recorded in the label with where each

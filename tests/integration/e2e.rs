@@ -10,7 +10,18 @@ fn demo_quick_path_end_to_end() {
     let out = dir.path().join("demo");
     // The default rig's look: at 120 images the quick demo's randomised look is not learnt yet.
     let run = || {
-        photopose(&["demo", "--quick", "--look", "default", "--count", "120", "--epochs", "20", "--out", out.to_str().unwrap()])
+        photopose(&[
+            "demo",
+            "--quick",
+            "--look",
+            "default",
+            "--count",
+            "120",
+            "--epochs",
+            "20",
+            "--out",
+            out.to_str().unwrap(),
+        ])
     };
     let r = run();
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));

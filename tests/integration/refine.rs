@@ -273,7 +273,8 @@ fn a_rescue_frees_a_plate_whose_near_contour_settled_on_a_crease() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path().join("d");
     let d = d.to_str().unwrap();
-    let made = photopose(&["-q", "dataset", "generate", "--count", "50", "--seed", "1001", "--shard", "140/200", "--out", d]);
+    let made =
+        photopose(&["-q", "dataset", "generate", "--count", "50", "--seed", "1001", "--shard", "140/200", "--out", d]);
     assert!(made.status.success(), "{}", String::from_utf8_lossy(&made.stderr));
     let off = dir.path().join("off.json");
     std::fs::write(&off, r#"{"rescue": false, "region_fallback": false}"#).unwrap();
@@ -288,7 +289,10 @@ fn a_rescue_frees_a_plate_whose_near_contour_settled_on_a_crease() {
         let r: serde_json::Value = serde_json::from_str(text.lines().next().unwrap()).unwrap();
         assert_eq!((r["im_id"].as_u64(), r["obj_id"].as_u64()), (Some(140), Some(3)));
         let a = &r["after"];
-        let (deg, mm) = (a["rotation_deg"].as_f64().unwrap(), a["across_mm"].as_f64().unwrap().hypot(a["along_mm"].as_f64().unwrap()));
+        let (deg, mm) = (
+            a["rotation_deg"].as_f64().unwrap(),
+            a["across_mm"].as_f64().unwrap().hypot(a["along_mm"].as_f64().unwrap()),
+        );
         (deg, mm, r["edge_support"].as_f64().unwrap(), r["converged"].as_bool().unwrap())
     };
     let (deg, mm, edge, _) = run("off", &["--options", off.to_str().unwrap()]);

@@ -252,21 +252,11 @@ pub fn describe(data: &Store, out: &Path) -> Result<usize, DatasetError> {
 /// averaged (albedo and roughness over every texel of every skin), or plain Ti-64 without
 /// maps.
 fn part_surface(data: &Store, rig: &crate::rig::Rig, seed: u64) -> Result<SurfaceDesc, DatasetError> {
-    let Some(sets) = crate::scene::rig_maps_seeded(rig, &data.dir, seed)? else {
-        return Ok(SurfaceDesc::from(&MaterialDesc::ti64()));
+    let plain = match crate::scene::rig_maps_seeded(rig, &data.dir, seed)? {
+        Some(sets) => crate::scene::plain_metal(&sets),
+        None => MaterialDesc::ti64(),
     };
-    let (mut albedo, mut roughness, mut n) = ([0.0f64; 3], 0.0f64, 0usize);
-    for set in &sets {
-        for (a, r) in set.albedo.iter().zip(&set.roughness) {
-            for c in 0..3 {
-                albedo[c] += f64::from(a[c]);
-            }
-            roughness += f64::from(*r);
-            n += 1;
-        }
-    }
-    let n = n.max(1) as f64;
-    Ok(SurfaceDesc { base_color: albedo.map(|a| (a / n) as f32), metallic: 1.0, roughness: (roughness / n) as f32 })
+    Ok(SurfaceDesc::from(&plain))
 }
 
 /// A linear-light RGB image.

@@ -366,8 +366,16 @@ impl Rig {
                 "randomise.part_texture_seeds: needs texture.kind = \"pbf\" (maps synthesised per seed)",
             ));
         }
-        if self.randomise.part_texel_scale.is_some() && !["pbf", "maps"].contains(&self.texture.kind.as_str()) {
-            return Err(bad(path, "randomise.part_texel_scale: needs surface maps (texture.kind \"pbf\" or \"maps\")"));
+        for (field, set) in [
+            ("part_texel_scale", self.randomise.part_texel_scale.is_some()),
+            ("part_plain_probability", self.randomise.part_plain_probability.is_some()),
+        ] {
+            if set && !["pbf", "maps"].contains(&self.texture.kind.as_str()) {
+                return Err(bad(
+                    path,
+                    format!("randomise.{field}: needs surface maps (texture.kind \"pbf\" or \"maps\")"),
+                ));
+            }
         }
         let l = &self.lights;
         if l.ring_lamps == 0 || !(0.0..1.0).contains(&l.intensity_jitter) {
@@ -407,7 +415,10 @@ impl Rig {
                     .map_err(|e| bad(path, format!("texture.size/pitch_mm: {}", e.message)))?;
             }
             let factor = t.texel_mm / t.pitch_mm;
-            if !(factor >= 1.0 && (factor - factor.round()).abs() < 1e-6 && t.size.is_multiple_of(factor.round() as usize)) {
+            if !(factor >= 1.0
+                && (factor - factor.round()).abs() < 1e-6
+                && t.size.is_multiple_of(factor.round() as usize))
+            {
                 return Err(bad(
                     path,
                     format!(

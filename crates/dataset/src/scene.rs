@@ -56,12 +56,35 @@ pub(crate) fn rig_maps_seeded(
     })
 }
 
+/// One plain metal with the mean colour and roughness of surface maps: the part as drawn
+/// without its maps (`[randomise] part_plain_probability`, and the scene descriptions other
+/// renderers draw).
+pub(crate) fn plain_metal(sets: &[photopose_texture::maps::MapSet]) -> MaterialDesc {
+    let (mut albedo, mut roughness, mut n) = ([0.0f64; 3], 0.0f64, 0usize);
+    for set in sets {
+        for (a, r) in set.albedo.iter().zip(&set.roughness) {
+            for c in 0..3 {
+                albedo[c] += f64::from(a[c]);
+            }
+            roughness += f64::from(*r);
+            n += 1;
+        }
+    }
+    let n = n.max(1) as f64;
+    MaterialDesc {
+        base_color: albedo.map(|a| (a / n) as f32),
+        roughness: (roughness / n) as f32,
+        ..MaterialDesc::ti64()
+    }
+}
+
 /// What tells the part's materials apart: the maps' seed, texel and roughness draws.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
 struct PartLook {
     texture: Option<u32>,
     texel_bits: Option<u32>,
     roughness_bits: Option<u32>,
+    plain: bool,
 }
 
 impl PartLook {
@@ -70,6 +93,7 @@ impl PartLook {
             texture: a.part_texture,
             texel_bits: a.part_texel_scale.map(f32::to_bits),
             roughness_bits: a.part_roughness_scale.map(f32::to_bits),
+            plain: a.part_plain == Some(true),
         }
     }
 }
@@ -92,6 +116,9 @@ pub struct RigRenderer {
     /// The part's materials with the maps of the `[randomise]` texture seeds after the
     /// rig's own (`part_texture` 1, 2, ...).
     part_textures: Vec<GpuMaterial>,
+    /// The plain metal of each set of maps (the rig's, then the texture seeds'), where the
+    /// `[randomise]` draws plain parts; else empty.
+    plain_parts: Vec<MaterialDesc>,
     /// The part's material for each look drawn so far (maps, texel and roughness factors),
     /// sharing the textures above; made on first use.
     part_mats: std::collections::HashMap<PartLook, GpuMaterial>,
@@ -121,8 +148,15 @@ impl RigRenderer {
         let rs = &rig.rotation_stage;
         let disc = renderer.upload(&crate::artefacts::stage_disc(rs.disc_radius_mm, rs.disc_height_mm))?;
         let disc_mat = renderer.upload_material(&MaterialDesc::matte(rs.disc_color, 0.7))?;
+        let plain = rig.randomise.part_plain_probability.is_some();
+        let mut plain_parts = Vec::new();
         let part_desc = match rig_maps(rig, rig_dir)? {
-            Some(sets) => MaterialDesc::textured_metal(SurfaceMaps::from_texture(&sets)?),
+            Some(sets) => {
+                if plain {
+                    plain_parts.push(plain_metal(&sets));
+                }
+                MaterialDesc::textured_metal(SurfaceMaps::from_texture(&sets)?)
+            }
             None => MaterialDesc::ti64(),
         };
         let part_mat = renderer.upload_material(&part_desc)?;
@@ -133,6 +167,9 @@ impl RigRenderer {
             .skip(1)
             .map(|seed| {
                 let sets = rig_maps_seeded(rig, rig_dir, seed)?.expect("validated: texture.kind = \"pbf\"");
+                if plain {
+                    plain_parts.push(plain_metal(&sets));
+                }
                 Ok(renderer.upload_material(&MaterialDesc::textured_metal(SurfaceMaps::from_texture(&sets)?))?)
             })
             .collect::<Result<Vec<_>, DatasetError>>()?;
@@ -203,6 +240,7 @@ impl RigRenderer {
             disc_mat,
             part_mat,
             part_textures,
+            plain_parts,
             part_mats: Default::default(),
             background,
             backgrounds,
@@ -284,7 +322,17 @@ impl RigRenderer {
         let mesh = &self.parts[part].0;
         let lights = sample_lights(&self.rig, &p.cam_from_world, s, a);
         let look = PartLook::of(a);
-        if look != PartLook::default() && !self.part_mats.contains_key(&look) {
+        if look.plain && !self.part_mats.contains_key(&look) {
+            let k = a.part_texture.unwrap_or(0) as usize;
+            let desc = self.plain_parts.get(k).ok_or_else(|| DatasetError::Config {
+                path: "randomised.part_plain".into(),
+                message: format!("texture {k}: this rig's [randomise] draws no plain parts from it"),
+            })?;
+            let desc =
+                MaterialDesc { roughness: desc.roughness * a.part_roughness_scale.unwrap_or(1.0), ..desc.clone() };
+            let m = self.renderer.upload_material(&desc)?;
+            self.part_mats.insert(look, m);
+        } else if look != PartLook::default() && !self.part_mats.contains_key(&look) {
             let base = match a.part_texture {
                 Some(k) if k > 0 => self.part_textures.get(k as usize - 1).ok_or_else(|| DatasetError::Config {
                     path: "randomised.part_texture".into(),

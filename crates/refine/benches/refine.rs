@@ -61,7 +61,12 @@ fn bench(c: &mut Criterion) {
             // The same with the rescue's four extra starts forced (edge support is below 1; the
             // fallback off),
             // the cost of a result that explains few edges, as on cluttered photographs.
-            let rescued = Refiner::new(mesh, cam, Options { confirmed_edge_support: 1.0, region_fallback: false, ..Options::default() }).unwrap();
+            let rescued = Refiner::new(
+                mesh,
+                cam,
+                Options { confirmed_edge_support: 1.0, region_fallback: false, ..Options::default() },
+            )
+            .unwrap();
             let r = rescued.refine(&img, &start).unwrap();
             eprintln!("{name} {w}x{h} rescued: {} iterations, edge support {:.3}", r.iterations, r.edge_support);
             group.bench_function(format!("{name}_{}k_tri_{w}x{h}_rescued", mesh.num_triangles() / 1000), |b| {

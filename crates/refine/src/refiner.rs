@@ -484,7 +484,13 @@ impl Refiner {
     /// One refinement from `start`; `coarser` multiplies the coarsest stride (a power of two).
     /// `region_only`: the region stage at full resolution alone (no coarser levels, no edge
     /// stage).
-    fn refine_one(&self, pyr: &Pyramid, start: &Isometry3, coarser: u32, region_only: bool) -> Result<Refined, RefineError> {
+    fn refine_one(
+        &self,
+        pyr: &Pyramid,
+        start: &Isometry3,
+        coarser: u32,
+        region_only: bool,
+    ) -> Result<Refined, RefineError> {
         let o = &self.options;
         let edge_iterations = if region_only { 0 } else { o.edge_iterations };
         let mut pose = *start;

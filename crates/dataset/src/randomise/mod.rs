@@ -99,6 +99,13 @@ pub struct Randomise {
     /// across the range. Needs surface maps (`texture.kind` "pbf" or "maps").
     #[serde(skip_serializing_if = "Option::is_none")]
     pub part_texel_scale: Option<[f32; 2]>,
+    /// Probability (0 to 1) that a sample shows the part as one plain metal, its surface
+    /// maps' mean colour and roughness without the maps (no scan tracks, powder or normal
+    /// detail; the roughness still scaled by `part_roughness_scale`): a finish other than
+    /// the synthesised one, as a machined or blasted part, or another renderer that does not
+    /// carry the maps, shows. Needs surface maps (`texture.kind` "pbf" or "maps").
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub part_plain_probability: Option<f64>,
     /// How many lamps the ring light has (1 to 24; its total intensity is kept), evenly
     /// spaced around the lens.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -196,6 +203,10 @@ pub struct Randomised {
     pub part_texture: Option<u32>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub part_texel_scale: Option<f32>,
+    /// `Some(true)`: the part is drawn as one plain metal, the mean of the maps of
+    /// `part_texture` (see [`Randomise::part_plain_probability`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub part_plain: Option<bool>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub key_elevation_deg: Option<f32>,
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -351,10 +362,15 @@ impl Randomise {
             let field = if self.clutter_size_mm.is_some() { "clutter_size_mm" } else { "clutter_color" };
             return Err(bad(field, "needs randomise.distractors or randomise.occluders".into()));
         }
-        if let Some(p) = self.unchanged_probability
-            && !(0.0..=1.0).contains(&p)
-        {
-            return Err(bad("unchanged_probability", format!("{p}: give 0 to 1")));
+        for (field, p) in [
+            ("unchanged_probability", self.unchanged_probability),
+            ("part_plain_probability", self.part_plain_probability),
+        ] {
+            if let Some(p) = p
+                && !(0.0..=1.0).contains(&p)
+            {
+                return Err(bad(field, format!("{p}: give 0 to 1")));
+            }
         }
         if let Some(n) = self.background_textures
             && !(1..=MAX_BACKGROUND_TEXTURES).contains(&n)
@@ -567,7 +583,13 @@ pub fn draw(r: &Randomise, seed: u64, index: u64, backgrounds: &[String]) -> Ran
     let (which_seed, which_texel) = (surface.random::<f32>(), surface.random::<f32>());
     let pick = |u: f32, v: &[f32]| v[((u * v.len() as f32) as usize).min(v.len() - 1)];
     let part_texture = r.part_texture_seeds.map(|n| ((which_seed * n as f32) as u32).min(n - 1));
-    let part_texel_scale = r.part_texel_scale.map(|_| pick(which_texel, &r.texel_levels()));
+    let part_plain = r
+        .part_plain_probability
+        .is_some_and(|p| stream(seed, index, b"plainmtl").random::<f32>() < p as f32)
+        .then_some(true);
+    // A plain part shows no map texels.
+    let part_texel_scale =
+        r.part_texel_scale.filter(|_| part_plain.is_none()).map(|_| pick(which_texel, &r.texel_levels()));
     let gamma = r.gamma.map(|[a, b]| a + (b - a) * stream(seed, index, b"sensor\0\0").random::<f32>());
     let mut lamps = stream(seed, index, b"lamps\0\0\0");
     let key_elevation_deg = r.key_elevation_deg.map(|[a, b]| a + (b - a) * lamps.random::<f32>());
@@ -621,6 +643,7 @@ pub fn draw(r: &Randomise, seed: u64, index: u64, backgrounds: &[String]) -> Ran
     Randomised {
         part_texture,
         part_texel_scale,
+        part_plain,
         ring_lamps,
         calibration_offset,
         gamma,
@@ -775,6 +798,32 @@ mod tests {
     }
 
     #[test]
+    fn plain_parts_come_from_their_own_stream_with_their_probability_and_show_no_texels() {
+        let r = Randomise { part_texel_scale: Some([0.5, 2.0]), part_plain_probability: Some(0.4), ..full() };
+        let plain = (0..1000)
+            .filter(|&i| {
+                let d = draw(&r, 3, i, &[]);
+                let without = draw(&Randomise { part_plain_probability: None, ..r.clone() }, 3, i, &[]);
+                match d.part_plain {
+                    // A plain part has no texels to scale; everything else is drawn as without.
+                    Some(true) => assert_eq!(
+                        Randomised { part_plain: None, part_texel_scale: without.part_texel_scale, ..d },
+                        without
+                    ),
+                    _ => assert_eq!(d, without),
+                }
+                d.part_plain == Some(true)
+            })
+            .count();
+        assert!((350..450).contains(&plain), "{plain} of 1000 plain at probability 0.4");
+        assert!(
+            (0..50).all(|i| draw(&Randomise { part_plain_probability: Some(0.0), ..full() }, 3, i, &[])
+                .part_plain
+                .is_none())
+        );
+    }
+
+    #[test]
     fn background_textures_are_drawn_with_their_probability() {
         let r = Randomise { background_textures: Some(5), background_texture_probability: Some(0.4), ..full() };
         let drawn: Vec<_> = (0..2000).map(|i| draw(&r, 1, i, &[])).collect();
@@ -866,6 +915,8 @@ mod tests {
                 Randomise { background_texture_probability: Some(0.5), ..Default::default() },
                 "background_texture_probability",
             ),
+            (Randomise { part_plain_probability: Some(1.5), ..Default::default() }, "part_plain_probability"),
+            (Randomise { part_plain_probability: Some(f64::NAN), ..Default::default() }, "part_plain_probability"),
         ];
         for (r, field) in cases {
             let e = r.validate(rig).unwrap_err().to_string();

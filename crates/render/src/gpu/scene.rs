@@ -78,8 +78,7 @@ impl Light {
                 }
             }
             Light::Spot { position, direction, inner_deg, outer_deg, intensity } => {
-                if !(position.is_finite() && finite3(*intensity) && direction.length() > 0.0 && direction.is_finite())
-                {
+                if !(position.is_finite() && finite3(*intensity) && direction.length() > 0.0 && direction.is_finite()) {
                     return Err(Invalid::new(
                         "light",
                         format!(

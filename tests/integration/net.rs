@@ -133,6 +133,28 @@ fn a_cosine_schedule_anneals_the_learning_rate_it_trains_at() {
     assert_ne!(a[2], b[2], "epoch 3 at a quarter of the rate");
 }
 
+/// The saved weights carry the translation calibration: `train` reports the shift it
+/// added, and on the validation images it was computed on the bundle's mean depth error
+/// is gone (it is not zero before: the shift is not).
+#[test]
+fn the_saved_network_has_no_mean_depth_error_on_its_validation_images() {
+    let t = trained();
+    let shift: Vec<f64> =
+        t.resumed["translation_shift"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+    assert!(shift[2].abs() > 1e-4, "no depth shift was added: {shift:?}");
+    let (p, data) = predictor(t);
+    let (rep, _) =
+        photopose_net::eval::evaluate(&p, &data, &t.data, Some(photopose_dataset::store::Split::Val), None).unwrap();
+    // The shift in mm of depth (the normalised z output spans max - min).
+    let norm = data.manifest.normalisation;
+    let shift_mm = shift[2] * (norm.max[2] - norm.min[2]);
+    assert!(
+        rep.depth_bias_mm.abs() < 0.01 * shift_mm.abs(),
+        "depth bias {} mm after a shift of {shift_mm} mm",
+        rep.depth_bias_mm
+    );
+}
+
 #[test]
 fn evaluation_beats_predicting_the_mean() {
     let t = trained();

@@ -286,6 +286,10 @@ pub fn run_train(a: TrainArgs) -> anyhow::Result<()> {
         r.best.mae_phys[..3].iter().sum::<f64>() / 3.0,
         r.best.mae_phys[5]
     );
+    if r.translation_shift != [0.0; 3] {
+        let [x, y, z] = r.translation_shift;
+        println!("  translation outputs calibrated on the validation images: {x:+.4} {y:+.4} {z:+.4} added");
+    }
     Ok(())
 }
 

@@ -122,6 +122,11 @@ pub struct TrainConfig {
     pub augment: Augment,
     /// libtorch intra-op threads (0: libtorch's default).
     pub threads: i32,
+    /// Before the best weights are saved, remove their mean error on the (un-augmented)
+    /// validation images from the output layer's bias of the three translation outputs: a
+    /// network trained on augmented batches otherwise keeps an offset, mostly in depth, that
+    /// differs from run to run (docs/robustness.md).
+    pub calibrate_translation: bool,
 }
 
 impl Default for TrainConfig {
@@ -138,6 +143,7 @@ impl Default for TrainConfig {
             seed: 1,
             augment: Augment::default(),
             threads: 0,
+            calibrate_translation: true,
         }
     }
 }

@@ -50,6 +50,10 @@ pub struct TrainReport {
     pub resumed_from: usize,
     /// Mean wall time of the logged epochs, s.
     pub seconds_per_epoch: f64,
+    /// What was added to the translation outputs of the saved weights (output units:
+    /// normalised, or crop-relative for a crop network); zeros without
+    /// `calibrate_translation`.
+    pub translation_shift: [f64; 3],
 }
 
 /// Write the whole log as `log.jsonl` and `log.csv` in `out` (each atomically).

@@ -36,6 +36,10 @@ struct State {
     /// The optimiser state of the last epoch in `last/` (written with the weights).
     #[serde(default)]
     optimiser: String,
+    /// The translation shift of the weights in `bundle/` (see
+    /// [`TrainConfig::calibrate_translation`]).
+    #[serde(default)]
+    best_translation_shift: [f64; 3],
 }
 
 fn legacy_weights() -> String {
@@ -109,21 +113,32 @@ fn augment(x: &Tensor, a: &Augment) -> Tensor {
     y.clamp(0.0, 1.0)
 }
 
-/// Validation loss and per-DOF MAE of a network on `idx`.
-pub fn evaluate(
-    net: &PoseNet,
-    data: &CachedDataset,
-    idx: &[usize],
-    model: &ModelConfig,
-) -> Result<(f64, [f64; 6], [f64; 6]), NetError> {
+/// A network's scores on some samples.
+pub struct Scores {
+    /// Mean loss.
+    pub loss: f64,
+    /// Per-DOF MAE, normalised.
+    pub mae_norm: [f64; 6],
+    /// Per-DOF MAE, mm and degrees.
+    pub mae_phys: [f64; 6],
+    /// Mean of output minus target of the three translation outputs (output units).
+    pub translation_residual: [f64; 3],
+}
+
+/// Loss, per-DOF MAE and mean translation residual of a network on `idx`.
+pub fn evaluate(net: &PoseNet, data: &CachedDataset, idx: &[usize], model: &ModelConfig) -> Result<Scores, NetError> {
     let norm = &data.manifest.normalisation;
-    let (mut loss, mut n, mut mae, mut phys) = (0.0, 0.0, [0.0; 6], [0.0; 6]);
+    let (mut loss, mut n, mut mae, mut phys, mut resid) = (0.0, 0.0, [0.0; 6], [0.0; 6], [0.0; 3]);
     std::thread::scope(|scope| -> Result<(), NetError> {
         for (x, y, ids) in batches(scope, data, idx.to_vec(), 64, model.head) {
             let dev = net.device();
             let out = tch::no_grad(|| net.forward_t(&x.to_device(dev), false));
             loss += log_cosh(&out, &y.to_device(dev)).double_value(&[]) * ids.len() as f64;
             let out = out.to_device(Device::Cpu);
+            let sums: Vec<f64> = Vec::try_from((&out - &y).narrow(1, 0, 3).sum_dim_intlist(0, false, Kind::Double))?;
+            for (r, v) in resid.iter_mut().zip(sums) {
+                *r += v;
+            }
             let rows: Vec<f32> = Vec::try_from(out.flatten(0, -1))?;
             for (k, &i) in ids.iter().enumerate() {
                 let o = &rows[k * model.head.outputs() as usize..(k + 1) * model.head.outputs() as usize];
@@ -147,7 +162,31 @@ pub fn evaluate(
         }
         Ok(())
     })?;
-    Ok((loss / n, mae.map(|v| v / n), phys.map(|v| v / n)))
+    Ok(Scores {
+        loss: loss / n,
+        mae_norm: mae.map(|v| v / n),
+        mae_phys: phys.map(|v| v / n),
+        translation_residual: resid.map(|v| v / n),
+    })
+}
+
+/// Run `f` with `shift` added to the output layer's bias of the three translation outputs,
+/// then put the bias back exactly as it was.
+fn with_translation_shift<T>(
+    vs: &nn::VarStore,
+    model: &ModelConfig,
+    shift: [f64; 3],
+    f: impl FnOnce() -> Result<T, NetError>,
+) -> Result<T, NetError> {
+    let name = format!("dense{}.bias", if model.dense_layers == 2 { 1 } else { 0 });
+    let vars = vs.variables();
+    let bias = vars.get(&name).expect("the model's output layer has a bias");
+    let kept = bias.copy();
+    let add = Tensor::from_slice(&shift.map(|v| v as f32)).to_device(bias.device());
+    let _shifted = tch::no_grad(|| bias.narrow(0, 0, 3).f_add_(&add))?;
+    let r = f();
+    let _restored = tch::no_grad(|| bias.shallow_clone().f_copy_(&kept))?;
+    r
 }
 
 /// Remove the checkpoint files in `last/` other than `keep` (earlier epochs).
@@ -227,6 +266,7 @@ pub fn train(
         best_val: f64::INFINITY,
         weights: String::new(),
         optimiser: String::new(),
+        best_translation_shift: [0.0; 3],
     };
     if let Ok(text) = std::fs::read_to_string(&state_path) {
         let old: State = serde_json::from_str(&text).map_err(|e| NetError::file(&state_path, e.to_string()))?;
@@ -308,7 +348,8 @@ pub fn train(
             Ok(())
         })?;
         let train_secs = t0.elapsed().as_secs_f64();
-        let (val_loss, mae_norm, mae_phys) = evaluate(&net, data, &val_idx, model)?;
+        let Scores { loss: val_loss, mae_norm, mae_phys, translation_residual } =
+            evaluate(&net, data, &val_idx, model)?;
         let log = EpochLog {
             epoch,
             train_loss: sum / seen as f64,
@@ -325,7 +366,11 @@ pub fn train(
         if improved {
             state.best_val = val_loss;
             state.best_epoch = epoch;
-            save_bundle(&vs, &meta(epoch, val_loss), &out.join("bundle"))?;
+            let shift = if cfg.calibrate_translation { translation_residual.map(|r| -r) } else { [0.0; 3] };
+            with_translation_shift(&vs, model, shift, || {
+                save_bundle(&vs, &meta(epoch, val_loss), &out.join("bundle"))
+            })?;
+            state.best_translation_shift = shift;
             for a in &data.manifest.artefacts {
                 let dst = out.join("bundle").join(&a.file);
                 if !dst.is_file() {
@@ -362,6 +407,7 @@ pub fn train(
         early_stopped,
         resumed_from,
         seconds_per_epoch: state.epochs.iter().map(|e| e.seconds).sum::<f64>() / state.epochs.len().max(1) as f64,
+        translation_shift: state.best_translation_shift,
     })
 }
 

@@ -431,12 +431,15 @@ impl Randomise {
         *self == Self::default()
     }
 
-    /// Only what a new user changes first, the background, the stage disc and the lights: 30 %
-    /// of the samples as the rig draws them; the rest with background and stage colours
-    /// (0 to 0.5 grey), ring and key intensities, the key light's side and height, and the
-    /// ambient drawn. What the quick demo trains on: at its 2,000 images it holds up on a
-    /// lighter background, other lighting and Cycles renders (docs/robustness.md, "The
-    /// demo"), where the recommended ranges need more images.
+    /// Only what a new user changes first, the background, the stage disc, the lights and
+    /// the part's finish: 30 % of the samples as the rig draws them; the rest with
+    /// background and stage colours (0 to 0.5 grey), ring and key intensities, the key
+    /// light's side and height, and the ambient drawn, half of them with the part as one
+    /// plain metal instead of its surface maps. What the quick demo trains on: at its 2,000
+    /// images it holds up on a lighter background, and the plain parts lower its error on
+    /// Cycles renders and under other lighting (docs/robustness.md, "The demo" and "What
+    /// in the Cycles images moves the networks"), where the recommended ranges need more
+    /// images.
     pub fn background_and_lights() -> Self {
         Self {
             unchanged_probability: Some(0.3),
@@ -447,6 +450,7 @@ impl Randomise {
             key_azimuth_deg: Some([-180.0, 180.0]),
             key_elevation_deg: Some([20.0, 80.0]),
             ambient: Some([[0.0; 3], [0.08; 3]]),
+            part_plain_probability: Some(0.5),
             ..Self::default()
         }
     }

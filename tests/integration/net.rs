@@ -228,15 +228,21 @@ fn cli_eval_writes_its_reports_and_refines_every_prediction() {
     assert_eq!(v["images"].as_u64(), Some(12));
     // Refinement of the network's predictions: one result per image, each starting where
     // the network put it. This tiny network's starts are far (ADD about half the diameter),
-    // so many do not converge; of those the refiner calls converged, at least three in four
-    // are closer to the truth (a start tens of degrees off can settle on the pyramid's
-    // quarter-turn twin, whose outline differs only by the small cylinder).
+    // so many do not converge. Each result the refiner calls converged is either closer to
+    // the truth or the pyramid's quarter-turn twin (a start tens of degrees off can settle
+    // on it: its outline differs only by the small cylinder), placed where the part is.
     let refined = v["refined"].as_array().unwrap();
     assert_eq!(refined.len(), 12);
     let converged: Vec<_> = refined.iter().filter(|r| r["converged"].as_bool() == Some(true)).collect();
-    assert!(!converged.is_empty(), "no refinement converged: {refined:?}");
     let closer = converged.iter().filter(|r| r["add_after"].as_f64() < r["add_before"].as_f64()).count();
-    assert!(4 * closer >= 3 * converged.len(), "{closer} of {} converged are closer: {converged:?}", converged.len());
+    assert!(closer > 0, "no converged refinement is closer: {refined:?}");
+    for r in &converged {
+        let after = &r["after"];
+        let twin = (after["rotation_deg"].as_f64().unwrap() - 90.0).abs() < 2.0
+            && after["across_mm"].as_f64().unwrap() < 1.0
+            && after["along_mm"].as_f64().unwrap().abs() < 3.0;
+        assert!(r["add_after"].as_f64() < r["add_before"].as_f64() || twin, "converged elsewhere: {r}");
+    }
     assert!(ev.join("refine/results.jsonl").is_file() && ev.join("refine/table.md").is_file());
     let csv = std::fs::read_to_string(ev.join("results.csv")).unwrap();
     assert!(csv.starts_with("scene_id,im_id,obj_id,score,R,t,time") && csv.lines().count() == 13);

@@ -185,7 +185,7 @@ fn with_translation_shift<T>(
     let add = Tensor::from_slice(&shift.map(|v| v as f32)).to_device(bias.device());
     let _shifted = tch::no_grad(|| bias.narrow(0, 0, 3).f_add_(&add))?;
     let r = f();
-    let _restored = tch::no_grad(|| bias.shallow_clone().f_copy_(&kept))?;
+    tch::no_grad(|| bias.shallow_clone().f_copy_(&kept))?;
     r
 }
 

@@ -352,6 +352,44 @@ fn the_robustness_report_compares_each_set_with_the_in_domain_one() {
     assert!(photopose_net::eval::robustness(&p, &[]).unwrap_err().to_string().contains("in-domain"));
 }
 
+/// The pipeline's robustness report with refinement: each row's refined figures are those
+/// of its predictions refined one by one (the same predictions, refined again), the
+/// refinement brings results within 1 mm and 0.5 degrees where the network has none, and
+/// the table gains the refined columns; a prediction for a sample the dataset lacks is an
+/// error naming the dataset.
+#[test]
+fn the_robustness_report_with_refinement_gives_each_sets_final_pose_errors() {
+    let t = trained();
+    let (p, data) = predictor(t);
+    let options = photopose_refine::Options::default();
+    let sets = vec![("in-domain".to_string(), t.data.clone())];
+    let rows = photopose_pipeline::refined::robustness(&p, &sets, Some(&options)).unwrap();
+    let refined = rows[0].refined.as_ref().expect("refined figures");
+    assert_eq!(refined.n, 120);
+    let (_, preds) = photopose_net::eval::evaluate(&p, &data, &t.data, None, None).unwrap();
+    let (cases, results) = photopose_pipeline::refined::refine_predictions(&t.data, &preds, &options).unwrap();
+    assert_eq!((cases.len(), results.len()), (120, 120));
+    let again = photopose_pipeline::refined::RefinedSummary::of(&results);
+    assert_eq!(serde_json::to_value(refined).unwrap(), serde_json::to_value(&again).unwrap());
+    let network_within = results
+        .iter()
+        .filter(|r| r.before.rotation_deg <= 0.5 && r.before.across_mm.hypot(r.before.along_mm) <= 1.0)
+        .count();
+    eprintln!("network within 1 mm and 0.5 deg: {network_within}; refined: {refined:?}");
+    assert_eq!(network_within, 0);
+    assert!(
+        refined.within_1mm_05deg > 0.1 && refined.median_rotation_deg < rows[0].network.report.rotation_error_deg[0],
+        "{refined:?}"
+    );
+    let md = photopose_pipeline::refined::robustness_markdown(&rows);
+    assert!(md.lines().next().unwrap().contains("refined: within 1 mm, 0.5 deg") && md.lines().count() == 3, "{md}");
+    let json = serde_json::to_value(&rows).unwrap();
+    assert!(json[0]["refined"]["add_01d"].is_number() && json[0]["mae_ratio"] == 1.0, "{json}");
+    let beyond = vec![(10_000, preds[0].1)];
+    let e = photopose_pipeline::refined::refine_predictions(&t.data, &beyond, &options).unwrap_err().to_string();
+    assert!(e.contains(&t.data.display().to_string()) && e.contains("sample 10000"), "{e}");
+}
+
 /// An object-centred crop network, trained on the same images with the shared network as
 /// its locator: its bundle carries the locator, each prediction the crop it saw (the crop
 /// around the locator's translation, at the configured metric extent), and it beats the

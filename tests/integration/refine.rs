@@ -334,3 +334,39 @@ fn on_cluttered_photographs_the_region_alignment_replaces_unconfirmed_edges() {
     assert!(fallback.iter().all(|r| r["converged"] == false && r["edge_support"].as_f64().unwrap() < 0.7));
     assert!(within(&regions) > within(&edges) + 3, "{} against {}", within(&regions), within(&edges));
 }
+
+/// A part in nearly its background's colour (both within one bin of the colour histograms,
+/// as a grey part on a grey stage can be): the colour regions find almost no support,
+/// while the image's edges confirm the whole contour. The edge verdict
+/// (`Options::edge_verdict`) calls the result converged; with the verdict left to the
+/// regions alone it is refused for want of support, at the same pose.
+#[test]
+fn a_part_the_colour_of_its_background_is_confirmed_by_its_edges() {
+    let mesh = nist();
+    let cam = Camera::pinhole(640, 480, 900.0, 900.0, 319.5, 239.5).unwrap();
+    let gt = Isometry3::new(EulerAngles::from_degrees(20.0, -160.0, 10.0).to_quat(), DVec3::new(-10.0, 5.0, 420.0));
+    // The exact silhouette at 4 x 4 samples a pixel, for antialiased edges.
+    let prep = photopose_refine::silhouette::PreparedMesh::new(&mesh).unwrap();
+    let fine = Camera::pinhole(2560, 1920, 3600.0, 3600.0, 1279.5, 959.5).unwrap();
+    let mask = photopose_refine::overlay::silhouette_mask(&prep, &fine, &gt).unwrap();
+    // Part 98 to 102, background 105 to 109 (8-bit sRGB): one histogram bin of 16 levels.
+    let img = image::RgbImage::from_fn(640, 480, |x, y| {
+        let cover = (0..16).filter(|k| mask[((4 * y + k / 4) * 2560 + 4 * x + k % 4) as usize]).count() as f64 / 16.0;
+        let noise = f64::from((x * 7919 + y * 104_729) % 5);
+        image::Rgb([(105.0 - 7.0 * cover + noise).round() as u8; 3])
+    });
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let start = Perturbation { rotation_deg: 1.0, offset_mm: 1.0, los_mm: 2.0 }.apply(&gt, DVec3::ZERO, &mut rng);
+    let r = Refiner::new(&mesh, cam, Options::default()).unwrap().refine(&img, &start).unwrap();
+    let d = pose_diff(&r.cam_from_model, &gt);
+    eprintln!("support {:.2}, edge support {:.2}, {d:?}", r.support, r.edge_support);
+    assert!(r.support < 0.4 && r.edge_support >= 0.9, "support {}, edge support {}", r.support, r.edge_support);
+    assert!(r.converged, "{:?}", r.reason);
+    assert!(d.rotation_deg < 0.2 && d.across_mm.hypot(d.along_mm) < 0.5, "{d:?}");
+    let regions_only = Options { edge_verdict: 1.0, ..Options::default() };
+    let q = Refiner::new(&mesh, cam, regions_only).unwrap().refine(&img, &start).unwrap();
+    assert_eq!(q.cam_from_model, r.cam_from_model);
+    if q.edge_support < 1.0 {
+        assert!(!q.converged && q.reason.as_deref().is_some_and(|m| m.contains("found support")), "{q:?}");
+    }
+}

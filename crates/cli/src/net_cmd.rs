@@ -334,18 +334,8 @@ pub fn run_eval(a: EvalArgs) -> anyhow::Result<()> {
         w("results.csv", photopose_net::eval::bop_csv(&data, &preds).as_bytes())?;
     }
     let refined = if a.refine {
-        let all = photopose_refine::eval::dataset_cases(&a.data, None, 0.0, &[])?;
-        let cases: Vec<photopose_refine::eval::Case> = preds
-            .iter()
-            .map(|(i, p)| photopose_refine::eval::Case { start: Some(p.cam_from_model), ..all[*i].clone() })
-            .collect();
-        let spec = photopose_refine::eval::EvalSpec {
-            perturbation: photopose_refine::eval::Perturbation { rotation_deg: 0.0, offset_mm: 0.0, los_mm: 0.0 },
-            seed: 0,
-            options: photopose_refine::Options::default(),
-            max_model_points: 1000,
-        };
-        let results = photopose_refine::eval::evaluate(&cases, &spec)?;
+        let (cases, results) =
+            photopose_pipeline::refined::refine_predictions(&a.data, &preds, &photopose_refine::Options::default())?;
         if let Some(out) = &a.out {
             photopose_refine::eval::write_report(&out.join("refine"), &cases, &results, true)?;
         }
@@ -584,7 +574,9 @@ pub fn run_sweep(a: SweepArgs) -> anyhow::Result<()> {
 #[command(after_help = "\
 Evaluates every sample of each test set (each a photopose dataset) and prints one row per
 set: MAE (normalised), its ratio to the in-domain MAE, the constant baseline (predicting
-the in-domain set's mean label), and the mean rotation and translation errors.
+the in-domain set's mean label), and the mean rotation and translation errors. With
+--refine, each prediction is refined against its image and the row adds the final pose's
+errors: what a shifted look costs the whole pipeline.
 
 Example:
   photopose robustness --model runs/net3/bundle --data test --shifted 'light background=test_light' \\
@@ -605,6 +597,10 @@ pub struct RobustnessArgs {
     /// Print JSON.
     #[arg(long)]
     json: bool,
+    /// Also refine every prediction against its full-resolution image and add the refined
+    /// errors to each row (within 1 mm and 0.5 degrees, ADD < 0.1 d, medians, converged).
+    #[arg(long)]
+    refine: bool,
 }
 
 fn parse_named(s: &str) -> Result<(String, PathBuf), String> {
@@ -618,8 +614,9 @@ pub fn run_robustness(a: RobustnessArgs) -> anyhow::Result<()> {
     let p = Predictor::load(&a.model)?;
     let mut sets = vec![("in-domain".to_string(), a.data.clone())];
     sets.extend(a.shifted.iter().cloned());
-    let rows = photopose_net::eval::robustness(&p, &sets)?;
-    let md = photopose_net::eval::robustness_markdown(&rows);
+    let options = photopose_refine::Options::default();
+    let rows = photopose_pipeline::refined::robustness(&p, &sets, a.refine.then_some(&options))?;
+    let md = photopose_pipeline::refined::robustness_markdown(&rows);
     if let Some(out) = &a.out {
         std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
         photopose_dataset::store::write_atomic(&out.join("robustness.md"), md.as_bytes())?;

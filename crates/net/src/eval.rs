@@ -238,19 +238,31 @@ pub struct RobustnessRow {
 /// the constant baseline of every row predicts the first set's mean label (so a network
 /// worse than a constant on a shifted set shows as MAE above the baseline).
 pub fn robustness(model: &Predictor, sets: &[(String, std::path::PathBuf)]) -> Result<Vec<RobustnessRow>, NetError> {
+    Ok(robustness_with_predictions(model, sets)?.into_iter().map(|(row, _)| row).collect())
+}
+
+/// Predictions on a set: sample index in its labels, prediction.
+pub type IndexedPredictions = Vec<(usize, crate::Prediction)>;
+
+/// [`robustness`], each row with the predictions it was computed from, for a refinement of
+/// them.
+pub fn robustness_with_predictions(
+    model: &Predictor,
+    sets: &[(String, std::path::PathBuf)],
+) -> Result<Vec<(RobustnessRow, IndexedPredictions)>, NetError> {
     let Some((_, first)) = sets.first() else {
         return Err(photopose_io::Invalid::new("sets", "robustness: give at least the in-domain test set").into());
     };
     let mut data = load_for(model, first)?;
     let mean = data.mean_target(&(0..data.labels.len()).collect::<Vec<_>>());
-    let mut rows: Vec<RobustnessRow> = Vec::new();
+    let mut rows: Vec<(RobustnessRow, IndexedPredictions)> = Vec::new();
     for (k, (name, dir)) in sets.iter().enumerate() {
         if k > 0 {
             data = load_for(model, dir)?;
         }
-        let (report, _) = evaluate(model, &data, dir, None, Some(mean))?;
-        let mae_ratio = rows.first().map_or(1.0, |r| report.mae_norm_mean / r.report.mae_norm_mean);
-        rows.push(RobustnessRow { name: name.clone(), dir: dir.display().to_string(), report, mae_ratio });
+        let (report, preds) = evaluate(model, &data, dir, None, Some(mean))?;
+        let mae_ratio = rows.first().map_or(1.0, |(r, _)| report.mae_norm_mean / r.report.mae_norm_mean);
+        rows.push((RobustnessRow { name: name.clone(), dir: dir.display().to_string(), report, mae_ratio }, preds));
     }
     Ok(rows)
 }

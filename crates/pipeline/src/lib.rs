@@ -3,9 +3,12 @@
 //!
 //! - [`demo`]: a dataset of the bundled artefacts on the default rig, a network trained on
 //!   it, evaluation on held-out images, and a report; every stage resumes.
+//! - [`refined`]: a network's predictions refined and evaluated (`eval --refine`), and the
+//!   robustness report with the refined errors (`robustness --refine`).
 //! - [`report`]: Markdown reports turned into self-contained HTML pages.
 
 pub mod demo;
+pub mod refined;
 pub mod report;
 
 /// Errors of a pipeline: those of the crates it chains, and its own files.
@@ -17,6 +20,9 @@ pub enum PipelineError {
     /// A network problem (training, prediction, evaluation, overlays).
     #[error(transparent)]
     Net(#[from] photopose_net::NetError),
+    /// A refinement that could not run (its cases, images or options).
+    #[error(transparent)]
+    Refine(#[from] photopose_refine::RefineError),
     /// A mesh that could not be read.
     #[error(transparent)]
     Mesh(#[from] photopose_render::MeshError),

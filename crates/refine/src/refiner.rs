@@ -64,8 +64,12 @@ pub struct Options {
     /// Levenberg-Marquardt damping, relative to the normal equations' diagonal.
     pub damping: f64,
     /// Fraction of the contour that must find support (an edge within 1 px, 1-sigma within
-    /// 1.2 px) for the result to count as converged.
+    /// 1.2 px) for the result to count as converged, unless `edge_verdict` confirms it.
     pub min_support: f64,
+    /// [`Refined::edge_support`] at which a settled result counts as converged even with
+    /// less region support than `min_support`: a part close in colour to its background
+    /// leaves the colour histograms undecided while its edges are all there.
+    pub edge_verdict: f64,
     /// Also start from the initial pose flipped 180 degrees about each model axis (through
     /// the box centre) and keep the best-supported result: for near-symmetric parts.
     pub flips: bool,
@@ -113,6 +117,7 @@ impl Default for Options {
             tolerance_px: 0.02,
             damping: 0.05,
             min_support: 0.4,
+            edge_verdict: 0.9,
             flips: false,
             histogram_rate: 0.5,
             retry_coarser: true,
@@ -155,6 +160,9 @@ impl Options {
         }
         if !(0.0..=1.0).contains(&self.min_support) {
             return bad("min_support", "must be 0 to 1");
+        }
+        if !(0.0..=1.0).contains(&self.edge_verdict) {
+            return bad("edge_verdict", "must be 0 to 1");
         }
 
         if !(0.0..=1.0).contains(&self.confirmed_edge_support) {
@@ -604,11 +612,12 @@ impl Refiner {
             } else {
                 format!("did not settle within {} full-resolution iterations", o.final_iterations)
             })
-        } else if support < o.min_support {
+        } else if support < o.min_support && edge_support < o.edge_verdict {
             Some(format!(
-                "only {:.0} % of the contour found support (need {:.0} %)",
+                "only {:.0} % of the contour found support (need {:.0} %, or {:.0} % confirmed by edges)",
                 support * 100.0,
-                o.min_support * 100.0
+                o.min_support * 100.0,
+                o.edge_verdict * 100.0
             ))
         } else {
             None
@@ -675,6 +684,8 @@ mod tests {
         for (o, field) in [
             (Options { confirmed_edge_support: f64::NAN, ..Default::default() }, "options.confirmed_edge_support"),
             (Options { confirmed_edge_support: 1.2, ..Default::default() }, "options.confirmed_edge_support"),
+            (Options { edge_verdict: f64::NAN, ..Default::default() }, "options.edge_verdict"),
+            (Options { edge_verdict: -0.1, ..Default::default() }, "options.edge_verdict"),
             (Options { rescue_deg: 0.0, ..Default::default() }, "options.rescue_deg"),
             (Options { rescue_deg: f64::INFINITY, ..Default::default() }, "options.rescue_deg"),
         ] {

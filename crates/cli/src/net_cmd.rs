@@ -8,7 +8,7 @@ use photopose_dataset::store::Split;
 use photopose_net::Predictor;
 use photopose_net::config::{Augment, LrSchedule, RunConfig};
 use photopose_net::log::TrainReport;
-use photopose_net::model::Head;
+use photopose_net::model::{Head, InputTransform};
 use photopose_net::sweep::{TABLE1, sweep, tables};
 use photopose_net::train::{Progress, train_run};
 use serde::Serialize;
@@ -53,6 +53,20 @@ pub struct Overrides {
     /// lower error on other lighting and on Cycles renders, docs/robustness.md).
     #[arg(long, value_enum)]
     augment: Option<AugmentArg>,
+    /// A fixed transform of the input before the network: `none`, or `log-gradient` (the
+    /// edges of the log grey level, one channel: a crop network's error on Cycles renders a
+    /// fifth lower, docs/robustness.md).
+    #[arg(long, value_enum)]
+    input_transform: Option<InputTransformArg>,
+}
+
+/// `--input-transform`.
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum InputTransformArg {
+    /// The image as it is.
+    None,
+    /// Gradient magnitude of the log grey level.
+    LogGradient,
 }
 
 /// `--lr-schedule`.
@@ -140,6 +154,12 @@ impl Overrides {
             c.train.augment = match a {
                 AugmentArg::Default => Augment::default(),
                 AugmentArg::Photometric => Augment::photometric(),
+            };
+        }
+        if let Some(t) = self.input_transform {
+            c.model.input_transform = match t {
+                InputTransformArg::None => InputTransform::None,
+                InputTransformArg::LogGradient => InputTransform::LogGradient,
             };
         }
         Ok(())
@@ -649,6 +669,9 @@ mod tests {
         Flags::parse_from(["t", "--augment", "default"]).o.apply(&mut cfg).unwrap();
         assert_eq!(cfg.train.augment, Augment::default());
         assert!(Flags::try_parse_from(["t", "--augment", "heavy"]).is_err());
+        Flags::parse_from(["t", "--input-transform", "log-gradient"]).o.apply(&mut cfg).unwrap();
+        assert_eq!(cfg.model.input_transform, InputTransform::LogGradient);
+        assert_eq!(cfg.train.augment, Augment::default());
     }
 
     #[test]

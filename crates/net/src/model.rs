@@ -43,6 +43,46 @@ impl Head {
     }
 }
 
+/// A fixed (not learnt) transform of the input image before the first block.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum InputTransform {
+    /// The image as it is.
+    #[default]
+    None,
+    /// One channel: the gradient magnitude (3 x 3 Sobel) of the log of the grey level, so
+    /// that a gain on the light or the exposure leaves it unchanged and the network sees the
+    /// part's edges rather than its shading.
+    LogGradient,
+}
+
+impl InputTransform {
+    /// Channels the first block sees for an input of `channels`.
+    pub fn channels(self, channels: u32) -> i64 {
+        match self {
+            Self::None => i64::from(channels),
+            Self::LogGradient => 1,
+        }
+    }
+
+    /// Apply to a batch (N x C x H x W, values in [0, 1]).
+    pub fn apply(self, x: &Tensor) -> Tensor {
+        match self {
+            Self::None => x.shallow_clone(),
+            Self::LogGradient => {
+                // The offset keeps the dark background's noise from dominating the log.
+                let l = (x.mean_dim([1i64].as_slice(), true, Kind::Float) + 0.05).log();
+                let k = Tensor::from_slice(&[-1.0f32, 0.0, 1.0, -2.0, 0.0, 2.0, -1.0, 0.0, 1.0])
+                    .view([1, 1, 3, 3])
+                    .to_device(x.device());
+                let gx = l.conv2d(&k, None::<Tensor>, [1, 1], [1, 1], [1, 1], 1);
+                let gy = l.conv2d(&k.transpose(2, 3), None::<Tensor>, [1, 1], [1, 1], [1, 1], 1);
+                (gx.square() + gy.square() + 1e-6).sqrt().to_kind(x.kind())
+            }
+        }
+    }
+}
+
 /// A network configuration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -65,6 +105,13 @@ pub struct ModelConfig {
     /// translation relative to it ([`photopose_dataset::crop`]); `None`: the whole image.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub crop: Option<photopose_dataset::crop::CropConfig>,
+    /// A fixed transform of the input before the first block (default none).
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub input_transform: InputTransform,
+}
+
+fn is_default(t: &InputTransform) -> bool {
+    *t == InputTransform::None
 }
 
 impl Default for ModelConfig {
@@ -78,6 +125,7 @@ impl Default for ModelConfig {
             dropout: 0.0,
             head: Head::Euler,
             crop: None,
+            input_transform: InputTransform::None,
         }
     }
 }
@@ -233,6 +281,7 @@ pub fn vars_to_channels_last(vs: &nn::VarStore) {
 /// The network.
 #[derive(Debug)]
 pub struct PoseNet {
+    transform: InputTransform,
     blocks: Vec<ConvBlock>,
     dense: Vec<nn::Linear>,
     dropout: f64,
@@ -242,7 +291,7 @@ pub struct PoseNet {
 impl PoseNet {
     /// Build the layers under `p`.
     pub fn new(p: &nn::Path, cfg: &ModelConfig) -> Self {
-        let mut cin = cfg.input.channels as i64;
+        let mut cin = cfg.input_transform.channels(cfg.input.channels);
         let mut blocks = Vec::new();
         for (i, &w) in cfg.widths.iter().enumerate() {
             blocks.push(ConvBlock::new(p / format!("block{i}"), cin, w, cfg.block));
@@ -259,7 +308,7 @@ impl PoseNet {
         } else {
             vec![nn::linear(p / "dense0", flat, out, Default::default())]
         };
-        Self { blocks, dense, dropout: cfg.dropout, device: p.device() }
+        Self { transform: cfg.input_transform, blocks, dense, dropout: cfg.dropout, device: p.device() }
     }
 }
 
@@ -272,7 +321,7 @@ impl PoseNet {
 
 impl ModuleT for PoseNet {
     fn forward_t(&self, xs: &Tensor, train: bool) -> Tensor {
-        let mut x = xs.shallow_clone();
+        let mut x = self.transform.apply(xs);
         for b in &self.blocks {
             x = b.forward_t(&x, train);
         }
@@ -295,6 +344,7 @@ impl PoseNet {
     /// [`FusedPoseNet`]). The running statistics are read now: fuse after loading weights.
     pub fn fused(&self) -> FusedPoseNet {
         tch::no_grad(|| FusedPoseNet {
+            transform: self.transform,
             convs: self
                 .blocks
                 .iter()
@@ -313,6 +363,7 @@ impl PoseNet {
 /// float rounding, without the BatchNorm (and residual skip) work.
 #[derive(Debug)]
 pub struct FusedPoseNet {
+    transform: InputTransform,
     convs: Vec<(Tensor, Tensor)>,
     dense: Vec<(Tensor, Option<Tensor>)>,
 }
@@ -320,7 +371,7 @@ pub struct FusedPoseNet {
 impl FusedPoseNet {
     /// Forward pass (no autograd is recorded when called under `tch::no_grad`).
     pub fn forward(&self, xs: &Tensor) -> Tensor {
-        let mut x = channels_last(xs);
+        let mut x = channels_last(&self.transform.apply(xs));
         for (w, b) in &self.convs {
             x = x
                 .conv2d(w, Some(b), [1, 1], [1, 1], [1, 1], 1)
@@ -343,6 +394,7 @@ impl FusedPoseNet {
     /// cast keeps the channels-last layout.
     pub fn to_kind(&self, kind: Kind) -> Self {
         Self {
+            transform: self.transform,
             convs: self.convs.iter().map(|(w, b)| (w.to_kind(kind), b.to_kind(kind))).collect(),
             dense: self.dense.iter().map(|(w, b)| (w.to_kind(kind), b.as_ref().map(|b| b.to_kind(kind)))).collect(),
         }
@@ -401,6 +453,40 @@ mod tests {
             let other = tch::no_grad(|| plain.fused().forward(&x));
             assert!((&other - &want).abs().max().double_value(&[]) / scale > 1e-2);
         }
+    }
+
+    /// The log-gradient input: one channel, high at a step and zero on flat ground, nearly
+    /// unmoved by halving the light (where the plain gradient halves), and the fused
+    /// network applies it as the trained one does.
+    #[test]
+    fn the_log_gradient_input_sees_edges_and_hardly_the_light() {
+        let t = InputTransform::LogGradient;
+        assert_eq!((t.channels(3), InputTransform::None.channels(3)), (1, 3));
+        // A vertical step at column 16 (grey 0.2 left, 0.8 right), three channels.
+        let col = Tensor::arange(32, (Kind::Float, Device::Cpu)).ge(16).to_kind(Kind::Float) * 0.6 + 0.2;
+        let x = col.view([1, 1, 1, 32]).expand([2, 3, 32, 32], false).contiguous();
+        let y = t.apply(&x);
+        assert_eq!(y.size(), vec![2, 1, 32, 32]);
+        let at = |y: &Tensor, c: i64| y.double_value(&[0, 0, 16, c]);
+        assert!(at(&y, 15) > 2.0 && at(&y, 16) > 2.0 && at(&y, 8) < 0.01 && at(&y, 24) < 0.01, "{y}");
+        let dim = t.apply(&(&x * 0.5));
+        let ratio = at(&dim, 16) / at(&y, 16);
+        assert!(ratio > 0.85 && ratio < 1.0, "halved light: {ratio}");
+        let cfg = ModelConfig {
+            input: InputSpec { width: 64, height: 64, channels: 3 },
+            input_transform: t,
+            ..ModelConfig::default()
+        };
+        let vs = nn::VarStore::new(Device::Cpu);
+        let net = PoseNet::new(&vs.root(), &cfg);
+        let x = Tensor::rand([2, 3, 64, 64], (Kind::Float, Device::Cpu));
+        let want = tch::no_grad(|| net.forward_t(&x, false));
+        let got = tch::no_grad(|| net.fused().forward(&x));
+        assert!((&got - &want).abs().max().double_value(&[]) < 1e-4 * want.abs().max().double_value(&[]).max(1e-3));
+        // The configuration round-trips, and the default stays out of old bundles' files.
+        let back: ModelConfig = serde_json::from_value(serde_json::to_value(&cfg).unwrap()).unwrap();
+        assert_eq!(back.input_transform, t);
+        assert!(!serde_json::to_string(&ModelConfig::default()).unwrap().contains("input_transform"));
     }
 
     #[test]

@@ -108,9 +108,10 @@ pub fn robustness(
 ) -> Result<Vec<RobustnessEntry>, PipelineError> {
     let rows = robustness_with_predictions(model, sets)?;
     rows.into_iter()
-        .map(|(network, preds)| {
+        .zip(sets)
+        .map(|((network, preds), (_, dir))| {
             let refined = match refine {
-                Some(o) => Some(RefinedSummary::of(&refine_predictions(Path::new(&network.dir), &preds, o)?.1)),
+                Some(o) => Some(RefinedSummary::of(&refine_predictions(dir, &preds, o)?.1)),
                 None => None,
             };
             Ok(RobustnessEntry { network, refined })

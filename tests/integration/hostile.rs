@@ -440,12 +440,17 @@ fn training_killed_at_any_moment_resumes_byte_identical() {
             .collect()
     };
     let reference = dir.path().join("reference");
+    let t0 = std::time::Instant::now();
     let r = crate::common::photopose(&args(&reference).iter().map(|a| a.as_str()).collect::<Vec<_>>());
     assert!(r.status.success());
+    let whole = t0.elapsed().as_millis() as f64;
     let killed_dir = dir.path().join("killed");
-    // Kills land in start-up, in epochs and in the checkpoint writes between them.
-    let killed = kill_and_resume(&args(&killed_dir), &[300, 450, 600, 750, 900, 1050, 1200]);
-    assert!(killed >= 3, "only {killed} runs were killed before finishing");
+    // Kills land in start-up, in epochs and in the checkpoint writes between them: at
+    // fractions of the uninterrupted run's time, so that they do so on a fast machine too.
+    let delays: Vec<u64> = [0.15, 0.3, 0.45, 0.55, 0.65, 0.75, 0.85].map(|f| (f * whole).max(100.0) as u64).to_vec();
+    let killed = kill_and_resume(&args(&killed_dir), &delays);
+    eprintln!("{killed} of {} runs killed (delays {delays:?} ms)", delays.len());
+    assert!(killed >= 3, "only {killed} runs were killed before finishing (delays {delays:?} ms)");
     for sub in ["last", "bundle"] {
         let (a, b) = (crate::common::tree(&reference.join(sub)), crate::common::tree(&killed_dir.join(sub)));
         let keep = |m: std::collections::BTreeMap<String, String>| -> std::collections::BTreeMap<String, String> {

@@ -267,24 +267,45 @@ pub fn robustness_with_predictions(
     Ok(rows)
 }
 
-/// The robustness report as a Markdown table.
-pub fn robustness_markdown(rows: &[RobustnessRow]) -> String {
-    let mut s = String::from(
-        "| test images | images | MAE (normalised) | x in-domain | constant baseline | rotation error mean (deg) | translation error mean (mm) | depth bias (mm) |\n|---|---|---|---|---|---|---|---|\n",
-    );
+/// The columns of the robustness table, in [`robustness_cells`]' order.
+pub const ROBUSTNESS_COLUMNS: [&str; 8] = [
+    "test images",
+    "images",
+    "MAE (normalised)",
+    "x in-domain",
+    "constant baseline",
+    "rotation error mean (deg)",
+    "translation error mean (mm)",
+    "depth bias (mm)",
+];
+
+/// One row's cells of the robustness table.
+pub fn robustness_cells(r: &RobustnessRow) -> Vec<String> {
+    let e = &r.report;
+    vec![
+        r.name.clone(),
+        e.images.to_string(),
+        format!("{:.4}", e.mae_norm_mean),
+        format!("{:.2}", r.mae_ratio),
+        format!("{:.4}", e.baseline_mae_norm_mean),
+        format!("{:.1}", e.rotation_error_deg[0]),
+        format!("{:.1}", e.translation_error_mm[0]),
+        format!("{:+.1}", e.depth_bias_mm),
+    ]
+}
+
+/// A Markdown table of `head` and the rows of cells.
+pub fn markdown_table(head: &[&str], rows: impl IntoIterator<Item = Vec<String>>) -> String {
+    let line = |cells: &[String]| format!("| {} |\n", cells.join(" | "));
+    let mut s = line(&head.iter().map(|h| h.to_string()).collect::<Vec<_>>());
+    s += &format!("|{}\n", "---|".repeat(head.len()));
     for r in rows {
-        let e = &r.report;
-        s += &format!(
-            "| {} | {} | {:.4} | {:.2} | {:.4} | {:.1} | {:.1} | {:+.1} |\n",
-            r.name,
-            e.images,
-            e.mae_norm_mean,
-            r.mae_ratio,
-            e.baseline_mae_norm_mean,
-            e.rotation_error_deg[0],
-            e.translation_error_mm[0],
-            e.depth_bias_mm
-        );
+        s += &line(&r);
     }
     s
+}
+
+/// The robustness report as a Markdown table.
+pub fn robustness_markdown(rows: &[RobustnessRow]) -> String {
+    markdown_table(&ROBUSTNESS_COLUMNS, rows.iter().map(robustness_cells))
 }

@@ -64,22 +64,41 @@ impl InputTransform {
             Self::LogGradient => 1,
         }
     }
+}
 
-    /// Apply to a batch (N x C x H x W, values in [0, 1]).
-    pub fn apply(self, x: &Tensor) -> Tensor {
-        match self {
-            Self::None => x.shallow_clone(),
-            Self::LogGradient => {
+/// An [`InputTransform`] ready to run: its fixed kernels made once, on the network's device.
+#[derive(Debug)]
+pub struct InputStage {
+    /// The x and y Sobel kernels as one 2-channel convolution (log gradient only).
+    sobel: Option<Tensor>,
+}
+
+impl InputStage {
+    /// The stage of `transform` on `device`.
+    pub fn new(transform: InputTransform, device: tch::Device) -> Self {
+        let sobel = (transform == InputTransform::LogGradient).then(|| {
+            let x = [-1.0f32, 0.0, 1.0, -2.0, 0.0, 2.0, -1.0, 0.0, 1.0];
+            let y = [-1.0f32, -2.0, -1.0, 0.0, 0.0, 0.0, 1.0, 2.0, 1.0];
+            Tensor::from_slice(&[x, y].concat()).view([2, 1, 3, 3]).to_device(device)
+        });
+        Self { sobel }
+    }
+
+    /// Apply to a batch (N x C x H x W, values in [0, 1]); the output keeps the input's kind.
+    pub fn apply(&self, x: &Tensor) -> Tensor {
+        match &self.sobel {
+            None => x.shallow_clone(),
+            Some(k) => {
                 // The offset keeps the dark background's noise from dominating the log.
                 let l = (x.mean_dim([1i64].as_slice(), true, Kind::Float) + 0.05).log();
-                let k = Tensor::from_slice(&[-1.0f32, 0.0, 1.0, -2.0, 0.0, 2.0, -1.0, 0.0, 1.0])
-                    .view([1, 1, 3, 3])
-                    .to_device(x.device());
-                let gx = l.conv2d(&k, None::<Tensor>, [1, 1], [1, 1], [1, 1], 1);
-                let gy = l.conv2d(&k.transpose(2, 3), None::<Tensor>, [1, 1], [1, 1], [1, 1], 1);
-                (gx.square() + gy.square() + 1e-6).sqrt().to_kind(x.kind())
+                let g = l.conv2d(k, None::<Tensor>, [1, 1], [1, 1], [1, 1], 1);
+                (g.square().sum_dim_intlist([1i64].as_slice(), true, Kind::Float) + 1e-6).sqrt().to_kind(x.kind())
             }
         }
+    }
+
+    fn copy(&self) -> Self {
+        Self { sobel: self.sobel.as_ref().map(Tensor::copy) }
     }
 }
 
@@ -281,7 +300,7 @@ pub fn vars_to_channels_last(vs: &nn::VarStore) {
 /// The network.
 #[derive(Debug)]
 pub struct PoseNet {
-    transform: InputTransform,
+    input: InputStage,
     blocks: Vec<ConvBlock>,
     dense: Vec<nn::Linear>,
     dropout: f64,
@@ -308,7 +327,8 @@ impl PoseNet {
         } else {
             vec![nn::linear(p / "dense0", flat, out, Default::default())]
         };
-        Self { transform: cfg.input_transform, blocks, dense, dropout: cfg.dropout, device: p.device() }
+        let input = InputStage::new(cfg.input_transform, p.device());
+        Self { input, blocks, dense, dropout: cfg.dropout, device: p.device() }
     }
 }
 
@@ -321,7 +341,7 @@ impl PoseNet {
 
 impl ModuleT for PoseNet {
     fn forward_t(&self, xs: &Tensor, train: bool) -> Tensor {
-        let mut x = self.transform.apply(xs);
+        let mut x = self.input.apply(xs);
         for b in &self.blocks {
             x = b.forward_t(&x, train);
         }
@@ -344,7 +364,7 @@ impl PoseNet {
     /// [`FusedPoseNet`]). The running statistics are read now: fuse after loading weights.
     pub fn fused(&self) -> FusedPoseNet {
         tch::no_grad(|| FusedPoseNet {
-            transform: self.transform,
+            input: self.input.copy(),
             convs: self
                 .blocks
                 .iter()
@@ -363,7 +383,7 @@ impl PoseNet {
 /// float rounding, without the BatchNorm (and residual skip) work.
 #[derive(Debug)]
 pub struct FusedPoseNet {
-    transform: InputTransform,
+    input: InputStage,
     convs: Vec<(Tensor, Tensor)>,
     dense: Vec<(Tensor, Option<Tensor>)>,
 }
@@ -371,7 +391,7 @@ pub struct FusedPoseNet {
 impl FusedPoseNet {
     /// Forward pass (no autograd is recorded when called under `tch::no_grad`).
     pub fn forward(&self, xs: &Tensor) -> Tensor {
-        let mut x = channels_last(&self.transform.apply(xs));
+        let mut x = channels_last(&self.input.apply(xs));
         for (w, b) in &self.convs {
             x = x
                 .conv2d(w, Some(b), [1, 1], [1, 1], [1, 1], 1)
@@ -394,7 +414,7 @@ impl FusedPoseNet {
     /// cast keeps the channels-last layout.
     pub fn to_kind(&self, kind: Kind) -> Self {
         Self {
-            transform: self.transform,
+            input: self.input.copy(),
             convs: self.convs.iter().map(|(w, b)| (w.to_kind(kind), b.to_kind(kind))).collect(),
             dense: self.dense.iter().map(|(w, b)| (w.to_kind(kind), b.as_ref().map(|b| b.to_kind(kind)))).collect(),
         }
@@ -462,14 +482,15 @@ mod tests {
     fn the_log_gradient_input_sees_edges_and_hardly_the_light() {
         let t = InputTransform::LogGradient;
         assert_eq!((t.channels(3), InputTransform::None.channels(3)), (1, 3));
+        let stage = InputStage::new(t, Device::Cpu);
         // A vertical step at column 16 (grey 0.2 left, 0.8 right), three channels.
         let col = Tensor::arange(32, (Kind::Float, Device::Cpu)).ge(16).to_kind(Kind::Float) * 0.6 + 0.2;
         let x = col.view([1, 1, 1, 32]).expand([2, 3, 32, 32], false).contiguous();
-        let y = t.apply(&x);
+        let y = stage.apply(&x);
         assert_eq!(y.size(), vec![2, 1, 32, 32]);
         let at = |y: &Tensor, c: i64| y.double_value(&[0, 0, 16, c]);
         assert!(at(&y, 15) > 2.0 && at(&y, 16) > 2.0 && at(&y, 8) < 0.01 && at(&y, 24) < 0.01, "{y}");
-        let dim = t.apply(&(&x * 0.5));
+        let dim = stage.apply(&(&x * 0.5));
         let ratio = at(&dim, 16) / at(&y, 16);
         assert!(ratio > 0.85 && ratio < 1.0, "halved light: {ratio}");
         let cfg = ModelConfig {

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use photopose_net::eval::{RobustnessRow, robustness_with_predictions};
 use photopose_net::{Prediction, Predictor};
-use photopose_refine::eval::{Case, EvalSpec, InstanceResult, Perturbation, dataset_cases};
+use photopose_refine::eval::{Case, EvalSpec, InstanceResult, Perturbation, dataset_cases, median};
 use serde::Serialize;
 
 use crate::PipelineError;
@@ -57,15 +57,6 @@ pub struct RefinedSummary {
     pub median_along_mm: f64,
     /// Share of results the refiner called converged.
     pub converged: f64,
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    match v.len() {
-        0 => f64::NAN,
-        n if n % 2 == 1 => v[n / 2],
-        n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
-    }
 }
 
 impl RefinedSummary {
@@ -122,35 +113,30 @@ pub fn robustness(
 /// The report as a Markdown table: the network's columns, then the refined ones where the
 /// rows have them.
 pub fn robustness_markdown(rows: &[RobustnessEntry]) -> String {
-    let network: Vec<RobustnessRow> = rows.iter().map(|r| r.network.clone()).collect();
-    let table = photopose_net::eval::robustness_markdown(&network);
-    if rows.iter().all(|r| r.refined.is_none()) {
-        return table;
+    let refined = rows.iter().any(|r| r.refined.is_some());
+    let mut head: Vec<&str> = photopose_net::eval::ROBUSTNESS_COLUMNS.to_vec();
+    if refined {
+        head.extend(REFINED_COLUMNS);
     }
-    let mut lines = table.lines();
-    let mut s = String::new();
-    let head = lines.next().unwrap_or_default();
-    let rule = lines.next().unwrap_or_default();
-    s += &format!(
-        "{head} refined: within 1 mm, 0.5 deg | ADD < 0.1 d | median deg | median mm across | median mm along | converged |\n"
-    );
-    s += &format!("{rule}---|---|---|---|---|---|\n");
-    for (line, r) in lines.zip(rows) {
-        s += line;
-        match &r.refined {
-            Some(f) => {
-                s += &format!(
-                    " {:.1} % | {:.1} % | {:.3} | {:.3} | {:.3} | {:.1} % |\n",
-                    100.0 * f.within_1mm_05deg,
-                    100.0 * f.add_01d,
-                    f.median_rotation_deg,
-                    f.median_across_mm,
-                    f.median_along_mm,
-                    100.0 * f.converged
-                )
-            }
-            None => s += " | | | | | |\n",
+    let body = rows.iter().map(|r| {
+        let mut cells = photopose_net::eval::robustness_cells(&r.network);
+        match (&r.refined, refined) {
+            (Some(f), _) => cells.extend([
+                format!("{:.1} %", 100.0 * f.within_1mm_05deg),
+                format!("{:.1} %", 100.0 * f.add_01d),
+                format!("{:.3}", f.median_rotation_deg),
+                format!("{:.3}", f.median_across_mm),
+                format!("{:.3}", f.median_along_mm),
+                format!("{:.1} %", 100.0 * f.converged),
+            ]),
+            (None, true) => cells.extend(REFINED_COLUMNS.map(|_| String::new())),
+            (None, false) => {}
         }
-    }
-    s
+        cells
+    });
+    photopose_net::eval::markdown_table(&head, body)
 }
+
+/// The refined columns of [`robustness_markdown`].
+const REFINED_COLUMNS: [&str; 6] =
+    ["refined: within 1 mm, 0.5 deg", "ADD < 0.1 d", "median deg", "median mm across", "median mm along", "converged"];

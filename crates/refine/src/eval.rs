@@ -354,7 +354,8 @@ pub fn evaluate(cases: &[Case], spec: &EvalSpec) -> Result<Vec<InstanceResult>, 
     Ok(all.into_iter().map(|(_, r)| r).collect())
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
+/// The median (NaN for none).
+pub fn median(mut v: Vec<f64>) -> f64 {
     if v.is_empty() {
         return f64::NAN;
     }

@@ -75,7 +75,7 @@ pub struct Options {
     pub flips: bool,
     /// Weight of the newly sampled colour histograms against the previous level's.
     pub histogram_rate: f32,
-    /// When no start ends with enough support (`min_support`), run them again from a
+    /// When no start ends with enough support (`min_support`, or `edge_verdict`), run them again from a
     /// pyramid level twice as coarse (a wider basin at the cost of detail early on; only
     /// such failures pay for it) and keep the best result of all runs, a converged one first.
     pub retry_coarser: bool,
@@ -319,7 +319,7 @@ impl Refiner {
         for &coarser in coarsening {
             // Retry only where the photograph does not support the result: one that merely
             // did not settle (support enough) is not helped by a wider basin.
-            if best.as_ref().is_some_and(|b| b.converged || b.support >= self.options.min_support) {
+            if best.as_ref().is_some_and(|b| b.converged || self.supported(b.support, b.edge_support)) {
                 break;
             }
             for s in starts {
@@ -384,6 +384,12 @@ impl Refiner {
         }
         best.iterations = iterations;
         Ok(best)
+    }
+
+    /// Whether the photograph supports a result: enough of its contour found by the colour
+    /// regions (`min_support`), or confirmed by the image's edges (`edge_verdict`).
+    fn supported(&self, support: f64, edge_support: f64) -> bool {
+        support >= self.options.min_support || edge_support >= self.options.edge_verdict
     }
 
     /// Refine many (image, initial pose) pairs in parallel.
@@ -612,7 +618,7 @@ impl Refiner {
             } else {
                 format!("did not settle within {} full-resolution iterations", o.final_iterations)
             })
-        } else if support < o.min_support && edge_support < o.edge_verdict {
+        } else if !self.supported(support, edge_support) {
             Some(format!(
                 "only {:.0} % of the contour found support (need {:.0} %, or {:.0} % confirmed by edges)",
                 support * 100.0,

@@ -169,6 +169,11 @@ fn evaluation_beats_predicting_the_mean() {
         rep.baseline_mae_norm_mean
     );
     assert!(rep.mae_norm_mean.is_finite() && rep.add[0].is_finite() && rep.rotation_error_deg[0].is_finite());
+    // Each normalised MAE is the physical one over the DOF's span: yaw errors the short
+    // way round the full turn in both.
+    for (k, span) in data.manifest.normalisation.span().iter().enumerate() {
+        assert!((rep.mae_norm[k] * span - rep.mae_phys[k]).abs() < 1e-6 * span, "DOF {k}: {rep:?}");
+    }
 }
 
 #[test]

@@ -216,6 +216,28 @@ impl Normalisation {
     pub fn span(&self) -> [f64; 6] {
         std::array::from_fn(|k| self.max[k] - self.min[k])
     }
+
+    /// Absolute error of `predicted` against `truth` per DOF, in mm and degrees (angles
+    /// wrapped to at most 180 degrees) and normalised (that error over the DOF's span), so
+    /// that a 2 degree miss across the +-180 degree seam of a full turn counts as 2
+    /// degrees in both, not 358.
+    pub fn abs_errors(&self, predicted: &SixDof, truth: &SixDof) -> AbsErrors {
+        let (p, t, span) = (predicted.to_array(), truth.to_array(), self.span());
+        let physical: [f64; 6] = std::array::from_fn(|k| {
+            let e = p[k] - t[k];
+            if k >= 3 { photopose_render::pose::wrap_pi(e.to_radians()).to_degrees().abs() } else { e.abs() }
+        });
+        AbsErrors { normalised: std::array::from_fn(|k| physical[k] / span[k]), physical }
+    }
+}
+
+/// Per-DOF absolute errors of one prediction ([`Normalisation::abs_errors`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AbsErrors {
+    /// Normalised: the physical error over the DOF's span.
+    pub normalised: [f64; 6],
+    /// In mm and degrees, angles wrapped.
+    pub physical: [f64; 6],
 }
 
 /// The resting poses a rig allows for a mesh.
@@ -272,6 +294,20 @@ mod tests {
         // The camera is 250 to 450 mm from the look-at point: z spans about 200 mm.
         assert!(n.span()[2] > 180.0 && n.span()[2] < 260.0, "{:?}", n);
         assert_eq!((n.min[5], n.max[5]), (-180.0, 180.0));
+    }
+
+    #[test]
+    fn an_error_across_the_full_turns_seam_is_the_short_way_round() {
+        let n = Normalisation::from_rig(&Rig::default_rig(), &[Isometry3::IDENTITY]);
+        let truth = SixDof { x: 1.0, y: -2.0, z: 350.0, pitch: 0.0, roll: 0.0, yaw: 179.0 };
+        let pred = SixDof { x: 1.5, z: 348.0, yaw: -179.0, ..truth };
+        let e = n.abs_errors(&pred, &truth);
+        // 2 degrees, not 358: normalised over the full turn that is 2 / 360.
+        assert!((e.physical[5] - 2.0).abs() < 1e-9 && (e.normalised[5] - 2.0 / 360.0).abs() < 1e-12, "{e:?}");
+        for (k, span) in n.span().iter().enumerate() {
+            assert!((e.normalised[k] * span - e.physical[k]).abs() < 1e-9, "{k}: {e:?}");
+        }
+        assert!((e.physical[0] - 0.5).abs() < 1e-12 && (e.physical[2] - 2.0).abs() < 1e-9 && e.physical[1] == 0.0);
     }
 
     #[test]

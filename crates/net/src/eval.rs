@@ -122,15 +122,15 @@ pub fn evaluate(
     let (mut rot, mut tra, mut add, mut adds) = (vec![], vec![], vec![], vec![]);
     let (mut r5, mut r2, mut add_ok, mut adds_ok) = (0.0, 0.0, 0.0, 0.0);
     let mut depth_bias = 0.0;
+    let norm = &data.manifest.normalisation;
     for (i, p) in &preds {
         let l = &data.labels[*i];
-        let (pn, gp, pp) = (p.normalised, l.six.to_array(), p.six.to_array());
+        let e = norm.abs_errors(&p.six, &l.six);
+        let e_mean = norm.abs_errors(&norm.invert(&mean), &l.six);
         for d in 0..6 {
-            mae[d] += (pn[d] - l.normalised[d]).abs() / n;
-            let e = pp[d] - gp[d];
-            phys[d] +=
-                if d >= 3 { photopose_render::pose::wrap_pi(e.to_radians()).to_degrees().abs() } else { e.abs() } / n;
-            base += (mean[d] - l.normalised[d]).abs() / (6.0 * n);
+            mae[d] += e.normalised[d] / n;
+            phys[d] += e.physical[d] / n;
+            base += e_mean.normalised[d] / (6.0 * n);
         }
         let re = rotation_distance_deg(p.cam_from_model.rotation, l.cam_from_model.rotation);
         let te = p.cam_from_model.translation.distance(l.cam_from_model.translation);

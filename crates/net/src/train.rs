@@ -146,16 +146,10 @@ pub fn evaluate(net: &PoseNet, data: &CachedDataset, idx: &[usize], model: &Mode
                     Some(c) => decode_in_crop(model.head, o, norm, &c.boxes[i], &c.camera, &c.config),
                     None => decode(model.head, o, norm),
                 };
-                let (p, g) = (norm.apply(&six), data.labels[i].normalised);
-                let (pp, gp) = (six.to_array(), data.labels[i].six.to_array());
+                let e = norm.abs_errors(&six, &data.labels[i].six);
                 for d in 0..6 {
-                    mae[d] += (p[d] - g[d]).abs();
-                    let e = pp[d] - gp[d];
-                    phys[d] += if d >= 3 {
-                        photopose_render::pose::wrap_pi(e.to_radians()).to_degrees().abs()
-                    } else {
-                        e.abs()
-                    };
+                    mae[d] += e.normalised[d];
+                    phys[d] += e.physical[d];
                 }
                 n += 1.0;
             }

@@ -406,16 +406,27 @@ fn hostile_bundles_are_refused_before_any_allocation() {
 }
 
 /// Start `photopose args`, kill it with SIGKILL after each delay in turn (restarting it each
-/// time), then let a last run finish. Returns how many runs were killed before finishing.
-fn kill_and_resume(args: &[String], delays_ms: &[u64]) -> usize {
+/// time), then let a last run finish. With `progress` (a count the command raises as it
+/// commits work, such as the epochs a training run has logged), every run but the first
+/// waits for the count to rise past its value at the run's start before its delay begins:
+/// each killed run commits some work and its kill lands that long after a commit, however
+/// fast the machine is at that moment. Returns how many runs were killed before finishing.
+fn kill_and_resume(args: &[String], delays_ms: &[u64], progress: Option<&dyn Fn() -> usize>) -> usize {
     let mut killed = 0;
-    for &ms in delays_ms {
+    for (k, &ms) in delays_ms.iter().enumerate() {
+        let at_start = progress.map(|p| p());
         let mut child = Command::new(env!("CARGO_BIN_EXE_photopose"))
             .args(args)
             .stdout(std::process::Stdio::null())
             .stderr(std::process::Stdio::null())
             .spawn()
             .unwrap();
+        if let (Some(p), Some(n)) = (progress, at_start.filter(|_| k > 0)) {
+            let t = Instant::now();
+            while child.try_wait().unwrap().is_none() && p() == n && t.elapsed() < Duration::from_secs(300) {
+                std::thread::sleep(Duration::from_millis(5));
+            }
+        }
         std::thread::sleep(Duration::from_millis(ms));
         if child.try_wait().unwrap().is_none() {
             child.kill().unwrap(); // SIGKILL
@@ -434,21 +445,34 @@ fn training_killed_at_any_moment_resumes_byte_identical() {
     let d = tiny_dataset(dir.path());
     let s = |p: &Path| p.display().to_string();
     let args = |out: &Path| -> Vec<String> {
-        ["train", "--data", &s(&d), "--out", &s(out), "--input", "64x64", "--epochs", "8", "--batch", "2"]
+        ["train", "--data", &s(&d), "--out", &s(out), "--input", "64x64", "--epochs", "12", "--batch", "2"]
             .iter()
             .map(|a| a.to_string())
             .collect()
     };
     let reference = dir.path().join("reference");
-    let t0 = std::time::Instant::now();
+    let t0 = Instant::now();
     let r = crate::common::photopose(&args(&reference).iter().map(|a| a.as_str()).collect::<Vec<_>>());
     assert!(r.status.success());
-    let whole = t0.elapsed().as_millis() as f64;
+    let whole = t0.elapsed().as_secs_f64();
+    // The reference's own epoch times (training and validation, without the checkpoint).
+    let epochs: Vec<f64> = std::fs::read_to_string(reference.join("log.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["seconds"].as_f64().unwrap())
+        .collect();
+    let epoch_ms = 1000.0 * epochs.iter().sum::<f64>() / epochs.len() as f64;
+    let startup_ms = 1000.0 * (whole - epochs.iter().sum::<f64>()).max(0.1) / 2.0;
     let killed_dir = dir.path().join("killed");
-    // Kills land in start-up, in epochs and in the checkpoint writes between them: at
-    // fractions of the uninterrupted run's time, so that they do so on a fast machine too.
-    let delays: Vec<u64> = [0.15, 0.3, 0.45, 0.55, 0.65, 0.75, 0.85].map(|f| (f * whole).max(100.0) as u64).to_vec();
-    let killed = kill_and_resume(&args(&killed_dir), &delays);
+    // The first kill lands in start-up; each later one a fraction of an epoch after the
+    // run's first commit of its own: early in the next epoch, late in it, and around the
+    // checkpoint writes that end it.
+    let delays: Vec<u64> = std::iter::once(startup_ms)
+        .chain([0.05, 0.3, 0.6, 0.9, 0.97, 1.02].map(|f| f * epoch_ms))
+        .map(|ms| ms as u64)
+        .collect();
+    let logged = || std::fs::read_to_string(killed_dir.join("log.jsonl")).map_or(0, |s| s.lines().count());
+    let killed = kill_and_resume(&args(&killed_dir), &delays, Some(&logged));
     eprintln!("{killed} of {} runs killed (delays {delays:?} ms)", delays.len());
     assert!(killed >= 3, "only {killed} runs were killed before finishing (delays {delays:?} ms)");
     for sub in ["last", "bundle"] {
@@ -485,7 +509,7 @@ fn export_and_texture_synthesis_killed_at_any_moment_end_byte_identical() {
         let r = crate::common::photopose(&args(&reference).iter().map(|a| a.as_str()).collect::<Vec<_>>());
         assert!(r.status.success(), "{name}: {}", String::from_utf8_lossy(&r.stderr));
         let killed_dir = dir.path().join(format!("{}-killed", name.replace(' ', "_")));
-        kill_and_resume(&args(&killed_dir), &[40, 80, 120, 160, 200, 240]);
+        kill_and_resume(&args(&killed_dir), &[40, 80, 120, 160, 200, 240], None);
         // The rerun removes the temporaries a kill left: the trees are the same, file for file.
         let (a, b) = (crate::common::tree(&reference), crate::common::tree(&killed_dir));
         assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>(), "{name}: other files");

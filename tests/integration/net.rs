@@ -374,12 +374,9 @@ fn the_robustness_report_with_refinement_gives_each_sets_final_pose_errors() {
     let (_, preds) = photopose_net::eval::evaluate(&p, &data, &t.data, None, None).unwrap();
     let (cases, results) = photopose_pipeline::refined::refine_predictions(&t.data, &preds, &options).unwrap();
     assert_eq!((cases.len(), results.len()), (120, 120));
-    let again = photopose_pipeline::refined::RefinedSummary::of(&results);
+    let again = photopose_refine::eval::Summary::of(&results);
     assert_eq!(serde_json::to_value(refined).unwrap(), serde_json::to_value(&again).unwrap());
-    let network_within = results
-        .iter()
-        .filter(|r| r.before.rotation_deg <= 0.5 && r.before.across_mm.hypot(r.before.along_mm) <= 1.0)
-        .count();
+    let network_within = results.iter().filter(|r| r.before.within_1mm_05deg()).count();
     eprintln!("network within 1 mm and 0.5 deg: {network_within}; refined: {refined:?}");
     assert_eq!(network_within, 0);
     assert!(

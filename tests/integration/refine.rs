@@ -366,7 +366,7 @@ fn a_part_the_colour_of_its_background_is_confirmed_by_its_edges() {
     let regions_only = Options { edge_verdict: 1.0, ..Options::default() };
     let q = Refiner::new(&mesh, cam, regions_only).unwrap().refine(&img, &start).unwrap();
     assert_eq!(q.cam_from_model, r.cam_from_model);
-    if q.edge_support < 1.0 {
-        assert!(!q.converged && q.reason.as_deref().is_some_and(|m| m.contains("found support")), "{q:?}");
-    }
+    // An edge verdict of 1.0 needs every contour line confirmed, which this result is not.
+    assert!(q.edge_support < 1.0, "edge support {}", q.edge_support);
+    assert!(!q.converged && q.reason.as_deref().is_some_and(|m| m.contains("found support")), "{q:?}");
 }

@@ -123,10 +123,11 @@ pub fn evaluate(
     let (mut r5, mut r2, mut add_ok, mut adds_ok) = (0.0, 0.0, 0.0, 0.0);
     let mut depth_bias = 0.0;
     let norm = &data.manifest.normalisation;
+    let constant = norm.invert(&mean);
     for (i, p) in &preds {
         let l = &data.labels[*i];
         let e = norm.abs_errors(&p.six, &l.six);
-        let e_mean = norm.abs_errors(&norm.invert(&mean), &l.six);
+        let e_mean = norm.abs_errors(&constant, &l.six);
         for d in 0..6 {
             mae[d] += e.normalised[d] / n;
             phys[d] += e.physical[d] / n;

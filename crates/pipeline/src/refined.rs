@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use photopose_net::eval::{RobustnessRow, robustness_with_predictions};
 use photopose_net::{Prediction, Predictor};
-use photopose_refine::eval::{Case, EvalSpec, InstanceResult, Perturbation, dataset_cases, median};
+use photopose_refine::eval::{Case, EvalSpec, InstanceResult, Perturbation, Summary, dataset_cases};
 use serde::Serialize;
 
 use crate::PipelineError;
@@ -40,44 +40,6 @@ pub fn refine_predictions(
     Ok((cases, results))
 }
 
-/// The refined errors on one test set.
-#[derive(Debug, Clone, Serialize)]
-pub struct RefinedSummary {
-    /// Instances refined.
-    pub n: usize,
-    /// Share of results within 1 mm and 0.5 degrees of the truth.
-    pub within_1mm_05deg: f64,
-    /// Share of results with ADD below a tenth of the diameter.
-    pub add_01d: f64,
-    /// Median rotation error, degrees.
-    pub median_rotation_deg: f64,
-    /// Median translation error across the line of sight, mm.
-    pub median_across_mm: f64,
-    /// Median absolute translation error along the line of sight, mm.
-    pub median_along_mm: f64,
-    /// Share of results the refiner called converged.
-    pub converged: f64,
-}
-
-impl RefinedSummary {
-    /// Summarise refinement results.
-    pub fn of(results: &[InstanceResult]) -> Self {
-        let n = results.len();
-        let share =
-            |f: &dyn Fn(&InstanceResult) -> bool| results.iter().filter(|r| f(r)).count() as f64 / n.max(1) as f64;
-        let med = |f: &dyn Fn(&InstanceResult) -> f64| median(results.iter().map(f).collect());
-        Self {
-            n,
-            within_1mm_05deg: share(&|r| r.within_1mm()),
-            add_01d: share(&|r| r.add_after < 0.1 * r.diameter),
-            median_rotation_deg: med(&|r| r.after.rotation_deg),
-            median_across_mm: med(&|r| r.after.across_mm),
-            median_along_mm: med(&|r| r.after.along_mm.abs()),
-            converged: share(&|r| r.converged),
-        }
-    }
-}
-
 /// One row of the pipeline's robustness report.
 #[derive(Debug, Clone, Serialize)]
 pub struct RobustnessEntry {
@@ -86,7 +48,7 @@ pub struct RobustnessEntry {
     pub network: RobustnessRow,
     /// The refined errors (with refinement).
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub refined: Option<RefinedSummary>,
+    pub refined: Option<Summary>,
 }
 
 /// The robustness report of `model` over `sets` (the first in-domain; see
@@ -102,7 +64,7 @@ pub fn robustness(
         .zip(sets)
         .map(|((network, preds), (_, dir))| {
             let refined = match refine {
-                Some(o) => Some(RefinedSummary::of(&refine_predictions(dir, &preds, o)?.1)),
+                Some(o) => Some(Summary::of(&refine_predictions(dir, &preds, o)?.1)),
                 None => None,
             };
             Ok(RobustnessEntry { network, refined })

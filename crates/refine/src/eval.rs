@@ -52,6 +52,13 @@ pub struct PoseDiff {
     pub along_mm: f64,
 }
 
+impl PoseDiff {
+    /// Whether the estimate is within 1 mm and 0.5 degrees of the ground truth.
+    pub fn within_1mm_05deg(&self) -> bool {
+        self.rotation_deg <= 0.5 && self.across_mm.hypot(self.along_mm) <= 1.0
+    }
+}
+
 /// Rotation and translation errors of `est` against `gt`.
 pub fn pose_diff(est: &Isometry3, gt: &Isometry3) -> PoseDiff {
     let d = est.translation - gt.translation;
@@ -252,7 +259,50 @@ pub struct InstanceResult {
 impl InstanceResult {
     /// Whether the result is within 1 mm and 0.5 degrees of the ground truth.
     pub fn within_1mm(&self) -> bool {
-        self.after.rotation_deg <= 0.5 && self.after.across_mm.hypot(self.after.along_mm) <= 1.0
+        self.after.within_1mm_05deg()
+    }
+
+    /// Whether the result's ADD(-S) is below a tenth of the diameter.
+    pub fn add_ok(&self) -> bool {
+        self.add_after < 0.1 * self.diameter
+    }
+}
+
+/// The refined errors of a set of results.
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    /// Instances refined.
+    pub n: usize,
+    /// Share of results within 1 mm and 0.5 degrees of the truth.
+    pub within_1mm_05deg: f64,
+    /// Share of results with ADD(-S) below a tenth of the diameter.
+    pub add_01d: f64,
+    /// Median rotation error, degrees.
+    pub median_rotation_deg: f64,
+    /// Median translation error across the line of sight, mm.
+    pub median_across_mm: f64,
+    /// Median absolute translation error along the line of sight, mm.
+    pub median_along_mm: f64,
+    /// Share of results the refiner called converged.
+    pub converged: f64,
+}
+
+impl Summary {
+    /// Summarise refinement results (shares 0 and medians NaN for none).
+    pub fn of(results: &[InstanceResult]) -> Self {
+        let n = results.len();
+        let share =
+            |f: &dyn Fn(&InstanceResult) -> bool| results.iter().filter(|r| f(r)).count() as f64 / n.max(1) as f64;
+        let med = |f: &dyn Fn(&InstanceResult) -> f64| median(results.iter().map(f).collect());
+        Self {
+            n,
+            within_1mm_05deg: share(&InstanceResult::within_1mm),
+            add_01d: share(&InstanceResult::add_ok),
+            median_rotation_deg: med(&|r| r.after.rotation_deg),
+            median_across_mm: med(&|r| r.after.across_mm),
+            median_along_mm: med(&|r| r.after.along_mm.abs()),
+            converged: share(&|r| r.converged),
+        }
     }
 }
 
@@ -355,7 +405,7 @@ pub fn evaluate(cases: &[Case], spec: &EvalSpec) -> Result<Vec<InstanceResult>, 
 }
 
 /// The median (NaN for none).
-pub fn median(mut v: Vec<f64>) -> f64 {
+fn median(mut v: Vec<f64>) -> f64 {
     if v.is_empty() {
         return f64::NAN;
     }
@@ -386,7 +436,7 @@ pub fn table(results: &[InstanceResult]) -> String {
             "| {name} | {} | {:.1} % | {:.1} % | {:.3} | {:.4} | {:.3} | {:.3} | {:.3} | {:+.3} | {:.4} | {:.1} % | {:.1} % | {:.0} |\n",
             rs.len(),
             share(&|r| r.add_before < 0.1 * r.diameter),
-            share(&|r| r.add_after < 0.1 * r.diameter),
+            share(&InstanceResult::add_ok),
             med(&|r| r.add_before / r.diameter),
             med(&|r| r.add_after / r.diameter),
             med(&|r| r.after.rotation_deg),
@@ -432,9 +482,7 @@ pub fn write_report(
         write_atomic(&path, |p| std::fs::write(p, &text)).map_err(|e| io(&path, &e))?;
     }
     let mut meshes: BTreeMap<&Path, PreparedMesh> = BTreeMap::new();
-    for (c, r) in
-        cases.iter().zip(results).filter(|(_, r)| r.add_after >= 0.1 * r.diameter || (exact_truth && !r.within_1mm()))
-    {
+    for (c, r) in cases.iter().zip(results).filter(|(_, r)| !r.add_ok() || (exact_truth && !r.within_1mm())) {
         let pic = image::open(&c.image).map_err(|e| io(&c.image, &e))?.to_rgb8();
         if !meshes.contains_key(c.mesh.as_path()) {
             let (mesh, _) = load_mesh(&c.mesh, &LoadOptions::default()).map_err(|e| io(&c.mesh, &e))?;
@@ -474,15 +522,13 @@ pub fn basin(cases: &[Case], spec: &EvalSpec, scales: &[f64]) -> Result<Vec<Basi
         let p = spec.perturbation;
         let perturbation =
             Perturbation { rotation_deg: p.rotation_deg * k, offset_mm: p.offset_mm * k, los_mm: p.los_mm * k };
-        let rs = evaluate(cases, &EvalSpec { perturbation, ..spec.clone() })?;
-        let n = rs.len().max(1) as f64;
-        let share = |f: &dyn Fn(&InstanceResult) -> bool| rs.iter().filter(|r| f(r)).count() as f64 / n;
+        let s = Summary::of(&evaluate(cases, &EvalSpec { perturbation, ..spec.clone() })?);
         out.push(BasinPoint {
             perturbation,
-            n: rs.len(),
-            within_1mm: share(&|r| r.within_1mm()),
-            add_01d: share(&|r| r.add_after < 0.1 * r.diameter),
-            converged: share(&|r| r.converged),
+            n: s.n,
+            within_1mm: s.within_1mm_05deg,
+            add_01d: s.add_01d,
+            converged: s.converged,
         });
     }
     Ok(out)

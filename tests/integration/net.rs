@@ -205,7 +205,7 @@ fn bf16_predictions_stay_close_to_f32() {
     // bf16 inference stays close to f32 (and is not bit-identical, so it really ran bf16).
     let pb = photopose_net::Predictor::load_with(
         &bundle,
-        photopose_net::PredictorOptions { precision: photopose_net::Precision::Bf16 },
+        photopose_net::PredictorOptions { precision: photopose_net::Precision::Bf16, ..Default::default() },
     )
     .unwrap();
     let b = pb.predict(&img).unwrap();
@@ -462,9 +462,44 @@ fn a_crop_network_predicts_from_crops_its_locator_places() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("whole-image"), "{}", String::from_utf8_lossy(&out.stderr));
 }
 
+/// A crop network trained with half its inputs mirrored each way (their translation
+/// targets mirrored, their rotation left out) still beats the constant on every
+/// translation DOF and on the whole, its bundle records the shares, and it averages each
+/// crop's translation with its mirror image's unless told not to (which only a crop
+/// network does).
+#[test]
+fn a_crop_network_trained_on_mirrored_inputs_beats_the_constant() {
+    let t = trained();
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("mirrored");
+    let loc = t.run.join("bundle");
+    let extra = ["--head", "sixd", "--locator", loc.to_str().unwrap(), "--mirror", "0.5", "--flip", "0.5"];
+    let out = photopose(&as_strs(&train_args(&t.data, &run, "25", &extra)));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let p = Predictor::load(&run.join("bundle")).unwrap();
+    let a = &p.meta().train.augment;
+    assert!(a.mirror == 0.5 && a.flip == 0.5, "{a:?}");
+    let data = photopose_net::eval::load_for(&p, &t.data).unwrap();
+    let (rep, _) =
+        photopose_net::eval::evaluate(&p, &data, &t.data, Some(photopose_dataset::store::Split::Val), None).unwrap();
+    eprintln!("mirrored crop network: MAE {:?}, constant {:.4}", rep.mae_norm, rep.baseline_mae_norm_mean);
+    assert!(rep.mae_norm_mean < 0.8 * rep.baseline_mae_norm_mean, "{rep:?}");
+    assert!(rep.mae_norm[..3].iter().all(|&m| m < rep.baseline_mae_norm_mean), "{rep:?}");
+    let opts = |on| photopose_net::PredictorOptions { mirror_average: Some(on), ..Default::default() };
+    let single = Predictor::load_with(&run.join("bundle"), opts(false)).unwrap();
+    assert!(p.mirror_average() && !single.mirror_average());
+    let (one, _) =
+        photopose_net::eval::evaluate(&single, &data, &t.data, Some(photopose_dataset::store::Split::Val), None)
+            .unwrap();
+    eprintln!("without the mirror average: MAE {:?}", one.mae_norm);
+    assert!(one.mae_norm_mean < 0.8 * one.baseline_mae_norm_mean && one.mae_norm_mean != rep.mae_norm_mean);
+    assert!(!Predictor::load_with(&t.run.join("bundle"), opts(true)).unwrap().mirror_average());
+}
+
 /// Bad crop flags are refused before any training: an extent that is not a positive length
-/// names `--crop-extent`, a missing locator names its `bundle.json`, and `--crop-extent`
-/// alone is a usage error.
+/// names `--crop-extent`, a missing locator names its `bundle.json`, `--crop-extent`
+/// alone is a usage error, and a `--mirror` or `--flip` share outside [0, 1] names its
+/// field.
 #[test]
 fn bad_crop_flags_are_named_errors() {
     let t = trained();
@@ -486,5 +521,12 @@ fn bad_crop_flags_are_named_errors() {
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("bundle.json"), "{}", String::from_utf8_lossy(&o.stderr));
     assert_eq!(run(&["--crop-extent", "50"]).status.code(), Some(2));
+    // Mirror shares are shares.
+    for (flag, bad, field) in [("--mirror", "1.5", "train.augment.mirror"), ("--flip", "-0.1", "train.augment.flip")] {
+        let o = run(&["--locator", loc.to_str().unwrap(), &format!("{flag}={bad}")]);
+        assert_eq!(o.status.code(), Some(1), "{flag} {bad}");
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(e.contains(field), "{flag} {bad}: {e}");
+    }
     assert!(!out.join("bundle").exists(), "a refused run wrote a bundle");
 }

@@ -53,6 +53,14 @@ pub struct Overrides {
     /// lower error on other lighting and on Cycles renders, docs/robustness.md).
     #[arg(long, value_enum)]
     augment: Option<AugmentArg>,
+    /// Share of the training images mirrored left-right, their translation targets with them
+    /// and their rotation left out of the loss (`train.augment.mirror`; applied after
+    /// --augment): the translation then does not lean towards the lit side.
+    #[arg(long)]
+    mirror: Option<f64>,
+    /// Share mirrored upside down in the same way (`train.augment.flip`).
+    #[arg(long)]
+    flip: Option<f64>,
     /// A fixed transform of the input before the network: `none`, or `log-gradient` (the
     /// edges of the log grey level, one channel: a crop network's error on Cycles renders a
     /// fifth lower, docs/robustness.md).
@@ -155,6 +163,12 @@ impl Overrides {
                 AugmentArg::Default => Augment::default(),
                 AugmentArg::Photometric => Augment::photometric(),
             };
+        }
+        if let Some(m) = self.mirror {
+            c.train.augment.mirror = m;
+        }
+        if let Some(f) = self.flip {
+            c.train.augment.flip = f;
         }
         if let Some(t) = self.input_transform {
             c.model.input_transform = match t {
@@ -336,10 +350,12 @@ pub struct EvalArgs {
     /// errors before (network) and after (refined) side by side (into --out too).
     #[arg(long)]
     refine: bool,
+    #[command(flatten)]
+    load: LoadArgs,
 }
 
 pub fn run_eval(a: EvalArgs) -> anyhow::Result<()> {
-    let p = Predictor::load(&a.model)?;
+    let p = a.load.load(&a.model, photopose_net::Precision::F32)?;
     let split = match a.split {
         SplitArg::Val => Some(Split::Val),
         SplitArg::All => None,
@@ -421,6 +437,33 @@ pub struct PredictArgs {
     /// within about 1e-3 normalised).
     #[arg(long, value_enum, default_value = "f32")]
     precision: PrecisionArg,
+    #[command(flatten)]
+    load: LoadArgs,
+}
+
+/// How a bundle is loaded for eval, robustness and predict.
+#[derive(clap::Args)]
+pub struct LoadArgs {
+    /// A crop network's translation averaged with that of each crop's mirror image, read
+    /// back through the mirror: on or off (default: on where the network was trained on mirrored
+    /// inputs, `train --mirror`).
+    #[arg(long, value_enum)]
+    mirror_average: Option<OnOff>,
+}
+
+impl LoadArgs {
+    /// The bundle in `model` at `precision`.
+    fn load(&self, model: &Path, precision: photopose_net::Precision) -> anyhow::Result<Predictor> {
+        let mirror_average = self.mirror_average.map(|m| matches!(m, OnOff::On));
+        Ok(Predictor::load_with(model, photopose_net::PredictorOptions { precision, mirror_average })?)
+    }
+}
+
+/// A switch's two values.
+#[derive(Clone, Copy, clap::ValueEnum)]
+pub enum OnOff {
+    On,
+    Off,
 }
 
 /// `--precision` values.
@@ -458,7 +501,7 @@ pub fn run_predict(a: PredictArgs) -> anyhow::Result<()> {
         PrecisionArg::F32 => photopose_net::Precision::F32,
         PrecisionArg::Bf16 => photopose_net::Precision::Bf16,
     };
-    let p = Predictor::load_with(&a.model, photopose_net::PredictorOptions { precision })?;
+    let p = a.load.load(&a.model, precision)?;
     let meta = p.meta().clone();
     let truth = match &a.label {
         Some(l) => {
@@ -621,6 +664,8 @@ pub struct RobustnessArgs {
     /// errors to each row (within 1 mm and 0.5 degrees, ADD < 0.1 d, medians, converged).
     #[arg(long)]
     refine: bool,
+    #[command(flatten)]
+    load: LoadArgs,
 }
 
 fn parse_named(s: &str) -> Result<(String, PathBuf), String> {
@@ -631,7 +676,7 @@ fn parse_named(s: &str) -> Result<(String, PathBuf), String> {
 }
 
 pub fn run_robustness(a: RobustnessArgs) -> anyhow::Result<()> {
-    let p = Predictor::load(&a.model)?;
+    let p = a.load.load(&a.model, photopose_net::Precision::F32)?;
     let mut sets = vec![("in-domain".to_string(), a.data.clone())];
     sets.extend(a.shifted.iter().cloned());
     let options = photopose_refine::Options::default();

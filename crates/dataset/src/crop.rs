@@ -197,6 +197,17 @@ fn bilinear_add(data: &[u8], w: usize, h: usize, chans: usize, x: f64, y: f64, a
     }
 }
 
+/// The translation targets of a crop whose input is mirrored about `axis`
+/// ([`crate::loader::mirror_input`]): the offset from the crop's centre across that axis
+/// changes sign (`1 - v` normalised), the others stay.
+pub fn mirrored_targets(targets: [f64; 3], axis: crate::loader::Mirror) -> [f64; 3] {
+    use crate::loader::Mirror;
+    match axis {
+        Mirror::LeftRight => [1.0 - targets[0], targets[1], targets[2]],
+        Mirror::UpDown => [targets[0], 1.0 - targets[1], targets[2]],
+    }
+}
+
 /// The crop extent that holds every vertex of `meshes` (mm from their model origin) with
 /// 10 % to spare: 2.2 times the largest vertex distance from the origin.
 pub fn extent_for(meshes: &[&photopose_render::mesh::Mesh]) -> f64 {
@@ -209,6 +220,8 @@ mod tests {
     use super::*;
     use glam::DQuat;
     use photopose_render::Distortion;
+
+    use crate::loader::Mirror;
 
     fn cam() -> Camera {
         Camera::new(640, 480, 900.0, 905.0, 322.0, 236.0, Distortion::brown_conrady(-0.2, 0.05, 0.001, -0.0005, 0.0))
@@ -284,6 +297,49 @@ mod tests {
         // Green is half red; blue stays zero.
         let g: f64 = bytes[64 * 64..2 * 64 * 64].iter().map(|&v| v as f64).sum();
         assert!((g / sum - 128.0 / 255.0).abs() < 0.01 && bytes[2 * 64 * 64..].iter().all(|&v| v == 0));
+    }
+
+    /// A bright square where the part's origin projects: in the crop mirrored both ways it
+    /// lies where the mirrored targets put the origin (the crop's pixel grid is mirrored
+    /// about its centre lines, half a pixel included).
+    #[test]
+    fn a_mirrored_crop_shows_the_origin_where_its_mirrored_targets_put_it() {
+        let cam = Camera::pinhole(640, 480, 800.0, 800.0, 319.5, 239.5).unwrap();
+        let cfg = CropConfig::new(80.0);
+        let pose = Isometry3::new(DQuat::IDENTITY, DVec3::new(100.0, 70.0, 1000.0));
+        let b = CropBox::jittered(&cam, &pose, &cfg, 3).unwrap();
+        let p = cam.project(pose.translation).unwrap();
+        let mut img = image::RgbImage::new(640, 480);
+        for y in 0..480 {
+            for x in 0..640 {
+                if (x as f64 - p.x).abs() < 4.0 && (y as f64 - p.y).abs() < 4.0 {
+                    img.put_pixel(x, y, image::Rgb([255, 255, 255]));
+                }
+            }
+        }
+        let spec = InputSpec { width: 64, height: 64, channels: 1 };
+        let mut bytes = b.input_bytes(&DynamicImage::ImageRgb8(img), &spec);
+        crate::loader::mirror_input(&mut bytes, &spec, Mirror::LeftRight);
+        crate::loader::mirror_input(&mut bytes, &spec, Mirror::UpDown);
+        let (mut sum, mut mx, mut my) = (0.0, 0.0, 0.0);
+        for (k, &v) in bytes.iter().enumerate() {
+            sum += v as f64;
+            mx += v as f64 * (k % 64) as f64;
+            my += v as f64 * (k / 64) as f64;
+        }
+        // The centroid's place in the photograph the crop samples, as a target.
+        let to_target = |c: f64, centre: f64| {
+            let x = centre + ((c + 0.5) / 64.0 - 0.5) * b.side;
+            0.5 + (x - centre) / b.side / (2.0 * cfg.shift)
+        };
+        let want = b.targets(&cam, &pose, &cfg).unwrap();
+        let want = mirrored_targets(mirrored_targets(want, Mirror::LeftRight), Mirror::UpDown);
+        let (gx, gy) = (to_target(mx / sum, b.cx), to_target(my / sum, b.cy));
+        assert!((gx - want[0]).abs() < 0.01 && (gy - want[1]).abs() < 0.01, "({gx}, {gy}) against {want:?}");
+        assert!(
+            (want[0] - 0.5).abs().min((want[1] - 0.5).abs()) > 0.05,
+            "the jitter left the origin near an axis: {want:?}"
+        );
     }
 
     #[test]

@@ -54,6 +54,45 @@ pub fn to_input_bytes(img: &image::DynamicImage, spec: &InputSpec) -> Vec<u8> {
     }
 }
 
+/// A centre line a training input can be mirrored about.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mirror {
+    /// Left-right: each row reversed.
+    LeftRight,
+    /// Upside down: the rows in reverse order.
+    UpDown,
+}
+
+/// C x H x W input bytes mirrored in place about `axis`.
+pub fn mirror_input(bytes: &mut [u8], spec: &InputSpec, axis: Mirror) {
+    let (w, h) = (spec.width as usize, spec.height as usize);
+    match axis {
+        Mirror::LeftRight => bytes.chunks_exact_mut(w).for_each(<[u8]>::reverse),
+        Mirror::UpDown => {
+            for plane in bytes.chunks_exact_mut(w * h) {
+                for j in 0..h / 2 {
+                    let (top, bottom) = plane.split_at_mut((h - 1 - j) * w);
+                    top[j * w..(j + 1) * w].swap_with_slice(&mut bottom[..w]);
+                }
+            }
+        }
+    }
+}
+
+/// The translation (camera frame, mm) that puts the model origin, at `t`'s depth, where the
+/// input of `camera` mirrored about `axis` shows `t`'s projection: that pixel mirrored about
+/// the image's centre line, through the lens. `None` where either leaves the lens's valid
+/// region.
+pub fn mirrored_translation(camera: &Camera, t: glam::DVec3, axis: Mirror) -> Option<glam::DVec3> {
+    let p = camera.project(t).ok()?;
+    let q = match axis {
+        Mirror::LeftRight => glam::DVec2::new(camera.width as f64 - 1.0 - p.x, p.y),
+        Mirror::UpDown => glam::DVec2::new(p.x, camera.height as f64 - 1.0 - p.y),
+    };
+    let n = camera.undistort(q).ok()?;
+    Some(glam::DVec3::new(n.x * t.z, n.y * t.z, t.z))
+}
+
 /// A dataset in memory at the network's input size.
 pub struct CachedDataset {
     /// The manifest.
@@ -181,6 +220,29 @@ impl CachedDataset {
         c.boxes[i].targets(&c.camera, &self.labels[i].cam_from_model, &c.config)
     }
 
+    /// The three normalised translation targets of sample `i`'s input as it is stored
+    /// (crop-relative in crop mode).
+    pub fn translation_targets(&self, i: usize) -> [f64; 3] {
+        let n = &self.labels[i].normalised;
+        self.crop_targets(i).unwrap_or([n[0], n[1], n[2]])
+    }
+
+    /// The translation targets of sample `i`'s input mirrored about `axis`
+    /// ([`mirror_input`]) when it has the targets `now` (its own, or those of the input
+    /// already mirrored about the other axis): by [`mirrored_translation`], crop-relative
+    /// by [`crate::crop::mirrored_targets`]. `None` where the mirrored origin leaves the
+    /// lens's valid region.
+    pub fn mirrored_translation_targets(&self, now: [f64; 3], axis: Mirror) -> Option<[f64; 3]> {
+        if self.crops.is_some() {
+            return Some(crate::crop::mirrored_targets(now, axis));
+        }
+        let norm = &self.manifest.normalisation;
+        let six = norm.invert(&[now[0], now[1], now[2], 0.0, 0.0, 0.0]);
+        let t = mirrored_translation(&self.camera, glam::DVec3::new(six.x, six.y, six.z), axis)?;
+        let n = norm.apply(&crate::sample::SixDof { x: t.x, y: t.y, z: t.z, ..six });
+        Some([n[0], n[1], n[2]])
+    }
+
     /// Indices (into [`Self::labels`]) of a split.
     pub fn split(&self, split: Split) -> Vec<usize> {
         (0..self.labels.len()).filter(|&i| self.labels[i].split == split).collect()
@@ -255,5 +317,58 @@ impl OnTheFly {
         let six = crate::sample::SixDof::from_pose(&poses.cam_from_model, self.rig.cam_from_world_rotation());
         let t = self.normalisation.apply(&six).map(|v| v as f32);
         Ok((to_input_bytes(&frame.color, &self.spec), t, poses.cam_from_model))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use glam::DVec3;
+    use photopose_render::Distortion;
+
+    use super::*;
+
+    /// A bright square where a point projects, the photograph resized to the input and
+    /// mirrored both ways: the square's centroid lies where the input's camera projects
+    /// the mirrored translation, through a distorting lens with its principal point off
+    /// the centre.
+    #[test]
+    fn a_mirrored_input_shows_the_point_where_its_mirrored_translation_projects() {
+        let dist = Distortion::brown_conrady(-0.15, 0.04, 0.0008, -0.0004, 0.0);
+        let cam = Camera::new(320, 240, 400.0, 402.0, 171.0, 112.0, dist).unwrap();
+        // The square's centre is the pixel corner (250, 60); the point that projects there.
+        let mut img = image::RgbImage::new(320, 240);
+        for (x, y, px) in img.enumerate_pixels_mut() {
+            if (247..253).contains(&x) && (57..63).contains(&y) {
+                *px = image::Rgb([255, 255, 255]);
+            }
+        }
+        let n = cam.undistort(glam::DVec2::new(249.5, 59.5)).unwrap();
+        let t = DVec3::new(n.x * 400.0, n.y * 400.0, 400.0);
+        let spec = InputSpec { width: 80, height: 60, channels: 1 };
+        let mut bytes = to_input_bytes(&image::DynamicImage::ImageRgb8(img), &spec);
+        mirror_input(&mut bytes, &spec, Mirror::LeftRight);
+        mirror_input(&mut bytes, &spec, Mirror::UpDown);
+        let (mut sum, mut mx, mut my) = (0.0, 0.0, 0.0);
+        for (k, &v) in bytes.iter().enumerate() {
+            sum += v as f64;
+            mx += v as f64 * (k % 80) as f64;
+            my += v as f64 * (k / 80) as f64;
+        }
+        let input_cam = cam.scaled(80, 60).unwrap();
+        let m = mirrored_translation(&input_cam, t, Mirror::LeftRight).unwrap();
+        let m = mirrored_translation(&input_cam, m, Mirror::UpDown).unwrap();
+        let want = input_cam.project(m).unwrap();
+        assert!(
+            (mx / sum - want.x).abs() < 0.05 && (my / sum - want.y).abs() < 0.05,
+            "({}, {}) vs {want}",
+            mx / sum,
+            my / sum
+        );
+        assert_eq!(m.z, t.z);
+        // Through a centred pinhole the mirror is the sign of x (and of y).
+        let pin = Camera::pinhole(320, 240, 400.0, 400.0, 159.5, 119.5).unwrap();
+        let lr = mirrored_translation(&pin, t, Mirror::LeftRight).unwrap();
+        let ud = mirrored_translation(&pin, t, Mirror::UpDown).unwrap();
+        assert!(lr.distance(DVec3::new(-t.x, t.y, t.z)) < 1e-6 && ud.distance(DVec3::new(t.x, -t.y, t.z)) < 1e-6);
     }
 }

@@ -40,7 +40,8 @@ fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("net 256x256 RGB");
     g.sample_size(20);
     g.bench_function("predict batch 1", |b| b.iter(|| p.predict_inputs(&bytes, 1).unwrap()));
-    let pb = Predictor::load_with(dir.path(), PredictorOptions { precision: Precision::Bf16 }).unwrap();
+    let pb = Predictor::load_with(dir.path(), PredictorOptions { precision: Precision::Bf16, ..Default::default() })
+        .unwrap();
     g.bench_function("predict batch 1 bf16", |b| b.iter(|| pb.predict_inputs(&bytes, 1).unwrap()));
     let batch: Vec<u8> = bytes.iter().copied().cycle().take(bytes.len() * 32).collect();
     g.bench_function("predict batch 32", |b| b.iter(|| p.predict_inputs(&batch, 32).unwrap()));

@@ -62,11 +62,28 @@ pub struct Augment {
     /// Amplitude of a smooth illumination field: a 3 x 3 grid of factors uniform in
     /// [1 - a, 1 + a], bilinearly spread over the image (light falling off across the view).
     pub illumination: f64,
+    /// Share of the training inputs mirrored left-right. Their translation targets are
+    /// mirrored with them (the model origin's pixel mirrored about the centre line, at the
+    /// same depth) and their rotation is left out of the loss (a mirrored part is another
+    /// part), so the translation learns the part's outline on either side and not which
+    /// side the light comes from.
+    pub mirror: f64,
+    /// Share mirrored upside down, in the same way (drawn independently of `mirror`).
+    pub flip: f64,
 }
 
 impl Default for Augment {
     fn default() -> Self {
-        Self { brightness: 0.2, contrast: 0.2, noise: 0.02, channel_gain: 0.0, gamma: 0.0, illumination: 0.0 }
+        Self {
+            brightness: 0.2,
+            contrast: 0.2,
+            noise: 0.02,
+            channel_gain: 0.0,
+            gamma: 0.0,
+            illumination: 0.0,
+            mirror: 0.0,
+            flip: 0.0,
+        }
     }
 }
 
@@ -87,6 +104,8 @@ impl Augment {
             ("channel_gain", self.channel_gain, 1.0),
             ("gamma", self.gamma, 4.0),
             ("illumination", self.illumination, 1.0),
+            ("mirror", self.mirror, 1.0),
+            ("flip", self.flip, 1.0),
         ] {
             if !(0.0..=max).contains(&v) {
                 return Err(format!("train.augment.{name} = {v}: must be 0 to {max}"));

@@ -428,8 +428,18 @@ pub fn parameter_count(vs: &nn::VarStore) -> i64 {
 
 /// Numerically stable LogCosh, averaged: log(cosh x) = |x| + log1p(exp(-2|x|)) - ln 2.
 pub fn log_cosh(pred: &Tensor, target: &Tensor) -> Tensor {
+    log_cosh_each(pred, target).mean(tch::Kind::Float)
+}
+
+/// [`log_cosh`] with a weight per element: the weighted mean over all elements, so that an
+/// element of weight 0 (an output left out of one sample's loss) counts for nothing.
+pub fn log_cosh_weighted(pred: &Tensor, target: &Tensor, weight: &Tensor) -> Tensor {
+    (log_cosh_each(pred, target) * weight).sum(tch::Kind::Float) / weight.sum(tch::Kind::Float).clamp_min(1e-12)
+}
+
+fn log_cosh_each(pred: &Tensor, target: &Tensor) -> Tensor {
     let a = (pred - target).abs();
-    (&a + (a.neg() * 2.0).exp().log1p() - std::f64::consts::LN_2).mean(tch::Kind::Float)
+    &a + (a.neg() * 2.0).exp().log1p() - std::f64::consts::LN_2
 }
 
 #[cfg(test)]
@@ -446,6 +456,22 @@ mod tests {
             + (100.0 - std::f64::consts::LN_2)
             + (1000.0 - std::f64::consts::LN_2);
         assert!((got - want / 5.0).abs() < 1e-4, "{got} vs {}", want / 5.0);
+    }
+
+    /// Weights of 1 give the plain mean; a weight of 0 leaves its element out.
+    #[test]
+    fn weighted_log_cosh_leaves_out_what_weighs_nothing() {
+        // Rows (0.3, -1.2), (2.0, 0.7), (-0.4, 1.5).
+        let p = Tensor::from_slice(&[0.3f32, -1.2, 2.0, 0.7, -0.4, 1.5]).view([3, 2]);
+        let t = Tensor::zeros([3, 2], (Kind::Float, Device::Cpu));
+        let ones = Tensor::ones([3, 2], (Kind::Float, Device::Cpu));
+        let plain = log_cosh(&p, &t).double_value(&[]);
+        assert!((log_cosh_weighted(&p, &t, &ones).double_value(&[]) - plain).abs() < 1e-6);
+        // The second column counted in the first row only.
+        let w = Tensor::from_slice(&[1.0f32, 1.0, 1.0, 0.0, 1.0, 0.0]).view([3, 2]);
+        let lc = |x: f64| x.cosh().ln();
+        let want = (lc(0.3) + lc(-1.2) + lc(2.0) + lc(-0.4)) / 4.0;
+        assert!((log_cosh_weighted(&p, &t, &w).double_value(&[]) - want).abs() < 1e-5);
     }
 
     /// The fused network equals the eval-mode network, for both block types, once the

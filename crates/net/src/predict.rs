@@ -7,7 +7,7 @@
 use std::path::Path;
 use std::sync::Mutex;
 
-use photopose_dataset::loader::to_input_bytes;
+use photopose_dataset::loader::{Mirror, mirror_input, to_input_bytes};
 use photopose_dataset::sample::SixDof;
 use photopose_io::Invalid;
 use photopose_render::Camera;
@@ -57,6 +57,12 @@ pub enum Precision {
 pub struct PredictorOptions {
     /// Arithmetic.
     pub precision: Precision,
+    /// Whether a crop network also predicts from each crop's mirror image and averages the
+    /// two translations (the mirror's read back through the mirror): twice the crop
+    /// network's work, and a light from one side pulls the two readings opposite ways.
+    /// `None` (the default): where the network was trained on mirrored inputs
+    /// (`train.augment.mirror` above 0), which is what lets it read a mirror image.
+    pub mirror_average: Option<bool>,
 }
 
 /// A loaded model.
@@ -67,6 +73,8 @@ pub struct Predictor {
     meta: BundleMeta,
     /// A crop network's locator (the whole-image network of `locator/`).
     locator: Option<Box<Predictor>>,
+    /// [`PredictorOptions::mirror_average`] as it applies (crop networks only).
+    mirror_average: bool,
 }
 
 /// Check a safetensors file in Rust before libtorch reads it: a well-formed header whose
@@ -131,7 +139,15 @@ impl Predictor {
             Precision::F32 => Kind::Float,
             Precision::Bf16 => Kind::BFloat16,
         };
-        Ok(Self { net: Mutex::new(net.fused().to_kind(kind)), device, kind, meta, locator })
+        let mirror_average =
+            meta.model.crop.is_some() && opts.mirror_average.unwrap_or(meta.train.augment.mirror > 0.0);
+        Ok(Self { net: Mutex::new(net.fused().to_kind(kind)), device, kind, meta, locator, mirror_average })
+    }
+
+    /// Whether each crop's translation is averaged with its mirror image's
+    /// ([`PredictorOptions::mirror_average`]).
+    pub fn mirror_average(&self) -> bool {
+        self.mirror_average
     }
 
     /// The bundle's metadata.
@@ -200,14 +216,27 @@ impl Predictor {
             bytes.extend(b.input_bytes(img, &spec));
             crops.push((b, cam));
         }
-        let rows = self.forward(&bytes, images.len())?;
+        let n = images.len();
+        if self.mirror_average {
+            let mut mirrored = bytes.clone();
+            for input in mirrored.chunks_exact_mut(spec.len()) {
+                mirror_input(input, &spec, Mirror::LeftRight);
+            }
+            bytes.extend(mirrored);
+        }
+        let rows = self.forward(&bytes, if self.mirror_average { 2 * n } else { n })?;
         let k = self.meta.model.head.outputs() as usize;
+        let (rows, mirrored) = rows.split_at(n * k);
         let rot = self.meta.cam_rotation();
         Ok(rows
             .chunks_exact(k)
             .zip(crops)
-            .map(|(o, (b, cam))| {
-                let six = decode_in_crop(self.meta.model.head, o, &self.meta.normalisation, &b, &cam, cfg);
+            .enumerate()
+            .map(|(i, (o, (b, cam)))| {
+                let six = match self.mirror_average {
+                    true => self.average_with_mirror(o, &mirrored[i * k..(i + 1) * k], &b, &cam, cfg),
+                    false => decode_in_crop(self.meta.model.head, o, &self.meta.normalisation, &b, &cam, cfg),
+                };
                 Prediction {
                     cam_from_model: six.to_pose(rot),
                     six,
@@ -217,6 +246,21 @@ impl Predictor {
                 }
             })
             .collect())
+    }
+
+    /// The pose of crop `b` from the crop network's output row `o` and the row `m` of the
+    /// crop's mirror image: the mirror's translation outputs mirrored back
+    /// ([`photopose_dataset::crop::mirrored_targets`]) and averaged with the crop's (so the
+    /// x offset that training's translation calibration put in the weights cancels; y and
+    /// depth keep theirs); the rotation is the crop's (training leaves a mirror image's
+    /// rotation out).
+    fn average_with_mirror(&self, o: &[f32], m: &[f32], b: &CropBox, cam: &Camera, cfg: &CropConfig) -> SixDof {
+        let back = photopose_dataset::crop::mirrored_targets([m[0], m[1], m[2]].map(f64::from), Mirror::LeftRight);
+        let mut avg = o.to_vec();
+        for (a, w) in avg.iter_mut().zip(back) {
+            *a = ((*a as f64 + w) / 2.0) as f32;
+        }
+        decode_in_crop(self.meta.model.head, &avg, &self.meta.normalisation, b, cam, cfg)
     }
 
     /// The training camera at `width` x `height` px.

@@ -9,7 +9,7 @@
 use std::path::Path;
 use std::sync::mpsc;
 
-use photopose_dataset::loader::CachedDataset;
+use photopose_dataset::loader::{CachedDataset, Mirror as LoaderMirror};
 use photopose_dataset::store::{Split, write_atomic};
 use serde::{Deserialize, Serialize};
 use tch::nn::{self, ModuleT};
@@ -19,7 +19,7 @@ use crate::NetError;
 use crate::bundle::{BundleMeta, FORMAT, decode, decode_in_crop, save_bundle, save_weights_atomic, target};
 use crate::config::{Augment, RunConfig, TrainConfig};
 use crate::log::{EpochLog, TrainReport, write_logs};
-use crate::model::{ModelConfig, PoseNet, log_cosh, parameter_count};
+use crate::model::{ModelConfig, PoseNet, log_cosh, log_cosh_weighted, parameter_count};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 struct State {
@@ -55,33 +55,77 @@ pub enum Progress<'a> {
     Epoch(&'a EpochLog),
 }
 
-/// Batches of (images, targets) for `idx` in order, built on a helper thread (so decoding
-/// and augmentation-free conversion never stall a step) and handed over a small queue.
+/// Which training inputs of an epoch are mirrored: seeded draws per (epoch, sample id), so a
+/// resumed run mirrors what an uninterrupted one does.
+#[derive(Debug, Clone, Copy)]
+struct Mirrors {
+    left_right: f64,
+    up_down: f64,
+    seed: u64,
+    epoch: usize,
+}
+
+impl Mirrors {
+    /// The axes sample `id` is mirrored about this epoch.
+    fn draw(&self, id: u64) -> impl Iterator<Item = LoaderMirror> {
+        use rand::{RngExt, SeedableRng};
+        let key = self.seed
+            ^ (self.epoch as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15)
+            ^ id.wrapping_mul(0xc2b2_ae3d_27d4_eb4f);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(key ^ 0x6d69_7272_6f72);
+        let (lr, ud) = (rng.random_bool(self.left_right), rng.random_bool(self.up_down));
+        [(lr, LoaderMirror::LeftRight), (ud, LoaderMirror::UpDown)].into_iter().filter_map(|(on, m)| on.then_some(m))
+    }
+}
+
+/// A batch: images, targets, per-output loss weights (`None`: all 1) and the sample indices.
+type Batch = (Tensor, Tensor, Option<Tensor>, Vec<usize>);
+
+/// Batches of `idx` in order, built on a helper thread (so decoding and augmentation-free
+/// conversion never stall a step) and handed over a small queue. With `mirrors`, the inputs
+/// they pick are mirrored, their translation targets with them
+/// ([`CachedDataset::mirrored_translation_targets`]; a sample whose mirrored origin leaves
+/// the lens stays as it is), and their rotation outputs weigh 0 in the loss (a mirrored
+/// part is another part: the pyramid has no mirror plane).
 fn batches<'a>(
     scope: &'a std::thread::Scope<'a, '_>,
     data: &'a CachedDataset,
     idx: Vec<usize>,
     batch: usize,
     head: crate::model::Head,
-) -> mpsc::Receiver<(Tensor, Tensor, Vec<usize>)> {
+    mirrors: Option<Mirrors>,
+) -> mpsc::Receiver<Batch> {
     let (tx, rx) = mpsc::sync_channel(2);
     scope.spawn(move || {
         let s = data.spec;
+        let outputs = head.outputs() as usize;
         for chunk in idx.chunks(batch) {
             let mut bytes = Vec::with_capacity(chunk.len() * s.len());
-            let mut t = Vec::with_capacity(chunk.len() * head.outputs() as usize);
+            let mut t = Vec::with_capacity(chunk.len() * outputs);
+            let mut w = Vec::new();
             for &i in chunk {
+                let start = bytes.len();
                 bytes.extend_from_slice(data.image_bytes(i));
                 let l = &data.labels[i];
                 let mut n = l.normalised;
-                if let Some(c) = data.crop_targets(i) {
-                    n[..3].copy_from_slice(&c);
+                let mut now = data.translation_targets(i);
+                let mut mirrored = false;
+                for axis in mirrors.iter().flat_map(|m| m.draw(l.id)) {
+                    let Some(m) = data.mirrored_translation_targets(now, axis) else { continue };
+                    photopose_dataset::loader::mirror_input(&mut bytes[start..], &s, axis);
+                    now = m;
+                    mirrored = true;
                 }
+                n[..3].copy_from_slice(&now);
                 t.extend(target(head, &n, &l.six));
+                if mirrors.is_some() {
+                    w.extend((0..outputs).map(|k| if mirrored && k >= 3 { 0.0f32 } else { 1.0 }));
+                }
             }
             let x = crate::model::input_tensor(&bytes, chunk.len(), &s);
             let y = Tensor::from_slice(&t).view([chunk.len() as i64, head.outputs()]);
-            if tx.send((x, y, chunk.to_vec())).is_err() {
+            let w = (!w.is_empty()).then(|| Tensor::from_slice(&w).view([chunk.len() as i64, head.outputs()]));
+            if tx.send((x, y, w, chunk.to_vec())).is_err() {
                 return;
             }
         }
@@ -130,7 +174,7 @@ pub fn evaluate(net: &PoseNet, data: &CachedDataset, idx: &[usize], model: &Mode
     let norm = &data.manifest.normalisation;
     let (mut loss, mut n, mut mae, mut phys, mut resid) = (0.0, 0.0, [0.0; 6], [0.0; 6], [0.0; 3]);
     std::thread::scope(|scope| -> Result<(), NetError> {
-        for (x, y, ids) in batches(scope, data, idx.to_vec(), 64, model.head) {
+        for (x, y, _, ids) in batches(scope, data, idx.to_vec(), 64, model.head, None) {
             let dev = net.device();
             let out = tch::no_grad(|| net.forward_t(&x.to_device(dev), false));
             loss += log_cosh(&out, &y.to_device(dev)).double_value(&[]) * ids.len() as f64;
@@ -322,11 +366,23 @@ pub fn train(
         let batches_n = order.len().div_ceil(cfg.batch);
         let (mut sum, mut seen) = (0.0, 0usize);
         std::thread::scope(|scope| -> Result<(), NetError> {
-            for (b, (x, y, ids)) in batches(scope, data, order.clone(), cfg.batch, model.head).into_iter().enumerate() {
+            let a = &cfg.augment;
+            let mirrors = (a.mirror > 0.0 || a.flip > 0.0).then_some(Mirrors {
+                left_right: a.mirror,
+                up_down: a.flip,
+                seed: cfg.seed,
+                epoch,
+            });
+            for (b, (x, y, w, ids)) in
+                batches(scope, data, order.clone(), cfg.batch, model.head, mirrors).into_iter().enumerate()
+            {
                 let (x, y) = (x.to_device(device), y.to_device(device));
                 let x = augment(&x, &cfg.augment);
                 let pred = net.forward_t(&x, true);
-                let loss = log_cosh(&pred, &y);
+                let loss = match w {
+                    Some(w) => log_cosh_weighted(&pred, &y, &w.to_device(device)),
+                    None => log_cosh(&pred, &y),
+                };
                 opt.backward_step(&loss);
                 let l = loss.double_value(&[]);
                 if !l.is_finite() {
@@ -433,6 +489,26 @@ mod tests {
         let all = Augment { channel_gain: 1.0, gamma: 4.0, illumination: 1.0, brightness: 1.0, ..Augment::default() };
         let y = augment(&x, &all);
         assert!(y.min().double_value(&[]) >= 0.0 && y.max().double_value(&[]) <= 1.0);
+    }
+
+    /// The mirror draws: about their shares of the samples, independently, the same ones
+    /// for the same epoch (so a resumed run mirrors what an uninterrupted one does), other
+    /// ones the next epoch.
+    #[test]
+    fn the_mirror_draws_are_seeded_per_epoch_and_sample() {
+        let m = Mirrors { left_right: 0.3, up_down: 0.5, seed: 5, epoch: 2 };
+        let drawn = |m: Mirrors| (0..4000).map(|i| m.draw(i).collect::<Vec<_>>()).collect::<Vec<_>>();
+        let picked = drawn(m);
+        let share = |axis| picked.iter().filter(|d| d.contains(&axis)).count() as f64 / 4000.0;
+        let both = picked.iter().filter(|d| d.len() == 2).count() as f64 / 4000.0;
+        assert!(
+            (share(LoaderMirror::LeftRight) - 0.3).abs() < 0.03 && (share(LoaderMirror::UpDown) - 0.5).abs() < 0.03
+        );
+        assert!((both - 0.15).abs() < 0.03, "{both}");
+        assert_eq!(picked, drawn(m));
+        let next = drawn(Mirrors { epoch: 3, ..m });
+        assert!(picked.iter().zip(&next).filter(|(a, b)| a != b).count() > 1000);
+        assert!(drawn(Mirrors { left_right: 0.0, up_down: 0.0, ..m }).iter().all(Vec::is_empty));
     }
 
     #[test]

@@ -449,6 +449,7 @@ fn a_crop_network_predicts_from_crops_its_locator_places() {
     assert!((side - got.side).abs() < 1e-3, "{j}");
     assert!((j["crop"]["k"][0].as_f64().unwrap() - cam.fx * 64.0 / side).abs() < 1e-6, "{j}");
     assert_eq!(j["crop"]["input"].as_u64(), Some(64));
+    assert_eq!(j["crop"]["mirror_average"].as_bool(), Some(false), "{j}");
 
     // Without its locator.
     let bare = dir.path().join("bare");
@@ -462,23 +463,24 @@ fn a_crop_network_predicts_from_crops_its_locator_places() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("whole-image"), "{}", String::from_utf8_lossy(&out.stderr));
 }
 
-/// A crop network trained with half its inputs mirrored each way (their translation
-/// targets mirrored, their rotation left out) still beats the constant on every
-/// translation DOF and on the whole, its bundle records the shares, and it averages each
-/// crop's translation with its mirror image's unless told not to (which only a crop
-/// network does).
+/// A crop network trained with half its inputs mirrored each way in its first 20 of 25
+/// epochs (their translation targets mirrored, their rotation left out) still beats the
+/// constant on every translation DOF and on the whole, its bundle records the shares, and
+/// it averages each crop's translation with its mirror image's unless told not to (which
+/// only a crop network does).
 #[test]
 fn a_crop_network_trained_on_mirrored_inputs_beats_the_constant() {
     let t = trained();
     let dir = tempfile::tempdir().unwrap();
     let run = dir.path().join("mirrored");
     let loc = t.run.join("bundle");
-    let extra = ["--head", "sixd", "--locator", loc.to_str().unwrap(), "--mirror", "0.5", "--flip", "0.5"];
+    let locator = loc.to_str().unwrap();
+    let extra = ["--head", "sixd", "--locator", locator, "--mirror", "0.5", "--flip", "0.5", "--mirror-epochs", "20"];
     let out = photopose(&as_strs(&train_args(&t.data, &run, "25", &extra)));
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let p = Predictor::load(&run.join("bundle")).unwrap();
     let a = &p.meta().train.augment;
-    assert!(a.mirror == 0.5 && a.flip == 0.5, "{a:?}");
+    assert!(a.mirror == 0.5 && a.flip == 0.5 && a.mirror_epochs == Some(20), "{a:?}");
     let data = photopose_net::eval::load_for(&p, &t.data).unwrap();
     let (rep, _) =
         photopose_net::eval::evaluate(&p, &data, &t.data, Some(photopose_dataset::store::Split::Val), None).unwrap();
@@ -494,12 +496,21 @@ fn a_crop_network_trained_on_mirrored_inputs_beats_the_constant() {
     eprintln!("without the mirror average: MAE {:?}", one.mae_norm);
     assert!(one.mae_norm_mean < 0.8 * one.baseline_mae_norm_mean && one.mae_norm_mean != rep.mae_norm_mean);
     assert!(!Predictor::load_with(&t.run.join("bundle"), opts(true)).unwrap().mirror_average());
+    // `predict` says which it did, and `--mirror-average off` turns it off.
+    let image = t.data.join(&data.labels[0].image);
+    let bundle = run.join("bundle");
+    let predict = |extra: &[&str]| {
+        let mut a = vec!["predict", "--model", bundle.to_str().unwrap(), image.to_str().unwrap()];
+        a.extend(extra);
+        crate::common::photopose_json(&a)["crop"]["mirror_average"].as_bool()
+    };
+    assert_eq!((predict(&[]), predict(&["--mirror-average", "off"])), (Some(true), Some(false)));
 }
 
 /// Bad crop flags are refused before any training: an extent that is not a positive length
 /// names `--crop-extent`, a missing locator names its `bundle.json`, `--crop-extent`
-/// alone is a usage error, and a `--mirror` or `--flip` share outside [0, 1] names its
-/// field.
+/// alone is a usage error, and a `--mirror` or `--flip` share outside [0, 1] or
+/// `--mirror-epochs 0` names its field.
 #[test]
 fn bad_crop_flags_are_named_errors() {
     let t = trained();
@@ -522,7 +533,11 @@ fn bad_crop_flags_are_named_errors() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("bundle.json"), "{}", String::from_utf8_lossy(&o.stderr));
     assert_eq!(run(&["--crop-extent", "50"]).status.code(), Some(2));
     // Mirror shares are shares.
-    for (flag, bad, field) in [("--mirror", "1.5", "train.augment.mirror"), ("--flip", "-0.1", "train.augment.flip")] {
+    for (flag, bad, field) in [
+        ("--mirror", "1.5", "train.augment.mirror"),
+        ("--flip", "-0.1", "train.augment.flip"),
+        ("--mirror-epochs", "0", "train.augment.mirror_epochs"),
+    ] {
         let o = run(&["--locator", loc.to_str().unwrap(), &format!("{flag}={bad}")]);
         assert_eq!(o.status.code(), Some(1), "{flag} {bad}");
         let e = String::from_utf8_lossy(&o.stderr);

@@ -61,6 +61,10 @@ pub struct Overrides {
     /// Share mirrored upside down in the same way (`train.augment.flip`).
     #[arg(long)]
     flip: Option<f64>,
+    /// Mirror in the first N epochs only (`train.augment.mirror_epochs`): the later ones
+    /// train the rotation on every input.
+    #[arg(long, value_name = "N")]
+    mirror_epochs: Option<usize>,
     /// A fixed transform of the input before the network: `none`, or `log-gradient` (the
     /// edges of the log grey level, one channel: a crop network's error on Cycles renders a
     /// fifth lower, docs/robustness.md).
@@ -169,6 +173,9 @@ impl Overrides {
         }
         if let Some(f) = self.flip {
             c.train.augment.flip = f;
+        }
+        if let Some(n) = self.mirror_epochs {
+            c.train.augment.mirror_epochs = Some(n);
         }
         if let Some(t) = self.input_transform {
             c.model.input_transform = match t {
@@ -494,6 +501,8 @@ struct CropOut {
     crop: photopose_dataset::crop::CropBox,
     input: u32,
     k: [f64; 9],
+    /// Whether the translation is the average with the crop's mirror image's.
+    mirror_average: bool,
 }
 
 pub fn run_predict(a: PredictArgs) -> anyhow::Result<()> {
@@ -554,7 +563,8 @@ pub fn run_predict(a: PredictArgs) -> anyhow::Result<()> {
                 crop: match pr.crop {
                     Some(b) => {
                         let input = meta.model.input.width;
-                        Some(CropOut { crop: b, input, k: b.camera(&cam, input)?.k_row_major() })
+                        let k = b.camera(&cam, input)?.k_row_major();
+                        Some(CropOut { crop: b, input, k, mirror_average: p.mirror_average() })
                     }
                     None => None,
                 },

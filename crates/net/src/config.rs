@@ -70,6 +70,10 @@ pub struct Augment {
     pub mirror: f64,
     /// Share mirrored upside down, in the same way (drawn independently of `mirror`).
     pub flip: f64,
+    /// Mirror (`mirror`, `flip`) in the first this many epochs only, so that the later ones
+    /// train the rotation on every input; absent: in every epoch.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mirror_epochs: Option<usize>,
 }
 
 impl Default for Augment {
@@ -83,6 +87,7 @@ impl Default for Augment {
             illumination: 0.0,
             mirror: 0.0,
             flip: 0.0,
+            mirror_epochs: None,
         }
     }
 }
@@ -110,6 +115,11 @@ impl Augment {
             if !(0.0..=max).contains(&v) {
                 return Err(format!("train.augment.{name} = {v}: must be 0 to {max}"));
             }
+        }
+        if self.mirror_epochs == Some(0) {
+            return Err(
+                "train.augment.mirror_epochs = 0: must be at least 1 (leave it out to mirror in every epoch)".into()
+            );
         }
         Ok(())
     }

@@ -367,7 +367,8 @@ pub fn train(
         let (mut sum, mut seen) = (0.0, 0usize);
         std::thread::scope(|scope| -> Result<(), NetError> {
             let a = &cfg.augment;
-            let mirrors = (a.mirror > 0.0 || a.flip > 0.0).then_some(Mirrors {
+            let mirrors_now = a.mirror_epochs.is_none_or(|n| epoch <= n);
+            let mirrors = (mirrors_now && (a.mirror > 0.0 || a.flip > 0.0)).then_some(Mirrors {
                 left_right: a.mirror,
                 up_down: a.flip,
                 seed: cfg.seed,
@@ -518,5 +519,8 @@ mod tests {
         assert!(e.contains("train.augment.illumination"), "{e}");
         let e = Augment { gamma: f64::NAN, ..Augment::default() }.validate().unwrap_err();
         assert!(e.contains("train.augment.gamma"), "{e}");
+        let e = Augment { mirror_epochs: Some(0), ..Augment::default() }.validate().unwrap_err();
+        assert!(e.contains("train.augment.mirror_epochs"), "{e}");
+        assert!(Augment { mirror_epochs: Some(3), ..Augment::default() }.validate().is_ok());
     }
 }

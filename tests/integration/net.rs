@@ -449,7 +449,7 @@ fn a_crop_network_predicts_from_crops_its_locator_places() {
     assert!((side - got.side).abs() < 1e-3, "{j}");
     assert!((j["crop"]["k"][0].as_f64().unwrap() - cam.fx * 64.0 / side).abs() < 1e-6, "{j}");
     assert_eq!(j["crop"]["input"].as_u64(), Some(64));
-    assert_eq!(j["crop"]["mirror_average"].as_bool(), Some(false), "{j}");
+    assert_eq!(j["mirror_average"].as_bool(), Some(false), "{j}");
 
     // Without its locator.
     let bare = dir.path().join("bare");
@@ -463,11 +463,21 @@ fn a_crop_network_predicts_from_crops_its_locator_places() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("whole-image"), "{}", String::from_utf8_lossy(&out.stderr));
 }
 
+/// What `predict` says of `mirror_average` for `image`, by default and with
+/// `--mirror-average off`.
+fn predicted_mirror_average(bundle: &Path, image: &Path) -> (Option<bool>, Option<bool>) {
+    let predict = |extra: &[&str]| {
+        let mut a = vec!["predict", "--model", bundle.to_str().unwrap(), image.to_str().unwrap()];
+        a.extend(extra);
+        crate::common::photopose_json(&a)["mirror_average"].as_bool()
+    };
+    (predict(&[]), predict(&["--mirror-average", "off"]))
+}
+
 /// A crop network trained with half its inputs mirrored each way in its first 20 of 25
 /// epochs (their translation targets mirrored, their rotation left out) still beats the
 /// constant on every translation DOF and on the whole, its bundle records the shares, and
-/// it averages each crop's translation with its mirror image's unless told not to (which
-/// only a crop network does).
+/// it averages each crop's translation with its mirror image's unless told not to.
 #[test]
 fn a_crop_network_trained_on_mirrored_inputs_beats_the_constant() {
     let t = trained();
@@ -495,16 +505,45 @@ fn a_crop_network_trained_on_mirrored_inputs_beats_the_constant() {
             .unwrap();
     eprintln!("without the mirror average: MAE {:?}", one.mae_norm);
     assert!(one.mae_norm_mean < 0.8 * one.baseline_mae_norm_mean && one.mae_norm_mean != rep.mae_norm_mean);
-    assert!(!Predictor::load_with(&t.run.join("bundle"), opts(true)).unwrap().mirror_average());
+    // A whole-image network trained without mirrors reads once unless told otherwise.
+    assert!(!Predictor::load(&t.run.join("bundle")).unwrap().mirror_average());
     // `predict` says which it did, and `--mirror-average off` turns it off.
     let image = t.data.join(&data.labels[0].image);
     let bundle = run.join("bundle");
-    let predict = |extra: &[&str]| {
-        let mut a = vec!["predict", "--model", bundle.to_str().unwrap(), image.to_str().unwrap()];
-        a.extend(extra);
-        crate::common::photopose_json(&a)["crop"]["mirror_average"].as_bool()
-    };
-    assert_eq!((predict(&[]), predict(&["--mirror-average", "off"])), (Some(true), Some(false)));
+    assert_eq!(predicted_mirror_average(&bundle, &image), (Some(true), Some(false)));
+}
+
+/// A whole-image network trained with half its images mirrored left-right beats the
+/// constant, averages each image's translation with its mirror image's read back through
+/// the off-centre lens by default (a wrong read-back would pull x towards the mirror of
+/// the truth), and reads once when told to; `predict` says which.
+#[test]
+fn a_whole_image_network_trained_on_mirrored_images_averages_with_the_mirror() {
+    let t = trained();
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("mirrored");
+    let out = photopose(&as_strs(&train_args(&t.data, &run, "25", &["--head", "sixd", "--mirror", "0.5"])));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let bundle = run.join("bundle");
+    let p = Predictor::load(&bundle).unwrap();
+    assert!(p.mirror_average());
+    let single = Predictor::load_with(
+        &bundle,
+        photopose_net::PredictorOptions { mirror_average: Some(false), ..Default::default() },
+    )
+    .unwrap();
+    let data = CachedDataset::load(&t.data, p.meta().model.input).unwrap();
+    let val = Some(photopose_dataset::store::Split::Val);
+    let (rep, _) = photopose_net::eval::evaluate(&p, &data, &t.data, val, None).unwrap();
+    let (one, _) = photopose_net::eval::evaluate(&single, &data, &t.data, val, None).unwrap();
+    eprintln!("mirrored whole-image network: MAE {:?}, one read {:?}", rep.mae_norm, one.mae_norm);
+    assert!(rep.mae_norm_mean < 0.8 * rep.baseline_mae_norm_mean, "{rep:?}");
+    assert!(rep.mae_norm[..3].iter().zip(&one.mae_norm[..3]).all(|(a, b)| *a < 1.5 * b), "{rep:?} vs {one:?}");
+    // The rotation is the single read's (to the last digits a batch's size moves).
+    assert!(rep.mae_norm[3..].iter().zip(&one.mae_norm[3..]).all(|(a, b)| (a - b).abs() < 1e-4), "{rep:?} vs {one:?}");
+    assert_ne!(rep.mae_norm[..3], one.mae_norm[..3]);
+    let image = t.data.join(&data.labels[0].image);
+    assert_eq!(predicted_mirror_average(&bundle, &image), (Some(true), Some(false)));
 }
 
 /// Bad crop flags are refused before any training: an extent that is not a positive length

@@ -451,8 +451,8 @@ pub struct PredictArgs {
 /// How a bundle is loaded for eval, robustness and predict.
 #[derive(clap::Args)]
 pub struct LoadArgs {
-    /// A crop network's translation averaged with that of each crop's mirror image, read
-    /// back through the mirror: on or off (default: on where the network was trained on mirrored
+    /// The translation averaged with that of the input's mirror image (a crop network's crop,
+    /// a whole-image network's image), read back through the mirror: on or off (default: on where the network was trained on mirrored
     /// inputs, `train --mirror`).
     #[arg(long, value_enum)]
     mirror_average: Option<OnOff>,
@@ -487,6 +487,8 @@ struct PredictOut {
     six: photopose_dataset::sample::SixDof,
     normalised: [f64; 6],
     ms: f64,
+    /// Whether the translation is the average with the input's mirror image's.
+    mirror_average: bool,
     /// A crop network's crop in the photograph and the crop camera's K (row-major, at the
     /// network's input size).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -501,8 +503,6 @@ struct CropOut {
     crop: photopose_dataset::crop::CropBox,
     input: u32,
     k: [f64; 9],
-    /// Whether the translation is the average with the crop's mirror image's.
-    mirror_average: bool,
 }
 
 pub fn run_predict(a: PredictArgs) -> anyhow::Result<()> {
@@ -560,11 +560,12 @@ pub fn run_predict(a: PredictArgs) -> anyhow::Result<()> {
                 six: pr.six,
                 normalised: pr.normalised,
                 ms: pr.seconds * 1000.0,
+                mirror_average: p.mirror_average(),
                 crop: match pr.crop {
                     Some(b) => {
                         let input = meta.model.input.width;
                         let k = b.camera(&cam, input)?.k_row_major();
-                        Some(CropOut { crop: b, input, k, mirror_average: p.mirror_average() })
+                        Some(CropOut { crop: b, input, k })
                     }
                     None => None,
                 },

@@ -57,11 +57,12 @@ pub enum Precision {
 pub struct PredictorOptions {
     /// Arithmetic.
     pub precision: Precision,
-    /// Whether a crop network also predicts from each crop's mirror image and averages the
-    /// two translations (the mirror's read back through the mirror): twice the crop
-    /// network's work, and a light from one side pulls the two readings opposite ways.
-    /// `None` (the default): where the network was trained on mirrored inputs
-    /// (`train.augment.mirror` above 0), which is what lets it read a mirror image.
+    /// Whether the network also predicts from each input's mirror image (a crop's, or a
+    /// whole image's) and averages the two translations (the mirror's read back through
+    /// the mirror): twice the network's work, and a light from one side pulls the two
+    /// readings opposite ways. `None` (the default): where the network was trained on
+    /// mirrored inputs (`train.augment.mirror` above 0), which is what lets it read a
+    /// mirror image. A crop network's locator always follows its own training.
     pub mirror_average: Option<bool>,
 }
 
@@ -73,7 +74,7 @@ pub struct Predictor {
     meta: BundleMeta,
     /// A crop network's locator (the whole-image network of `locator/`).
     locator: Option<Box<Predictor>>,
-    /// [`PredictorOptions::mirror_average`] as it applies (crop networks only).
+    /// [`PredictorOptions::mirror_average`] as it applies.
     mirror_average: bool,
 }
 
@@ -125,7 +126,8 @@ impl Predictor {
                 }
                 let loc = BundleMeta::load(&at)?;
                 check_locator(&meta, &loc).map_err(|e| NetError::file(at.join("bundle.json"), e))?;
-                Some(Box::new(Self::load_with(&at, opts)?))
+                // The locator reads its own training's mirror default.
+                Some(Box::new(Self::load_with(&at, PredictorOptions { mirror_average: None, ..opts })?))
             }
         };
         let mut vs = nn::VarStore::new(Device::cuda_if_available());
@@ -139,12 +141,11 @@ impl Predictor {
             Precision::F32 => Kind::Float,
             Precision::Bf16 => Kind::BFloat16,
         };
-        let mirror_average =
-            meta.model.crop.is_some() && opts.mirror_average.unwrap_or(meta.train.augment.mirror > 0.0);
+        let mirror_average = opts.mirror_average.unwrap_or(meta.train.augment.mirror > 0.0);
         Ok(Self { net: Mutex::new(net.fused().to_kind(kind)), device, kind, meta, locator, mirror_average })
     }
 
-    /// Whether each crop's translation is averaged with its mirror image's
+    /// Whether each translation is averaged with the input's mirror image's
     /// ([`PredictorOptions::mirror_average`]).
     pub fn mirror_average(&self) -> bool {
         self.mirror_average
@@ -334,14 +335,34 @@ impl Predictor {
             let message = "a crop network takes photographs (predict_batch), not network inputs";
             return Err(Invalid::new("bytes", message).into());
         }
-        let rows = self.forward(bytes, n)?;
+        let spec = self.meta.model.input;
+        let rows = match self.mirror_average {
+            true => {
+                let mut both = [bytes, bytes].concat();
+                for input in both[bytes.len()..].chunks_exact_mut(spec.len()) {
+                    mirror_input(input, &spec, Mirror::LeftRight);
+                }
+                self.forward(&both, 2 * n)?
+            }
+            false => self.forward(bytes, n)?,
+        };
         let k = self.meta.model.head.outputs() as usize;
+        let (rows, mirrored) = rows.split_at(n * k);
+        let camera = match self.mirror_average {
+            true => Some(self.training_camera(spec.width, spec.height)?),
+            false => None,
+        };
         let secs = t0.elapsed().as_secs_f64() / n.max(1) as f64;
         let rot = self.meta.cam_rotation();
         Ok(rows
             .chunks_exact(k)
-            .map(|o| {
-                let six = decode(self.meta.model.head, o, &self.meta.normalisation);
+            .enumerate()
+            .map(|(i, o)| {
+                let mut six = decode(self.meta.model.head, o, &self.meta.normalisation);
+                if let Some(cam) = &camera {
+                    let m = decode(self.meta.model.head, &mirrored[i * k..(i + 1) * k], &self.meta.normalisation);
+                    six = average_with_mirror_image(six, m, cam);
+                }
                 Prediction {
                     cam_from_model: six.to_pose(rot),
                     six,
@@ -351,6 +372,19 @@ impl Predictor {
                 }
             })
             .collect())
+    }
+}
+
+/// A whole image's pose `six` with its translation averaged with `mirror`'s, the pose read
+/// from the image mirrored left-right, mapped back through the lens of `camera` (the
+/// input's: [`photopose_dataset::loader::mirrored_translation`]); the rotation stays
+/// `six`'s (training leaves a mirror image's rotation out). Where the mirror's origin
+/// leaves the lens's valid region, `six` as it is.
+fn average_with_mirror_image(six: SixDof, mirror: SixDof, camera: &Camera) -> SixDof {
+    let t = glam::DVec3::new(mirror.x, mirror.y, mirror.z);
+    match photopose_dataset::loader::mirrored_translation(camera, t, Mirror::LeftRight) {
+        Some(back) => SixDof { x: (six.x + back.x) / 2.0, y: (six.y + back.y) / 2.0, z: (six.z + back.z) / 2.0, ..six },
+        None => six,
     }
 }
 
@@ -383,4 +417,31 @@ fn resample_into(photo: &image::RgbImage, from: &Camera, to: &Camera) -> image::
             (top + (bottom - top) * fy).round().clamp(0.0, 255.0) as u8
         }))
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use photopose_render::Distortion;
+
+    /// A mirror read that saw the part exactly where the mirror image puts it averages back
+    /// to the part's own translation, through a distorting lens whose principal point is
+    /// off the centre; a mirror read that differs moves the average half the difference.
+    #[test]
+    fn the_mirror_images_translation_is_read_back_through_the_lens() {
+        let dist = Distortion::brown_conrady(-0.15, 0.04, 0.0008, -0.0004, 0.0);
+        let cam = Camera::new(64, 48, 80.0, 80.4, 34.2, 22.4, dist).unwrap();
+        let six = SixDof { x: 31.0, y: -12.0, z: 420.0, pitch: 10.0, roll: -5.0, yaw: 100.0 };
+        let t = glam::DVec3::new(six.x, six.y, six.z);
+        let m = photopose_dataset::loader::mirrored_translation(&cam, t, Mirror::LeftRight).unwrap();
+        assert!((m.x + t.x).abs() > 1.0, "the lens is off-centre: not just the sign of x");
+        let mirror = SixDof { x: m.x, y: m.y, z: m.z, yaw: -100.0, ..six };
+        let avg = average_with_mirror_image(six, mirror, &cam);
+        assert!((avg.x - six.x).abs() < 1e-6 && (avg.y - six.y).abs() < 1e-6 && avg.z == six.z, "{avg:?}");
+        assert_eq!((avg.pitch, avg.roll, avg.yaw), (six.pitch, six.roll, six.yaw));
+        // 20 mm farther in the mirror read: the average is 10 mm farther.
+        let far = SixDof { z: m.z + 20.0, x: m.x * (m.z + 20.0) / m.z, y: m.y * (m.z + 20.0) / m.z, ..mirror };
+        let avg = average_with_mirror_image(six, far, &cam);
+        assert!((avg.z - six.z - 10.0).abs() < 1e-9, "{avg:?}");
+    }
 }

@@ -451,9 +451,9 @@ pub struct PredictArgs {
 /// How a bundle is loaded for eval, robustness and predict.
 #[derive(clap::Args)]
 pub struct LoadArgs {
-    /// The translation averaged with that of the input's mirror image (a crop network's crop,
-    /// a whole-image network's image), read back through the mirror: on or off (default: on where the network was trained on mirrored
-    /// inputs, `train --mirror`).
+    /// The translation averaged with that of the input's mirror image (a crop network's
+    /// crop, a whole-image network's image), read back through the mirror: on or off
+    /// (default: on where the network was trained on mirrored inputs, `train --mirror`).
     #[arg(long, value_enum)]
     mirror_average: Option<OnOff>,
 }

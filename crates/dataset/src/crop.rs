@@ -321,12 +321,7 @@ mod tests {
         let mut bytes = b.input_bytes(&DynamicImage::ImageRgb8(img), &spec);
         crate::loader::mirror_input(&mut bytes, &spec, Mirror::LeftRight);
         crate::loader::mirror_input(&mut bytes, &spec, Mirror::UpDown);
-        let (mut sum, mut mx, mut my) = (0.0, 0.0, 0.0);
-        for (k, &v) in bytes.iter().enumerate() {
-            sum += v as f64;
-            mx += v as f64 * (k % 64) as f64;
-            my += v as f64 * (k / 64) as f64;
-        }
+        let (mx, my) = crate::loader::tests::centroid(&bytes, 64);
         // The centroid's place in the photograph the crop samples, as a target.
         let to_target = |c: f64, centre: f64| {
             let x = centre + ((c + 0.5) / 64.0 - 0.5) * b.side;
@@ -334,7 +329,7 @@ mod tests {
         };
         let want = b.targets(&cam, &pose, &cfg).unwrap();
         let want = mirrored_targets(mirrored_targets(want, Mirror::LeftRight), Mirror::UpDown);
-        let (gx, gy) = (to_target(mx / sum, b.cx), to_target(my / sum, b.cy));
+        let (gx, gy) = (to_target(mx, b.cx), to_target(my, b.cy));
         assert!((gx - want[0]).abs() < 0.01 && (gy - want[1]).abs() < 0.01, "({gx}, {gy}) against {want:?}");
         assert!(
             (want[0] - 0.5).abs().min((want[1] - 0.5).abs()) > 0.05,

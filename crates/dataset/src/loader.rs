@@ -321,11 +321,22 @@ impl OnTheFly {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use glam::DVec3;
     use photopose_render::Distortion;
 
     use super::*;
+
+    /// The brightness centroid (x, y in pixels) of a one-channel input `width` pixels wide.
+    pub(crate) fn centroid(bytes: &[u8], width: usize) -> (f64, f64) {
+        let (mut sum, mut mx, mut my) = (0.0, 0.0, 0.0);
+        for (k, &v) in bytes.iter().enumerate() {
+            sum += v as f64;
+            mx += v as f64 * (k % width) as f64;
+            my += v as f64 * (k / width) as f64;
+        }
+        (mx / sum, my / sum)
+    }
 
     /// A bright square where a point projects, the photograph resized to the input and
     /// mirrored both ways: the square's centroid lies where the input's camera projects
@@ -348,22 +359,12 @@ mod tests {
         let mut bytes = to_input_bytes(&image::DynamicImage::ImageRgb8(img), &spec);
         mirror_input(&mut bytes, &spec, Mirror::LeftRight);
         mirror_input(&mut bytes, &spec, Mirror::UpDown);
-        let (mut sum, mut mx, mut my) = (0.0, 0.0, 0.0);
-        for (k, &v) in bytes.iter().enumerate() {
-            sum += v as f64;
-            mx += v as f64 * (k % 80) as f64;
-            my += v as f64 * (k / 80) as f64;
-        }
+        let (cx, cy) = centroid(&bytes, 80);
         let input_cam = cam.scaled(80, 60).unwrap();
         let m = mirrored_translation(&input_cam, t, Mirror::LeftRight).unwrap();
         let m = mirrored_translation(&input_cam, m, Mirror::UpDown).unwrap();
         let want = input_cam.project(m).unwrap();
-        assert!(
-            (mx / sum - want.x).abs() < 0.05 && (my / sum - want.y).abs() < 0.05,
-            "({}, {}) vs {want}",
-            mx / sum,
-            my / sum
-        );
+        assert!((cx - want.x).abs() < 0.05 && (cy - want.y).abs() < 0.05, "({cx}, {cy}) vs {want}");
         assert_eq!(m.z, t.z);
         // Through a centred pinhole the mirror is the sign of x (and of y).
         let pin = Camera::pinhole(320, 240, 400.0, 400.0, 159.5, 119.5).unwrap();

@@ -217,26 +217,17 @@ impl Predictor {
             bytes.extend(b.input_bytes(img, &spec));
             crops.push((b, cam));
         }
-        let n = images.len();
-        if self.mirror_average {
-            let mut mirrored = bytes.clone();
-            for input in mirrored.chunks_exact_mut(spec.len()) {
-                mirror_input(input, &spec, Mirror::LeftRight);
-            }
-            bytes.extend(mirrored);
-        }
-        let rows = self.forward(&bytes, if self.mirror_average { 2 * n } else { n })?;
+        let (rows, mirrored) = self.forward_with_mirrors(&bytes, images.len())?;
         let k = self.meta.model.head.outputs() as usize;
-        let (rows, mirrored) = rows.split_at(n * k);
         let rot = self.meta.cam_rotation();
         Ok(rows
             .chunks_exact(k)
             .zip(crops)
             .enumerate()
             .map(|(i, (o, (b, cam)))| {
-                let six = match self.mirror_average {
-                    true => self.average_with_mirror(o, &mirrored[i * k..(i + 1) * k], &b, &cam, cfg),
-                    false => decode_in_crop(self.meta.model.head, o, &self.meta.normalisation, &b, &cam, cfg),
+                let six = match &mirrored {
+                    Some(m) => self.average_crop_with_mirror(o, &m[i * k..(i + 1) * k], &b, &cam, cfg),
+                    None => decode_in_crop(self.meta.model.head, o, &self.meta.normalisation, &b, &cam, cfg),
                 };
                 Prediction {
                     cam_from_model: six.to_pose(rot),
@@ -255,7 +246,7 @@ impl Predictor {
     /// x offset that training's translation calibration put in the weights cancels; y and
     /// depth keep theirs); the rotation is the crop's (training leaves a mirror image's
     /// rotation out).
-    fn average_with_mirror(&self, o: &[f32], m: &[f32], b: &CropBox, cam: &Camera, cfg: &CropConfig) -> SixDof {
+    fn average_crop_with_mirror(&self, o: &[f32], m: &[f32], b: &CropBox, cam: &Camera, cfg: &CropConfig) -> SixDof {
         let back = photopose_dataset::crop::mirrored_targets([m[0], m[1], m[2]].map(f64::from), Mirror::LeftRight);
         let mut avg = o.to_vec();
         for (a, w) in avg.iter_mut().zip(back) {
@@ -268,6 +259,22 @@ impl Predictor {
     fn training_camera(&self, width: u32, height: u32) -> Result<Camera, NetError> {
         let c = self.meta.camera.clone().into_camera().and_then(|c| c.scaled(width, height));
         Ok(c.map_err(|e| Invalid::new("camera", format!("bundle camera: {e}")))?)
+    }
+
+    /// [`Self::forward`] of `n` inputs and, with the mirror average, of their left-right
+    /// mirror images in the same batched pass: the inputs' rows, then the mirrors' rows.
+    fn forward_with_mirrors(&self, bytes: &[u8], n: usize) -> Result<(Vec<f32>, Option<Vec<f32>>), NetError> {
+        if !self.mirror_average {
+            return Ok((self.forward(bytes, n)?, None));
+        }
+        let spec = self.meta.model.input;
+        let mut both = [bytes, bytes].concat();
+        for input in both[bytes.len()..].chunks_exact_mut(spec.len()) {
+            mirror_input(input, &spec, Mirror::LeftRight);
+        }
+        let mut rows = self.forward(&both, 2 * n)?;
+        let mirrored = rows.split_off(rows.len() / 2);
+        Ok((rows, Some(mirrored)))
     }
 
     /// The network's output rows for `n` inputs of C x H x W bytes.
@@ -335,23 +342,16 @@ impl Predictor {
             let message = "a crop network takes photographs (predict_batch), not network inputs";
             return Err(Invalid::new("bytes", message).into());
         }
-        let spec = self.meta.model.input;
-        let rows = match self.mirror_average {
-            true => {
-                let mut both = [bytes, bytes].concat();
-                for input in both[bytes.len()..].chunks_exact_mut(spec.len()) {
-                    mirror_input(input, &spec, Mirror::LeftRight);
-                }
-                self.forward(&both, 2 * n)?
+        let (rows, mirrored) = self.forward_with_mirrors(bytes, n)?;
+        // The mirrors' rows with the input's camera to read them back through.
+        let mirrored = match mirrored {
+            Some(m) => {
+                let spec = self.meta.model.input;
+                Some((m, self.training_camera(spec.width, spec.height)?))
             }
-            false => self.forward(bytes, n)?,
+            None => None,
         };
         let k = self.meta.model.head.outputs() as usize;
-        let (rows, mirrored) = rows.split_at(n * k);
-        let camera = match self.mirror_average {
-            true => Some(self.training_camera(spec.width, spec.height)?),
-            false => None,
-        };
         let secs = t0.elapsed().as_secs_f64() / n.max(1) as f64;
         let rot = self.meta.cam_rotation();
         Ok(rows
@@ -359,9 +359,9 @@ impl Predictor {
             .enumerate()
             .map(|(i, o)| {
                 let mut six = decode(self.meta.model.head, o, &self.meta.normalisation);
-                if let Some(cam) = &camera {
-                    let m = decode(self.meta.model.head, &mirrored[i * k..(i + 1) * k], &self.meta.normalisation);
-                    six = average_with_mirror_image(six, m, cam);
+                if let Some((m, cam)) = &mirrored {
+                    let m = decode(self.meta.model.head, &m[i * k..(i + 1) * k], &self.meta.normalisation);
+                    six = average_image_with_mirror(six, m, cam);
                 }
                 Prediction {
                     cam_from_model: six.to_pose(rot),
@@ -380,7 +380,7 @@ impl Predictor {
 /// input's: [`photopose_dataset::loader::mirrored_translation`]); the rotation stays
 /// `six`'s (training leaves a mirror image's rotation out). Where the mirror's origin
 /// leaves the lens's valid region, `six` as it is.
-fn average_with_mirror_image(six: SixDof, mirror: SixDof, camera: &Camera) -> SixDof {
+fn average_image_with_mirror(six: SixDof, mirror: SixDof, camera: &Camera) -> SixDof {
     let t = glam::DVec3::new(mirror.x, mirror.y, mirror.z);
     match photopose_dataset::loader::mirrored_translation(camera, t, Mirror::LeftRight) {
         Some(back) => SixDof { x: (six.x + back.x) / 2.0, y: (six.y + back.y) / 2.0, z: (six.z + back.z) / 2.0, ..six },
@@ -436,12 +436,12 @@ mod tests {
         let m = photopose_dataset::loader::mirrored_translation(&cam, t, Mirror::LeftRight).unwrap();
         assert!((m.x + t.x).abs() > 1.0, "the lens is off-centre: not just the sign of x");
         let mirror = SixDof { x: m.x, y: m.y, z: m.z, yaw: -100.0, ..six };
-        let avg = average_with_mirror_image(six, mirror, &cam);
+        let avg = average_image_with_mirror(six, mirror, &cam);
         assert!((avg.x - six.x).abs() < 1e-6 && (avg.y - six.y).abs() < 1e-6 && avg.z == six.z, "{avg:?}");
         assert_eq!((avg.pitch, avg.roll, avg.yaw), (six.pitch, six.roll, six.yaw));
         // 20 mm farther in the mirror read: the average is 10 mm farther.
         let far = SixDof { z: m.z + 20.0, x: m.x * (m.z + 20.0) / m.z, y: m.y * (m.z + 20.0) / m.z, ..mirror };
-        let avg = average_with_mirror_image(six, far, &cam);
+        let avg = average_image_with_mirror(six, far, &cam);
         assert!((avg.z - six.z - 10.0).abs() < 1e-9, "{avg:?}");
     }
 }

@@ -16,6 +16,7 @@ pub mod rig;
 pub mod sample;
 #[cfg(feature = "gpu")]
 pub mod scene;
+pub mod seeded;
 pub mod store;
 
 use std::path::PathBuf;

@@ -4,7 +4,7 @@
 
 use glam::{DQuat, DVec3};
 use photopose_render::pose::{EulerAngles, Isometry3};
-use rand::{RngExt, SeedableRng};
+use rand::RngExt;
 use serde::{Deserialize, Serialize};
 
 use crate::rig::Rig;
@@ -31,18 +31,9 @@ pub struct StageSample {
     pub rest_u: f64,
 }
 
-/// The generator of sample `index` under `seed` (ChaCha8 keyed by both).
-fn rng(seed: u64, index: u64) -> rand_chacha::ChaCha8Rng {
-    let mut key = [0u8; 32];
-    key[..8].copy_from_slice(&seed.to_le_bytes());
-    key[8..16].copy_from_slice(&index.to_le_bytes());
-    key[16..24].copy_from_slice(b"photopse");
-    rand_chacha::ChaCha8Rng::from_seed(key)
-}
-
 /// Draw sample `index` of a dataset with `seed` from the rig's ranges.
 pub fn draw(rig: &Rig, seed: u64, index: u64) -> StageSample {
-    let mut r = rng(seed, index);
+    let mut r = crate::seeded::stream(seed, index, b"photopse", 0);
     let mut uniform = |[a, b]: [f64; 2]| a + (b - a) * r.random::<f64>();
     let travel_mm = uniform(rig.linear_stage.travel_mm);
     let stage_angle_deg = uniform(rig.rotation_stage.angle_deg);

@@ -68,11 +68,8 @@ struct Mirrors {
 impl Mirrors {
     /// The axes sample `id` is mirrored about this epoch.
     fn draw(&self, id: u64) -> impl Iterator<Item = LoaderMirror> {
-        use rand::{RngExt, SeedableRng};
-        let key = self.seed
-            ^ (self.epoch as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15)
-            ^ id.wrapping_mul(0xc2b2_ae3d_27d4_eb4f);
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(key ^ 0x6d69_7272_6f72);
+        use rand::RngExt;
+        let mut rng = photopose_dataset::seeded::stream(self.seed, id, b"mirrors\0", self.epoch as u64);
         let (lr, ud) = (rng.random_bool(self.left_right), rng.random_bool(self.up_down));
         [(lr, LoaderMirror::LeftRight), (ud, LoaderMirror::UpDown)].into_iter().filter_map(|(on, m)| on.then_some(m))
     }

@@ -1,7 +1,7 @@
 //! One sample's draw from the `[randomise]` ranges: what it drew ([`Randomised`], recorded in
 //! its label) and the per-field-group random streams keyed by (seed, index, tag).
 
-use rand::{RngExt, SeedableRng};
+use rand::RngExt;
 use serde::{Deserialize, Serialize};
 
 use super::{
@@ -95,11 +95,7 @@ impl Randomised {
 /// The random stream of one sample for one group of fields (`tag`): groups added later draw
 /// from streams of their own, so earlier fields' draws stay as they were.
 pub(crate) fn stream(seed: u64, index: u64, tag: &[u8; 8]) -> rand_chacha::ChaCha8Rng {
-    let mut key = [0u8; 32];
-    key[..8].copy_from_slice(&seed.to_le_bytes());
-    key[8..16].copy_from_slice(&index.to_le_bytes());
-    key[16..24].copy_from_slice(tag);
-    rand_chacha::ChaCha8Rng::from_seed(key)
+    crate::seeded::stream(seed, index, tag, 0)
 }
 
 /// A count uniform over `[min, max]` from the uniform `u`.

@@ -335,6 +335,45 @@ fn on_cluttered_photographs_the_region_alignment_replaces_unconfirmed_edges() {
     assert!(within(&regions) > within(&edges) + 3, "{} against {}", within(&regions), within(&edges));
 }
 
+/// On the real LM-O photographs, a result whose contour the image's edges do not confirm
+/// (edge support below `Options::confirmed_edge_support`) and whose depth its contour
+/// leaves uncertain (`Options::unconfirmed_depth_sigma`) is not called converged, also
+/// where the region alignment lost the part and the edge stage's result is kept: on the
+/// duck (obj 9), from 10 degrees, 10 mm and 20 mm off, such results were called converged
+/// while 0.1 to 0.7 diameters off.
+#[test]
+fn on_real_photographs_only_results_their_edges_confirm_are_converged() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = data("real/lmo_test_000002");
+    let out_dir = dir.path().join("duck");
+    let out = photopose(&[
+        "refine",
+        "--bop",
+        root.to_str().unwrap(),
+        "--scene",
+        "2",
+        "--obj",
+        "9",
+        "--max-rotation-error",
+        "0.02",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = std::fs::read_to_string(out_dir.join("results.jsonl")).unwrap();
+    let rs: Vec<serde_json::Value> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let edge = |r: &serde_json::Value| r["edge_support"].as_f64().unwrap();
+    let unconfirmed: Vec<_> = rs.iter().filter(|r| edge(r) < 0.7).collect();
+    let depth_sigma =
+        |r: &serde_json::Value| r["sigma"]["translation_mm"][2].as_f64().unwrap() / r["diameter"].as_f64().unwrap();
+    assert!(unconfirmed.iter().all(|r| r["converged"] == false || depth_sigma(r) <= 0.005), "{unconfirmed:?}");
+    // Not every unconfirmed result is the region fallback: some keep the edge stage's pose,
+    // settled and supported by the colour regions, and the reason says what is missing.
+    let withheld =
+        unconfirmed.iter().filter(|r| r["reason"].as_str().is_some_and(|m| m.contains("needed without them"))).count();
+    assert!(withheld >= 5, "{withheld} of {} results", rs.len());
+}
+
 /// A part in nearly its background's colour (both within one bin of the colour histograms,
 /// as a grey part on a grey stage can be): the colour regions find almost no support,
 /// while the image's edges confirm the whole contour. The edge verdict

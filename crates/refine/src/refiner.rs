@@ -83,8 +83,15 @@ pub struct Options {
     /// fall; `half_way`: where it crosses half way between its two ends).
     pub edge_locator: lines::EdgeLocator,
     /// The [`Refined::edge_support`] at which the image's edges confirm a result; below it
-    /// the `rescue` and then the `region_fallback` run.
+    /// the `rescue` and then the `region_fallback` run, and a result needs
+    /// `unconfirmed_depth_sigma` to be called converged.
     pub confirmed_edge_support: f64,
+    /// The largest 1-sigma along the line of sight, as a fraction of the part's diameter, at
+    /// which a result its edges do not confirm is still called converged: a fine texture
+    /// at high resolution leaves few lines on a clean edge while the contour pins the depth
+    /// (rendered sets: at most 0.002), where on cluttered photographs the contour leaves
+    /// the depth to a pixel (LM-O: at least 0.012).
+    pub unconfirmed_depth_sigma: f64,
     /// Refine an unconfirmed result again from itself turned by `rescue_deg` about the
     /// camera's x and y axes through the part's centre (four more starts), and let a
     /// result of those that is confirmed replace it if better: a plate-like part whose near
@@ -123,6 +130,7 @@ impl Default for Options {
             retry_coarser: true,
             edge_locator: lines::EdgeLocator::default(),
             confirmed_edge_support: 0.7,
+            unconfirmed_depth_sigma: 0.005,
             rescue: true,
             rescue_deg: 8.0,
             region_fallback: true,
@@ -168,6 +176,9 @@ impl Options {
         if !(0.0..=1.0).contains(&self.confirmed_edge_support) {
             return bad("confirmed_edge_support", "must be 0 to 1");
         }
+        if !(0.0..=1.0).contains(&self.unconfirmed_depth_sigma) {
+            return bad("unconfirmed_depth_sigma", "must be 0 to 1");
+        }
         if !(self.rescue_deg > 0.0 && self.rescue_deg <= 45.0) {
             return bad("rescue_deg", "must be in (0, 45]");
         }
@@ -193,8 +204,11 @@ pub struct Sigma {
 pub struct Refined {
     /// The refined pose.
     pub cam_from_model: Isometry3,
-    /// Whether it settled and the photograph supports it (see [`Options::min_support`];
-    /// never for the region fallback, [`Options::region_fallback`]).
+    /// Whether it settled, the photograph supports it ([`Options::min_support`] or
+    /// [`Options::edge_verdict`]) and the image's edges confirm it
+    /// ([`Options::confirmed_edge_support`], or its depth is certain enough without them:
+    /// [`Options::unconfirmed_depth_sigma`]); never for the region fallback
+    /// ([`Options::region_fallback`]).
     pub converged: bool,
     /// Why not, when it did not converge.
     pub reason: Option<String>,
@@ -205,8 +219,9 @@ pub struct Refined {
     pub support: f64,
     /// Fraction of the contour's lines with an image edge (as the edge stage locates it)
     /// within half a pixel. On rendered images a wrong pose scores low and calls for the
-    /// rescue ([`Options::confirmed_edge_support`]); on cluttered photographs wrong poses
-    /// score as high as right ones, so the verdict does not use it.
+    /// rescue; below [`Options::confirmed_edge_support`] a result is called converged only
+    /// with a certain depth. On cluttered photographs right and wrong poses score alike
+    /// (docs/refinement.md).
     pub edge_support: f64,
     /// RMS distance between the contour and the edges the supported lines found, px.
     pub residual_px: f64,
@@ -381,6 +396,20 @@ impl Refiner {
                 r.converged = false;
                 best = r;
             }
+        }
+        // A result its edges do not confirm is called converged only where its contour
+        // still pins the depth: on cluttered photographs the colour regions also support
+        // wrong poses. The verdict leaves the pose as it is.
+        let depth_sigma = best.sigma.translation_mm[2] / self.mesh.diameter();
+        if best.converged && !confirmed(&best) && !(depth_sigma <= self.options.unconfirmed_depth_sigma) {
+            best.converged = false;
+            best.reason = Some(format!(
+                "the image's edges confirm only {:.0} % of the contour and leave the depth uncertain by {:.1} % \
+                 of the part's diameter (at most {:.1} % needed without them)",
+                100.0 * best.edge_support,
+                100.0 * depth_sigma,
+                100.0 * self.options.unconfirmed_depth_sigma
+            ));
         }
         best.iterations = iterations;
         Ok(best)
@@ -694,6 +723,7 @@ mod tests {
             (Options { edge_verdict: -0.1, ..Default::default() }, "options.edge_verdict"),
             (Options { rescue_deg: 0.0, ..Default::default() }, "options.rescue_deg"),
             (Options { rescue_deg: f64::INFINITY, ..Default::default() }, "options.rescue_deg"),
+            (Options { unconfirmed_depth_sigma: f64::NAN, ..Default::default() }, "options.unconfirmed_depth_sigma"),
         ] {
             assert!(o.validate().unwrap_err().to_string().contains(field), "{field}");
         }

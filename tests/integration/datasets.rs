@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use crate::common::{photopose, photopose_json, pinhole, repo_root, rig_toml, tree};
+use crate::common::{jsonl, photopose, photopose_json, pinhole, repo_root, rig_toml, tree};
 
 /// The default rig at 160 x 120 with a pinhole camera (BOP holds no distortion).
 fn small_rig(dir: &Path) -> std::path::PathBuf {
@@ -46,11 +46,7 @@ fn describe_refused(data: &Path, out: &Path) -> String {
 
 /// A dataset's labels, in id order.
 fn labels_of(dir: &Path) -> Vec<photopose_dataset::store::Label> {
-    std::fs::read_to_string(dir.join("labels.jsonl"))
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect()
+    jsonl(&dir.join("labels.jsonl"))
 }
 
 fn generate(rig: &Path, out: &Path, extra: &[&str]) -> serde_json::Value {
@@ -474,11 +470,7 @@ fn randomised_appearance_is_recorded_deterministic_and_leaves_geometry() {
     for k in ta.keys().filter(|k| ["depth/", "mask/", "mask_visib/"].iter().any(|d| k.starts_with(d))) {
         assert_eq!(ta.get(k), tp.get(k), "{k}");
     }
-    let labels: Vec<serde_json::Value> = std::fs::read_to_string(a.join("labels.jsonl"))
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let labels: Vec<serde_json::Value> = jsonl(&a.join("labels.jsonl"));
     assert_eq!(labels.len(), 10);
     let mut photos = 0;
     for l in &labels {
@@ -661,11 +653,7 @@ fn changes_only_the_part(
     let (plain, changed_dir) = (dir.path().join("plain"), dir.path().join(name));
     generate(&plain_rig, &plain, &[]);
     generate(&changed_rig, &changed_dir, &[]);
-    let labels: Vec<serde_json::Value> = std::fs::read_to_string(changed_dir.join("labels.jsonl"))
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let labels: Vec<serde_json::Value> = jsonl(&changed_dir.join("labels.jsonl"));
     let mut changed = 0;
     for l in &labels {
         let image = l["image"].as_str().unwrap();

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use serde::Deserialize;
 
-use crate::common::repo_root;
+use crate::common::{jsonl, repo_root};
 
 #[derive(Deserialize)]
 struct Corpus {
@@ -456,10 +456,9 @@ fn training_killed_at_any_moment_resumes_byte_identical() {
     assert!(r.status.success());
     let whole = t0.elapsed().as_secs_f64();
     // The reference's own epoch times (training and validation, without the checkpoint).
-    let epochs: Vec<f64> = std::fs::read_to_string(reference.join("log.jsonl"))
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["seconds"].as_f64().unwrap())
+    let epochs: Vec<f64> = jsonl::<serde_json::Value>(&reference.join("log.jsonl"))
+        .iter()
+        .map(|l| l["seconds"].as_f64().unwrap())
         .collect();
     let epoch_ms = 1000.0 * epochs.iter().sum::<f64>() / epochs.len() as f64;
     let startup_ms = 1000.0 * (whole - epochs.iter().sum::<f64>()).max(0.1) / 2.0;

@@ -10,7 +10,7 @@ use std::sync::OnceLock;
 use photopose_dataset::loader::CachedDataset;
 use photopose_net::Predictor;
 
-use crate::common::{photopose, photopose_json};
+use crate::common::{jsonl, photopose, photopose_json};
 fn small_dataset(dir: &Path) -> std::path::PathBuf {
     let rig = crate::common::rig_toml(|r| {
         r.camera.image_size = Some([128, 96]);
@@ -109,8 +109,7 @@ fn a_cosine_schedule_anneals_the_learning_rate_it_trains_at() {
     let t = trained();
     // One field of every epoch in a run's log.jsonl.
     let logged = |run: &Path, field: &str| -> Vec<f64> {
-        let log = std::fs::read_to_string(run.join("log.jsonl")).unwrap();
-        log.lines().map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()[field].as_f64().unwrap()).collect()
+        jsonl::<serde_json::Value>(&run.join("log.jsonl")).iter().map(|l| l[field].as_f64().unwrap()).collect()
     };
     assert!(logged(&t.run, "lr").iter().all(|&lr| lr == 1e-3));
     let dir = tempfile::tempdir().unwrap();

@@ -10,7 +10,7 @@ use photopose_render::mesh::Mesh;
 use photopose_render::pose::{EulerAngles, Isometry3};
 use rand::SeedableRng;
 
-use crate::common::{data, photopose};
+use crate::common::{data, jsonl, photopose};
 use crate::render::{nist, one_object, ti64_part};
 
 /// The NIST artefact under the ring light, as `cam` sees it at `cam_from_model`.
@@ -190,11 +190,7 @@ fn cli_evaluates_a_bop_scene() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let table = String::from_utf8_lossy(&out.stdout);
     assert!(table.contains("| 10 | "), "{table}");
-    let lines: Vec<serde_json::Value> = std::fs::read_to_string(dir.path().join("results.jsonl"))
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let lines: Vec<serde_json::Value> = jsonl(&dir.path().join("results.jsonl"));
     assert!(lines.len() >= 20 && lines.iter().all(|r| r["obj_id"] == 10 && r["symmetric"] == true));
     for r in lines.iter().filter(|r| r["add_after"].as_f64().unwrap() >= 0.1 * r["diameter"].as_f64().unwrap()) {
         let png = dir.path().join(format!("fail_{:06}_10.png", r["im_id"].as_u64().unwrap()));
@@ -319,8 +315,7 @@ fn on_cluttered_photographs_the_region_alignment_replaces_unconfirmed_edges() {
         args.extend_from_slice(extra);
         let out = photopose(&args);
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-        let text = std::fs::read_to_string(out_dir.join("results.jsonl")).unwrap();
-        text.lines().map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()).collect::<Vec<_>>()
+        jsonl::<serde_json::Value>(&out_dir.join("results.jsonl"))
     };
     let within = |rs: &[serde_json::Value]| {
         rs.iter().filter(|r| r["add_after"].as_f64().unwrap() < 0.1 * r["diameter"].as_f64().unwrap()).count()
@@ -360,8 +355,7 @@ fn on_real_photographs_only_results_their_edges_confirm_are_converged() {
         out_dir.to_str().unwrap(),
     ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let text = std::fs::read_to_string(out_dir.join("results.jsonl")).unwrap();
-    let rs: Vec<serde_json::Value> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let rs: Vec<serde_json::Value> = jsonl(&out_dir.join("results.jsonl"));
     let edge = |r: &serde_json::Value| r["edge_support"].as_f64().unwrap();
     let unconfirmed: Vec<_> = rs.iter().filter(|r| edge(r) < 0.7).collect();
     let depth_sigma =

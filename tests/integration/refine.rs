@@ -1,5 +1,7 @@
 //! Pose refinement on rendered images (lavapipe) and on the real LM-O photographs.
 
+use std::path::Path;
+
 use glam::{DQuat, DVec3};
 use photopose_refine::eval::{Perturbation, pose_diff};
 use photopose_refine::{Options, RefineError, Refiner, bop};
@@ -297,6 +299,18 @@ fn a_rescue_frees_a_plate_whose_near_contour_settled_on_a_crease() {
     assert!(converged && deg < 0.2 && mm < 0.5 && edge > 0.8, "{deg:.3} deg, {mm:.3} mm, edge support {edge:.2}");
 }
 
+/// `photopose refine --bop` on the LM-O scene for object `obj` from the default start
+/// (rotations kept to 0.02 of orthonormal), its per-instance results from `out`.
+fn refine_lmo(obj: &str, out: &Path, extra: &[&str]) -> Vec<serde_json::Value> {
+    let root = data("real/lmo_test_000002");
+    let mut args = vec!["refine", "--bop", root.to_str().unwrap(), "--scene", "2", "--obj", obj];
+    args.extend_from_slice(&["--max-rotation-error", "0.02", "--out", out.to_str().unwrap()]);
+    args.extend_from_slice(extra);
+    let run = photopose(&args);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    jsonl(&out.join("results.jsonl"))
+}
+
 /// On the real LM-O photographs the image's edges confirm little of any contour, and the
 /// edge stage drifts; where even the rescue leaves edge support below 0.7, the refiner
 /// returns the full-resolution region alignment instead (not called converged, with the
@@ -307,16 +321,7 @@ fn on_cluttered_photographs_the_region_alignment_replaces_unconfirmed_edges() {
     let dir = tempfile::tempdir().unwrap();
     let off = dir.path().join("off.json");
     std::fs::write(&off, r#"{"region_fallback": false}"#).unwrap();
-    let run = |name: &str, extra: &[&str]| {
-        let out_dir = dir.path().join(name);
-        let root = data("real/lmo_test_000002");
-        let mut args = vec!["refine", "--bop", root.to_str().unwrap(), "--scene", "2", "--obj", "8"];
-        args.extend_from_slice(&["--max-rotation-error", "0.02", "--out", out_dir.to_str().unwrap()]);
-        args.extend_from_slice(extra);
-        let out = photopose(&args);
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-        jsonl::<serde_json::Value>(&out_dir.join("results.jsonl"))
-    };
+    let run = |name: &str, extra: &[&str]| refine_lmo("8", &dir.path().join(name), extra);
     let within = |rs: &[serde_json::Value]| {
         rs.iter().filter(|r| r["add_after"].as_f64().unwrap() < 0.1 * r["diameter"].as_f64().unwrap()).count()
     };
@@ -334,28 +339,13 @@ fn on_cluttered_photographs_the_region_alignment_replaces_unconfirmed_edges() {
 /// (edge support below `Options::confirmed_edge_support`) and whose depth its contour
 /// leaves uncertain (`Options::unconfirmed_depth_sigma`) is not called converged, also
 /// where the region alignment lost the part and the edge stage's result is kept: on the
-/// duck (obj 9), from 10 degrees, 10 mm and 20 mm off, such results were called converged
-/// while 0.1 to 0.7 diameters off.
+/// duck (obj 9), from 10 degrees, 10 mm and 20 mm off, such results are called converged
+/// while 0.1 to 0.7 diameters off when the depth bar is lifted (`unconfirmed_depth_sigma`
+/// 1, the earlier verdict), at the same poses.
 #[test]
 fn on_real_photographs_only_results_their_edges_confirm_are_converged() {
     let dir = tempfile::tempdir().unwrap();
-    let root = data("real/lmo_test_000002");
-    let out_dir = dir.path().join("duck");
-    let out = photopose(&[
-        "refine",
-        "--bop",
-        root.to_str().unwrap(),
-        "--scene",
-        "2",
-        "--obj",
-        "9",
-        "--max-rotation-error",
-        "0.02",
-        "--out",
-        out_dir.to_str().unwrap(),
-    ]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let rs: Vec<serde_json::Value> = jsonl(&out_dir.join("results.jsonl"));
+    let rs = refine_lmo("9", &dir.path().join("duck"), &[]);
     let edge = |r: &serde_json::Value| r["edge_support"].as_f64().unwrap();
     let unconfirmed: Vec<_> = rs.iter().filter(|r| edge(r) < 0.7).collect();
     let depth_sigma =
@@ -366,6 +356,14 @@ fn on_real_photographs_only_results_their_edges_confirm_are_converged() {
     let withheld =
         unconfirmed.iter().filter(|r| r["reason"].as_str().is_some_and(|m| m.contains("needed without them"))).count();
     assert!(withheld >= 5, "{withheld} of {} results", rs.len());
+    // Without the depth bar the same poses come back, and unconfirmed ones are called
+    // converged: the bar is what withholds them.
+    let lifted = dir.path().join("lifted.json");
+    std::fs::write(&lifted, r#"{"unconfirmed_depth_sigma": 1.0}"#).unwrap();
+    let before = refine_lmo("9", &dir.path().join("before"), &["--options", lifted.to_str().unwrap()]);
+    assert!(rs.iter().zip(&before).all(|(a, b)| a["result"] == b["result"]), "the verdict moved a pose");
+    let called = before.iter().filter(|r| edge(r) < 0.7 && r["converged"] == true).count();
+    assert!(called >= 5, "{called} unconfirmed results called converged without the bar");
 }
 
 /// A part in nearly its background's colour (both within one bin of the colour histograms,

@@ -88,9 +88,9 @@ pub struct Options {
     pub confirmed_edge_support: f64,
     /// The largest 1-sigma along the line of sight, as a fraction of the part's diameter, at
     /// which a result its edges do not confirm is still called converged: a fine texture
-    /// at high resolution leaves few lines on a clean edge while the contour pins the depth
-    /// (rendered sets: at most 0.002), where on cluttered photographs the contour leaves
-    /// the depth to a pixel (LM-O: at least 0.012).
+    /// at high resolution leaves few lines on a clean edge while the contour pins the depth,
+    /// where on cluttered photographs the contour leaves the depth to a pixel (the figures
+    /// that set it: docs/refinement.md, the verdict under "Method").
     pub unconfirmed_depth_sigma: f64,
     /// Refine an unconfirmed result again from itself turned by `rescue_deg` about the
     /// camera's x and y axes through the part's centre (four more starts), and let a

@@ -155,16 +155,44 @@ impl CropBox {
         };
         let step = self.side / n as f64;
         let k = (step.ceil() as usize).clamp(1, 16);
+        // The sample positions are a grid: each column's and each row's taps and weights are
+        // worked out once (the same arithmetic per sample as one bilinear sample at a time,
+        // so the bytes are too).
+        let xs: Vec<Axis> = (0..n * k)
+            .map(|q| {
+                Axis::at(
+                    self.cx + (((q / k) as f64 + ((q % k) as f64 + 0.5) / k as f64) / n as f64 - 0.5) * self.side,
+                    w,
+                )
+            })
+            .collect();
+        let ys: Vec<Axis> = (0..n * k)
+            .map(|q| {
+                Axis::at(
+                    self.cy + (((q / k) as f64 + ((q % k) as f64 + 0.5) / k as f64) / n as f64 - 0.5) * self.side,
+                    h,
+                )
+            })
+            .collect();
         let mut out = vec![0u8; chans * n * n];
         let mut acc = [0.0f64; 3];
         for j in 0..n {
             for i in 0..n {
                 acc.iter_mut().for_each(|a| *a = 0.0);
-                for b in 0..k {
-                    for a in 0..k {
-                        let x = self.cx + ((i as f64 + (a as f64 + 0.5) / k as f64) / n as f64 - 0.5) * self.side;
-                        let y = self.cy + ((j as f64 + (b as f64 + 0.5) / k as f64) / n as f64 - 0.5) * self.side;
-                        bilinear_add(data, w, h, chans, x, y, &mut acc);
+                for y in &ys[j * k..(j + 1) * k] {
+                    for x in &xs[i * k..(i + 1) * k] {
+                        if !(x.inside && y.inside) {
+                            continue;
+                        }
+                        for (py, wy) in y.taps {
+                            for (px, wx) in x.taps {
+                                let (Some(px), Some(py)) = (px, py) else { continue };
+                                let o = (py * w + px) * chans;
+                                for c in 0..chans {
+                                    acc[c] += wx * wy * data[o + c] as f64;
+                                }
+                            }
+                        }
                     }
                 }
                 for c in 0..chans {
@@ -176,24 +204,23 @@ impl CropBox {
     }
 }
 
-/// Add the bilinear sample at (x, y) (pixel centres at integers; zero outside the image).
-fn bilinear_add(data: &[u8], w: usize, h: usize, chans: usize, x: f64, y: f64, acc: &mut [f64; 3]) {
-    if !(x > -1.0 && y > -1.0 && x < w as f64 && y < h as f64) {
-        return;
-    }
-    let (x0, y0) = (x.floor(), y.floor());
-    let (fx, fy) = (x - x0, y - y0);
-    for (dy, wy) in [(0i64, 1.0 - fy), (1, fy)] {
-        for (dx, wx) in [(0i64, 1.0 - fx), (1, fx)] {
-            let (px, py) = (x0 as i64 + dx, y0 as i64 + dy);
-            if px < 0 || py < 0 || px >= w as i64 || py >= h as i64 {
-                continue;
-            }
-            let o = (py as usize * w + px as usize) * chans;
-            for c in 0..chans {
-                acc[c] += wx * wy * data[o + c] as f64;
-            }
-        }
+/// One coordinate of a bilinear sample (pixel centres at integers, zero outside the image):
+/// whether it is inside (-1, size), and its two taps with their weights, `None` outside.
+#[derive(Debug, Clone, Copy)]
+struct Axis {
+    inside: bool,
+    taps: [(Option<usize>, f64); 2],
+}
+
+impl Axis {
+    fn at(v: f64, size: usize) -> Self {
+        let v0 = v.floor();
+        let f = v - v0;
+        let tap = |d: i64| {
+            let p = v0 as i64 + d;
+            (p >= 0 && p < size as i64).then_some(p as usize)
+        };
+        Self { inside: v > -1.0 && v < size as f64, taps: [(tap(0), 1.0 - f), (tap(1), f)] }
     }
 }
 
@@ -256,6 +283,72 @@ mod tests {
             let x = b.cx + ((r.x + 0.5) / 64.0 - 0.5) * b.side;
             let y = b.cy + ((r.y + 0.5) / 64.0 - 0.5) * b.side;
             assert!((x - q.x).abs() < 1e-6 && (y - q.y).abs() < 1e-6, "{q} against ({x}, {y})");
+        }
+    }
+
+    /// One bilinear sample at a time, as the sampler's docs describe it: what
+    /// [`CropBox::input_bytes`] computes once per column and row.
+    fn input_bytes_one_sample_at_a_time(b: &CropBox, img: &image::RgbImage, n: usize, chans: usize) -> Vec<u8> {
+        let grey = DynamicImage::ImageRgb8(img.clone()).to_luma8();
+        let (w, h) = (img.width() as usize, img.height() as usize);
+        let data: &[u8] = if chans == 1 { grey.as_raw() } else { img.as_raw() };
+        let k = ((b.side / n as f64).ceil() as usize).clamp(1, 16);
+        let mut out = vec![0u8; chans * n * n];
+        for j in 0..n {
+            for i in 0..n {
+                let mut acc = [0.0f64; 3];
+                for bb in 0..k {
+                    for a in 0..k {
+                        let x = b.cx + ((i as f64 + (a as f64 + 0.5) / k as f64) / n as f64 - 0.5) * b.side;
+                        let y = b.cy + ((j as f64 + (bb as f64 + 0.5) / k as f64) / n as f64 - 0.5) * b.side;
+                        if !(x > -1.0 && y > -1.0 && x < w as f64 && y < h as f64) {
+                            continue;
+                        }
+                        let (x0, y0) = (x.floor(), y.floor());
+                        let (fx, fy) = (x - x0, y - y0);
+                        for (dy, wy) in [(0i64, 1.0 - fy), (1, fy)] {
+                            for (dx, wx) in [(0i64, 1.0 - fx), (1, fx)] {
+                                let (px, py) = (x0 as i64 + dx, y0 as i64 + dy);
+                                if px < 0 || py < 0 || px >= w as i64 || py >= h as i64 {
+                                    continue;
+                                }
+                                let o = (py as usize * w + px as usize) * chans;
+                                for c in 0..chans {
+                                    acc[c] += wx * wy * data[o + c] as f64;
+                                }
+                            }
+                        }
+                    }
+                }
+                for c in 0..chans {
+                    out[c * n * n + j * n + i] = (acc[c] / (k * k) as f64).round().clamp(0.0, 255.0) as u8;
+                }
+            }
+        }
+        out
+    }
+
+    /// The grid sampler gives the bytes of one bilinear sample at a time, for crops inside
+    /// the photograph, over its edges and corners, smaller than the input and far larger.
+    #[test]
+    fn the_crop_sampler_matches_one_sample_at_a_time_byte_for_byte() {
+        let img = image::RgbImage::from_fn(97, 61, |x, y| {
+            image::Rgb([(x * 37 + y * 11) as u8, (x * x + 3 * y) as u8, ((x ^ y) * 5) as u8])
+        });
+        let boxes = [
+            CropBox { cx: 48.3, cy: 30.1, side: 40.7, z: 1.0 },
+            CropBox { cx: 2.5, cy: 58.9, side: 33.3, z: 1.0 },
+            CropBox { cx: 96.6, cy: -3.2, side: 20.0, z: 1.0 },
+            CropBox { cx: 50.0, cy: 30.0, side: 7.9, z: 1.0 },
+            CropBox { cx: 40.0, cy: 20.0, side: 900.0, z: 1.0 },
+        ];
+        for b in &boxes {
+            for chans in [1usize, 3] {
+                let spec = InputSpec { width: 24, height: 24, channels: chans as u32 };
+                let got = b.input_bytes(&DynamicImage::ImageRgb8(img.clone()), &spec);
+                assert_eq!(got, input_bytes_one_sample_at_a_time(b, &img, 24, chans), "{b:?}, {chans} channels");
+                assert!(got.iter().any(|&v| v > 0), "{b:?}: an empty crop says nothing");
+            }
         }
     }
 

@@ -92,7 +92,8 @@ impl InputStage {
                 // The offset keeps the dark background's noise from dominating the log.
                 let l = (x.mean_dim([1i64].as_slice(), true, Kind::Float) + 0.05).log();
                 let g = l.conv2d(k, None::<Tensor>, [1, 1], [1, 1], [1, 1], 1);
-                (g.square().sum_dim_intlist([1i64].as_slice(), true, Kind::Float) + 1e-6).sqrt().to_kind(x.kind())
+                let m = (g.square().sum_dim_intlist([1i64].as_slice(), true, Kind::Float) + 1e-6).sqrt();
+                channels_last(&m.to_kind(x.kind()))
             }
         }
     }
@@ -267,8 +268,18 @@ fn fold_bn(w: &Tensor, bn: &nn::BatchNorm) -> (Tensor, Tensor) {
 /// Give a 4-D tensor channels-last (NHWC) strides, keeping its NCHW shape: libtorch's
 /// oneDNN convolutions then run without layout conversions, as PyTorch's
 /// `memory_format=torch.channels_last` does.
+///
+/// The strides are set explicitly: with one channel, NCHW and NHWC are the same bytes, and
+/// a permuted copy would keep the NCHW strides, so that the first convolution after a
+/// one-channel input, its batch norm and its pooling ran on libtorch's slower NCHW
+/// kernels.
 pub fn channels_last(x: &Tensor) -> Tensor {
-    if x.dim() == 4 { x.permute([0, 2, 3, 1]).contiguous().permute([0, 3, 1, 2]) } else { x.shallow_clone() }
+    if x.dim() != 4 || is_channels_last(x) {
+        return x.shallow_clone();
+    }
+    let nhwc = x.permute([0, 2, 3, 1]).contiguous();
+    let [n, h, w, c] = nhwc.size()[..] else { unreachable!("a 4-D tensor") };
+    nhwc.as_strided([n, c, h, w], [h * w * c, 1, w * c, c], None)
 }
 
 /// `n` cached images (C x H x W bytes each, as [`photopose_dataset::loader`] keeps them) as
@@ -550,6 +561,30 @@ mod tests {
         assert!(vs.variables().values().filter(|v| v.dim() == 4).all(is_channels_last));
         let after = tch::no_grad(|| net.forward_t(&Tensor::ones([1, 3, 128, 128], (Kind::Float, Device::Cpu)), false));
         assert!((&after - &before).abs().max().double_value(&[]) < 1e-5);
+    }
+
+    /// A one-channel input (the log-gradient stage's output) laid channels-last keeps the
+    /// layout through the first convolution, so that its batch norm and pooling run on the
+    /// channels-last kernels; a permuted copy alone leaves it NCHW.
+    #[test]
+    fn a_one_channel_input_stays_channels_last_through_the_first_convolution() {
+        let x = Tensor::rand([4, 1, 12, 10], (Kind::Float, Device::Cpu));
+        let permuted = x.permute([0, 2, 3, 1]).contiguous().permute([0, 3, 1, 2]);
+        let y = channels_last(&x);
+        assert!(!is_channels_last(&permuted) && is_channels_last(&y));
+        assert_eq!((&y - &x).abs().max().double_value(&[]), 0.0);
+        let vs = nn::VarStore::new(Device::Cpu);
+        let conv = nn::conv2d(vs.root(), 1, 8, 3, nn::ConvConfig { padding: 1, ..Default::default() });
+        vars_to_channels_last(&vs);
+        assert!(is_channels_last(&y.apply(&conv)), "the convolution's output left channels-last");
+        let cfg = ModelConfig {
+            input: InputSpec { width: 64, height: 64, channels: 3 },
+            input_transform: InputTransform::LogGradient,
+            ..ModelConfig::default()
+        };
+        let stage = InputStage::new(cfg.input_transform, Device::Cpu);
+        let g = stage.apply(&channels_last(&Tensor::rand([2, 3, 64, 64], (Kind::Float, Device::Cpu))));
+        assert!(g.size() == [2, 1, 64, 64] && is_channels_last(&g));
     }
 
     /// Output shapes, and trainable-parameter counts equal to libtorch's own count of the

@@ -504,6 +504,24 @@ fn a_crop_network_trained_on_mirrored_inputs_beats_the_constant() {
             .unwrap();
     eprintln!("without the mirror average: MAE {:?}", one.mae_norm);
     assert!(one.mae_norm_mean < 0.8 * one.baseline_mae_norm_mean && one.mae_norm_mean != rep.mae_norm_mean);
+    // The rotation read from the crop and four shifted crops: the translation is the
+    // centred crop's to the digit, the rotation another reading that still beats the
+    // constant; a shift outside (0, 0.25] and a whole-image bundle are refused by name.
+    let shift = |d| photopose_net::PredictorOptions { rotation_shift: Some(d), ..Default::default() };
+    let shifted = Predictor::load_with(&run.join("bundle"), shift(0.03)).unwrap();
+    let (five, _) =
+        photopose_net::eval::evaluate(&shifted, &data, &t.data, Some(photopose_dataset::store::Split::Val), None)
+            .unwrap();
+    eprintln!("rotation over five crops: MAE {:?}", five.mae_norm);
+    assert_eq!(five.mae_norm[..3], rep.mae_norm[..3]);
+    assert_ne!(five.mae_norm[3..], rep.mae_norm[3..]);
+    assert!(five.mae_norm_mean < 0.8 * five.baseline_mae_norm_mean, "{five:?}");
+    for d in [0.0, 0.3, f64::NAN] {
+        let e = Predictor::load_with(&run.join("bundle"), shift(d)).err().expect("a bad shift loads");
+        assert!(e.to_string().contains("rotation_shift"), "{e}");
+    }
+    let e = Predictor::load_with(&t.run.join("bundle"), shift(0.03)).err().expect("a whole-image network shifts");
+    assert!(e.to_string().contains("rotation_shift") && e.to_string().contains("whole-image"), "{e}");
     // A whole-image network trained without mirrors reads once unless told otherwise.
     assert!(!Predictor::load(&t.run.join("bundle")).unwrap().mirror_average());
     // `predict` says which it did, and `--mirror-average off` turns it off.

@@ -456,13 +456,19 @@ pub struct LoadArgs {
     /// (default: on where the network was trained on mirrored inputs, `train --mirror`).
     #[arg(long, value_enum)]
     mirror_average: Option<OnOff>,
+    /// A crop network's rotation averaged over its crop and four crops shifted by this
+    /// fraction of the crop's side (in (0, 0.25], for example 0.03; four more passes).
+    #[arg(long, value_name = "FRACTION")]
+    rotation_shift: Option<f64>,
 }
 
 impl LoadArgs {
     /// The bundle in `model` at `precision`.
     fn load(&self, model: &Path, precision: photopose_net::Precision) -> anyhow::Result<Predictor> {
         let mirror_average = self.mirror_average.map(|m| matches!(m, OnOff::On));
-        Ok(Predictor::load_with(model, photopose_net::PredictorOptions { precision, mirror_average })?)
+        let rotation_shift = self.rotation_shift;
+        let opts = photopose_net::PredictorOptions { precision, mirror_average, rotation_shift };
+        Ok(Predictor::load_with(model, opts)?)
     }
 }
 

@@ -64,6 +64,11 @@ pub struct PredictorOptions {
     /// mirrored inputs (`train.augment.mirror` above 0), which is what lets it read a
     /// mirror image. A crop network's locator always follows its own training.
     pub mirror_average: Option<bool>,
+    /// A crop network only: its rotation averaged over the outputs of the locator's crop
+    /// and of four crops shifted left, right, up and down by this fraction of the crop's
+    /// side (in (0, 0.25]; the translation stays the centred crop's). Four more passes per
+    /// photograph. `None` (the default): the centred crop's rotation alone.
+    pub rotation_shift: Option<f64>,
 }
 
 /// A loaded model.
@@ -76,6 +81,8 @@ pub struct Predictor {
     locator: Option<Box<Predictor>>,
     /// [`PredictorOptions::mirror_average`] as it applies.
     mirror_average: bool,
+    /// [`PredictorOptions::rotation_shift`].
+    rotation_shift: Option<f64>,
 }
 
 /// Check a safetensors file in Rust before libtorch reads it: a well-formed header whose
@@ -116,6 +123,15 @@ impl Predictor {
     /// Load a bundle folder with options.
     pub fn load_with(dir: &Path, opts: PredictorOptions) -> Result<Self, NetError> {
         let meta = BundleMeta::load(dir)?;
+        if let Some(d) = opts.rotation_shift {
+            if !(d > 0.0 && d <= 0.25) {
+                return Err(Invalid::new("rotation_shift", format!("rotation_shift: in (0, 0.25], got {d}")).into());
+            }
+            if meta.model.crop.is_none() {
+                let message = format!("{}: rotation_shift: a whole-image network has no crop to shift", dir.display());
+                return Err(Invalid::new("rotation_shift", message).into());
+            }
+        }
         let locator = match meta.model.crop {
             None => None,
             Some(_) => {
@@ -127,7 +143,8 @@ impl Predictor {
                 let loc = BundleMeta::load(&at)?;
                 check_locator(&meta, &loc).map_err(|e| NetError::file(at.join("bundle.json"), e))?;
                 // The locator reads its own training's mirror default.
-                Some(Box::new(Self::load_with(&at, PredictorOptions { mirror_average: None, ..opts })?))
+                let own = PredictorOptions { mirror_average: None, rotation_shift: None, ..opts };
+                Some(Box::new(Self::load_with(&at, own)?))
             }
         };
         let mut vs = nn::VarStore::new(Device::cuda_if_available());
@@ -142,7 +159,16 @@ impl Predictor {
             Precision::Bf16 => Kind::BFloat16,
         };
         let mirror_average = opts.mirror_average.unwrap_or(meta.train.augment.mirror > 0.0);
-        Ok(Self { net: Mutex::new(net.fused().to_kind(kind)), device, kind, meta, locator, mirror_average })
+        let rotation_shift = opts.rotation_shift;
+        Ok(Self {
+            net: Mutex::new(net.fused().to_kind(kind)),
+            device,
+            kind,
+            meta,
+            locator,
+            mirror_average,
+            rotation_shift,
+        })
     }
 
     /// Whether each translation is averaged with the input's mirror image's
@@ -217,8 +243,25 @@ impl Predictor {
             bytes.extend(b.input_bytes(img, &spec));
             crops.push((b, cam));
         }
-        let (rows, mirrored) = self.forward_with_mirrors(&bytes, images.len())?;
+        let (mut rows, mirrored) = self.forward_with_mirrors(&bytes, images.len())?;
         let k = self.meta.model.head.outputs() as usize;
+        if let Some(d) = self.rotation_shift {
+            let mut sums = rows.clone();
+            for (dx, dy) in [(d, 0.0), (-d, 0.0), (0.0, d), (0.0, -d)] {
+                let mut shifted = Vec::with_capacity(bytes.len());
+                for (img, (b, _)) in images.iter().zip(&crops) {
+                    let moved = CropBox { cx: b.cx + dx * b.side, cy: b.cy + dy * b.side, ..*b };
+                    shifted.extend(moved.input_bytes(img, &spec));
+                }
+                for (a, v) in sums.iter_mut().zip(self.forward(&shifted, images.len())?) {
+                    *a += v;
+                }
+            }
+            // The translation outputs (the first three) stay the centred crop's.
+            for (row, sum) in rows.chunks_exact_mut(k).zip(sums.chunks_exact(k)) {
+                row[3..].iter_mut().zip(&sum[3..]).for_each(|(r, s)| *r = s / 5.0);
+            }
+        }
         let rot = self.meta.cam_rotation();
         Ok(rows
             .chunks_exact(k)

@@ -457,7 +457,8 @@ pub struct LoadArgs {
     #[arg(long, value_enum)]
     mirror_average: Option<OnOff>,
     /// A crop network's rotation averaged over its crop and four crops shifted by this
-    /// fraction of the crop's side (in (0, 0.25], for example 0.03; four more passes).
+    /// fraction of the crop's side (in (0, 0.25], for example 0.03; 6D rotation head only;
+    /// four more crops through the network).
     #[arg(long, value_name = "FRACTION")]
     rotation_shift: Option<f64>,
 }

@@ -158,22 +158,11 @@ impl CropBox {
         // The sample positions are a grid: each column's and each row's taps and weights are
         // worked out once (the same arithmetic per sample as one bilinear sample at a time,
         // so the bytes are too).
-        let xs: Vec<Axis> = (0..n * k)
-            .map(|q| {
-                Axis::at(
-                    self.cx + (((q / k) as f64 + ((q % k) as f64 + 0.5) / k as f64) / n as f64 - 0.5) * self.side,
-                    w,
-                )
-            })
-            .collect();
-        let ys: Vec<Axis> = (0..n * k)
-            .map(|q| {
-                Axis::at(
-                    self.cy + (((q / k) as f64 + ((q % k) as f64 + 0.5) / k as f64) / n as f64 - 0.5) * self.side,
-                    h,
-                )
-            })
-            .collect();
+        let grid = |centre: f64, size: usize| -> Vec<Axis> {
+            let at = |q: usize| ((q / k) as f64 + ((q % k) as f64 + 0.5) / k as f64) / n as f64 - 0.5;
+            (0..n * k).map(|q| Axis::at(centre + at(q) * self.side, size)).collect()
+        };
+        let (xs, ys) = (grid(self.cx, w), grid(self.cy, h));
         let mut out = vec![0u8; chans * n * n];
         let mut acc = [0.0f64; 3];
         for j in 0..n {

@@ -66,8 +66,9 @@ pub struct PredictorOptions {
     pub mirror_average: Option<bool>,
     /// A crop network only: its rotation averaged over the outputs of the locator's crop
     /// and of four crops shifted left, right, up and down by this fraction of the crop's
-    /// side (in (0, 0.25]; the translation stays the centred crop's). Four more passes per
-    /// photograph. `None` (the default): the centred crop's rotation alone.
+    /// side (in (0, 0.25]; the translation stays the centred crop's; 6D rotation head only).
+    /// Four more crops through the network per photograph. `None` (the default): the
+    /// centred crop's rotation alone.
     pub rotation_shift: Option<f64>,
 }
 
@@ -129,6 +130,12 @@ impl Predictor {
             }
             if meta.model.crop.is_none() {
                 let message = format!("{}: rotation_shift: a whole-image network has no crop to shift", dir.display());
+                return Err(Invalid::new("rotation_shift", message).into());
+            }
+            // Averaged outputs are a rotation only where the head's are vectors: normalised
+            // Euler angles would be averaged across the yaw's wrap.
+            if meta.model.head != crate::model::Head::SixD {
+                let message = format!("{}: rotation_shift: needs the 6D rotation head", dir.display());
                 return Err(Invalid::new("rotation_shift", message).into());
             }
         }
@@ -246,20 +253,23 @@ impl Predictor {
         let (mut rows, mirrored) = self.forward_with_mirrors(&bytes, images.len())?;
         let k = self.meta.model.head.outputs() as usize;
         if let Some(d) = self.rotation_shift {
-            let mut sums = rows.clone();
-            for (dx, dy) in [(d, 0.0), (-d, 0.0), (0.0, d), (0.0, -d)] {
-                let mut shifted = Vec::with_capacity(bytes.len());
+            // The four shifted crops of every image in one batched pass.
+            let shifts = [(d, 0.0), (-d, 0.0), (0.0, d), (0.0, -d)];
+            let mut shifted = Vec::with_capacity(shifts.len() * bytes.len());
+            for (dx, dy) in shifts {
                 for (img, (b, _)) in images.iter().zip(&crops) {
                     let moved = CropBox { cx: b.cx + dx * b.side, cy: b.cy + dy * b.side, ..*b };
                     shifted.extend(moved.input_bytes(img, &spec));
                 }
-                for (a, v) in sums.iter_mut().zip(self.forward(&shifted, images.len())?) {
-                    *a += v;
-                }
             }
+            let out = self.forward(&shifted, shifts.len() * images.len())?;
+            let per_shift = images.len() * k;
             // The translation outputs (the first three) stay the centred crop's.
-            for (row, sum) in rows.chunks_exact_mut(k).zip(sums.chunks_exact(k)) {
-                row[3..].iter_mut().zip(&sum[3..]).for_each(|(r, s)| *r = s / 5.0);
+            for (i, row) in rows.chunks_exact_mut(k).enumerate() {
+                for (c, r) in row.iter_mut().enumerate().skip(3) {
+                    let sum: f32 = (0..shifts.len()).map(|s| out[s * per_shift + i * k + c]).sum();
+                    *r = (*r + sum) / (1 + shifts.len()) as f32;
+                }
             }
         }
         let rot = self.meta.cam_rotation();

@@ -132,6 +132,45 @@ fn a_cosine_schedule_anneals_the_learning_rate_it_trains_at() {
     assert_ne!(a[2], b[2], "epoch 3 at a quarter of the rate");
 }
 
+/// `--ema-decay`: training follows the same raw weights (the same training loss in every
+/// epoch as without it), validation and the bundle take their moving average (another
+/// validation loss), and a run stopped after 2 epochs and resumed to 4 ends with the same
+/// bundle and checkpoint bytes as 4 at once. A decay of 1 is refused naming the field.
+#[test]
+fn a_moving_average_of_the_weights_is_validated_and_kept_and_resumes_exactly() {
+    let t = trained();
+    let dir = tempfile::tempdir().unwrap();
+    let run = |name: &str, epochs: &str, extra: &[&str]| {
+        let out = dir.path().join(name);
+        let mut e = vec!["--json"];
+        e.extend(extra);
+        photopose_json(&as_strs(&train_args(&t.data, &out, epochs, &e)));
+        out
+    };
+    let logged = |run: &Path, field: &str| -> Vec<f64> {
+        jsonl::<serde_json::Value>(&run.join("log.jsonl")).iter().map(|l| l[field].as_f64().unwrap()).collect()
+    };
+    let plain = run("plain", "4", &[]);
+    let ema = run("ema", "4", &["--ema-decay", "0.9"]);
+    assert_eq!(logged(&plain, "train_loss"), logged(&ema, "train_loss"), "the same raw weights train");
+    let (a, b) = (logged(&plain, "val_loss"), logged(&ema, "val_loss"));
+    assert!(a.iter().zip(&b).all(|(x, y)| x != y), "validated on the average: {a:?} {b:?}");
+    let resumed = run("resumed", "2", &["--ema-decay", "0.9"]);
+    run("resumed", "4", &["--ema-decay", "0.9"]);
+    assert_eq!(resumed, dir.path().join("resumed"));
+    for sub in ["last", "bundle"] {
+        let keep = |d: &Path| -> std::collections::BTreeMap<String, String> {
+            crate::common::tree(&d.join(sub)).into_iter().filter(|(k, _)| k.ends_with(".safetensors")).collect()
+        };
+        let (x, y) = (keep(&ema), keep(&resumed));
+        assert!(x.keys().any(|k| k.starts_with("ema-")) || sub == "bundle", "{x:?}");
+        assert_eq!(x, y, "{sub}/ differs after a resume");
+    }
+    let out = photopose(&as_strs(&train_args(&t.data, &dir.path().join("bad"), "1", &["--ema-decay", "1"])));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("train.ema_decay"), "{err}");
+}
+
 /// The saved weights carry the translation calibration: `train` reports the shift it
 /// added, and on the validation images it was computed on the bundle's mean depth error
 /// is gone (it is not zero before: the shift is not).

@@ -70,6 +70,10 @@ pub struct Overrides {
     /// fifth lower, docs/robustness.md).
     #[arg(long, value_enum)]
     input_transform: Option<InputTransformArg>,
+    /// Validate and keep an exponential moving average of the weights, with this decay per
+    /// optimiser step (`train.ema_decay`; for example 0.999: about the last 1,000 steps).
+    #[arg(long, value_name = "DECAY")]
+    ema_decay: Option<f64>,
 }
 
 /// `--input-transform`.
@@ -176,6 +180,9 @@ impl Overrides {
         }
         if let Some(n) = self.mirror_epochs {
             c.train.augment.mirror_epochs = Some(n);
+        }
+        if let Some(d) = self.ema_decay {
+            c.train.ema_decay = d;
         }
         if let Some(t) = self.input_transform {
             c.model.input_transform = match t {

@@ -156,6 +156,15 @@ pub struct TrainConfig {
     /// network trained on augmented batches otherwise keeps an offset, mostly in depth, that
     /// differs from run to run (docs/robustness.md).
     pub calibrate_translation: bool,
+    /// Decay per optimiser step of an exponential moving average of the weights (0: off):
+    /// the average, over about the last `1 / (1 - decay)` steps, is what each epoch is
+    /// validated on and what the bundle keeps (module [`crate::average`]).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub ema_decay: f64,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 impl Default for TrainConfig {
@@ -173,6 +182,7 @@ impl Default for TrainConfig {
             augment: Augment::default(),
             threads: 0,
             calibrate_translation: true,
+            ema_decay: 0.0,
         }
     }
 }

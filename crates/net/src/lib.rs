@@ -5,12 +5,14 @@
 //!   a crop network's locator.
 //! - [`config`]: training settings and the `[model]`/`[train]` config file.
 //! - [`log`]: the per-epoch log and the report a run ends with.
+//! - [`average`]: the moving average of the weights that training can validate and keep.
 //! - [`train`]: training with early stopping, logs, checkpoints, resume.
 //! - [`sweep`]: the paper's Table 1, trained on one dataset.
 //! - [`predict`]: the embeddable [`Predictor`] (whole-image or crop networks).
 //! - [`plot`]: training curves.
 //! - [`runtime`]: what libtorch this process runs on (version, threads, devices).
 
+pub mod average;
 pub mod bundle;
 pub mod config;
 pub mod eval;

@@ -16,6 +16,7 @@ use tch::nn::{self, ModuleT};
 use tch::{Device, Kind, Tensor};
 
 use crate::NetError;
+use crate::average::WeightAverage;
 use crate::bundle::{BundleMeta, FORMAT, decode, decode_in_crop, save_bundle, save_weights_atomic, target};
 use crate::config::{Augment, RunConfig, TrainConfig};
 use crate::log::{EpochLog, TrainReport, write_logs};
@@ -40,6 +41,29 @@ struct State {
     /// [`TrainConfig::calibrate_translation`]).
     #[serde(default)]
     best_translation_shift: [f64; 3],
+    /// The running sums of the weights' moving average of the last epoch in `last/`
+    /// (written with the weights; empty without `ema_decay`).
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    ema: String,
+    /// Optimiser steps in that average.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    ema_steps: u64,
+}
+
+fn is_zero(v: &u64) -> bool {
+    *v == 0
+}
+
+/// `f` with the moving average's weights in `vs` where there is one.
+fn in_average<T>(
+    average: &Option<WeightAverage>,
+    vs: &nn::VarStore,
+    f: impl FnOnce() -> Result<T, NetError>,
+) -> Result<T, NetError> {
+    match average {
+        Some(a) => a.swapped_in(vs, f),
+        None => f(),
+    }
 }
 
 fn legacy_weights() -> String {
@@ -271,6 +295,10 @@ pub fn train(
         return Err(NetError::file(out, "batch, lr and max_epochs must be positive"));
     }
     cfg.augment.validate().map_err(|e| NetError::file(out, e))?;
+    if !(0.0..1.0).contains(&cfg.ema_decay) {
+        let message = format!("train.ema_decay = {}: must be 0 (off) or in (0, 1)", cfg.ema_decay);
+        return Err(NetError::file(out, message));
+    }
     if cfg.threads > 0 {
         tch::set_num_threads(cfg.threads);
     }
@@ -302,7 +330,10 @@ pub fn train(
         weights: String::new(),
         optimiser: String::new(),
         best_translation_shift: [0.0; 3],
+        ema: String::new(),
+        ema_steps: 0,
     };
+    let mut average = (cfg.ema_decay > 0.0).then(|| WeightAverage::new(&vs, cfg.ema_decay));
     if let Ok(text) = std::fs::read_to_string(&state_path) {
         let old: State = serde_json::from_str(&text).map_err(|e| NetError::file(&state_path, e.to_string()))?;
         // Everything but the epoch budget must agree (a resumed run may be given more epochs).
@@ -325,6 +356,11 @@ pub fn train(
         let p = photopose_io::paths::join_inside(&out.join("last"), &state.optimiser)
             .map_err(|e| NetError::file(&state_path, format!("`optimiser`: {e}")))?;
         opt.load(&p)?;
+    }
+    if let (Some(a), false) = (&mut average, state.epochs.is_empty()) {
+        let p = photopose_io::paths::join_inside(&out.join("last"), &state.ema)
+            .map_err(|e| NetError::file(&state_path, format!("`ema`: {e}")))?;
+        a.load(&p, state.ema_steps)?;
     }
     let camera = photopose_render::camera::CameraFile::from(&data.camera);
     let q = data.manifest.rig.cam_from_world_rotation();
@@ -382,6 +418,9 @@ pub fn train(
                     None => log_cosh(&pred, &y),
                 };
                 opt.backward_step(&loss);
+                if let Some(a) = &mut average {
+                    a.update(&vs);
+                }
                 let l = loss.double_value(&[]);
                 if !l.is_finite() {
                     return Err(NetError::file(
@@ -396,38 +435,42 @@ pub fn train(
             Ok(())
         })?;
         let train_secs = t0.elapsed().as_secs_f64();
-        let Scores { loss: val_loss, mae_norm, mae_phys, translation_residual } =
-            evaluate(&net, data, &val_idx, model)?;
-        let log = EpochLog {
-            epoch,
-            train_loss: sum / seen as f64,
-            val_loss,
-            mae_norm,
-            mae_norm_mean: mae_norm.iter().sum::<f64>() / 6.0,
-            mae_phys,
-            seconds: t0.elapsed().as_secs_f64(),
-            train_images_per_s: seen as f64 / train_secs,
-            lr,
-        };
-        let improved = val_loss < state.best_val;
-        state.epochs.push(log.clone());
-        if improved {
-            state.best_val = val_loss;
-            state.best_epoch = epoch;
-            let shift = if cfg.calibrate_translation { translation_residual.map(|r| -r) } else { [0.0; 3] };
-            with_translation_shift(&vs, model, shift, || {
-                save_bundle(&vs, &meta(epoch, val_loss), &out.join("bundle"))
-            })?;
-            state.best_translation_shift = shift;
-            for a in &data.manifest.artefacts {
-                let dst = out.join("bundle").join(&a.file);
-                if !dst.is_file() {
-                    let bytes = std::fs::read(dataset_dir.join(&a.file))
-                        .map_err(|e| NetError::file(dataset_dir.join(&a.file), e.to_string()))?;
-                    write_atomic(&dst, &bytes).map_err(|e| NetError::file(&dst, e.to_string()))?;
+        // Validated, calibrated and kept: the moving average where there is one.
+        let log = in_average(&average, &vs, || {
+            let Scores { loss: val_loss, mae_norm, mae_phys, translation_residual } =
+                evaluate(&net, data, &val_idx, model)?;
+            let log = EpochLog {
+                epoch,
+                train_loss: sum / seen as f64,
+                val_loss,
+                mae_norm,
+                mae_norm_mean: mae_norm.iter().sum::<f64>() / 6.0,
+                mae_phys,
+                seconds: t0.elapsed().as_secs_f64(),
+                train_images_per_s: seen as f64 / train_secs,
+                lr,
+            };
+            let improved = val_loss < state.best_val;
+            state.epochs.push(log.clone());
+            if improved {
+                state.best_val = val_loss;
+                state.best_epoch = epoch;
+                let shift = if cfg.calibrate_translation { translation_residual.map(|r| -r) } else { [0.0; 3] };
+                with_translation_shift(&vs, model, shift, || {
+                    save_bundle(&vs, &meta(epoch, val_loss), &out.join("bundle"))
+                })?;
+                state.best_translation_shift = shift;
+                for a in &data.manifest.artefacts {
+                    let dst = out.join("bundle").join(&a.file);
+                    if !dst.is_file() {
+                        let bytes = std::fs::read(dataset_dir.join(&a.file))
+                            .map_err(|e| NetError::file(dataset_dir.join(&a.file), e.to_string()))?;
+                        write_atomic(&dst, &bytes).map_err(|e| NetError::file(&dst, e.to_string()))?;
+                    }
                 }
             }
-        }
+            Ok(log)
+        })?;
         // The latest weights under a name of their own, then the state that names them (the
         // commit point), then the older weights: whenever a kill lands, the state on disk
         // names a complete weights file of its own epoch.
@@ -437,9 +480,15 @@ pub fn train(
         let opt_path = out.join("last").join(&state.optimiser);
         photopose_io::atomic::write_with(&opt_path, |tmp| opt.save(tmp))
             .map_err(|e| NetError::file(&opt_path, e.to_string()))?;
+        if let Some(a) = &average {
+            state.ema = format!("ema-{epoch:05}.safetensors");
+            state.ema_steps = a.steps();
+            let p = out.join("last").join(&state.ema);
+            photopose_io::atomic::write_with(&p, |tmp| a.save(tmp)).map_err(|e| NetError::file(&p, e.to_string()))?;
+        }
         write_atomic(&state_path, &serde_json::to_vec_pretty(&state).expect("serialisable"))
             .map_err(|e| NetError::file(&state_path, e.to_string()))?;
-        remove_other_checkpoints(&out.join("last"), &[&state.weights, &state.optimiser]);
+        remove_other_checkpoints(&out.join("last"), &[&state.weights, &state.optimiser, &state.ema]);
         write_logs(out, &state.epochs)?;
         progress(Progress::Epoch(&log));
     }

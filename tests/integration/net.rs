@@ -561,6 +561,14 @@ fn a_crop_network_trained_on_mirrored_inputs_beats_the_constant() {
     }
     let e = Predictor::load_with(&t.run.join("bundle"), shift(0.03)).err().expect("a whole-image network shifts");
     assert!(e.to_string().contains("rotation_shift") && e.to_string().contains("whole-image"), "{e}");
+    // The Euler head's averaged normalised angles would straddle the yaw's wrap: refused.
+    let euler = dir.path().join("euler");
+    crate::common::copy_dir(&run.join("bundle"), &euler);
+    let text = std::fs::read_to_string(euler.join("bundle.json")).unwrap();
+    assert!(text.contains("\"head\": \"sixd\""), "{text}");
+    std::fs::write(euler.join("bundle.json"), text.replace("\"head\": \"sixd\"", "\"head\": \"euler\"")).unwrap();
+    let e = Predictor::load_with(&euler, shift(0.03)).err().expect("an Euler-head network shifts");
+    assert!(e.to_string().contains("rotation_shift") && e.to_string().contains("6D"), "{e}");
     // A whole-image network trained without mirrors reads once unless told otherwise.
     assert!(!Predictor::load(&t.run.join("bundle")).unwrap().mirror_average());
     // `predict` says which it did, and `--mirror-average off` turns it off.

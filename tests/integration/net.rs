@@ -555,10 +555,12 @@ fn a_crop_network_trained_on_mirrored_inputs_beats_the_constant() {
     assert_eq!(five.mae_norm[..3], rep.mae_norm[..3]);
     assert_ne!(five.mae_norm[3..], rep.mae_norm[3..]);
     assert!(five.mae_norm_mean < 0.8 * five.baseline_mae_norm_mean, "{five:?}");
-    for d in [0.0, 0.3, f64::NAN] {
+    for d in [-0.01, 0.3, f64::NAN] {
         let e = Predictor::load_with(&run.join("bundle"), shift(d)).err().expect("a bad shift loads");
         assert!(e.to_string().contains("rotation_shift"), "{e}");
     }
+    let off = Predictor::load_with(&run.join("bundle"), shift(0.0)).unwrap();
+    assert_eq!(off.rotation_shift(), None, "0: the centred crop alone");
     let e = Predictor::load_with(&t.run.join("bundle"), shift(0.03)).err().expect("a whole-image network shifts");
     assert!(e.to_string().contains("rotation_shift") && e.to_string().contains("whole-image"), "{e}");
     // The Euler head's averaged normalised angles would straddle the yaw's wrap: refused.
@@ -569,10 +571,38 @@ fn a_crop_network_trained_on_mirrored_inputs_beats_the_constant() {
     std::fs::write(euler.join("bundle.json"), text.replace("\"head\": \"sixd\"", "\"head\": \"euler\"")).unwrap();
     let e = Predictor::load_with(&euler, shift(0.03)).err().expect("an Euler-head network shifts");
     assert!(e.to_string().contains("rotation_shift") && e.to_string().contains("6D"), "{e}");
+    // `train --rotation-shift` records the shift as the bundle's default, which `predict`
+    // reports and 0 turns off; a bundle.json with a bad one does not load.
+    let recorded = dir.path().join("recorded");
+    let extra = ["--head", "sixd", "--locator", locator, "--rotation-shift", "0.03"];
+    let out = photopose(&as_strs(&train_args(&t.data, &recorded, "1", &extra)));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let bundle = recorded.join("bundle");
+    let by_default = Predictor::load(&bundle).unwrap();
+    assert_eq!(by_default.rotation_shift(), Some(0.03));
+    assert_eq!(Predictor::load_with(&bundle, shift(0.0)).unwrap().rotation_shift(), None);
+    let image = t.data.join(&data.labels[0].image);
+    let j = crate::common::photopose_json(&["predict", "--model", bundle.to_str().unwrap(), image.to_str().unwrap()]);
+    assert_eq!(j["rotation_shift"].as_f64(), Some(0.03), "{j}");
+    let centred = crate::common::photopose_json(&[
+        "predict",
+        "--rotation-shift",
+        "0",
+        "--model",
+        bundle.to_str().unwrap(),
+        image.to_str().unwrap(),
+    ]);
+    assert!(centred.get("rotation_shift").is_none(), "{centred}");
+    assert_eq!(j["cam_from_model"]["t"], centred["cam_from_model"]["t"]);
+    assert_ne!(j["cam_from_model"]["R"], centred["cam_from_model"]["R"]);
+    let text = std::fs::read_to_string(bundle.join("bundle.json")).unwrap();
+    std::fs::write(bundle.join("bundle.json"), text.replace("\"rotation_shift\": 0.03", "\"rotation_shift\": 0.5"))
+        .unwrap();
+    let e = Predictor::load(&bundle).err().expect("a bundle with rotation_shift 0.5 loads");
+    assert!(e.to_string().contains("bundle.json") && e.to_string().contains("rotation_shift"), "{e}");
     // A whole-image network trained without mirrors reads once unless told otherwise.
     assert!(!Predictor::load(&t.run.join("bundle")).unwrap().mirror_average());
     // `predict` says which it did, and `--mirror-average off` turns it off.
-    let image = t.data.join(&data.labels[0].image);
     let bundle = run.join("bundle");
     assert_eq!(predicted_mirror_average(&bundle, &image), (Some(true), Some(false)));
 }

@@ -288,6 +288,11 @@ pub struct TrainArgs {
     /// of the dataset's artefacts from their origin). Needs --locator.
     #[arg(long, requires = "locator")]
     crop_extent: Option<f64>,
+    /// A crop network (6D head): record in its bundle that predictions average its
+    /// rotation over its crop and four crops shifted by this fraction of the side (in (0,
+    /// 0.25], for example 0.03; `predict --rotation-shift` overrides it). Needs --locator.
+    #[arg(long, value_name = "FRACTION", requires = "locator")]
+    rotation_shift: Option<f64>,
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
@@ -309,10 +314,19 @@ pub fn run_train(a: TrainArgs) -> anyhow::Result<()> {
         });
     }
     cfg.model.validate()?;
+    if let Some(d) = a.rotation_shift {
+        photopose_net::bundle::check_rotation_shift(&cfg.model, d)
+            .map_err(|e| anyhow::anyhow!("--rotation-shift: {e}"))?;
+    }
     let data = CachedDataset::load_with(&data_dir, cfg.model.input, cfg.model.crop)?;
     let r = train_one(&data_dir, &data, &cfg, &out, a.json)?;
     match (&a.locator, cfg.model.crop) {
-        (Some(loc), _) => photopose_net::bundle::attach_locator(&out.join("bundle"), loc)?,
+        (Some(loc), _) => {
+            photopose_net::bundle::attach_locator(&out.join("bundle"), loc)?;
+            if let Some(d) = a.rotation_shift {
+                photopose_net::bundle::set_rotation_shift(&out.join("bundle"), d)?;
+            }
+        }
         (None, Some(_)) => eprintln!(
             "{}: a crop network: attach its locator by running this again with --locator",
             out.join("bundle").display()
@@ -465,7 +479,8 @@ pub struct LoadArgs {
     mirror_average: Option<OnOff>,
     /// A crop network's rotation averaged over its crop and four crops shifted by this
     /// fraction of the crop's side (in (0, 0.25], for example 0.03; 6D rotation head only;
-    /// four more crops through the network).
+    /// four more crops through the network; 0: the centred crop alone). Default: what the
+    /// bundle records (`train --rotation-shift`), else none.
     #[arg(long, value_name = "FRACTION")]
     rotation_shift: Option<f64>,
 }
@@ -503,6 +518,9 @@ struct PredictOut {
     ms: f64,
     /// Whether the translation is the average with the input's mirror image's.
     mirror_average: bool,
+    /// The crop shift a crop network's rotation was averaged over, if any.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    rotation_shift: Option<f64>,
     /// A crop network's crop in the photograph and the crop camera's K (row-major, at the
     /// network's input size).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -575,6 +593,7 @@ pub fn run_predict(a: PredictArgs) -> anyhow::Result<()> {
                 normalised: pr.normalised,
                 ms: pr.seconds * 1000.0,
                 mirror_average: p.mirror_average(),
+                rotation_shift: p.rotation_shift(),
                 crop: match pr.crop {
                     Some(b) => {
                         let input = meta.model.input.width;

@@ -31,6 +31,7 @@ fn bench(c: &mut Criterion) {
         train: TrainConfig::default(),
         epoch: 0,
         val_loss: 0.0,
+        rotation_shift: None,
     };
     save_bundle(&vs, &meta, dir.path()).unwrap();
     let p = Predictor::load(dir.path()).unwrap();

@@ -51,6 +51,38 @@ pub struct BundleMeta {
     pub epoch: usize,
     /// Validation loss at that epoch.
     pub val_loss: f64,
+    /// A crop network's default [`crate::PredictorOptions::rotation_shift`] (`train
+    /// --rotation-shift`); absent: the centred crop's rotation alone.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rotation_shift: Option<f64>,
+}
+
+/// Why a crop network of `model` cannot read its rotation over crops shifted by `d` of
+/// their side (`Err`), if it cannot: `d` must be in (0, 0.25], the network a crop network
+/// with the 6D head (averaged normalised Euler angles would straddle the yaw's wrap).
+pub fn check_rotation_shift(model: &ModelConfig, d: f64) -> Result<(), String> {
+    if !(d > 0.0 && d <= 0.25) {
+        return Err(format!("rotation_shift: in (0, 0.25], got {d}"));
+    }
+    if model.crop.is_none() {
+        return Err("rotation_shift: a whole-image network has no crop to shift".into());
+    }
+    if model.head != crate::model::Head::SixD {
+        return Err("rotation_shift: needs the 6D rotation head".into());
+    }
+    Ok(())
+}
+
+/// Record `d` as the crop network's default rotation shift in the bundle at `dir`
+/// ([`BundleMeta::rotation_shift`], checked by [`check_rotation_shift`]; `bundle.json`
+/// rewritten atomically).
+pub fn set_rotation_shift(dir: &Path, d: f64) -> Result<(), NetError> {
+    let mut meta = BundleMeta::load(dir)?;
+    let p = dir.join("bundle.json");
+    check_rotation_shift(&meta.model, d).map_err(|e| NetError::file(&p, e))?;
+    meta.rotation_shift = Some(d);
+    write_atomic(&p, &serde_json::to_vec_pretty(&meta).expect("serialisable"))
+        .map_err(|e| NetError::file(&p, e.to_string()))
 }
 
 impl BundleMeta {
@@ -106,6 +138,9 @@ impl BundleMeta {
             return Err(Invalid::new("cam_from_world_rotation", message));
         }
         self.camera.clone().into_camera().map_err(|e| Invalid::new("camera", format!("`camera`: {e}")))?;
+        if let Some(d) = self.rotation_shift {
+            check_rotation_shift(&self.model, d).map_err(|e| Invalid::new("rotation_shift", format!("`{e}`")))?;
+        }
         Ok(())
     }
 }

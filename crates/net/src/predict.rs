@@ -68,7 +68,8 @@ pub struct PredictorOptions {
     /// and of four crops shifted left, right, up and down by this fraction of the crop's
     /// side (in (0, 0.25]; the translation stays the centred crop's; 6D rotation head only).
     /// Four more crops through the network per photograph. `None` (the default): the
-    /// centred crop's rotation alone.
+    /// bundle's own ([`BundleMeta::rotation_shift`], absent: the centred crop's rotation
+    /// alone); `Some(0.0)`: the centred crop's rotation alone, whatever the bundle says.
     pub rotation_shift: Option<f64>,
 }
 
@@ -82,7 +83,7 @@ pub struct Predictor {
     locator: Option<Box<Predictor>>,
     /// [`PredictorOptions::mirror_average`] as it applies.
     mirror_average: bool,
-    /// [`PredictorOptions::rotation_shift`].
+    /// [`PredictorOptions::rotation_shift`] as it applies.
     rotation_shift: Option<f64>,
 }
 
@@ -124,21 +125,16 @@ impl Predictor {
     /// Load a bundle folder with options.
     pub fn load_with(dir: &Path, opts: PredictorOptions) -> Result<Self, NetError> {
         let meta = BundleMeta::load(dir)?;
-        if let Some(d) = opts.rotation_shift {
-            if !(d > 0.0 && d <= 0.25) {
-                return Err(Invalid::new("rotation_shift", format!("rotation_shift: in (0, 0.25], got {d}")).into());
+        // The bundle's own shift was checked as it loaded.
+        let rotation_shift = match opts.rotation_shift {
+            None => meta.rotation_shift,
+            Some(0.0) => None,
+            Some(d) => {
+                crate::bundle::check_rotation_shift(&meta.model, d)
+                    .map_err(|e| Invalid::new("rotation_shift", format!("{}: {e}", dir.display())))?;
+                Some(d)
             }
-            if meta.model.crop.is_none() {
-                let message = format!("{}: rotation_shift: a whole-image network has no crop to shift", dir.display());
-                return Err(Invalid::new("rotation_shift", message).into());
-            }
-            // Averaged outputs are a rotation only where the head's are vectors: normalised
-            // Euler angles would be averaged across the yaw's wrap.
-            if meta.model.head != crate::model::Head::SixD {
-                let message = format!("{}: rotation_shift: needs the 6D rotation head", dir.display());
-                return Err(Invalid::new("rotation_shift", message).into());
-            }
-        }
+        };
         let locator = match meta.model.crop {
             None => None,
             Some(_) => {
@@ -166,7 +162,6 @@ impl Predictor {
             Precision::Bf16 => Kind::BFloat16,
         };
         let mirror_average = opts.mirror_average.unwrap_or(meta.train.augment.mirror > 0.0);
-        let rotation_shift = opts.rotation_shift;
         Ok(Self {
             net: Mutex::new(net.fused().to_kind(kind)),
             device,
@@ -182,6 +177,12 @@ impl Predictor {
     /// ([`PredictorOptions::mirror_average`]).
     pub fn mirror_average(&self) -> bool {
         self.mirror_average
+    }
+
+    /// The crop shift a crop network's rotation is averaged over, if any
+    /// ([`PredictorOptions::rotation_shift`]).
+    pub fn rotation_shift(&self) -> Option<f64> {
+        self.rotation_shift
     }
 
     /// The bundle's metadata.

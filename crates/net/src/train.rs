@@ -377,6 +377,7 @@ pub fn train(
         train: cfg.clone(),
         epoch,
         val_loss,
+        rotation_shift: None,
     };
     let mut early_stopped = false;
     while state.epochs.len() < cfg.max_epochs {

@@ -473,6 +473,27 @@ fn a_crop_network_predicts_from_crops_its_locator_places() {
     // (A batch of 12 and a batch of 1 differ in the last digits of the locator's output.)
     assert!((got.cx - want.cx).abs() < 1e-3 && (got.side - want.side).abs() < 1e-3, "{got:?} vs {want:?}");
     assert!(locator.predict(&img).unwrap().crop.is_none());
+    // `recrop`: the second crop is the one around the first crop's estimate, the pose
+    // another reading that still beats the constant; more than 3, or on a whole-image
+    // network, is refused by name.
+    let recrop = |n| photopose_net::PredictorOptions { recrop: Some(n), ..Default::default() };
+    let again_around = Predictor::load_with(&bundle, recrop(1)).unwrap();
+    let first = p.predict(&img).unwrap();
+    let second = again_around.predict(&img).unwrap();
+    let around = photopose_dataset::crop::CropBox::around(&cam, first.cam_from_model.translation, &cfg).unwrap();
+    let moved = second.crop.unwrap();
+    assert!((moved.cx - around.cx).abs() < 1e-9 && (moved.cy - around.cy).abs() < 1e-9);
+    assert!((moved.side - around.side).abs() < 1e-9, "{moved:?} vs {around:?}");
+    assert_ne!(second.cam_from_model.translation, first.cam_from_model.translation);
+    let (rerep, _) =
+        photopose_net::eval::evaluate(&again_around, &data, &t.data, Some(photopose_dataset::store::Split::Val), None)
+            .unwrap();
+    eprintln!("recropped once: MAE {:.4}", rerep.mae_norm_mean);
+    assert!(rerep.mae_norm_mean < 0.8 * rerep.baseline_mae_norm_mean && rerep.mae_norm_mean != rep.mae_norm_mean);
+    for (b, n) in [(&bundle, 4), (&loc, 1)] {
+        let e = Predictor::load_with(b, recrop(n)).err().expect("a bad recrop loads");
+        assert!(e.to_string().contains("recrop"), "{e}");
+    }
     // Its inputs cannot be given without photographs.
     assert!(p.predict_inputs(data.image_bytes(i), 1).unwrap_err().to_string().contains("photographs"));
 
@@ -574,7 +595,7 @@ fn a_crop_network_trained_on_mirrored_inputs_beats_the_constant() {
     // `train --rotation-shift` records the shift as the bundle's default, which `predict`
     // reports and 0 turns off; a bundle.json with a bad one does not load.
     let recorded = dir.path().join("recorded");
-    let extra = ["--head", "sixd", "--locator", locator, "--rotation-shift", "0.03"];
+    let extra = ["--head", "sixd", "--locator", locator, "--rotation-shift", "0.03", "--recrop", "1"];
     let out = photopose(&as_strs(&train_args(&t.data, &recorded, "1", &extra)));
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let bundle = recorded.join("bundle");
@@ -584,18 +605,25 @@ fn a_crop_network_trained_on_mirrored_inputs_beats_the_constant() {
     let image = t.data.join(&data.labels[0].image);
     let j = crate::common::photopose_json(&["predict", "--model", bundle.to_str().unwrap(), image.to_str().unwrap()]);
     assert_eq!(j["rotation_shift"].as_f64(), Some(0.03), "{j}");
+    assert_eq!(j["recrop"].as_u64(), Some(1), "{j}");
+    assert_eq!(by_default.recrop(), 1);
     let centred = crate::common::photopose_json(&[
         "predict",
         "--rotation-shift",
+        "0",
+        "--recrop",
         "0",
         "--model",
         bundle.to_str().unwrap(),
         image.to_str().unwrap(),
     ]);
-    assert!(centred.get("rotation_shift").is_none(), "{centred}");
-    assert_eq!(j["cam_from_model"]["t"], centred["cam_from_model"]["t"]);
+    assert!(centred.get("rotation_shift").is_none() && centred.get("recrop").is_none(), "{centred}");
+    assert_ne!(j["cam_from_model"]["t"], centred["cam_from_model"]["t"], "recropped");
     assert_ne!(j["cam_from_model"]["R"], centred["cam_from_model"]["R"]);
     let text = std::fs::read_to_string(bundle.join("bundle.json")).unwrap();
+    std::fs::write(bundle.join("bundle.json"), text.replace("\"recrop\": 1", "\"recrop\": 9")).unwrap();
+    let e = Predictor::load(&bundle).err().expect("a bundle with recrop 9 loads");
+    assert!(e.to_string().contains("bundle.json") && e.to_string().contains("recrop"), "{e}");
     std::fs::write(bundle.join("bundle.json"), text.replace("\"rotation_shift\": 0.03", "\"rotation_shift\": 0.5"))
         .unwrap();
     let e = Predictor::load(&bundle).err().expect("a bundle with rotation_shift 0.5 loads");

@@ -293,6 +293,11 @@ pub struct TrainArgs {
     /// 0.25], for example 0.03; `predict --rotation-shift` overrides it). Needs --locator.
     #[arg(long, value_name = "FRACTION", requires = "locator")]
     rotation_shift: Option<f64>,
+    /// A crop network: record in its bundle that predictions read this many more crops,
+    /// each centred on the previous one's estimate (at most 3; `predict --recrop`
+    /// overrides it). Needs --locator.
+    #[arg(long, value_name = "N", requires = "locator")]
+    recrop: Option<u32>,
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
@@ -318,13 +323,16 @@ pub fn run_train(a: TrainArgs) -> anyhow::Result<()> {
         photopose_net::bundle::check_rotation_shift(&cfg.model, d)
             .map_err(|e| anyhow::anyhow!("--rotation-shift: {e}"))?;
     }
+    if let Some(n) = a.recrop {
+        photopose_net::bundle::check_recrop(&cfg.model, n).map_err(|e| anyhow::anyhow!("--recrop: {e}"))?;
+    }
     let data = CachedDataset::load_with(&data_dir, cfg.model.input, cfg.model.crop)?;
     let r = train_one(&data_dir, &data, &cfg, &out, a.json)?;
     match (&a.locator, cfg.model.crop) {
         (Some(loc), _) => {
             photopose_net::bundle::attach_locator(&out.join("bundle"), loc)?;
-            if let Some(d) = a.rotation_shift {
-                photopose_net::bundle::set_rotation_shift(&out.join("bundle"), d)?;
+            if a.rotation_shift.is_some() || a.recrop.is_some() {
+                photopose_net::bundle::set_read_defaults(&out.join("bundle"), a.rotation_shift, a.recrop)?;
             }
         }
         (None, Some(_)) => eprintln!(
@@ -483,14 +491,19 @@ pub struct LoadArgs {
     /// bundle records (`train --rotation-shift`), else none.
     #[arg(long, value_name = "FRACTION")]
     rotation_shift: Option<f64>,
+    /// A crop network reads this many more crops, each centred on (and scaled by the depth
+    /// of) the previous crop's estimate, and returns the last one's pose (at most 3; 0: the
+    /// locator's crop alone). Default: what the bundle records (`train --recrop`), else 0.
+    #[arg(long, value_name = "N")]
+    recrop: Option<u32>,
 }
 
 impl LoadArgs {
     /// The bundle in `model` at `precision`.
     fn load(&self, model: &Path, precision: photopose_net::Precision) -> anyhow::Result<Predictor> {
         let mirror_average = self.mirror_average.map(|m| matches!(m, OnOff::On));
-        let rotation_shift = self.rotation_shift;
-        let opts = photopose_net::PredictorOptions { precision, mirror_average, rotation_shift };
+        let (rotation_shift, recrop) = (self.rotation_shift, self.recrop);
+        let opts = photopose_net::PredictorOptions { precision, mirror_average, rotation_shift, recrop };
         Ok(Predictor::load_with(model, opts)?)
     }
 }
@@ -509,6 +522,10 @@ pub enum PrecisionArg {
     Bf16,
 }
 
+fn is_zero(n: &u32) -> bool {
+    *n == 0
+}
+
 #[derive(Serialize)]
 struct PredictOut {
     image: String,
@@ -521,6 +538,9 @@ struct PredictOut {
     /// The crop shift a crop network's rotation was averaged over, if any.
     #[serde(skip_serializing_if = "Option::is_none")]
     rotation_shift: Option<f64>,
+    /// How many more crops a crop network read around its own estimate (0 omitted).
+    #[serde(skip_serializing_if = "is_zero")]
+    recrop: u32,
     /// A crop network's crop in the photograph and the crop camera's K (row-major, at the
     /// network's input size).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -594,6 +614,7 @@ pub fn run_predict(a: PredictArgs) -> anyhow::Result<()> {
                 ms: pr.seconds * 1000.0,
                 mirror_average: p.mirror_average(),
                 rotation_shift: p.rotation_shift(),
+                recrop: p.recrop(),
                 crop: match pr.crop {
                     Some(b) => {
                         let input = meta.model.input.width;

@@ -32,6 +32,7 @@ fn bench(c: &mut Criterion) {
         epoch: 0,
         val_loss: 0.0,
         rotation_shift: None,
+        recrop: None,
     };
     save_bundle(&vs, &meta, dir.path()).unwrap();
     let p = Predictor::load(dir.path()).unwrap();

@@ -55,6 +55,25 @@ pub struct BundleMeta {
     /// --rotation-shift`); absent: the centred crop's rotation alone.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rotation_shift: Option<f64>,
+    /// A crop network's default [`crate::PredictorOptions::recrop`] (`train --recrop`);
+    /// absent: one crop, the locator's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub recrop: Option<u32>,
+}
+
+/// The most [`crate::PredictorOptions::recrop`] allows.
+pub const MAX_RECROP: u32 = 3;
+
+/// Why a network of `model` cannot read the photograph again around its own estimate `n`
+/// times (`Err`), if it cannot: it must be a crop network, `n` at most [`MAX_RECROP`].
+pub fn check_recrop(model: &ModelConfig, n: u32) -> Result<(), String> {
+    if n > MAX_RECROP {
+        return Err(format!("recrop: at most {MAX_RECROP}, got {n}"));
+    }
+    if model.crop.is_none() && n > 0 {
+        return Err("recrop: a whole-image network has no crop to move".into());
+    }
+    Ok(())
 }
 
 /// Why a crop network of `model` cannot read its rotation over crops shifted by `d` of
@@ -73,14 +92,21 @@ pub fn check_rotation_shift(model: &ModelConfig, d: f64) -> Result<(), String> {
     Ok(())
 }
 
-/// Record `d` as the crop network's default rotation shift in the bundle at `dir`
-/// ([`BundleMeta::rotation_shift`], checked by [`check_rotation_shift`]; `bundle.json`
-/// rewritten atomically).
-pub fn set_rotation_shift(dir: &Path, d: f64) -> Result<(), NetError> {
+/// Record how predictions read the crop network in the bundle at `dir` by default: its
+/// rotation shift and its recrops where given ([`BundleMeta::rotation_shift`],
+/// [`BundleMeta::recrop`], checked by [`check_rotation_shift`] and [`check_recrop`];
+/// `bundle.json` rewritten atomically).
+pub fn set_read_defaults(dir: &Path, rotation_shift: Option<f64>, recrop: Option<u32>) -> Result<(), NetError> {
     let mut meta = BundleMeta::load(dir)?;
     let p = dir.join("bundle.json");
-    check_rotation_shift(&meta.model, d).map_err(|e| NetError::file(&p, e))?;
-    meta.rotation_shift = Some(d);
+    if let Some(d) = rotation_shift {
+        check_rotation_shift(&meta.model, d).map_err(|e| NetError::file(&p, e))?;
+        meta.rotation_shift = Some(d);
+    }
+    if let Some(n) = recrop {
+        check_recrop(&meta.model, n).map_err(|e| NetError::file(&p, e))?;
+        meta.recrop = Some(n);
+    }
     write_atomic(&p, &serde_json::to_vec_pretty(&meta).expect("serialisable"))
         .map_err(|e| NetError::file(&p, e.to_string()))
 }
@@ -140,6 +166,9 @@ impl BundleMeta {
         self.camera.clone().into_camera().map_err(|e| Invalid::new("camera", format!("`camera`: {e}")))?;
         if let Some(d) = self.rotation_shift {
             check_rotation_shift(&self.model, d).map_err(|e| Invalid::new("rotation_shift", format!("`{e}`")))?;
+        }
+        if let Some(n) = self.recrop {
+            check_recrop(&self.model, n).map_err(|e| Invalid::new("recrop", format!("`{e}`")))?;
         }
         Ok(())
     }

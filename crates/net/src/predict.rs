@@ -71,6 +71,12 @@ pub struct PredictorOptions {
     /// bundle's own ([`BundleMeta::rotation_shift`], absent: the centred crop's rotation
     /// alone); `Some(0.0)`: the centred crop's rotation alone, whatever the bundle says.
     pub rotation_shift: Option<f64>,
+    /// A crop network only: after the crop around the locator's estimate, this many more
+    /// crops, each centred on (and scaled by the depth of) the previous crop's estimate,
+    /// the last one's pose returned (at most [`crate::bundle::MAX_RECROP`]). One more crop
+    /// pass (with the mirror average, two) each. `None` (the default): the bundle's own
+    /// ([`BundleMeta::recrop`], absent: 0).
+    pub recrop: Option<u32>,
 }
 
 /// A loaded model.
@@ -85,6 +91,8 @@ pub struct Predictor {
     mirror_average: bool,
     /// [`PredictorOptions::rotation_shift`] as it applies.
     rotation_shift: Option<f64>,
+    /// [`PredictorOptions::recrop`] as it applies.
+    recrop: u32,
 }
 
 /// Check a safetensors file in Rust before libtorch reads it: a well-formed header whose
@@ -135,6 +143,14 @@ impl Predictor {
                 Some(d)
             }
         };
+        let recrop = match opts.recrop {
+            None => meta.recrop.unwrap_or(0),
+            Some(n) => {
+                crate::bundle::check_recrop(&meta.model, n)
+                    .map_err(|e| Invalid::new("recrop", format!("{}: {e}", dir.display())))?;
+                n
+            }
+        };
         let locator = match meta.model.crop {
             None => None,
             Some(_) => {
@@ -146,7 +162,7 @@ impl Predictor {
                 let loc = BundleMeta::load(&at)?;
                 check_locator(&meta, &loc).map_err(|e| NetError::file(at.join("bundle.json"), e))?;
                 // The locator reads its own training's mirror default.
-                let own = PredictorOptions { mirror_average: None, rotation_shift: None, ..opts };
+                let own = PredictorOptions { mirror_average: None, rotation_shift: None, recrop: None, ..opts };
                 Some(Box::new(Self::load_with(&at, own)?))
             }
         };
@@ -170,6 +186,7 @@ impl Predictor {
             locator,
             mirror_average,
             rotation_shift,
+            recrop,
         })
     }
 
@@ -183,6 +200,12 @@ impl Predictor {
     /// ([`PredictorOptions::rotation_shift`]).
     pub fn rotation_shift(&self) -> Option<f64> {
         self.rotation_shift
+    }
+
+    /// How many more crops a crop network reads around its own estimate
+    /// ([`PredictorOptions::recrop`]).
+    pub fn recrop(&self) -> u32 {
+        self.recrop
     }
 
     /// The bundle's metadata.
@@ -208,7 +231,10 @@ impl Predictor {
         }
         let t0 = std::time::Instant::now();
         if let (Some(loc), Some(cfg)) = (&self.locator, &self.meta.model.crop) {
-            let mut out = self.predict_crops(images, &loc.predict_batch(images)?, cfg)?;
+            let mut out = self.predict_crops(images, &loc.predict_batch(images)?, cfg, self.recrop == 0)?;
+            for pass in 1..=self.recrop {
+                out = self.predict_crops(images, &out, cfg, pass == self.recrop)?;
+            }
             let secs = t0.elapsed().as_secs_f64() / images.len() as f64;
             out.iter_mut().for_each(|p| p.seconds = secs);
             return Ok(out);
@@ -228,13 +254,15 @@ impl Predictor {
         Ok(out)
     }
 
-    /// A crop network's predictions: each image cropped around its locator prediction `loc`
-    /// (images already checked by the locator).
+    /// A crop network's predictions: each image cropped around the translation of `loc` (the
+    /// locator's predictions or an earlier pass's; images already checked by the locator).
+    /// The rotation shift only in the `last` pass (the others' rotations are not read).
     fn predict_crops(
         &self,
         images: &[image::DynamicImage],
         loc: &[Prediction],
         cfg: &CropConfig,
+        last: bool,
     ) -> Result<Vec<Prediction>, NetError> {
         let spec = self.meta.model.input;
         let mut bytes = Vec::with_capacity(images.len() * spec.len());
@@ -253,7 +281,7 @@ impl Predictor {
         }
         let (mut rows, mirrored) = self.forward_with_mirrors(&bytes, images.len())?;
         let k = self.meta.model.head.outputs() as usize;
-        if let Some(d) = self.rotation_shift {
+        if let Some(d) = self.rotation_shift.filter(|_| last) {
             // The four shifted crops of every image in one batched pass.
             let shifts = [(d, 0.0), (-d, 0.0), (0.0, d), (0.0, -d)];
             let mut shifted = Vec::with_capacity(shifts.len() * bytes.len());

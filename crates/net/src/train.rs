@@ -378,6 +378,7 @@ pub fn train(
         epoch,
         val_loss,
         rotation_shift: None,
+        recrop: None,
     };
     let mut early_stopped = false;
     while state.epochs.len() < cfg.max_epochs {

@@ -144,20 +144,20 @@ fn a_moving_average_of_the_weights_is_validated_and_kept_and_resumes_exactly() {
         let out = dir.path().join(name);
         let mut e = vec!["--json"];
         e.extend(extra);
-        photopose_json(&as_strs(&train_args(&t.data, &out, epochs, &e)));
-        out
+        let report = photopose_json(&as_strs(&train_args(&t.data, &out, epochs, &e)));
+        (out, report)
     };
     let logged = |run: &Path, field: &str| -> Vec<f64> {
         jsonl::<serde_json::Value>(&run.join("log.jsonl")).iter().map(|l| l[field].as_f64().unwrap()).collect()
     };
-    let plain = run("plain", "4", &[]);
-    let ema = run("ema", "4", &["--ema-decay", "0.9"]);
+    let (plain, _) = run("plain", "4", &[]);
+    let (ema, _) = run("ema", "4", &["--ema-decay", "0.9"]);
     assert_eq!(logged(&plain, "train_loss"), logged(&ema, "train_loss"), "the same raw weights train");
     let (a, b) = (logged(&plain, "val_loss"), logged(&ema, "val_loss"));
     assert!(a.iter().zip(&b).all(|(x, y)| x != y), "validated on the average: {a:?} {b:?}");
-    let resumed = run("resumed", "2", &["--ema-decay", "0.9"]);
-    run("resumed", "4", &["--ema-decay", "0.9"]);
-    assert_eq!(resumed, dir.path().join("resumed"));
+    let (resumed, _) = run("resumed", "2", &["--ema-decay", "0.9"]);
+    let (_, report) = run("resumed", "4", &["--ema-decay", "0.9"]);
+    assert_eq!(report["resumed_from"].as_u64(), Some(2), "{report}");
     for sub in ["last", "bundle"] {
         let keep = |d: &Path| -> std::collections::BTreeMap<String, String> {
             crate::common::tree(&d.join(sub)).into_iter().filter(|(k, _)| k.ends_with(".safetensors")).collect()

@@ -522,10 +522,6 @@ pub enum PrecisionArg {
     Bf16,
 }
 
-fn is_zero(n: &u32) -> bool {
-    *n == 0
-}
-
 #[derive(Serialize)]
 struct PredictOut {
     image: String,
@@ -538,9 +534,9 @@ struct PredictOut {
     /// The crop shift a crop network's rotation was averaged over, if any.
     #[serde(skip_serializing_if = "Option::is_none")]
     rotation_shift: Option<f64>,
-    /// How many more crops a crop network read around its own estimate (0 omitted).
-    #[serde(skip_serializing_if = "is_zero")]
-    recrop: u32,
+    /// How many more crops a crop network read around its own estimate, if any.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    recrop: Option<u32>,
     /// A crop network's crop in the photograph and the crop camera's K (row-major, at the
     /// network's input size).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -614,7 +610,7 @@ pub fn run_predict(a: PredictArgs) -> anyhow::Result<()> {
                 ms: pr.seconds * 1000.0,
                 mirror_average: p.mirror_average(),
                 rotation_shift: p.rotation_shift(),
-                recrop: p.recrop(),
+                recrop: Some(p.recrop()).filter(|&n| n > 0),
                 crop: match pr.crop {
                     Some(b) => {
                         let input = meta.model.input.width;

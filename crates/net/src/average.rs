@@ -13,38 +13,28 @@ use tch::{Tensor, nn};
 
 use crate::NetError;
 
-/// The running average of every variable of a `VarStore`, in name order.
+/// The running average of every variable of a `VarStore`, in name order: each variable's
+/// handle (sharing its storage, so the store's updates show through) beside its sum.
 pub(crate) struct WeightAverage {
     decay: f64,
     steps: u64,
-    shadow: Vec<(String, Tensor)>,
-}
-
-/// The variables of `vs` in name order (a `HashMap`'s order is not fixed).
-fn sorted_variables(vs: &nn::VarStore) -> Vec<(String, Tensor)> {
-    let mut vars: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
-    vars.sort_by(|a, b| a.0.cmp(&b.0));
-    vars
+    vars: Vec<(String, Tensor, Tensor)>,
 }
 
 impl WeightAverage {
     /// An empty average (no steps) of the variables of `vs`, in their layout.
     pub(crate) fn new(vs: &nn::VarStore, decay: f64) -> Self {
-        let shadow = tch::no_grad(|| sorted_variables(vs).into_iter().map(|(k, v)| (k, v.zeros_like())).collect());
-        Self { decay, steps: 0, shadow }
+        let mut vars: Vec<(String, Tensor, Tensor)> =
+            tch::no_grad(|| vs.variables().into_iter().map(|(k, v)| (k, v.zeros_like(), v)).collect());
+        // A `HashMap`'s order is not fixed; the checkpoint's is.
+        vars.sort_by(|a, b| a.0.cmp(&b.0));
+        Self { decay, steps: 0, vars: vars.into_iter().map(|(k, s, v)| (k, v, s)).collect() }
     }
 
-    /// Steps averaged so far.
-    pub(crate) fn steps(&self) -> u64 {
-        self.steps
-    }
-
-    /// Take the weights of `vs` after one more optimiser step into the average.
-    pub(crate) fn update(&mut self, vs: &nn::VarStore) {
-        let vars = vs.variables();
+    /// Take the variables' values after one more optimiser step into the average.
+    pub(crate) fn update(&mut self) {
         tch::no_grad(|| {
-            for (name, s) in &mut self.shadow {
-                let v = &vars[name.as_str()];
+            for (_, v, s) in &mut self.vars {
                 if v.is_floating_point() {
                     let _ = s.lerp_(v, 1.0 - self.decay);
                 } else {
@@ -55,45 +45,37 @@ impl WeightAverage {
         self.steps += 1;
     }
 
-    /// Run `f` with the averaged weights in `vs`, then put the raw ones back (also when `f`
-    /// fails). Without a step yet, `vs` stays as it is.
-    pub(crate) fn swapped_in<T>(
-        &self,
-        vs: &nn::VarStore,
-        f: impl FnOnce() -> Result<T, NetError>,
-    ) -> Result<T, NetError> {
+    /// Run `f` with the averaged weights in the variables, then put the raw ones back (also
+    /// when `f` fails). Without a step yet, the variables stay as they are.
+    pub(crate) fn swapped_in<T>(&self, f: impl FnOnce() -> Result<T, NetError>) -> Result<T, NetError> {
         if self.steps == 0 {
             return f();
         }
-        let vars = vs.variables();
         let correction = 1.0 - self.decay.powi(self.steps.min(i32::MAX as u64) as i32);
         let kept: Vec<Tensor> = tch::no_grad(|| {
-            self.shadow
+            self.vars
                 .iter()
-                .map(|(name, s)| {
-                    let mut v = vars[name.as_str()].shallow_clone();
+                .map(|(_, v, s)| {
                     let raw = v.copy();
-                    if v.is_floating_point() {
-                        v.copy_(&(s / correction).to_kind(v.kind()));
-                    } else {
-                        v.copy_(s);
-                    }
+                    let avg =
+                        if v.is_floating_point() { (s / correction).to_kind(v.kind()) } else { s.shallow_clone() };
+                    v.shallow_clone().copy_(&avg);
                     raw
                 })
                 .collect()
         });
         let r = f();
         tch::no_grad(|| {
-            for ((name, _), raw) in self.shadow.iter().zip(&kept) {
-                vars[name.as_str()].shallow_clone().copy_(raw);
+            for ((_, v, _), raw) in self.vars.iter().zip(&kept) {
+                v.shallow_clone().copy_(raw);
             }
         });
         r
     }
 
-    /// Write the running sums (a checkpoint; `steps` goes into the run's state).
+    /// Write the running sums (a checkpoint).
     pub(crate) fn save(&self, path: &Path) -> Result<(), NetError> {
-        let named: Vec<(&str, Tensor)> = self.shadow.iter().map(|(k, v)| (k.as_str(), v.contiguous())).collect();
+        let named: Vec<(&str, Tensor)> = self.vars.iter().map(|(k, _, s)| (k.as_str(), s.contiguous())).collect();
         Tensor::write_safetensors(&named, path)?;
         Ok(())
     }
@@ -104,7 +86,7 @@ impl WeightAverage {
         let read = Tensor::read_safetensors(path).map_err(|e| NetError::file(path, e.to_string()))?;
         let read: std::collections::HashMap<String, Tensor> = read.into_iter().collect();
         tch::no_grad(|| -> Result<(), NetError> {
-            for (name, s) in &mut self.shadow {
+            for (name, _, s) in &mut self.vars {
                 let r = read
                     .get(name)
                     .filter(|r| r.size() == s.size())
@@ -137,23 +119,23 @@ mod tests {
         let vs = nn::VarStore::new(tch::Device::Cpu);
         let _w = vs.root().zeros("w", &[1]);
         let mut a = WeightAverage::new(&vs, 0.5);
-        assert_eq!(a.swapped_in(&vs, || Ok(value(&vs))).unwrap(), 0.0, "no step: the raw weights");
+        assert_eq!(a.swapped_in(|| Ok(value(&vs))).unwrap(), 0.0, "no step: the raw weights");
         for v in [1.0, 3.0] {
             set(&vs, v);
-            a.update(&vs);
+            a.update();
         }
-        let inside = a.swapped_in(&vs, || Ok(value(&vs))).unwrap();
+        let inside = a.swapped_in(|| Ok(value(&vs))).unwrap();
         assert!((inside - 3.5 / 1.5).abs() < 1e-6, "{inside}");
         assert_eq!(value(&vs), 3.0, "the raw weights are back");
-        let failed: Result<(), NetError> = a.swapped_in(&vs, || Err(NetError::file("x", "stop")));
+        let failed: Result<(), NetError> = a.swapped_in(|| Err(NetError::file("x", "stop")));
         assert!(failed.is_err());
         assert_eq!(value(&vs), 3.0, "back also when the closure fails");
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("ema.safetensors");
         a.save(&p).unwrap();
         let mut b = WeightAverage::new(&vs, 0.5);
-        b.load(&p, a.steps()).unwrap();
-        assert_eq!(b.swapped_in(&vs, || Ok(value(&vs))).unwrap(), inside);
+        b.load(&p, 2).unwrap();
+        assert_eq!(b.swapped_in(|| Ok(value(&vs))).unwrap(), inside);
         let other = nn::VarStore::new(tch::Device::Cpu);
         let _v = other.root().zeros("v", &[1]);
         let err = WeightAverage::new(&other, 0.5).load(&p, 2).unwrap_err().to_string();

@@ -94,19 +94,14 @@ pub fn check_rotation_shift(model: &ModelConfig, d: f64) -> Result<(), String> {
 
 /// Record how predictions read the crop network in the bundle at `dir` by default: its
 /// rotation shift and its recrops where given ([`BundleMeta::rotation_shift`],
-/// [`BundleMeta::recrop`], checked by [`check_rotation_shift`] and [`check_recrop`];
+/// [`BundleMeta::recrop`], checked as [`BundleMeta::validate`] checks a loaded bundle;
 /// `bundle.json` rewritten atomically).
 pub fn set_read_defaults(dir: &Path, rotation_shift: Option<f64>, recrop: Option<u32>) -> Result<(), NetError> {
     let mut meta = BundleMeta::load(dir)?;
     let p = dir.join("bundle.json");
-    if let Some(d) = rotation_shift {
-        check_rotation_shift(&meta.model, d).map_err(|e| NetError::file(&p, e))?;
-        meta.rotation_shift = Some(d);
-    }
-    if let Some(n) = recrop {
-        check_recrop(&meta.model, n).map_err(|e| NetError::file(&p, e))?;
-        meta.recrop = Some(n);
-    }
+    meta.rotation_shift = rotation_shift.or(meta.rotation_shift);
+    meta.recrop = recrop.or(meta.recrop);
+    meta.validate().map_err(|e| NetError::file(&p, e.to_string()))?;
     write_atomic(&p, &serde_json::to_vec_pretty(&meta).expect("serialisable"))
         .map_err(|e| NetError::file(&p, e.to_string()))
 }

@@ -45,23 +45,12 @@ struct State {
     /// (written with the weights; empty without `ema_decay`).
     #[serde(default, skip_serializing_if = "String::is_empty")]
     ema: String,
-    /// Optimiser steps in that average.
-    #[serde(default, skip_serializing_if = "is_zero")]
-    ema_steps: u64,
 }
 
-fn is_zero(v: &u64) -> bool {
-    *v == 0
-}
-
-/// `f` with the moving average's weights in `vs` where there is one.
-fn in_average<T>(
-    average: &Option<WeightAverage>,
-    vs: &nn::VarStore,
-    f: impl FnOnce() -> Result<T, NetError>,
-) -> Result<T, NetError> {
+/// `f` with the moving average's weights in the network where there is one.
+fn in_average<T>(average: &Option<WeightAverage>, f: impl FnOnce() -> Result<T, NetError>) -> Result<T, NetError> {
     match average {
-        Some(a) => a.swapped_in(vs, f),
+        Some(a) => a.swapped_in(f),
         None => f(),
     }
 }
@@ -331,7 +320,6 @@ pub fn train(
         optimiser: String::new(),
         best_translation_shift: [0.0; 3],
         ema: String::new(),
-        ema_steps: 0,
     };
     let mut average = (cfg.ema_decay > 0.0).then(|| WeightAverage::new(&vs, cfg.ema_decay));
     if let Ok(text) = std::fs::read_to_string(&state_path) {
@@ -360,7 +348,8 @@ pub fn train(
     if let (Some(a), false) = (&mut average, state.epochs.is_empty()) {
         let p = photopose_io::paths::join_inside(&out.join("last"), &state.ema)
             .map_err(|e| NetError::file(&state_path, format!("`ema`: {e}")))?;
-        a.load(&p, state.ema_steps)?;
+        // One step per batch of every logged epoch (a checkpoint ends an epoch).
+        a.load(&p, (state.epochs.len() * train_idx.len().div_ceil(cfg.batch)) as u64)?;
     }
     let camera = photopose_render::camera::CameraFile::from(&data.camera);
     let q = data.manifest.rig.cam_from_world_rotation();
@@ -421,7 +410,7 @@ pub fn train(
                 };
                 opt.backward_step(&loss);
                 if let Some(a) = &mut average {
-                    a.update(&vs);
+                    a.update();
                 }
                 let l = loss.double_value(&[]);
                 if !l.is_finite() {
@@ -438,7 +427,7 @@ pub fn train(
         })?;
         let train_secs = t0.elapsed().as_secs_f64();
         // Validated, calibrated and kept: the moving average where there is one.
-        let log = in_average(&average, &vs, || {
+        let log = in_average(&average, || {
             let Scores { loss: val_loss, mae_norm, mae_phys, translation_residual } =
                 evaluate(&net, data, &val_idx, model)?;
             let log = EpochLog {
@@ -484,7 +473,6 @@ pub fn train(
             .map_err(|e| NetError::file(&opt_path, e.to_string()))?;
         if let Some(a) = &average {
             state.ema = format!("ema-{epoch:05}.safetensors");
-            state.ema_steps = a.steps();
             let p = out.join("last").join(&state.ema);
             photopose_io::atomic::write_with(&p, |tmp| a.save(tmp)).map_err(|e| NetError::file(&p, e.to_string()))?;
         }

@@ -4,6 +4,9 @@
 #
 # CYCLES_PART_SURFACE (environment, JSON like the descriptions' "surface") replaces the
 # part's surface, for measuring what the material changes.
+# CYCLES_POINT_SHADOWS=0 (environment) renders the point lamps (the ring's) without
+# shadows, as the rasteriser draws them (it shadows light 0 only), for measuring what their
+# shadows change.
 # BOUNCES (default 12) limits the light paths: 0 renders direct light only (no
 # interreflection between the part's faces), for measuring what interreflection changes.
 # Writes OUT_DIR/ID.exr per scene_ID.json: linear light, no tone mapping, the description's
@@ -29,6 +32,7 @@ if len(argv) < 2:
 scenes_dir, out_dir = argv[0], argv[1]
 samples = int(argv[2]) if len(argv) > 2 else 128
 bounces = int(argv[3]) if len(argv) > 3 else 12
+point_shadows = os.environ.get("CYCLES_POINT_SHADOWS", "1") != "0"
 part_surface = json.loads(os.environ["CYCLES_PART_SURFACE"]) if os.environ.get("CYCLES_PART_SURFACE") else None
 os.makedirs(out_dir, exist_ok=True)
 
@@ -176,6 +180,7 @@ for name in files:
             data = bpy.data.lights.new("lamp%d" % i, type="POINT")
             data.energy = 4.0 * math.pi * peak
             data.shadow_soft_size = 1.0
+            data.cycles.cast_shadow = point_shadows
             obj = bpy.data.objects.new("lamp%d" % i, data)
             obj.location = l["position_mm"]
         else:

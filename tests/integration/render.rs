@@ -486,6 +486,83 @@ fn shadow_map_darkens_the_plate_behind_a_block() {
     assert!(darker > 200 && darker < plate_px / 4, "{darker} of {plate_px} plate pixels in shadow");
 }
 
+/// With `point_shadows` every point light casts a shadow too, whatever the lights' order:
+/// two point lights on either side of a block (a directional light from straight above,
+/// light 0, and a weak one between them) darken the plate on both far sides; without it
+/// only light 0's shadow exists, hidden under the block. More point lights than the shadow
+/// maps hold are refused naming the option.
+#[test]
+fn point_shadows_let_every_point_light_cast_one() {
+    use photopose_render::gpu::MAX_SHADOW_MAPS;
+    let (mut block, _) = load_mesh(&data("meshes/trimesh/20mm-xyz-cube.stl"), &LoadOptions::default()).unwrap();
+    block.recentre(Origin::BboxCentre).unwrap();
+    let mut r = Renderer::new().unwrap();
+    let gb = r.upload(&block).unwrap();
+    let cam = Camera::pinhole(320, 240, 350.0, 350.0, 159.5, 119.5).unwrap();
+    let s = 60.0;
+    let plate = quad([DVec3::new(-s, -s, 0.0), DVec3::new(-s, s, 0.0), DVec3::new(s, s, 0.0), DVec3::new(s, -s, 0.0)]);
+    let gp = r.upload(&plate).unwrap();
+    let mat = r.upload_material(&MaterialDesc::matte([0.6; 3], 0.7)).unwrap();
+    let cam_from_world =
+        Isometry3::new(EulerAngles::from_degrees(0.0, 180.0, 0.0).to_quat(), DVec3::new(0.0, 0.0, 300.0));
+    let point = |x: f64| Light::Point { position: DVec3::new(x, 0.0, 120.0), intensity: [1.5e4; 3] };
+    let mut scene = Scene {
+        camera: cam,
+        cam_from_world,
+        objects: vec![
+            DrawObject { mesh: &gp, world_from_model: Isometry3::IDENTITY, material: Some(&mat), id: 1 },
+            DrawObject {
+                mesh: &gb,
+                world_from_model: Isometry3::from_translation(DVec3::new(0.0, 0.0, 10.0)),
+                material: Some(&mat),
+                id: 2,
+            },
+        ],
+        lights: vec![
+            Light::Directional { direction: -DVec3::Z, irradiance: [0.05; 3] },
+            point(-150.0),
+            Light::Directional { direction: DVec3::new(0.0, 0.3, -1.0), irradiance: [0.01; 3] },
+            point(150.0),
+        ],
+        ambient: [0.01; 3],
+        background: Background::Color([0.0; 3]),
+    };
+    let render = |r: &mut Renderer, scene: &Scene, point_shadows| {
+        r.render(scene, &RenderOptions { point_shadows, ..RenderOptions::default() })
+            .map(|f| (f.color.to_rgb8(), f.ids))
+    };
+    let (on, ids) = render(&mut r, &scene, true).unwrap();
+    let (off, _) = render(&mut r, &scene, false).unwrap();
+    let unlit =
+        r.render(&scene, &RenderOptions { shadows: false, ..RenderOptions::default() }).unwrap().color.to_rgb8();
+    // Plate pixels under 0.9 of their (sRGB) value without point shadows, left and right of
+    // the block (one point light of two blocked: about 0.85); and pixels that light 0's
+    // shadow darkens without them.
+    let (mut left, mut right, mut light0) = (0, 0, 0);
+    for (i, id) in ids.iter().enumerate() {
+        let (x, y) = ((i % 320) as u32, (i / 320) as u32);
+        let (a, b, c) = (on.get_pixel(x, y)[1] as f64, off.get_pixel(x, y)[1] as f64, unlit.get_pixel(x, y)[1] as f64);
+        if *id == 1 && a < 0.9 * b {
+            if x < 160 { left += 1 } else { right += 1 }
+        }
+        light0 += (*id == 1 && b < 0.9 * c) as usize;
+    }
+    assert!(left > 200 && right > 200, "shadowed plate pixels: {left} left, {right} right of the block");
+    assert_eq!(light0, 0, "light 0's shadow lies under the block");
+    // The two point lights swapped in the list: the same image (each has its own map).
+    scene.lights.swap(1, 3);
+    let (swapped, _) = render(&mut r, &scene, true).unwrap();
+    let differ = (0..240u32)
+        .flat_map(|y| (0..320u32).map(move |x| (x, y)))
+        .filter(|&(x, y)| (swapped.get_pixel(x, y)[1] as i32 - on.get_pixel(x, y)[1] as i32).abs() > 2);
+    assert_eq!(differ.count(), 0, "the lights' order changes the image");
+    scene.lights = (0..=MAX_SHADOW_MAPS).map(|k| point(-150.0 + k as f64)).collect();
+    let e = render(&mut r, &scene, true).unwrap_err().to_string();
+    assert!(e.contains("point_shadows"), "{e}");
+    scene.lights.pop();
+    render(&mut r, &scene, true).unwrap();
+}
+
 /// A 120 mm square plate in z = 0 seen from 300 mm above, `caster` centred `height` mm above
 /// it, lit by a point light from the side: the plate pixels the shadow map darkens to under
 /// half their unshadowed value, and the number of plate pixels.

@@ -223,13 +223,16 @@ pub struct RenderConfig {
     pub sample_shading: bool,
     /// Shadow map for the key light.
     pub shadows: bool,
+    /// Every ring lamp casts a shadow too, as a path tracer draws them (one more shadow
+    /// pass per lamp; at most 16 lamps).
+    pub ring_shadows: bool,
     /// View pixels per output pixel for distorted cameras (at least 2 with `msaa` 4).
     pub supersample: u32,
 }
 
 impl Default for RenderConfig {
     fn default() -> Self {
-        Self { msaa: 4, sample_shading: false, shadows: true, supersample: 2 }
+        Self { msaa: 4, sample_shading: false, shadows: true, ring_shadows: false, supersample: 2 }
     }
 }
 
@@ -391,6 +394,16 @@ impl Rig {
             "MAX_LIGHTS",
         )
         .map_err(|e| bad(path, e.to_string()))?;
+        let most_shadowed = photopose_render::gpu::MAX_SHADOW_MAPS as u64 - 1;
+        if self.render.ring_shadows && ring > most_shadowed {
+            return Err(bad(
+                path,
+                format!(
+                    "render.ring_shadows: {ring} ring lamps (lights.ring_lamps or the most of randomise.ring_lamps); \
+                     at most {most_shadowed} cast shadows (MAX_SHADOW_MAPS)"
+                ),
+            ));
+        }
         if l.ring_radius_mm < 0.0
             || l.ring_intensity < 0.0
             || l.key_irradiance < 0.0
@@ -544,6 +557,12 @@ mod tests {
         let e = rig.validate(Path::new("r.toml")).unwrap_err().to_string();
         assert!(e.contains("randomise.ring_lamps") && e.contains("MAX_LIGHTS"), "{e}");
         rig.randomise.ring_lamps = Some([4, 23]);
+        assert!(rig.validate(Path::new("r.toml")).is_ok());
+        // Shadows for at most 16 ring lamps.
+        rig.render.ring_shadows = true;
+        let e = rig.validate(Path::new("r.toml")).unwrap_err().to_string();
+        assert!(e.contains("render.ring_shadows") && e.contains("MAX_SHADOW_MAPS") && e.contains("r.toml"), "{e}");
+        rig.randomise.ring_lamps = Some([4, 16]);
         assert!(rig.validate(Path::new("r.toml")).is_ok());
     }
 }

@@ -221,6 +221,7 @@ impl RigRenderer {
             sample_shading: rig.render.sample_shading,
             supersample: rig.render.supersample as f64,
             shadows: rig.render.shadows && rig.lights.key_direction.is_some(),
+            point_shadows: rig.render.ring_shadows,
             // Occluders hide part of the part: its full silhouette is what `visib_fract` needs.
             instance_masks: full_masks || rig.randomise.occluders.is_some_and(|r| r[1] > 0),
             instance_mask_only: Some(PART_ID),

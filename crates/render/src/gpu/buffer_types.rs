@@ -5,6 +5,9 @@
 use bytemuck::{Pod, Zeroable};
 
 pub(super) const MAX_LIGHTS: usize = 32;
+/// Shadow maps one frame draws: light 0's and, with `point_shadows`, one per point light
+/// after it (a ring of up to 16 lamps).
+pub const MAX_SHADOW_MAPS: usize = 17;
 
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
@@ -25,25 +28,36 @@ pub(super) struct LightU {
 
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
-/// The frame's projection and lights (scene.wgsl and shade.wgsl `Frame`).
+/// One light's shadow map (scene.wgsl and shade.wgsl `ShadowMap`): layer k of the shadow
+/// map array belongs to light k of the frame's order.
+pub(super) struct ShadowU {
+    /// Camera frame to the light's shadow-map clip space.
+    pub(super) clip_from_cam: [[f32; 4]; 4],
+    /// The lookup's depth bias (NDC).
+    pub(super) bias: f32,
+    /// The layer was drawn (1/0): the light casts a shadow.
+    pub(super) on: u32,
+    pub(super) _pad: [u32; 2],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+/// The frame's projection, shadow maps and lights (scene.wgsl and shade.wgsl `Frame`).
 pub(super) struct FrameU {
     pub(super) clip_from_cam: [[f32; 4]; 4],
-    /// Camera frame to light 0's shadow-map clip space.
-    pub(super) light_clip_from_cam: [[f32; 4]; 4],
+    pub(super) shadows: [ShadowU; MAX_SHADOW_MAPS],
     /// Ambient radiance, rgb; w unused.
     pub(super) ambient: [f32; 4],
     pub(super) light_count: u32,
-    /// Light 0 casts a shadow (1/0).
-    pub(super) shadowed: u32,
+    /// Lights 1.. below this index have a shadow-map layer (points only; 1: none).
+    pub(super) shadowed_end: u32,
     /// Lights 1.. are sorted by kind: points below `points_end`, spots below `spots_end`,
     /// then directional lights.
     pub(super) points_end: u32,
     pub(super) spots_end: u32,
-    /// The shadow lookup's depth bias (NDC).
-    pub(super) shadow_bias: f32,
     /// One shadow-map texel in texture coordinates.
     pub(super) shadow_texel: f32,
-    pub(super) _pad: [f32; 2],
+    pub(super) _pad: [f32; 3],
     pub(super) lights: [LightU; MAX_LIGHTS],
 }
 
@@ -151,7 +165,8 @@ mod tests {
     #[test]
     fn sizes_match_the_shaders_layout() {
         assert_eq!(std::mem::size_of::<LightU>(), 64);
-        assert_eq!(std::mem::size_of::<FrameU>(), 2 * 64 + 3 * 16 + MAX_LIGHTS * 64);
+        assert_eq!(std::mem::size_of::<ShadowU>(), 80);
+        assert_eq!(std::mem::size_of::<FrameU>(), 64 + MAX_SHADOW_MAPS * 80 + 3 * 16 + MAX_LIGHTS * 64);
         assert_eq!(std::mem::size_of::<MaterialU>(), 48);
         assert_eq!(std::mem::size_of::<DrawU>(), 80);
         assert_eq!(std::mem::size_of::<PassU>(), 32);

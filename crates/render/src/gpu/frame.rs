@@ -13,7 +13,7 @@ use super::pipelines::{Layouts, PostKey, ShadeKey};
 use super::resources::{Fallbacks, GpuMaterial, Samplers, upload_mipmapped};
 use super::scene::{Background, RenderOptions, Scene};
 use super::targets::{Shadow, Targets};
-use super::uniforms::NEAR_MM;
+use super::uniforms::{NEAR_MM, ShadowFrustum};
 use super::{GpuContext, GpuError};
 use crate::camera::Camera;
 use crate::pose::Isometry3;
@@ -27,7 +27,7 @@ pub(super) const MAX_DRAWS: usize = 1023;
 pub(super) struct FrameBindings {
     /// Frame uniforms ([`FrameU`]).
     pub(super) frame_buf: wgpu::Buffer,
-    /// Group 0 of the scene and shading passes, with light 0's shadow map.
+    /// Group 0 of the scene and shading passes, with the shadow maps.
     pub(super) frame_bg: wgpu::BindGroup,
     /// The shadow pass cannot bind the map it writes: this frame group has a dummy map.
     pub(super) frame_bg_shadow: wgpu::BindGroup,
@@ -85,7 +85,7 @@ impl FrameBindings {
         });
         Self {
             frame_bg: frame_group(d, &layouts.frame, &frame_buf, &shadow.view, &samplers.shadow),
-            frame_bg_shadow: frame_group(d, &layouts.frame, &frame_buf, &Shadow::new(d, 1).view, &samplers.shadow),
+            frame_bg_shadow: frame_group(d, &layouts.frame, &frame_buf, &Shadow::new(d, 1, 1).view, &samplers.shadow),
             frame_buf,
             object_buf,
             object_bg,
@@ -310,8 +310,9 @@ impl<'a> DrawTable<'a> {
 /// anything is recorded.
 pub(super) struct FramePlan<'a> {
     pub(super) table: DrawTable<'a>,
-    /// Light 0's shadow projection and depth bias, when shadows are drawn.
-    pub(super) shadow: Option<(glam::DMat4, f32)>,
+    /// The shadow frusta, one per shadow-map layer (`uniforms::shadow_frusta`; `None`: the
+    /// layer is not drawn).
+    pub(super) shadows: Vec<Option<ShadowFrustum>>,
     /// The shading pipeline of each of the table's materials.
     pub(super) shade: Vec<ShadeKey>,
     /// The post pass, the resampling before the optical blur, and the instance masks.
@@ -337,7 +338,7 @@ impl<'a> FramePlan<'a> {
         opts: &RenderOptions,
         table: DrawTable<'a>,
         targets: &Targets,
-        shadow: Option<(glam::DMat4, f32)>,
+        shadows: Vec<Option<ShadowFrustum>>,
     ) -> Self {
         let half_rate = targets.half.is_some();
         let supersampled = targets.view.supersample >= 1.5;
@@ -359,7 +360,12 @@ impl<'a> FramePlan<'a> {
         let shade = table
             .materials
             .iter()
-            .map(|m| ShadeKey { kind: m.kind, shadows: opts.shadows, stochastic: supersampled, half_rate })
+            .map(|m| ShadeKey {
+                kind: m.kind,
+                shadows: shadows.iter().any(Option::is_some),
+                stochastic: supersampled,
+                half_rate,
+            })
             .collect();
         let uvs = table.materials.iter().any(|m| m.kind.uv_texture);
         // Half rate: the classify pass writes the background and the material codes of the
@@ -395,7 +401,7 @@ impl<'a> FramePlan<'a> {
         };
         Self {
             table,
-            shadow,
+            shadows,
             shade,
             post,
             resample,

@@ -13,7 +13,7 @@ use super::targets::{
 
 /// The bind-group layouts, by the group they describe.
 pub(super) struct Layouts {
-    /// Group 0 of the scene and shading passes: frame uniforms, shadow map, its sampler.
+    /// Group 0 of the scene and shading passes: frame uniforms, shadow maps, their sampler.
     pub(super) frame: wgpu::BindGroupLayout,
     /// One object's uniforms (dynamic offset into the object buffer).
     pub(super) object: wgpu::BindGroupLayout,
@@ -49,7 +49,7 @@ impl Layouts {
                 "frame",
                 &[
                     uniform_entry(0, false),
-                    texture_entry(1, wgpu::TextureSampleType::Depth, d2),
+                    texture_entry(1, wgpu::TextureSampleType::Depth, arr),
                     sampler_entry(2, wgpu::SamplerBindingType::Comparison),
                 ],
             ),
@@ -120,7 +120,7 @@ pub(super) struct MaterialKind {
 #[derive(Clone, Copy, PartialEq, Eq, Hash, Debug)]
 pub(super) struct ShadeKey {
     pub(super) kind: MaterialKind,
-    /// Light 0's shadow map is looked up.
+    /// The shadow maps are looked up (some light casts a shadow).
     pub(super) shadows: bool,
     /// One triplanar plane and layer per shading sample, chosen at random by the blend
     /// weights (supersampled views: the resolve filter averages them).

@@ -2,7 +2,8 @@
 //!
 //! A frame is drawn in the undistorted pinhole view of the camera ([`UndistortedView`]),
 //! with 2x2 samples per output pixel for anti-aliased colour. Passes, all in one
-//! submission: an optional shadow pass for light 0; one geometry pass that writes the
+//! submission: optional shadow passes (light 0's, and each point light's with
+//! `point_shadows`); one geometry pass that writes the
 //! G-buffer at every sample (camera-z depth, draw slot and smooth normal in 8 bytes; UV) and
 //! a stencil of the material; deferred PBR shading, so its cost is per pixel, not per
 //! triangle (CAD meshes put many triangles in a pixel). With MSAA, shading runs once per
@@ -69,7 +70,7 @@ impl Renderer {
         let mut pipelines = Pipelines::new(d, &layouts);
         let samplers = Samplers::new(d);
         let fallbacks = Fallbacks::new(&ctx);
-        let shadow = Shadow::new(d, 1);
+        let shadow = Shadow::new(d, 1, 1);
         let bindings = FrameBindings::new(&ctx, &layouts, &samplers, &fallbacks, &shadow);
         // The common cases, so that a first frame does not pay for their compilation.
         for triplanar in [false, true] {
@@ -168,8 +169,9 @@ impl Renderer {
             );
             self.targets = Some(t);
         }
-        if opts.shadows && self.shadow.size != opts.shadow_map_size {
-            self.shadow = Shadow::new(d, opts.shadow_map_size);
+        let shadows = uniforms::shadow_frusta(scene, opts, opts.shadow_map_size)?;
+        if shadows.iter().any(Option::is_some) && !self.shadow.fits(opts.shadow_map_size, shadows.len()) {
+            self.shadow = Shadow::new(d, opts.shadow_map_size, shadows.len() as u32);
             self.bindings.set_shadow_map(d, &self.layouts, &self.uploads.samplers, &self.shadow);
         }
         if let Background::Image(img) = &scene.background {
@@ -179,8 +181,7 @@ impl Renderer {
         if self.bindings.reserve(d, &self.layouts, scene.objects.len(), table.draws.len()) {
             targets.shade_bg = self.bindings.shade_group(d, &self.layouts, &targets.dis_view, &targets.uvs_view);
         }
-        let shadow = if opts.shadows { uniforms::shadow_projection(scene, self.shadow.size) } else { None };
-        let plan = FramePlan::new(scene, opts, table, targets, shadow);
+        let plan = FramePlan::new(scene, opts, table, targets, shadows);
         for key in &plan.shade {
             self.pipelines.ensure_shade(d, *key);
         }
@@ -192,7 +193,7 @@ impl Renderer {
         // Uniforms.
         let q = &self.ctx.queue;
         let view_cam = &t.view.camera;
-        let fu = uniforms::frame_uniform(scene, view_cam, plan.shadow, self.shadow.size);
+        let fu = uniforms::frame_uniform(scene, view_cam, &plan.shadows, self.shadow.size);
         q.write_buffer(&self.bindings.frame_buf, 0, bytemuck::bytes_of(&fu));
         q.write_buffer(&t.post_buf, 0, bytemuck::bytes_of(&uniforms::post_uniform(scene, opts, &t.view)));
         let half_rate = t.half.is_some();

@@ -163,7 +163,8 @@ pub struct Scene<'a> {
     pub cam_from_world: Isometry3,
     /// The objects (the part, the stage, a backdrop: all ordinary meshes).
     pub objects: Vec<DrawObject<'a>>,
-    /// Lights (at most 32); light 0 casts shadows when `shadows` is on.
+    /// Lights (at most 32); light 0 casts shadows when `shadows` is on, the point lights
+    /// with `point_shadows`.
     pub lights: Vec<Light>,
     /// Ambient radiance (linear RGB).
     pub ambient: [f32; 3],
@@ -202,6 +203,10 @@ pub struct RenderOptions {
     pub supersample: f64,
     /// Shadow map for light 0.
     pub shadows: bool,
+    /// A shadow map for every point light too (a ring light's lamps; light 0 also when it
+    /// is one): each one more depth pass and one more lookup per shaded sample; at most
+    /// `MAX_SHADOW_MAPS - 1` point lights after light 0.
+    pub point_shadows: bool,
     /// Shadow-map size, px.
     pub shadow_map_size: u32,
     /// Render one full-silhouette (occlusion-free) mask per object, as BOP's `mask`.
@@ -222,6 +227,7 @@ impl Default for RenderOptions {
             sample_shading: false,
             supersample: 2.0,
             shadows: true,
+            point_shadows: false,
             shadow_map_size: 1024,
             instance_masks: false,
             instance_mask_only: None,

@@ -105,10 +105,14 @@ pub(super) struct HalfRate {
     pub(super) resolve_bg: wgpu::BindGroup,
 }
 
-/// Light 0's shadow map.
+/// The shadow maps: one layer per shadow-casting light (layer k: light k of the frame's
+/// order, see `uniforms::shadow_frusta`).
 pub(super) struct Shadow {
     pub(super) size: u32,
+    /// The array the shading passes sample.
     pub(super) view: wgpu::TextureView,
+    /// One view per layer, for the depth pass that writes it.
+    pub(super) layers: Vec<wgpu::TextureView>,
 }
 
 impl Targets {
@@ -299,11 +303,11 @@ impl Targets {
 }
 
 impl Shadow {
-    /// A `size` x `size` shadow map.
-    pub(super) fn new(d: &wgpu::Device, size: u32) -> Self {
+    /// `layers` shadow maps of `size` x `size`.
+    pub(super) fn new(d: &wgpu::Device, size: u32, layers: u32) -> Self {
         let tex = d.create_texture(&wgpu::TextureDescriptor {
-            label: Some("shadow map"),
-            size: wgpu::Extent3d { width: size, height: size, depth_or_array_layers: 1 },
+            label: Some("shadow maps"),
+            size: wgpu::Extent3d { width: size, height: size, depth_or_array_layers: layers },
             mip_level_count: 1,
             sample_count: 1,
             dimension: wgpu::TextureDimension::D2,
@@ -311,6 +315,25 @@ impl Shadow {
             usage: wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::TEXTURE_BINDING,
             view_formats: &[],
         });
-        Self { size, view: tex.create_view(&Default::default()) }
+        let view = tex.create_view(&wgpu::TextureViewDescriptor {
+            dimension: Some(wgpu::TextureViewDimension::D2Array),
+            ..Default::default()
+        });
+        let layers = (0..layers)
+            .map(|layer| {
+                tex.create_view(&wgpu::TextureViewDescriptor {
+                    dimension: Some(wgpu::TextureViewDimension::D2),
+                    base_array_layer: layer,
+                    array_layer_count: Some(1),
+                    ..Default::default()
+                })
+            })
+            .collect();
+        Self { size, view, layers }
+    }
+
+    /// Whether these maps are `size` px and hold `layers` layers or more.
+    pub(super) fn fits(&self, size: u32, layers: usize) -> bool {
+        self.size == size && self.layers.len() >= layers
     }
 }

@@ -1,4 +1,4 @@
-//! Per-frame uniforms: the projection, lights (and light 0's shadow frustum), the shading
+//! Per-frame uniforms: the projection, lights (and their shadow frusta), the shading
 //! passes' view, the post pass's sensor and lens switches, defocus and blur kernels.
 
 use bytemuck::Zeroable;
@@ -7,7 +7,7 @@ use glam::{DMat3, DMat4, DQuat, DVec3};
 use photopose_io::Invalid;
 
 use super::GpuError;
-use super::buffer_types::{FrameU, LightU, MAX_LIGHTS, PassU, PostU};
+use super::buffer_types::{FrameU, LightU, MAX_LIGHTS, MAX_SHADOW_MAPS, PassU, PostU, ShadowU};
 use super::scene::{Light, RenderOptions, Scene};
 use crate::camera::Camera;
 use crate::lens::UndistortedView;
@@ -80,8 +80,53 @@ fn discrete_gaussian_parameter(sigma: f32) -> f32 {
     (0.5 * (lo + hi)) as f32
 }
 
-/// The projection from the camera frame into light 0's shadow map, and the depth bias.
-pub(super) fn shadow_projection(scene: &Scene, shadow_size: u32) -> Option<(DMat4, f32)> {
+/// A light's shadow frustum: the projection from the camera frame into its shadow map, and
+/// the lookup's depth bias.
+pub(super) type ShadowFrustum = (DMat4, f32);
+
+/// The order the shaders see the lights in: light 0 first (it casts the shadow of
+/// `RenderOptions::shadows`), then the others by kind, points, spots, directional lights
+/// (the shader has one loop per kind), each kind in the scene's order.
+pub(super) fn shading_order<'s>(scene: &'s Scene) -> Vec<&'s Light> {
+    let kind = |l: &Light| match l {
+        Light::Point { .. } => 0,
+        Light::Spot { .. } => 1,
+        Light::Directional { .. } => 2,
+    };
+    let mut order: Vec<&Light> = scene.lights.iter().skip(1).collect();
+    order.sort_by_key(|l| kind(l));
+    scene.lights.first().into_iter().chain(order).collect()
+}
+
+/// The shadow frusta of a frame, one per shadow-map layer: light 0's with `shadows` (or
+/// with `point_shadows` when it is a point light), and with `point_shadows` one for each
+/// point light after it (lights 1.. of [`shading_order`]). `None` where a light casts none
+/// (or sits inside the scene). Refuses more point lights than the map array holds.
+pub(super) fn shadow_frusta(
+    scene: &Scene,
+    opts: &RenderOptions,
+    shadow_size: u32,
+) -> Result<Vec<Option<ShadowFrustum>>, Invalid> {
+    let order = shading_order(scene);
+    let first_casts = |l: &&&Light| opts.shadows || (opts.point_shadows && matches!(l, Light::Point { .. }));
+    let mut out = vec![order.first().filter(first_casts).and_then(|l| shadow_projection(scene, l, shadow_size))];
+    if opts.point_shadows {
+        let points: Vec<&&Light> = order.iter().skip(1).take_while(|l| matches!(l, Light::Point { .. })).collect();
+        if points.len() + 1 > MAX_SHADOW_MAPS {
+            let message = format!(
+                "point_shadows with {} point lights after light 0: at most {} (MAX_SHADOW_MAPS)",
+                points.len(),
+                MAX_SHADOW_MAPS - 1
+            );
+            return Err(Invalid::new("point_shadows", message));
+        }
+        out.extend(points.into_iter().map(|l| shadow_projection(scene, l, shadow_size)));
+    }
+    Ok(out)
+}
+
+/// The projection from the camera frame into `light`'s shadow map, and the depth bias.
+fn shadow_projection(scene: &Scene, light: &Light, shadow_size: u32) -> Option<ShadowFrustum> {
     let mut centre = DVec3::ZERO;
     let mut spheres = Vec::new();
     for o in &scene.objects {
@@ -94,7 +139,7 @@ pub(super) fn shadow_projection(scene: &Scene, shadow_size: u32) -> Option<(DMat
     }
     centre /= spheres.len() as f64;
     let radius = spheres.iter().map(|(c, r)| (*c - centre).length() + r).fold(0.0, f64::max).max(1e-3);
-    let eye = match scene.lights.first()? {
+    let eye = match light {
         Light::Point { position, .. } | Light::Spot { position, .. } => scene.cam_from_world.transform_point(*position),
         Light::Directional { direction, .. } => {
             centre - scene.cam_from_world.transform_vector(*direction).normalize() * radius * 20.0
@@ -123,35 +168,40 @@ pub(super) fn shadow_projection(scene: &Scene, shadow_size: u32) -> Option<(DMat
     Some((m, bias))
 }
 
-/// The frame uniforms: the view's projection, light 0's shadow frustum and bias (`shadow`,
-/// from [`shadow_projection`]), and the lights in the camera frame: light 0 first (it casts
-/// the shadow), then the others by kind: points, spots, directional lights (the shader has
-/// one loop per kind).
-pub(super) fn frame_uniform(scene: &Scene, view: &Camera, shadow: Option<(DMat4, f32)>, shadow_size: u32) -> FrameU {
-    let kind = |l: &Light| match l {
-        Light::Point { .. } => 0,
-        Light::Spot { .. } => 1,
-        Light::Directional { .. } => 2,
-    };
-    let mut order: Vec<&Light> = scene.lights.iter().skip(1).collect();
-    order.sort_by_key(|l| kind(l));
-    let points = order.iter().filter(|l| kind(l) == 0).count() as u32;
-    let spots = order.iter().filter(|l| kind(l) == 1).count() as u32;
+/// The frame uniforms: the view's projection, the shadow frusta of [`shadow_frusta`] (one
+/// per layer) and the lights in the camera frame, in [`shading_order`].
+pub(super) fn frame_uniform(
+    scene: &Scene,
+    view: &Camera,
+    shadows: &[Option<ShadowFrustum>],
+    shadow_size: u32,
+) -> FrameU {
+    let order = shading_order(scene);
+    let points = order.iter().skip(1).filter(|l| matches!(l, Light::Point { .. })).count() as u32;
+    let spots = order.iter().skip(1).filter(|l| matches!(l, Light::Spot { .. })).count() as u32;
     let mut lights = [LightU::zeroed(); MAX_LIGHTS];
-    for (dst, l) in lights.iter_mut().zip(scene.lights.first().into_iter().chain(order.iter().copied())) {
+    for (dst, l) in lights.iter_mut().zip(order) {
         *dst = light_uniform(&scene.cam_from_world, l);
+    }
+    let mut maps = [ShadowU::zeroed(); MAX_SHADOW_MAPS];
+    for (dst, s) in maps.iter_mut().zip(shadows) {
+        *dst = ShadowU {
+            clip_from_cam: s.map_or(DMat4::IDENTITY, |s| s.0).as_mat4().to_cols_array_2d(),
+            bias: s.map_or(0.0, |s| s.1),
+            on: s.is_some() as u32,
+            _pad: [0; 2],
+        };
     }
     FrameU {
         clip_from_cam: clip_from_cam(view, NEAR_MM, FAR_MM).as_mat4().to_cols_array_2d(),
-        light_clip_from_cam: shadow.map_or(DMat4::IDENTITY, |s| s.0).as_mat4().to_cols_array_2d(),
+        shadows: maps,
         ambient: [scene.ambient[0], scene.ambient[1], scene.ambient[2], 0.0],
         light_count: scene.lights.len() as u32,
-        shadowed: shadow.is_some() as u32,
+        shadowed_end: shadows.len().max(1) as u32,
         points_end: 1 + points,
         spots_end: 1 + points + spots,
-        shadow_bias: shadow.map_or(0.0, |s| s.1),
         shadow_texel: 1.0 / shadow_size as f32,
-        _pad: [0.0; 2],
+        _pad: [0.0; 3],
         lights,
     }
 }

@@ -4,11 +4,23 @@
 // the smooth camera-frame normal; and the UV where a material needs it. Shading happens
 // afterwards, once per pixel (shade.wgsl), so its cost does not depend on how many
 // triangles cover a pixel. `vs_shadow` is the depth-only pass from
-// light 0; `fs_id_only` draws the full-silhouette (instance) masks.
+// a shadow-casting light; `fs_id_only` draws the full-silhouette (instance) masks.
 
+const MAX_SHADOW_MAPS: u32 = 17u;
+
+// shade.wgsl's `ShadowMap`: one light's shadow frustum
+struct ShadowMap {
+    clip_from_cam: mat4x4<f32>,
+    bias: f32,
+    on: u32,
+    _pad0: u32,
+    _pad1: u32,
+};
+
+// The start of shade.wgsl's `Frame`.
 struct Frame {
     clip_from_cam: mat4x4<f32>,
-    light_clip_from_cam: mat4x4<f32>,
+    shadows: array<ShadowMap, MAX_SHADOW_MAPS>,
 };
 
 struct Object {
@@ -46,11 +58,11 @@ fn vs_main(v: VsIn, @builtin(instance_index) slot: u32) -> VsOut {
     return o;
 }
 
-// Depth-only pass from light 0 (the shadow map); uses frame.light_clip_from_cam.
+// Depth-only pass from one light into its shadow map; the instance index is the layer.
 @vertex
-fn vs_shadow(@location(0) position: vec3<f32>) -> @builtin(position) vec4<f32> {
+fn vs_shadow(@location(0) position: vec3<f32>, @builtin(instance_index) layer: u32) -> @builtin(position) vec4<f32> {
     let p = object.cam_from_model * vec4<f32>(position, 1.0);
-    return frame.light_clip_from_cam * p;
+    return frame.shadows[min(layer, MAX_SHADOW_MAPS - 1u)].clip_from_cam * p;
 }
 
 // Octahedral encoding of a unit vector in [-1, 1]^2.

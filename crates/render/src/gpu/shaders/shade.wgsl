@@ -5,7 +5,8 @@
 // in the OpenCV camera frame. Materials use the mesh's UVs for a base-colour texture, or
 // triplanar projection in model millimetres for surface maps (albedo, roughness, normal),
 // blended between up-skin, wall and down-skin layers by the model-frame normal against the
-// build direction (+z). Point, spot and directional lights; a shadow map for light 0.
+// build direction (+z). Point, spot and directional lights; shadow maps for light 0 and,
+// with `point_shadows`, for the point lights.
 // Texture footprints come from ray differentials on the tangent plane of the pixel's
 // (smooth) normal, so mip selection needs no screen-space derivatives.
 
@@ -21,6 +22,7 @@ override SHADOWS: bool = false;
 // sampling and blending all of them.
 override STOCHASTIC: bool = false;
 const MAX_LIGHTS: u32 = 32u;
+const MAX_SHADOW_MAPS: u32 = 17u;
 
 struct Light {
     // xyz: position (camera frame, mm), or direction towards the light when w == 0
@@ -37,21 +39,32 @@ struct Light {
     _pad2: f32,
 };
 
+// One light's shadow map: layer k of `shadow_map` belongs to light k
+struct ShadowMap {
+    clip_from_cam: mat4x4<f32>,
+    // the lookup's depth bias (NDC)
+    bias: f32,
+    // the layer was drawn (1/0)
+    on: u32,
+    _pad0: u32,
+    _pad1: u32,
+};
+
 struct Frame {
     clip_from_cam: mat4x4<f32>,
-    light_clip_from_cam: mat4x4<f32>,
+    shadows: array<ShadowMap, MAX_SHADOW_MAPS>,
     ambient: vec4<f32>,
     light_count: u32,
-    // light 0 casts a shadow (1/0)
-    shadowed: u32,
+    // lights 1.. below this have a shadow-map layer (points only; 1: none)
+    shadowed_end: u32,
     // lights 1.. are sorted by kind: points up to points_end, spots up to spots_end, then
     // directional lights
     points_end: u32,
     spots_end: u32,
-    shadow_bias: f32,
     shadow_texel: f32,
     _pad0: f32,
     _pad1: f32,
+    _pad2: f32,
     lights: array<Light, MAX_LIGHTS>,
 };
 
@@ -90,7 +103,7 @@ struct Pass {
 };
 
 @group(0) @binding(0) var<uniform> frame: Frame;
-@group(0) @binding(1) var shadow_map: texture_depth_2d;
+@group(0) @binding(1) var shadow_map: texture_depth_2d_array;
 @group(0) @binding(2) var shadow_sampler: sampler_comparison;
 @group(1) @binding(0) var<uniform> pass_: Pass;
 // The G-buffer (scene.wgsl): x: depth (f32 bits, mm), y: draw slot and smooth normal
@@ -232,17 +245,19 @@ fn surface(i: Pixel) -> Surface {
     return s;
 }
 
-fn shadow_factor(p_cam: vec3<f32>, n_cam: vec3<f32>, l: vec3<f32>) -> f32 {
-    if (!SHADOWS || frame.shadowed == 0u) { return 1.0; }
-    let c = frame.light_clip_from_cam * vec4<f32>(p_cam, 1.0);
+// How much of the light arriving along `l` reaches p_cam past the shadow map of `layer`.
+fn shadow_factor(p_cam: vec3<f32>, n_cam: vec3<f32>, l: vec3<f32>, layer: u32) -> f32 {
+    let sm = frame.shadows[min(layer, MAX_SHADOW_MAPS - 1u)];
+    if (!SHADOWS || sm.on == 0u) { return 1.0; }
+    let c = sm.clip_from_cam * vec4<f32>(p_cam, 1.0);
     if (c.w <= 0.0) { return 1.0; }
     let ndc = c.xyz / c.w;
     let uv = vec2<f32>(ndc.x * 0.5 + 0.5, 0.5 - ndc.y * 0.5);
     if (any(uv < vec2<f32>(0.0)) || any(uv > vec2<f32>(1.0))) { return 1.0; }
     let slope = 1.0 - max(dot(n_cam, l), 0.0);
-    let ref_depth = ndc.z - frame.shadow_bias * (1.0 + 4.0 * slope);
+    let ref_depth = ndc.z - sm.bias * (1.0 + 4.0 * slope);
     // One bilinear comparison tap: 2x2 percentage-closer filtering in hardware.
-    return textureSampleCompareLevel(shadow_map, shadow_sampler, uv, ref_depth);
+    return textureSampleCompareLevel(shadow_map, shadow_sampler, uv, layer, ref_depth);
 }
 
 struct Brdf {
@@ -293,7 +308,7 @@ fn shade(i: Pixel, draw: Draw) -> vec3<f32> {
     b.gv = nv + sqrt(b.a2 + (1.0 - b.a2) * nv * nv);
     var lo = frame.ambient.rgb * mix(s.albedo, b.f0, b.metallic);
     let count = min(frame.light_count, MAX_LIGHTS);
-    // Light 0, of any kind, casts the shadow. llvmpipe runs every branch, so the other
+    // Light 0, of any kind, casts a shadow. llvmpipe runs every branch, so the other
     // lights come sorted by kind, each kind in its own loop without branches on the kind.
     if (count > 0u) {
         let light = frame.lights[0];
@@ -308,11 +323,20 @@ fn shade(i: Pixel, draw: Draw) -> vec3<f32> {
                 radiance = radiance * smoothstep(light.cos_outer, light.cos_inner, dot(-l, light.spot_axis));
             }
         }
-        lo = lo + reflect_light(b, l, radiance * shadow_factor(i.p_cam, b.n_geo, l));
+        lo = lo + reflect_light(b, l, radiance * shadow_factor(i.p_cam, b.n_geo, l, 0u));
     }
     let points_end = min(frame.points_end, count);
     let spots_end = min(frame.spots_end, count);
-    for (var k = 1u; k < points_end; k = k + 1u) {
+    // The point lights with a shadow-map layer of their own (`point_shadows`), then the rest.
+    let shadowed_end = min(frame.shadowed_end, points_end);
+    for (var k = 1u; k < shadowed_end; k = k + 1u) {
+        let light = frame.lights[k];
+        let lp = light.position.xyz - i.p_cam;
+        let inv_d2 = 1.0 / max(dot(lp, lp), 1e-6);
+        let l = lp * sqrt(inv_d2);
+        lo = lo + reflect_light(b, l, light.color.rgb * (inv_d2 * shadow_factor(i.p_cam, b.n_geo, l, k)));
+    }
+    for (var k = max(shadowed_end, 1u); k < points_end; k = k + 1u) {
         let light = frame.lights[k];
         let lp = light.position.xyz - i.p_cam;
         let inv_d2 = 1.0 / max(dot(lp, lp), 1e-6);

@@ -171,6 +171,17 @@ fn render_writes_colour_depth_and_masks() {
     let diff: f64 = a.as_raw().iter().zip(b.as_raw()).map(|(x, y)| (*x as f64 - *y as f64).abs()).sum();
     let mean = diff / a.as_raw().len() as f64;
     assert!(a != b && mean < 0.5, "mean |diff| {mean} DN");
+    // --ring-shadows: the ring's lamps shade the part's own creases, only ever darker.
+    let c4 = p("c4.png");
+    let out = render(&["--out", &c4, "--ring-shadows"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let d = image::open(&c4).unwrap().to_rgb8();
+    let darker = a.as_raw().iter().zip(d.as_raw()).filter(|(x, y)| **y + 8 < **x).count();
+    let brighter = a.as_raw().iter().zip(d.as_raw()).filter(|(x, y)| **y > **x + 1).count();
+    assert!(darker > 100 && brighter == 0, "{darker} values darker, {brighter} brighter");
+    let out = render(&["--out", &p("c5.png"), "--ring-shadows", "--ring", "20"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--ring-shadows"));
     // Behind the camera: a clear error, nothing written.
     let out = photopose(&[
         "render",

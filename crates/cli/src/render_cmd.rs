@@ -83,6 +83,10 @@ pub struct Args {
     /// Turn off the shadow map.
     #[arg(long)]
     no_shadows: bool,
+    /// Every ring lamp casts a shadow too, as a path tracer draws them (a shadow pass per
+    /// lamp).
+    #[arg(long)]
+    ring_shadows: bool,
     /// Add shot and read noise.
     #[arg(long)]
     noise: bool,
@@ -185,10 +189,17 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         ..SensorModel::default()
     };
     sensor.validate()?;
+    let most = photopose_render::gpu::MAX_SHADOW_MAPS - 1;
+    anyhow::ensure!(
+        !a.ring_shadows || a.ring <= most,
+        "--ring-shadows: at most {most} ring lamps cast shadows, --ring is {}",
+        a.ring
+    );
     let opts = RenderOptions {
         msaa: a.msaa,
         sample_shading: a.sample_shading,
         shadows: !a.no_shadows,
+        point_shadows: a.ring_shadows,
         instance_masks: a.mask_full.is_some(),
         normals: a.normals.is_some(),
         sensor,

@@ -498,13 +498,7 @@ fn point_shadows_let_every_point_light_cast_one() {
     block.recentre(Origin::BboxCentre).unwrap();
     let mut r = Renderer::new().unwrap();
     let gb = r.upload(&block).unwrap();
-    let cam = Camera::pinhole(320, 240, 350.0, 350.0, 159.5, 119.5).unwrap();
-    let s = 60.0;
-    let plate = quad([DVec3::new(-s, -s, 0.0), DVec3::new(-s, s, 0.0), DVec3::new(s, s, 0.0), DVec3::new(s, -s, 0.0)]);
-    let gp = r.upload(&plate).unwrap();
-    let mat = r.upload_material(&MaterialDesc::matte([0.6; 3], 0.7)).unwrap();
-    let cam_from_world =
-        Isometry3::new(EulerAngles::from_degrees(0.0, 180.0, 0.0).to_quat(), DVec3::new(0.0, 0.0, 300.0));
+    let (cam, cam_from_world, gp, mat) = plate_view(&mut r);
     let point = |x: f64| Light::Point { position: DVec3::new(x, 0.0, 120.0), intensity: [1.5e4; 3] };
     let mut scene = Scene {
         camera: cam,
@@ -563,18 +557,24 @@ fn point_shadows_let_every_point_light_cast_one() {
     render(&mut r, &scene, true).unwrap();
 }
 
-/// A 120 mm square plate in z = 0 seen from 300 mm above, `caster` centred `height` mm above
-/// it, lit by a point light from the side: the plate pixels the shadow map darkens to under
-/// half their unshadowed value, and the number of plate pixels.
-fn plate_shadow(r: &mut Renderer, caster: &GpuMesh, height: f64) -> (Vec<bool>, usize) {
+/// A 320 x 240 camera 300 mm above a 120 mm square plate in z = 0, looking down (OpenCV z
+/// forward = world -z): the camera, cam_from_world, the plate and a matte material.
+fn plate_view(r: &mut Renderer) -> (Camera, Isometry3, GpuMesh, GpuMaterial) {
     let cam = Camera::pinhole(320, 240, 350.0, 350.0, 159.5, 119.5).unwrap();
     let s = 60.0;
     let plate = quad([DVec3::new(-s, -s, 0.0), DVec3::new(-s, s, 0.0), DVec3::new(s, s, 0.0), DVec3::new(s, -s, 0.0)]);
     let gp = r.upload(&plate).unwrap();
     let mat = r.upload_material(&MaterialDesc::matte([0.6; 3], 0.7)).unwrap();
-    // World: plate in z = 0, camera 300 mm above looking down (OpenCV z forward = world -z).
     let cam_from_world =
         Isometry3::new(EulerAngles::from_degrees(0.0, 180.0, 0.0).to_quat(), DVec3::new(0.0, 0.0, 300.0));
+    (cam, cam_from_world, gp, mat)
+}
+
+/// A 120 mm square plate in z = 0 seen from 300 mm above, `caster` centred `height` mm above
+/// it, lit by a point light from the side: the plate pixels the shadow map darkens to under
+/// half their unshadowed value, and the number of plate pixels.
+fn plate_shadow(r: &mut Renderer, caster: &GpuMesh, height: f64) -> (Vec<bool>, usize) {
+    let (cam, cam_from_world, gp, mat) = plate_view(r);
     let scene = Scene {
         camera: cam,
         cam_from_world,

@@ -217,8 +217,16 @@ impl Pipelines {
                 concat!(include_str!("shaders/common.wgsl"), include_str!($file))
             };
         }
-        let scene_module = module("scene", include_str!("shaders/scene.wgsl"));
-        let shade_module = module("shade", with_common!("shaders/shade.wgsl"));
+        let scene_module =
+            module("scene", concat!(include_str!("shaders/shadow_map.wgsl"), include_str!("shaders/scene.wgsl")));
+        let shade_module = module(
+            "shade",
+            concat!(
+                include_str!("shaders/common.wgsl"),
+                include_str!("shaders/shadow_map.wgsl"),
+                include_str!("shaders/shade.wgsl")
+            ),
+        );
         let post_module = module("post", with_common!("shaders/post.wgsl"));
         let bg_module = module("background", with_common!("shaders/background.wgsl"));
         let blur_module = module("blur", with_common!("shaders/blur.wgsl"));

@@ -6,17 +6,6 @@
 // triangles cover a pixel. `vs_shadow` is the depth-only pass from
 // a shadow-casting light; `fs_id_only` draws the full-silhouette (instance) masks.
 
-const MAX_SHADOW_MAPS: u32 = 17u;
-
-// shade.wgsl's `ShadowMap`: one light's shadow frustum
-struct ShadowMap {
-    clip_from_cam: mat4x4<f32>,
-    bias: f32,
-    on: u32,
-    _pad0: u32,
-    _pad1: u32,
-};
-
 // The start of shade.wgsl's `Frame`.
 struct Frame {
     clip_from_cam: mat4x4<f32>,

@@ -22,7 +22,6 @@ override SHADOWS: bool = false;
 // sampling and blending all of them.
 override STOCHASTIC: bool = false;
 const MAX_LIGHTS: u32 = 32u;
-const MAX_SHADOW_MAPS: u32 = 17u;
 
 struct Light {
     // xyz: position (camera frame, mm), or direction towards the light when w == 0
@@ -37,17 +36,6 @@ struct Light {
     _pad0: f32,
     _pad1: f32,
     _pad2: f32,
-};
-
-// One light's shadow map: layer k of `shadow_map` belongs to light k
-struct ShadowMap {
-    clip_from_cam: mat4x4<f32>,
-    // the lookup's depth bias (NDC)
-    bias: f32,
-    // the layer was drawn (1/0)
-    on: u32,
-    _pad0: u32,
-    _pad1: u32,
 };
 
 struct Frame {

@@ -394,7 +394,7 @@ impl Rig {
             "MAX_LIGHTS",
         )
         .map_err(|e| bad(path, e.to_string()))?;
-        let most_shadowed = photopose_render::gpu::MAX_SHADOW_MAPS as u64 - 1;
+        let most_shadowed = photopose_render::gpu::MAX_POINT_SHADOWS as u64;
         if self.render.ring_shadows && ring > most_shadowed {
             return Err(bad(
                 path,

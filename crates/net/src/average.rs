@@ -24,11 +24,18 @@ pub(crate) struct WeightAverage {
 impl WeightAverage {
     /// An empty average (no steps) of the variables of `vs`, in their layout.
     pub(crate) fn new(vs: &nn::VarStore, decay: f64) -> Self {
-        let mut vars: Vec<(String, Tensor, Tensor)> =
-            tch::no_grad(|| vs.variables().into_iter().map(|(k, v)| (k, v.zeros_like(), v)).collect());
+        let mut vars: Vec<(String, Tensor, Tensor)> = tch::no_grad(|| {
+            vs.variables()
+                .into_iter()
+                .map(|(k, v)| {
+                    let s = v.zeros_like();
+                    (k, v, s)
+                })
+                .collect()
+        });
         // A `HashMap`'s order is not fixed; the checkpoint's is.
         vars.sort_by(|a, b| a.0.cmp(&b.0));
-        Self { decay, steps: 0, vars: vars.into_iter().map(|(k, s, v)| (k, v, s)).collect() }
+        Self { decay, steps: 0, vars }
     }
 
     /// Take the variables' values after one more optimiser step into the average.

@@ -8,6 +8,8 @@ pub(super) const MAX_LIGHTS: usize = 32;
 /// Shadow maps one frame draws: light 0's and, with `point_shadows`, one per point light
 /// after it (a ring of up to 16 lamps).
 pub const MAX_SHADOW_MAPS: usize = 17;
+/// Point lights after light 0 that `point_shadows` can shadow: one map each.
+pub const MAX_POINT_SHADOWS: usize = MAX_SHADOW_MAPS - 1;
 
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]

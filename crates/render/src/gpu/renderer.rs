@@ -169,7 +169,8 @@ impl Renderer {
             );
             self.targets = Some(t);
         }
-        let shadows = uniforms::shadow_frusta(scene, opts, opts.shadow_map_size)?;
+        let order = uniforms::shading_order(scene);
+        let shadows = uniforms::shadow_frusta(scene, &order, opts)?;
         if shadows.iter().any(Option::is_some) && !self.shadow.fits(opts.shadow_map_size, shadows.len()) {
             self.shadow = Shadow::new(d, opts.shadow_map_size, shadows.len() as u32);
             self.bindings.set_shadow_map(d, &self.layouts, &self.uploads.samplers, &self.shadow);
@@ -193,7 +194,7 @@ impl Renderer {
         // Uniforms.
         let q = &self.ctx.queue;
         let view_cam = &t.view.camera;
-        let fu = uniforms::frame_uniform(scene, view_cam, &plan.shadows, self.shadow.size);
+        let fu = uniforms::frame_uniform(scene, &order, view_cam, &plan.shadows, self.shadow.size);
         q.write_buffer(&self.bindings.frame_buf, 0, bytemuck::bytes_of(&fu));
         q.write_buffer(&t.post_buf, 0, bytemuck::bytes_of(&uniforms::post_uniform(scene, opts, &t.view)));
         let half_rate = t.half.is_some();

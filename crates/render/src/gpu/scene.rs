@@ -205,7 +205,7 @@ pub struct RenderOptions {
     pub shadows: bool,
     /// A shadow map for every point light too (a ring light's lamps; light 0 also when it
     /// is one): each one more depth pass and one more lookup per shaded sample; at most
-    /// `MAX_SHADOW_MAPS - 1` point lights after light 0.
+    /// `MAX_POINT_SHADOWS` point lights after light 0.
     pub point_shadows: bool,
     /// Shadow-map size, px.
     pub shadow_map_size: u32,

@@ -7,7 +7,7 @@ use glam::{DMat3, DMat4, DQuat, DVec3};
 use photopose_io::Invalid;
 
 use super::GpuError;
-use super::buffer_types::{FrameU, LightU, MAX_LIGHTS, MAX_SHADOW_MAPS, PassU, PostU, ShadowU};
+use super::buffer_types::{FrameU, LightU, MAX_LIGHTS, MAX_POINT_SHADOWS, MAX_SHADOW_MAPS, PassU, PostU, ShadowU};
 use super::scene::{Light, RenderOptions, Scene};
 use crate::camera::Camera;
 use crate::lens::UndistortedView;
@@ -101,22 +101,23 @@ pub(super) fn shading_order<'s>(scene: &'s Scene) -> Vec<&'s Light> {
 /// The shadow frusta of a frame, one per shadow-map layer: light 0's with `shadows` (or
 /// with `point_shadows` when it is a point light), and with `point_shadows` one for each
 /// point light after it (lights 1.. of [`shading_order`]). `None` where a light casts none
-/// (or sits inside the scene). Refuses more point lights than the map array holds.
+/// (or sits inside the scene), each `opts.shadow_map_size` px. Refuses more point lights
+/// than the map array holds.
 pub(super) fn shadow_frusta(
     scene: &Scene,
+    order: &[&Light],
     opts: &RenderOptions,
-    shadow_size: u32,
 ) -> Result<Vec<Option<ShadowFrustum>>, Invalid> {
-    let order = shading_order(scene);
+    let shadow_size = opts.shadow_map_size;
     let first_casts = |l: &&&Light| opts.shadows || (opts.point_shadows && matches!(l, Light::Point { .. }));
     let mut out = vec![order.first().filter(first_casts).and_then(|l| shadow_projection(scene, l, shadow_size))];
     if opts.point_shadows {
         let points: Vec<&&Light> = order.iter().skip(1).take_while(|l| matches!(l, Light::Point { .. })).collect();
-        if points.len() + 1 > MAX_SHADOW_MAPS {
+        if points.len() > MAX_POINT_SHADOWS {
             let message = format!(
                 "point_shadows with {} point lights after light 0: at most {} (MAX_SHADOW_MAPS)",
                 points.len(),
-                MAX_SHADOW_MAPS - 1
+                MAX_POINT_SHADOWS
             );
             return Err(Invalid::new("point_shadows", message));
         }
@@ -172,15 +173,15 @@ fn shadow_projection(scene: &Scene, light: &Light, shadow_size: u32) -> Option<S
 /// per layer) and the lights in the camera frame, in [`shading_order`].
 pub(super) fn frame_uniform(
     scene: &Scene,
+    order: &[&Light],
     view: &Camera,
     shadows: &[Option<ShadowFrustum>],
     shadow_size: u32,
 ) -> FrameU {
-    let order = shading_order(scene);
     let points = order.iter().skip(1).filter(|l| matches!(l, Light::Point { .. })).count() as u32;
     let spots = order.iter().skip(1).filter(|l| matches!(l, Light::Spot { .. })).count() as u32;
     let mut lights = [LightU::zeroed(); MAX_LIGHTS];
-    for (dst, l) in lights.iter_mut().zip(order) {
+    for (dst, l) in lights.iter_mut().zip(order.iter().copied()) {
         *dst = light_uniform(&scene.cam_from_world, l);
     }
     let mut maps = [ShadowU::zeroed(); MAX_SHADOW_MAPS];

@@ -814,6 +814,32 @@ fn randomised_plain_parts_change_only_the_part_and_lose_the_maps_texture() {
     assert_eq!(surfaces.len(), 1, "{surfaces:?}");
 }
 
+/// `ring_shadows_probability` renders some samples with the ring lamps' shadows: each
+/// image is byte for byte the one of the rig that shadows every sample (`[render]
+/// ring_shadows`) where its label records the draw, and the plain rig's where not.
+#[test]
+fn randomised_ring_shadows_render_as_the_shadowing_rig_where_drawn() {
+    let dir = tempfile::tempdir().unwrap();
+    let (plain_rig, some_rig, _, _) =
+        plain_and_changed(dir.path(), "some", |r| r.randomise.ring_shadows_probability = Some(0.5));
+    let (_, all_rig, _, _) = plain_and_changed(dir.path(), "all", |r| r.render.ring_shadows = true);
+    let [plain, some, all] = ["plain", "some", "all"].map(|n| dir.path().join(n));
+    for (rig, out) in [(&plain_rig, &plain), (&some_rig, &some), (&all_rig, &all)] {
+        generate(rig, out, &[]);
+    }
+    let mut drawn = [0, 0];
+    for l in jsonl::<serde_json::Value>(&some.join("labels.jsonl")) {
+        let image = l["image"].as_str().unwrap();
+        let shadowed = l["randomised"]["ring_shadows"].as_bool() == Some(true);
+        let read = |d: &Path| std::fs::read(d.join(image)).unwrap();
+        let (with, without) = (read(&all), read(&plain));
+        assert_ne!(with, without, "{image}: the ring lamps' shadows change nothing");
+        assert_eq!(read(&some), if shadowed { with } else { without }, "{image}: ring_shadows {shadowed}");
+        drawn[usize::from(shadowed)] += 1;
+    }
+    assert!(drawn[0] >= 2 && drawn[1] >= 2, "{drawn:?} samples without and with the shadows");
+}
+
 /// Distractors, occluders and extra lamps: drawn, recorded in the label with where each
 /// piece was drawn, deterministic; the part's pose and full silhouette are the plain rig's,
 /// occluders hide what they cover (its visible mask and `visib_fract` count it), and the

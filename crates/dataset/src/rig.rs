@@ -395,11 +395,18 @@ impl Rig {
         )
         .map_err(|e| bad(path, e.to_string()))?;
         let most_shadowed = photopose_render::gpu::MAX_POINT_SHADOWS as u64;
-        if self.render.ring_shadows && ring > most_shadowed {
+        let shadowing = if self.render.ring_shadows {
+            Some("render.ring_shadows")
+        } else {
+            self.randomise.ring_shadows_probability.filter(|p| *p > 0.0).map(|_| "randomise.ring_shadows_probability")
+        };
+        if let Some(field) = shadowing
+            && ring > most_shadowed
+        {
             return Err(bad(
                 path,
                 format!(
-                    "render.ring_shadows: {ring} ring lamps (lights.ring_lamps or the most of randomise.ring_lamps); \
+                    "{field}: {ring} ring lamps (lights.ring_lamps or the most of randomise.ring_lamps); \
                      at most {most_shadowed} cast shadows (MAX_SHADOW_MAPS)"
                 ),
             ));
@@ -563,6 +570,14 @@ mod tests {
         let e = rig.validate(Path::new("r.toml")).unwrap_err().to_string();
         assert!(e.contains("render.ring_shadows") && e.contains("MAX_SHADOW_MAPS") && e.contains("r.toml"), "{e}");
         rig.randomise.ring_lamps = Some([4, 16]);
+        assert!(rig.validate(Path::new("r.toml")).is_ok());
+        // The same limit when only some samples draw the shadows.
+        rig.render.ring_shadows = false;
+        rig.randomise.ring_lamps = Some([4, 23]);
+        rig.randomise.ring_shadows_probability = Some(0.5);
+        let e = rig.validate(Path::new("r.toml")).unwrap_err().to_string();
+        assert!(e.contains("randomise.ring_shadows_probability") && e.contains("MAX_SHADOW_MAPS"), "{e}");
+        rig.randomise.ring_shadows_probability = Some(0.0);
         assert!(rig.validate(Path::new("r.toml")).is_ok());
     }
 }

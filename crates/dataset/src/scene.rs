@@ -404,7 +404,8 @@ impl RigRenderer {
             background,
         };
         let sensor = sample_sensor(&self.opts.sensor, s, a);
-        let opts = RenderOptions { sensor, ..self.opts };
+        let point_shadows = self.opts.point_shadows || a.ring_shadows == Some(true);
+        let opts = RenderOptions { sensor, point_shadows, ..self.opts };
         Ok((self.renderer.submit(&scene, &opts)?, p))
     }
 }

@@ -50,6 +50,10 @@ pub struct Randomised {
     /// `part_texture` (see [`Randomise::part_plain_probability`]).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub part_plain: Option<bool>,
+    /// `Some(true)`: every ring lamp casts a shadow (see
+    /// [`Randomise::ring_shadows_probability`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ring_shadows: Option<bool>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub key_elevation_deg: Option<f32>,
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -146,6 +150,10 @@ pub fn draw(r: &Randomise, seed: u64, index: u64, backgrounds: &[String]) -> Ran
         .part_plain_probability
         .is_some_and(|p| stream(seed, index, b"plainmtl").random::<f32>() < p as f32)
         .then_some(true);
+    let ring_shadows = r
+        .ring_shadows_probability
+        .is_some_and(|p| stream(seed, index, b"ringshad").random::<f32>() < p as f32)
+        .then_some(true);
     // A plain part shows no map texels.
     let part_texel_scale =
         r.part_texel_scale.filter(|_| part_plain.is_none()).map(|_| pick(which_texel, &r.texel_levels()));
@@ -203,6 +211,7 @@ pub fn draw(r: &Randomise, seed: u64, index: u64, backgrounds: &[String]) -> Ran
         part_texture,
         part_texel_scale,
         part_plain,
+        ring_shadows,
         ring_lamps,
         calibration_offset,
         gamma,

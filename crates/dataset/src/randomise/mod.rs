@@ -108,6 +108,13 @@ pub struct Randomise {
     /// carry the maps, shows. Needs surface maps (`texture.kind` "pbf" or "maps").
     #[serde(skip_serializing_if = "Option::is_none")]
     pub part_plain_probability: Option<f64>,
+    /// Probability (0 to 1) that a sample is rendered with every ring lamp casting a shadow
+    /// (as `[render] ring_shadows = true` renders all of them, and a path tracer draws
+    /// them): the ring's soft shadows on the stage and in the part's concave corners. At
+    /// most [`photopose_render::gpu::MAX_POINT_SHADOWS`] ring lamps; such a frame costs
+    /// about 1.4 times one without.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ring_shadows_probability: Option<f64>,
     /// How many lamps the ring light has (1 to 24; its total intensity is kept), evenly
     /// spaced around the lens.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -284,6 +291,7 @@ impl Randomise {
         for (field, p) in [
             ("unchanged_probability", self.unchanged_probability),
             ("part_plain_probability", self.part_plain_probability),
+            ("ring_shadows_probability", self.ring_shadows_probability),
         ] {
             if let Some(p) = p
                 && !(0.0..=1.0).contains(&p)
@@ -603,6 +611,21 @@ mod tests {
     }
 
     #[test]
+    fn ring_shadows_come_from_their_own_stream_with_their_probability() {
+        let r = Randomise { ring_shadows_probability: Some(0.3), ..full() };
+        let shadowed = (0..1000)
+            .filter(|&i| {
+                let d = draw(&r, 5, i, &[]);
+                assert_eq!(Randomised { ring_shadows: None, ..d.clone() }, draw(&full(), 5, i, &[]));
+                d.ring_shadows == Some(true)
+            })
+            .count();
+        assert!((250..350).contains(&shadowed), "{shadowed} of 1000 shadowed at probability 0.3");
+        let unchanged = Randomise { unchanged_probability: Some(1.0), ..r };
+        assert!((0..50).all(|i| draw(&unchanged, 5, i, &[]).is_empty()));
+    }
+
+    #[test]
     fn background_textures_are_drawn_with_their_probability() {
         let r = Randomise { background_textures: Some(5), background_texture_probability: Some(0.4), ..full() };
         let drawn: Vec<_> = (0..2000).map(|i| draw(&r, 1, i, &[])).collect();
@@ -696,6 +719,7 @@ mod tests {
             ),
             (Randomise { part_plain_probability: Some(1.5), ..Default::default() }, "part_plain_probability"),
             (Randomise { part_plain_probability: Some(f64::NAN), ..Default::default() }, "part_plain_probability"),
+            (Randomise { ring_shadows_probability: Some(-0.1), ..Default::default() }, "ring_shadows_probability"),
         ];
         for (r, field) in cases {
             let e = r.validate(rig).unwrap_err().to_string();

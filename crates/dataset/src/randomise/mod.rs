@@ -1,7 +1,8 @@
 //! Domain randomisation: per-sample appearance drawn from the rig's `[randomise]` ranges
 //! (background colour or photograph, stage disc colour, light intensities, directions and
 //! extra lamps, ambient, colour temperature, exposure, read noise, optical blur, the part's
-//! roughness and surface maps or a plain metal in their place, distractors and occluders), so that a network learns the part and not one
+//! roughness and surface maps or a plain metal in their place, the ring lamps' shadows,
+//! distractors and occluders), so that a network learns the part and not one
 //! rig's look. Each sample draws from its own stream keyed by (seed, index), apart
 //! from the stage sampling's, so a rig without `[randomise]` renders exactly what it did
 //! before, and the values drawn are recorded in the sample's label.

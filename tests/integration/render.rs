@@ -493,7 +493,7 @@ fn shadow_map_darkens_the_plate_behind_a_block() {
 /// maps hold are refused naming the option.
 #[test]
 fn point_shadows_let_every_point_light_cast_one() {
-    use photopose_render::gpu::MAX_SHADOW_MAPS;
+    use photopose_render::MAX_SHADOW_MAPS;
     let (mut block, _) = load_mesh(&data("meshes/trimesh/20mm-xyz-cube.stl"), &LoadOptions::default()).unwrap();
     block.recentre(Origin::BboxCentre).unwrap();
     let mut r = Renderer::new().unwrap();

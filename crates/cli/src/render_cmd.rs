@@ -189,7 +189,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         ..SensorModel::default()
     };
     sensor.validate()?;
-    let most = photopose_render::gpu::MAX_POINT_SHADOWS;
+    let most = photopose_render::MAX_POINT_SHADOWS;
     anyhow::ensure!(
         !a.ring_shadows || a.ring <= most,
         "--ring-shadows: at most {most} ring lamps cast shadows, --ring is {}",

@@ -394,7 +394,7 @@ impl Rig {
             "MAX_LIGHTS",
         )
         .map_err(|e| bad(path, e.to_string()))?;
-        let most_shadowed = photopose_render::gpu::MAX_POINT_SHADOWS as u64;
+        let most_shadowed = photopose_render::MAX_POINT_SHADOWS as u64;
         let shadowing = if self.render.ring_shadows {
             Some("render.ring_shadows")
         } else {

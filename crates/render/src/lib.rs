@@ -20,6 +20,13 @@ pub mod sensor;
 #[cfg(feature = "gpu")]
 pub mod gpu;
 
+/// Shadow maps one frame of the renderer draws: light 0's and, with `point_shadows`, one per
+/// point light after it (a ring of up to 16 lamps). Outside the `gpu` feature, so that rig
+/// checks without the renderer refuse what it cannot draw.
+pub const MAX_SHADOW_MAPS: usize = 17;
+/// Point lights after light 0 that the renderer's `point_shadows` can shadow: one map each.
+pub const MAX_POINT_SHADOWS: usize = MAX_SHADOW_MAPS - 1;
+
 pub use camera::{Camera, CameraError, Distortion, DistortionModel};
 pub use mesh::{Mesh, MeshError, MeshProperties};
 pub use pose::{EulerAngles, Isometry3};

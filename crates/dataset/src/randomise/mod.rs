@@ -112,7 +112,7 @@ pub struct Randomise {
     /// Probability (0 to 1) that a sample is rendered with every ring lamp casting a shadow
     /// (as `[render] ring_shadows = true` renders all of them, and a path tracer draws
     /// them): the ring's soft shadows on the stage and in the part's concave corners. At
-    /// most [`photopose_render::gpu::MAX_POINT_SHADOWS`] ring lamps; such a frame costs
+    /// most [`photopose_render::MAX_POINT_SHADOWS`] ring lamps; such a frame costs
     /// about 1.4 times one without.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub ring_shadows_probability: Option<f64>,

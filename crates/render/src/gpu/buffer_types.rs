@@ -5,11 +5,7 @@
 use bytemuck::{Pod, Zeroable};
 
 pub(super) const MAX_LIGHTS: usize = 32;
-/// Shadow maps one frame draws: light 0's and, with `point_shadows`, one per point light
-/// after it (a ring of up to 16 lamps).
-pub const MAX_SHADOW_MAPS: usize = 17;
-/// Point lights after light 0 that `point_shadows` can shadow: one map each.
-pub const MAX_POINT_SHADOWS: usize = MAX_SHADOW_MAPS - 1;
+pub(super) use crate::{MAX_POINT_SHADOWS, MAX_SHADOW_MAPS};
 
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]

@@ -25,7 +25,6 @@ mod scene;
 mod targets;
 mod uniforms;
 
-pub use buffer_types::{MAX_POINT_SHADOWS, MAX_SHADOW_MAPS};
 pub use context::{AdapterReport, GpuContext, GpuError};
 pub use readback::{Frame, FrameTicket, Readback, padded_bytes_per_row};
 pub use renderer::Renderer;
